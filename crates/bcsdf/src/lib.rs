@@ -27,6 +27,7 @@ pub mod math;
 pub mod params;
 pub mod sampling;
 pub mod aggregated;
+pub mod dataset;
 mod fur;
 
 pub use fur::FurBcsdf;
