@@ -28,9 +28,14 @@ pub mod params;
 pub mod sampling;
 pub mod aggregated;
 pub mod dataset;
-mod fur;
+pub mod azimuthal;
+pub mod fresnel;
+pub mod fur;
+pub mod longitudinal;
+pub mod medulla;
 
-pub use fur::FurBcsdf;
+pub use fur::{FurBcsdf, FurFrame, LobeBreakdown};
+pub use medulla::MedullaProfiles;
 
 pub use math::{Rgb, Vec3};
 pub use aggregated::{AggregatedOutputs, AggregatedParams};

@@ -239,3 +239,60 @@ pub fn safe_sqrt(x: f64) -> f64 {
 pub fn safe_asin(x: f64) -> f64 {
     x.clamp(-1.0, 1.0).asin()
 }
+
+/// Gauss–Legendre nodes and weights on [−1, 1] (Newton iteration on P_n; weights sum to 2).
+pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        // Tricomi's initial guess, then Newton.
+        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+                p0 = p1;
+                p1 = p2;
+            }
+            let pn = if n == 0 { 1.0 } else if n == 1 { x } else { p1 };
+            let pm = if n == 1 { 1.0 } else { p0 };
+            dp = n as f64 * (x * pn - pm) / (x * x - 1.0);
+            let dx = pn / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
+        }
+        out.push((x, 2.0 / ((1.0 - x * x) * dp * dp)));
+    }
+    out.reverse();
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gauss_legendre_integrates_polynomials_exactly() {
+        for n in [1, 2, 5, 16, 64, 150] {
+            let q = gauss_legendre(n);
+            let w: f64 = q.iter().map(|p| p.1).sum();
+            assert!((w - 2.0).abs() < 1e-12, "n {n}: Σw = {w}");
+            // ∫ x^(2n−2) = 2/(2n−1)
+            let d = (2 * n - 2) as i32;
+            let i: f64 = q.iter().map(|p| p.0.powi(d) * p.1).sum();
+            assert!((i - 2.0 / (d + 1) as f64).abs() < 1e-12, "n {n}: {i}");
+            assert!(q.windows(2).all(|a| a[0].0 < a[1].0));
+        }
+    }
+
+    #[test]
+    fn wrap_angle_range() {
+        for a in [-10.0, -PI, -1.0, 0.0, PI, 3.5, 100.0] {
+            let w = wrap_angle(a);
+            assert!(w > -PI - 1e-12 && w <= PI + 1e-12);
+            assert!(((w - a) / TAU - ((w - a) / TAU).round()).abs() < 1e-9);
+        }
+    }
+}

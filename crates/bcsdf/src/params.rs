@@ -237,7 +237,7 @@ pub const PRESETS: [(&str, FiberParams); 5] = [
             alpha: deg(3.0),
             beta_m: deg(8.0),
             beta_n: deg(15.0),
-            sigma_ca: tint(2.5, EUMELANIN),
+            sigma_ca: tint(2.0, EUMELANIN),
             sigma_ma: 0.5,
             sigma_ms: 2.0,
             g: 0.6,

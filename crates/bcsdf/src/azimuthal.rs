@@ -1,0 +1,40 @@
+//! Azimuthal lobe shape of the unscattered lobes: a Gaussian wrapped onto the circle.
+
+use crate::math::{PI, TAU, wrap_angle};
+use crate::sampling::inverse_normal_cdf;
+
+/// Wrapped normal of standard deviation `s` centred at 0, evaluated at angle `d`.
+/// Enough images are summed that the truncation is below 1e-17 of the peak, so the density
+/// matches [`sample_wrapped_gaussian`] exactly and integrates to 1.
+pub fn wrapped_gaussian(d: f64, s: f64) -> f64 {
+    let d = wrap_angle(d);
+    let images = ((9.0 * s / PI - 1.0) * 0.5).ceil().max(0.0) as i32;
+    let inv = 1.0 / (2.0 * s * s);
+    let mut sum = 0.0;
+    for k in -images..=images {
+        let x = d + TAU * k as f64;
+        sum += (-x * x * inv).exp();
+    }
+    sum / (s * (TAU).sqrt())
+}
+
+/// Draws an offset from the wrapped normal of width `s` (not yet wrapped: the caller adds the
+/// centre and wraps).
+pub fn sample_wrapped_gaussian(u: f64, s: f64) -> f64 {
+    s * inverse_normal_cdf(u)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integrates_to_one_for_all_widths() {
+        for s in [0.01, 0.1, 0.35, 0.5, 1.3, 3.0] {
+            let n = 100_000;
+            let i: f64 =
+                (0..n).map(|j| wrapped_gaussian(-PI + (j as f64 + 0.5) * TAU / n as f64, s) * TAU / n as f64).sum();
+            assert!((i - 1.0).abs() < 1e-9, "s = {s}: {i}");
+        }
+    }
+}

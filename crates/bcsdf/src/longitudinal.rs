@@ -1,0 +1,136 @@
+//! Longitudinal lobe shapes M(θ): the latitude marginal of a von Mises–Fisher distribution on the
+//! sphere (d'Eon et al. 2011), centred at latitude θ_c with variance-like width v = β².
+//!
+//! Normalised so that `∫ M(θ) cos θ dθ = 1` over [−π/2, π/2] for every centre, which is what makes
+//! each lobe's energy equal to its attenuation; sampled exactly by drawing the vMF point.
+
+use crate::math::{TAU, safe_sqrt};
+
+/// `ln I0(x)` for x ≥ 0, accurate to ~1e-9 relative everywhere.
+pub fn ln_bessel_i0(x: f64) -> f64 {
+    if x <= 20.0 {
+        let q = 0.25 * x * x;
+        let mut term = 1.0;
+        let mut sum = 1.0;
+        for k in 1..80 {
+            term *= q / ((k * k) as f64);
+            sum += term;
+            if term < sum * 1e-17 {
+                break;
+            }
+        }
+        sum.ln()
+    } else {
+        // Asymptotic series Σ c_k / x^k with c_k = c_{k−1} (2k−1)² / (8k); at x > 20 eight terms
+        // leave an error below 1e-9.
+        let r = 1.0 / x;
+        let (mut c, mut rk, mut sum) = (1.0, 1.0, 1.0);
+        for k in 1..=8 {
+            let m = (2 * k - 1) as f64;
+            c *= m * m / (8.0 * k as f64);
+            rk *= r;
+            sum += c * rk;
+        }
+        x - 0.5 * (TAU * x).ln() + sum.ln()
+    }
+}
+
+/// A longitudinal lobe: centre (as sine and cosine) and width.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Longitudinal {
+    sin_c: f64,
+    cos_c: f64,
+    v: f64,
+    ln_norm: f64,
+}
+
+impl Longitudinal {
+    /// A lobe centred at the latitude with sine `sin_c` (cos ≥ 0 implied), standard-deviation-like
+    /// width `beta` (rad).
+    pub fn new(sin_c: f64, beta: f64) -> Self {
+        let sin_c = sin_c.clamp(-1.0, 1.0);
+        let v = (beta * beta).max(1e-8);
+        // ln(2 v sinh(1/v)) = ln v + 1/v + ln(1 − e^{−2/v})
+        let ln_norm = v.ln() + 1.0 / v + (-(-2.0 / v).exp()).ln_1p();
+        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), v, ln_norm }
+    }
+
+    /// Density (w.r.t. cos θ dθ) at latitude θ given as sine and cosine.
+    pub fn eval(&self, sin_t: f64, cos_t: f64) -> f64 {
+        let a = cos_t * self.cos_c / self.v;
+        let b = sin_t * self.sin_c / self.v;
+        (b + ln_bessel_i0(a) - self.ln_norm).exp()
+    }
+
+    /// Draws sin θ from two uniforms.
+    pub fn sample(&self, u1: f64, u2: f64) -> f64 {
+        let u1 = u1.max(1e-300);
+        let cos_big = (1.0 + self.v * (u1 + (1.0 - u1) * (-2.0 / self.v).exp()).ln()).clamp(-1.0, 1.0);
+        let sin_big = safe_sqrt(1.0 - cos_big * cos_big);
+        (cos_big * self.sin_c + sin_big * (TAU * u2).cos() * self.cos_c).clamp(-1.0, 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{FRAC_PI_2, safe_sqrt};
+
+    fn integrate(m: &Longitudinal) -> f64 {
+        let n = 20_000;
+        (0..n)
+            .map(|i| {
+                let t = -FRAC_PI_2 + (i as f64 + 0.5) * std::f64::consts::PI / n as f64;
+                m.eval(t.sin(), t.cos()) * t.cos() * std::f64::consts::PI / n as f64
+            })
+            .sum()
+    }
+
+    #[test]
+    fn bessel_matches_reference_values() {
+        // I0(1) = 1.2660658777520082, I0(10) = 2815.716628466254, I0(30) = 781672297823.9775
+        assert!((ln_bessel_i0(1.0) - 1.266_065_877_752_008_2f64.ln()).abs() < 1e-12);
+        assert!((ln_bessel_i0(10.0) - 2815.716_628_466_254f64.ln()).abs() < 1e-12);
+        assert!((ln_bessel_i0(30.0) - 781_672_297_823.977_5f64.ln()).abs() < 1e-10);
+        let (lo, hi) = (ln_bessel_i0(20.0), ln_bessel_i0(20.000_001));
+        assert!(hi > lo && hi - lo < 1.1e-6, "continuity across the branch: {}", hi - lo);
+    }
+
+    #[test]
+    fn normalised_for_all_centres_and_widths() {
+        for beta in [0.02, 0.05, 0.2, 0.9, 1.5] {
+            for sc in [-1.0, -0.7, 0.0, 0.3, 0.999, 1.0] {
+                let m = Longitudinal::new(sc, beta);
+                let i = integrate(&m);
+                assert!((i - 1.0).abs() < 2e-3, "beta {beta} centre {sc}: {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn samples_follow_the_density() {
+        let m = Longitudinal::new(0.4, 0.3);
+        let bins = 40;
+        let mut hist = vec![0.0; bins];
+        let n = 200_000;
+        let mut rng = crate::sampling::Rng::new(3);
+        for _ in 0..n {
+            let s = m.sample(rng.uniform(), rng.uniform());
+            let b = (((s + 1.0) * 0.5 * bins as f64) as usize).min(bins - 1);
+            hist[b] += 1.0 / n as f64;
+        }
+        for (b, &h) in hist.iter().enumerate() {
+            // Expected probability: ∫ M d(sin θ) over the bin.
+            let (s0, s1) = (b as f64 / bins as f64 * 2.0 - 1.0, (b + 1) as f64 / bins as f64 * 2.0 - 1.0);
+            let k = 50;
+            let p: f64 = (0..k)
+                .map(|j| {
+                    let s = s0 + (j as f64 + 0.5) * (s1 - s0) / k as f64;
+                    m.eval(s, safe_sqrt(1.0 - s * s)) * (s1 - s0) / k as f64
+                })
+                .sum();
+            let sd = (p / n as f64).sqrt();
+            assert!((h - p).abs() < 5.0 * sd + 1e-4, "bin {b}: {h} vs {p}");
+        }
+    }
+}
