@@ -99,3 +99,356 @@ pub struct AggregatedParams {
     pub outputs: [AggregatedOutputs; 3],
     pub a_d: f64,
 }
+
+use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
+use crate::fur::{FurBcsdf, FurFrame};
+use crate::longitudinal::Longitudinal;
+use crate::math::{FRAC_PI_2, PI, Rgb, Vec3, safe_sqrt, wrap_angle};
+use crate::params::MIN_ROUGHNESS;
+use crate::sampling::choose;
+use crate::spline::AzimuthalSpline;
+use crate::{Bcsdf, BcsdfSample, Lobe};
+
+/// Width (rad) of the direct-transport lobe in θ and φ (MODEL.md §3).
+pub const BETA_DIRECT: f64 = 0.05;
+/// Largest accepted extended-lobe width; wider lobes are repaired down to it.
+pub const MAX_EXTENDED_BETA: f64 = 1.5;
+
+/// Components of the aggregated BCSDF, for breakdowns and sampling statistics.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AggregatedLobe {
+    /// u × a single-fiber lobe.
+    Inherited(Lobe),
+    Top,
+    Middle,
+    Bottom,
+    Direct,
+}
+
+/// What the repair rule changed in one set of outputs (see [`repair`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Repairs {
+    /// Non-finite numbers replaced.
+    pub non_finite: u32,
+    /// Values moved into their valid ranges.
+    pub clamped: u32,
+    /// Energies scaled down so the total stays ≤ 1.
+    pub energy_scaled: u32,
+}
+
+impl Repairs {
+    pub fn any(&self) -> bool {
+        self.non_finite + self.clamped + self.energy_scaled > 0
+    }
+    fn add(&mut self, o: Repairs) {
+        self.non_finite += o.non_finite;
+        self.clamped += o.clamped;
+        self.energy_scaled += o.energy_scaled;
+    }
+}
+
+/// The repair rule that makes any 15 numbers a valid, energy-conserving aggregated model for one
+/// channel, given the single fiber's albedo `e_single` and the direct transmission `a_d`:
+///
+/// 1. a non-finite value becomes its neutral default (u = 0, θ_t = π/2, θ_m = 0, θ_b = −π/2,
+///    β = 0.3, A = 0, y = 1);
+/// 2. u is clamped to [0, 1], angles to [−π/2, π/2], widths to [MIN_ROUGHNESS, 1.5], energies and
+///    spline values to ≥ 0; all-zero spline values become all ones;
+/// 3. if u·E + A_t + A_m + A_b + A_d > 1, the extended energies are scaled to fit the remaining
+///    budget 1 − A_d − u·E; if even u·E + A_d > 1, they become 0 and u is lowered to fit.
+pub fn repair(o: &AggregatedOutputs, e_single: f64, a_d: f64) -> (AggregatedOutputs, Repairs) {
+    let mut r = Repairs::default();
+    let mut fix = |v: f64, default: f64, lo: f64, hi: f64| -> f64 {
+        if !v.is_finite() {
+            r.non_finite += 1;
+            return default;
+        }
+        if v < lo || v > hi {
+            r.clamped += 1;
+            return v.clamp(lo, hi);
+        }
+        v
+    };
+    let inf = f64::INFINITY;
+    let mut out = AggregatedOutputs {
+        u: fix(o.u, 0.0, 0.0, 1.0),
+        theta_t: fix(o.theta_t, FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2),
+        theta_m: fix(o.theta_m, 0.0, -FRAC_PI_2, FRAC_PI_2),
+        theta_b: fix(o.theta_b, -FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2),
+        beta_t: fix(o.beta_t, 0.3, MIN_ROUGHNESS, MAX_EXTENDED_BETA),
+        beta_m: fix(o.beta_m, 0.3, MIN_ROUGHNESS, MAX_EXTENDED_BETA),
+        beta_b: fix(o.beta_b, 0.3, MIN_ROUGHNESS, MAX_EXTENDED_BETA),
+        a_t: fix(o.a_t, 0.0, 0.0, inf),
+        a_m: fix(o.a_m, 0.0, 0.0, inf),
+        a_b: fix(o.a_b, 0.0, 0.0, inf),
+        y: o.y.map(|v| fix(v, 1.0, 0.0, inf)),
+    };
+    if out.y.iter().sum::<f64>() <= 0.0 || !out.y.iter().sum::<f64>().is_finite() {
+        r.clamped += 1;
+        out.y = [1.0; 5];
+    }
+    let a_d = a_d.clamp(0.0, 1.0);
+    let e_single = e_single.clamp(0.0, 1.0);
+    let ext = out.a_t + out.a_m + out.a_b;
+    let budget = 1.0 - a_d - out.u * e_single;
+    if budget < 0.0 {
+        r.energy_scaled += 1;
+        out.a_t = 0.0;
+        out.a_m = 0.0;
+        out.a_b = 0.0;
+        out.u = if e_single > 0.0 { ((1.0 - a_d) / e_single).clamp(0.0, 1.0) } else { 0.0 };
+    } else if ext > budget {
+        r.energy_scaled += 1;
+        let s = budget / ext;
+        out.a_t *= s;
+        out.a_m *= s;
+        out.a_b *= s;
+    }
+    (out, r)
+}
+
+/// One channel's extended lobes, ready to evaluate.
+#[derive(Clone, Copy, Debug)]
+struct Extended {
+    m: [Longitudinal; 3],
+    a: [f64; 3],
+    spline: AzimuthalSpline,
+}
+
+/// The aggregated-fiber BCSDF of a bundle: the member fiber's model plus the bundle statistics.
+/// Its 15 outputs depend on θ of the conditioning direction, so they are passed to [`Self::prepare`]
+/// (from the network, a fit, or a table).
+#[derive(Clone, Debug)]
+pub struct AggregatedBcsdf {
+    fiber: FurBcsdf,
+    rho: f64,
+    n_fibers: f64,
+    a_d: f64,
+}
+
+/// The aggregated BCSDF prepared for one conditioning direction and its outputs.
+#[derive(Clone, Debug)]
+pub struct AggregatedFrame<'a> {
+    fur: FurFrame<'a>,
+    phi_o: f64,
+    sin_o: f64,
+    u: Rgb,
+    ext: [Extended; 3],
+    direct: Longitudinal,
+    a_d: f64,
+    /// Component selection weights: inherited, then (lobe x, channel c) as 3·x + c, then direct.
+    select: [f64; 11],
+    repairs: Repairs,
+}
+
+impl AggregatedBcsdf {
+    /// `a_d` is the direct transmission (e.g. from `simulator direct`'s fit); it is clamped to [0, 1].
+    pub fn new(fiber: FurBcsdf, rho: f64, n_fibers: f64, a_d: f64) -> Self {
+        Self { fiber, rho, n_fibers, a_d: if a_d.is_finite() { a_d.clamp(0.0, 1.0) } else { 0.0 } }
+    }
+    pub fn fiber(&self) -> &FurBcsdf {
+        &self.fiber
+    }
+    pub fn rho(&self) -> f64 {
+        self.rho
+    }
+    pub fn n_fibers(&self) -> f64 {
+        self.n_fibers
+    }
+    pub fn a_d(&self) -> f64 {
+        self.a_d
+    }
+
+    /// Prepares for conditioning direction `wo` with one set of outputs per colour channel;
+    /// out-of-range outputs are repaired (see [`repair`]) and counted in the frame.
+    pub fn prepare(&self, wo: Vec3, outputs: &[AggregatedOutputs; 3]) -> AggregatedFrame<'_> {
+        let fur = self.fiber.prepare(wo);
+        let e_single = fur.albedo();
+        let mut repairs = Repairs::default();
+        let mut u = Rgb::ZERO;
+        let ext: [Extended; 3] = std::array::from_fn(|c| {
+            let (o, r) = repair(&outputs[c], e_single.0[c], self.a_d);
+            repairs.add(r);
+            u.0[c] = o.u;
+            Extended {
+                m: [
+                    Longitudinal::new(o.theta_t.sin(), o.beta_t),
+                    Longitudinal::new(o.theta_m.sin(), o.beta_m),
+                    Longitudinal::new(o.theta_b.sin(), o.beta_b),
+                ],
+                a: [o.a_t, o.a_m, o.a_b],
+                spline: AzimuthalSpline::new(o.y),
+            }
+        });
+        let (sin_o, phi_o) = if wo.is_finite() { (wo.x.clamp(-1.0, 1.0), wo.z.atan2(wo.y)) } else { (0.0, 0.0) };
+        let mut select = [0.0; 11];
+        select[0] = (u * e_single).mean();
+        for x in 0..3 {
+            for c in 0..3 {
+                select[1 + 3 * x + c] = ext[c].a[x] / 3.0;
+            }
+        }
+        select[10] = self.a_d;
+        let total: f64 = select.iter().sum();
+        if total > 0.0 {
+            select.iter_mut().for_each(|s| *s /= total);
+        }
+        AggregatedFrame {
+            fur,
+            phi_o,
+            sin_o,
+            u,
+            ext,
+            direct: Longitudinal::new(-sin_o, BETA_DIRECT),
+            a_d: self.a_d,
+            select,
+            repairs,
+        }
+    }
+}
+
+impl AggregatedFrame<'_> {
+    /// What the repair rule changed in this frame's outputs.
+    pub fn repairs(&self) -> Repairs {
+        self.repairs
+    }
+
+    /// Energy per channel: u·E_single + A_t + A_m + A_b + A_d (never above 1).
+    pub fn albedo(&self) -> Rgb {
+        let mut e = self.u * self.fur.albedo() + Rgb::splat(self.a_d);
+        for c in 0..3 {
+            e.0[c] += self.ext[c].a.iter().sum::<f64>();
+        }
+        e
+    }
+
+    /// Per-component energies: inherited (u·E_single), top, middle, bottom, direct.
+    pub fn energies(&self) -> [Rgb; 5] {
+        let a = |x: usize| Rgb(std::array::from_fn(|c| self.ext[c].a[x]));
+        [self.u * self.fur.albedo(), a(0), a(1), a(2), Rgb::splat(self.a_d)]
+    }
+
+    fn relative(&self, wi: Vec3) -> Option<(f64, f64, f64)> {
+        if !wi.is_finite() {
+            return None;
+        }
+        let s = wi.x.clamp(-1.0, 1.0);
+        Some((s, safe_sqrt(1.0 - s * s), wrap_angle(wi.z.atan2(wi.y) - self.phi_o)))
+    }
+
+    /// Per-component values (inherited, top, middle, bottom, direct) and the pdf.
+    fn evaluate(&self, wi: Vec3) -> ([Rgb; 5], f64) {
+        let Some((s, c, phi)) = self.relative(wi) else { return ([Rgb::ZERO; 5], 0.0) };
+        let (fv, fpdf) = self.fur.eval_pdf(wi);
+        let mut v = [Rgb::ZERO; 5];
+        v[0] = self.u * fv;
+        let mut pdf = self.select[0] * fpdf;
+        for ch in 0..3 {
+            let e = &self.ext[ch];
+            let n = e.spline.eval(phi);
+            for x in 0..3 {
+                let shape = e.m[x].eval(s, c) * n;
+                v[1 + x].0[ch] = e.a[x] * shape;
+                pdf += self.select[1 + 3 * x + ch] * shape;
+            }
+        }
+        let d = self.direct.eval(s, c) * wrapped_gaussian(phi - PI, BETA_DIRECT);
+        v[4] = Rgb::splat(self.a_d * d);
+        pdf += self.select[10] * d;
+        (v, pdf)
+    }
+
+    /// Per-component values of `eval` (inherited, top, middle, bottom, direct).
+    pub fn components(&self, wi: Vec3) -> [Rgb; 5] {
+        self.evaluate(wi).0
+    }
+
+    pub fn eval_pdf(&self, wi: Vec3) -> (Rgb, f64) {
+        let (v, pdf) = self.evaluate(wi);
+        (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
+    }
+
+    pub fn eval(&self, wi: Vec3) -> Rgb {
+        self.eval_pdf(wi).0
+    }
+
+    pub fn pdf(&self, wi: Vec3) -> f64 {
+        self.eval_pdf(wi).1
+    }
+
+    /// Draws a direction: a component with its selection weight, then that component's shape.
+    pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, AggregatedLobe)> {
+        let (k, u0, _) = choose(&self.select, u[0])?;
+        let dir = |sin_i: f64, phi: f64| {
+            let c = safe_sqrt(1.0 - sin_i * sin_i);
+            let p = self.phi_o + phi;
+            Vec3::new(sin_i, c * p.cos(), c * p.sin())
+        };
+        match k {
+            0 => self.fur.sample_direction([u0, u[1], u[2], u[3]]).map(|(w, l)| (w, AggregatedLobe::Inherited(l))),
+            10 => {
+                let phi = PI + sample_wrapped_gaussian(u[3], BETA_DIRECT);
+                Some((dir(self.direct.sample(u[1], u[2]), wrap_angle(phi)), AggregatedLobe::Direct))
+            }
+            _ => {
+                let (x, ch) = ((k - 1) / 3, (k - 1) % 3);
+                let e = &self.ext[ch];
+                let lobe = [AggregatedLobe::Top, AggregatedLobe::Middle, AggregatedLobe::Bottom][x];
+                Some((dir(e.m[x].sample(u[1], u[2]), e.spline.sample(u[3])), lobe))
+            }
+        }
+    }
+
+    pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
+        let (wi, lobe) = self.sample_direction(u)?;
+        let (value, pdf) = self.eval_pdf(wi);
+        if !(pdf > 0.0) || !pdf.is_finite() || !value.is_finite() {
+            return None;
+        }
+        let lobe = match lobe {
+            AggregatedLobe::Inherited(l) => l,
+            _ => Lobe::Residual,
+        };
+        Some(BcsdfSample { wi, value, pdf, lobe })
+    }
+
+    /// sin θ of the conditioning direction (the network's θ_i input is its asin).
+    pub fn sin_theta_o(&self) -> f64 {
+        self.sin_o
+    }
+}
+
+/// An aggregated BCSDF with a function that supplies the outputs for each θ_i (network, fit,
+/// table), usable wherever a [`Bcsdf`] is expected.
+pub struct AggregatedModel<F> {
+    pub bcsdf: AggregatedBcsdf,
+    pub outputs: F,
+}
+
+impl<F> std::fmt::Debug for AggregatedModel<F> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AggregatedModel").field("bcsdf", &self.bcsdf).finish_non_exhaustive()
+    }
+}
+
+impl<F: Fn(f64) -> [AggregatedOutputs; 3] + Send + Sync> AggregatedModel<F> {
+    pub fn prepare(&self, wo: Vec3) -> AggregatedFrame<'_> {
+        let theta = wo.x.clamp(-1.0, 1.0).asin();
+        self.bcsdf.prepare(wo, &(self.outputs)(if theta.is_finite() { theta } else { 0.0 }))
+    }
+}
+
+impl<F: Fn(f64) -> [AggregatedOutputs; 3] + Send + Sync> Bcsdf for AggregatedModel<F> {
+    fn eval(&self, wi: Vec3, wo: Vec3) -> Rgb {
+        self.prepare(wo).eval(wi)
+    }
+    fn pdf(&self, wi: Vec3, wo: Vec3) -> f64 {
+        self.prepare(wo).pdf(wi)
+    }
+    fn sample(&self, wo: Vec3, u: [f64; 4]) -> Option<BcsdfSample> {
+        self.prepare(wo).sample(u)
+    }
+    fn albedo(&self, wo: Vec3) -> Rgb {
+        self.prepare(wo).albedo()
+    }
+}

@@ -356,12 +356,12 @@ impl FurFrame<'_> {
         self.eval_pdf(wi).1
     }
 
-    /// Draws `wi` from four uniforms (node and lobe; θ; θ; φ).
-    pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
+    /// Draws a direction from four uniforms (node and lobe; θ; θ; φ) without evaluating it: the
+    /// building block of [`Self::sample`], and all a histogram test needs.
+    pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, Lobe)> {
         let p = &self.bcsdf.params;
         let prof = self.bcsdf.profiles;
-        let weights: Vec<f64> = self.nodes.iter().map(|n| n.weight).collect();
-        let (k, u0, _) = choose(&weights, u[0])?;
+        let (k, u0) = self.choose_node(u[0])?;
         let node = &self.nodes[k];
         let (j, _, _) = choose(&node.select, u0)?;
         let lobe = Lobe::ALL[j];
@@ -386,9 +386,34 @@ impl FurFrame<'_> {
         };
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         let phi_i = self.phi_o + phi;
-        let wi = Vec3::new(sin_i, cos_i * phi_i.cos(), cos_i * phi_i.sin());
-        let (value, pdf) = self.evaluate(sin_i, cos_i, phi);
-        let value = value.iter().fold(Rgb::ZERO, |a, &b| a + b);
+        Some((Vec3::new(sin_i, cos_i * phi_i.cos(), cos_i * phi_i.sin()), lobe))
+    }
+
+    /// Node chosen in proportion to its selection weight, with the remapped uniform.
+    fn choose_node(&self, u: f64) -> Option<(usize, f64)> {
+        if !(self.node_total > 0.0) {
+            return None;
+        }
+        let target = u * self.node_total;
+        let mut acc = 0.0;
+        let mut last = None;
+        for (k, n) in self.nodes.iter().enumerate() {
+            if n.weight <= 0.0 {
+                continue;
+            }
+            last = Some(k);
+            if target < acc + n.weight {
+                return Some((k, ((target - acc) / n.weight).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON)));
+            }
+            acc += n.weight;
+        }
+        last.map(|k| (k, crate::sampling::ONE_MINUS_EPSILON))
+    }
+
+    /// Draws `wi` from four uniforms and evaluates it; `pdf` equals [`Self::pdf`] at `wi`.
+    pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
+        let (wi, lobe) = self.sample_direction(u)?;
+        let (value, pdf) = self.eval_pdf(wi);
         if !(pdf > 0.0) || !pdf.is_finite() || !value.is_finite() {
             return None;
         }

@@ -26,6 +26,7 @@
 pub mod math;
 pub mod params;
 pub mod sampling;
+pub mod spline;
 pub mod aggregated;
 pub mod dataset;
 pub mod azimuthal;
@@ -38,7 +39,7 @@ pub use fur::{FurBcsdf, FurFrame, LobeBreakdown};
 pub use medulla::MedullaProfiles;
 
 pub use math::{Rgb, Vec3};
-pub use aggregated::{AggregatedOutputs, AggregatedParams};
+pub use aggregated::{AggregatedBcsdf, AggregatedFrame, AggregatedModel, AggregatedOutputs, AggregatedParams};
 pub use params::{FiberParams, ParamError, ParamSpec, PARAM_SPECS};
 
 /// The scattering lobes of the single-fiber model.

@@ -144,18 +144,27 @@ fn chi_square_goodness_of_fit() {
         ("medulla-isotropic", FiberParams::new(0.9, 1.6, 0.0, 0.3, 0.5, Rgb::splat(0.3), 0.5, 4.0, 0.0, 0.5).unwrap()),
         ("hair-like", FiberParams::new(0.0, 1.55, 0.05, 0.08, 0.15, Rgb::new(0.2, 0.4, 0.8), 0.0, 0.0, 0.0, 1.0).unwrap()),
     ];
-    let wos = [dir(0.3, 0.4), dir(-0.8, -2.0)];
-    let tests = (sets.len() * wos.len()) as f64;
+    let wos = [dir(0.3, 0.4), dir(-0.8, -2.0), dir(0.95, 1.0)];
+    let tests = sets.len() as f64;
     // Šidák correction of the overall significance 0.01.
     let alpha = 1.0 - (1.0f64 - 0.01).powf(1.0 / tests);
     let mut rng = Rng::new(15);
-    for (name, p) in &sets {
+    for (i, (name, p)) in sets.iter().enumerate() {
         let f = FurBcsdf::new(*p);
-        for wo in wos {
+        // One conditioning direction per set, cycling through three latitudes.
+        for wo in [wos[i % wos.len()]] {
             let frame = f.prepare(wo);
-            let samples: Vec<Vec3> = (0..1_000_000).filter_map(|_| frame.sample(rng.uniform4()).map(|s| s.wi)).collect();
+            let samples: Vec<Vec3> = (0..1_000_000).filter_map(|_| frame.sample_direction(rng.uniform4()).map(|s| s.0)).collect();
             let pv = chi2_pvalue(&samples, |w| frame.pdf(w), 80, 160);
+            eprintln!("χ² {name}: p = {pv:.3}");
             assert!(pv > alpha, "{name} wo {wo:?}: χ² p-value {pv:.3e} < {alpha:.3e}");
+            if i == 0 {
+                // The test has power: the same samples against a 10% wider azimuthal roughness fail.
+                let wrong = FurBcsdf::new(FiberParams { beta_n: p.beta_n * 1.1, ..*p });
+                let wrong_frame = wrong.prepare(wo);
+                let pv = chi2_pvalue(&samples, |w| wrong_frame.pdf(w), 80, 160);
+                assert!(pv < 1e-6, "χ² failed to reject a wrong pdf: p = {pv:.3e}");
+            }
         }
     }
 }

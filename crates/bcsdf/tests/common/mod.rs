@@ -115,32 +115,31 @@ pub fn ln_gamma(x: f64) -> f64 {
     -tmp + (2.506_628_274_631_000_5 * ser / x).ln()
 }
 
-/// χ² goodness of fit of `samples` (directions) against `pdf` on an `ns` × `np` equal-area grid,
-/// pooling cells whose expected count is under 5. Returns the p-value.
-pub fn chi2_pvalue(samples: &[Vec3], pdf: impl Fn(Vec3) -> f64, ns: usize, np: usize) -> f64 {
+/// χ² goodness of fit of `samples` (directions) against `pdf` on an `nt` × `np` grid uniform in
+/// (θ, φ), pooling cells whose expected count is under 5. Returns the p-value. Expected counts use
+/// an 8 × 4 midpoint rule per cell, fine enough for lobes a quarter of a cell wide.
+pub fn chi2_pvalue(samples: &[Vec3], pdf: impl Fn(Vec3) -> f64, nt: usize, np: usize) -> f64 {
     let n = samples.len() as f64;
-    let mut observed = vec![0.0; ns * np];
+    let (dt, dp) = (PI / nt as f64, TAU / np as f64);
+    let mut observed = vec![0.0; nt * np];
     for w in samples {
-        let s = ((w.x + 1.0) * 0.5 * ns as f64) as usize;
-        let phi = w.z.atan2(w.y);
-        let p = ((phi + PI) / TAU * np as f64) as usize;
-        observed[s.min(ns - 1) * np + p.min(np - 1)] += 1.0;
+        let t = ((w.x.clamp(-1.0, 1.0).asin() + 0.5 * PI) / dt) as usize;
+        let p = ((w.z.atan2(w.y) + PI) / dp) as usize;
+        observed[t.min(nt - 1) * np + p.min(np - 1)] += 1.0;
     }
-    // Expected counts: 4×4 midpoint rule inside each cell.
-    let sub = 4;
-    let cell = 2.0 / ns as f64 * TAU / np as f64;
-    let mut expected = vec![0.0; ns * np];
-    for i in 0..ns {
+    let (st, sp) = (8, 4);
+    let mut expected = vec![0.0; nt * np];
+    for i in 0..nt {
         for j in 0..np {
             let mut acc = 0.0;
-            for a in 0..sub {
-                for b in 0..sub {
-                    let s = -1.0 + (i as f64 + (a as f64 + 0.5) / sub as f64) * 2.0 / ns as f64;
-                    let p = -PI + (j as f64 + (b as f64 + 0.5) / sub as f64) * TAU / np as f64;
-                    acc += pdf(dir(s, p));
+            for a in 0..st {
+                let t = -0.5 * PI + (i as f64 + (a as f64 + 0.5) / st as f64) * dt;
+                for b in 0..sp {
+                    let p = -PI + (j as f64 + (b as f64 + 0.5) / sp as f64) * dp;
+                    acc += pdf(dir(t.sin(), p)) * t.cos();
                 }
             }
-            expected[i * np + j] = acc / (sub * sub) as f64 * cell * n;
+            expected[i * np + j] = acc / (st * sp) as f64 * dt * dp * n;
         }
     }
     let (mut chi2, mut dof, mut pool_o, mut pool_e) = (0.0, 0usize, 0.0, 0.0);
