@@ -158,9 +158,9 @@ fn chi_square_goodness_of_fit() {
             let pv = chi2_pvalue(&samples, |w| frame.pdf(w), 80, 160);
             eprintln!("χ² {name}: p = {pv:.3}");
             assert!(pv > alpha, "{name} wo {wo:?}: χ² p-value {pv:.3e} < {alpha:.3e}");
-            if i == 0 {
-                // The test has power: the same samples against a 10% wider azimuthal roughness fail.
-                let wrong = FurBcsdf::new(FiberParams { beta_n: p.beta_n * 1.1, ..*p });
+            if i == 5 {
+                // The test has power: the same samples against a 10% wider longitudinal roughness fail.
+                let wrong = FurBcsdf::new(FiberParams { beta_m: p.beta_m * 1.1, ..*p });
                 let wrong_frame = wrong.prepare(wo);
                 let pv = chi2_pvalue(&samples, |w| wrong_frame.pdf(w), 80, 160);
                 assert!(pv < 1e-6, "χ² failed to reject a wrong pdf: p = {pv:.3e}");

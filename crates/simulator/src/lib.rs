@@ -2,7 +2,14 @@
 //!
 //! Produces the data the models are built from:
 //! - [`medulla`]: the random walk in the medulla cylinder that tabulates the profiles the
-//!   single-fiber BCSDF's scattered lobes read (`simulator medulla`).
+//!   single-fiber BCSDF's scattered lobes read (`simulator medulla`);
+//! - [`bundle`]: fiber bundles (placement, intersection, cross-section statistics);
+//! - [`rdm`]: Radiance Distribution Maps of bundles by random walk (`simulator rdm`).
 
+pub mod bundle;
+pub mod cli;
+pub mod direct;
 pub mod io;
 pub mod medulla;
+pub mod plot;
+pub mod rdm;

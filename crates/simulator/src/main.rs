@@ -3,8 +3,11 @@
 use anyhow::{Context, bail};
 use bcsdf::medulla::ProfileGrid;
 use clap::{Parser, Subcommand};
+use simulator::bundle::{Bundle, Placement};
 use simulator::io::write_atomic;
 use simulator::medulla::{MedullaSettings, compute};
+use simulator::rdm::{RdmSettings, simulate};
+use simulator::{cli, direct, plot};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -33,6 +36,56 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Simulate the Radiance Distribution Map of one bundle (safetensors + heat-map PNG).
+    Rdm {
+        /// Fiber preset.
+        #[arg(long, default_value = "red-fox")]
+        preset: String,
+        /// Overrides, e.g. `kappa=0.5,sigma_ca=0.1/0.2/0.4`.
+        #[arg(long)]
+        fiber: Option<String>,
+        /// Fibers in the bundle.
+        #[arg(long, default_value_t = 100)]
+        n: usize,
+        /// Density ρ = N r²/R².
+        #[arg(long, default_value_t = 0.3)]
+        rho: f64,
+        /// Incident longitudinal angle θ_i (radians).
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        theta_i: f64,
+        #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+        placement: Placement,
+        /// Path budget.
+        #[arg(long, default_value_t = 1 << 20)]
+        rays: u64,
+        /// Stop when the energy-weighted relative standard error of the bins is below this.
+        #[arg(long, default_value_t = 0.02)]
+        noise: f64,
+        /// Independent random placements the photons are spread over.
+        #[arg(long, default_value_t = 16)]
+        realisations: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output file (.safetensors); the PNG goes beside it.
+        #[arg(long, default_value = "out/rdm.safetensors")]
+        out: PathBuf,
+    },
+    /// Measure direct transmission A_d over N × ρ, refit the seed's formula, plot both.
+    Direct {
+        /// Output folder (CSV, SVG plot, JSON coefficients).
+        #[arg(long, default_value = "docs/direct")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+        placement: Placement,
+        /// Random bundles per grid point.
+        #[arg(long, default_value_t = 8)]
+        bundles: u32,
+        /// Rays per bundle.
+        #[arg(long, default_value_t = 20_000)]
+        rays: u32,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 fn main() {
@@ -52,7 +105,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
             }
             let start = Instant::now();
-            let command = format!("simulator medulla --out {} --paths {paths} --seed {seed}", out.display());
+            // The output path does not change the content, so it is not part of the recorded command.
+            let command = format!("simulator medulla --paths {paths} --seed {seed}");
             let mut md = HashMap::new();
             md.insert("command".to_string(), command);
             md.insert("seed".to_string(), seed.to_string());
@@ -65,6 +119,101 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let bytes = profiles.to_bytes()?;
             write_atomic(&out, &bytes)?;
             println!("wrote {} ({} bytes) in {secs:.1} s", out.display(), bytes.len());
+        }
+        Command::Rdm { preset, fiber, n, rho, theta_i, placement, rays, noise, realisations, seed, out } => {
+            let params = cli::fiber_params(&preset, fiber.as_deref())?;
+            if !(theta_i.abs() <= std::f64::consts::FRAC_PI_2) {
+                bail!("--theta-i = {theta_i} must lie in [-π/2, π/2] (radians)");
+            }
+            if !(noise >= 0.0) || rays == 0 {
+                bail!("--noise must be ≥ 0 and --rays ≥ 1");
+            }
+            if realisations == 0 {
+                bail!("--realisations must be at least 1");
+            }
+            let bundles: Vec<Bundle> =
+                (0..realisations).map(|k| Bundle::generate(n, rho, placement, seed.wrapping_mul(1_000_003).wrapping_add(k))).collect::<Result<_, _>>()?;
+            let fiber_model = bcsdf::FurBcsdf::new(params);
+            let settings = RdmSettings { max_rays: rays, noise_target: noise, seed, ..Default::default() };
+            let bar = indicatif::ProgressBar::new(rays);
+            bar.set_style(indicatif::ProgressStyle::with_template("rdm [{elapsed_precise}] {wide_bar} {pos}/{len} rays {msg} (ETA {eta})").expect("template"));
+            let start = Instant::now();
+            let rdm = simulate(&fiber_model, &bundles, theta_i, &settings, |done, nz| {
+                bar.set_position(done);
+                bar.set_message(format!("noise {nz:.4}"));
+            });
+            bar.finish();
+            let secs = start.elapsed().as_secs_f64();
+            let threads = rayon::current_num_threads() as f64;
+            let meta = serde_json::json!({
+                "fiber": cli::fiber_json(&params), "n": n, "rho": rho, "theta_i": theta_i,
+                "placement": format!("{placement:?}").to_lowercase(), "realisations": realisations, "seed": seed, "rays": rdm.rays,
+                "interactions": rdm.interactions, "dropped": rdm.dropped, "a_d": rdm.a_d, "noise": rdm.noise(),
+                "seconds": secs,
+            });
+            simulator::rdm::write(&out, &rdm, &meta)?;
+            let mean: Vec<f64> = (0..rdm.data[0].len()).map(|k| (rdm.data[0][k] + rdm.data[1][k] + rdm.data[2][k]) / 3.0).collect();
+            let png = out.with_extension("png");
+            plot::heatmap_png(&png, &mean, rdm.n_theta, rdm.n_phi, 4.0, 8)?;
+            let e = rdm.energy();
+            println!(
+                "wrote {} and {}: {} rays, {:.2} interactions/ray, A_d {:.4}, exitant energy {:.4} {:.4} {:.4}, noise {:.4}",
+                out.display(), png.display(), rdm.rays, rdm.interactions as f64 / rdm.rays as f64, rdm.a_d, e.0[0], e.0[1], e.0[2], rdm.noise()
+            );
+            println!(
+                "{secs:.2} s, {:.3e} fiber interactions per second per core ({threads} threads)",
+                rdm.interactions as f64 / secs / threads
+            );
+        }
+        Command::Direct { out, placement, bundles, rays, seed } => {
+            if bundles == 0 || rays == 0 {
+                bail!("--bundles and --rays must be at least 1");
+            }
+            let ns = [2usize, 5, 10, 20, 50, 100, 200, 500, 1000];
+            let rhos = [0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+            let bar = indicatif::ProgressBar::new((ns.len() * rhos.len()) as u64);
+            let mut rows = Vec::new();
+            for &n in &ns {
+                for &rho in &rhos {
+                    match direct::measure(n, rho, placement, bundles, rays, seed) {
+                        Ok((a, se)) => rows.push((n, rho, a, se)),
+                        Err(e) => bar.println(format!("skipped N = {n}, ρ = {rho}: {e}")),
+                    }
+                    bar.inc(1);
+                }
+            }
+            bar.finish();
+            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.0 as f64 * r.1, r.2)).collect();
+            let (coef, rms) = direct::fit(&pts, direct::SEED_COEFFICIENTS);
+            let seed_rms = (pts.iter().map(|p| (direct::model(&direct::SEED_COEFFICIENTS, p.0) - p.1).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+            std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+            let mut csv = String::from("n,rho,n_rho,a_d,std_err,fit,seed_formula\n");
+            for r in &rows {
+                let x = r.0 as f64 * r.1;
+                csv.push_str(&format!("{},{},{},{:.6},{:.6},{:.6},{:.6}\n", r.0, r.1, x, r.2, r.3, direct::model(&coef, x), direct::model(&direct::SEED_COEFFICIENTS, x)));
+            }
+            write_atomic(&out.join("direct_transmission.csv"), csv.as_bytes())?;
+            let curve = |c: [f64; 4]| (0..=100).map(|k| 10f64.powf(-1.0 + 3.8 * k as f64 / 100.0)).map(|x| (x, direct::model(&c, x))).collect::<Vec<_>>();
+            plot::line_chart_svg(
+                &out.join("direct_transmission.svg"),
+                &format!("Direct transmission A_d ({placement:?} placement)"),
+                "N · ρ",
+                "A_d",
+                &[
+                    plot::Series { label: "measured".into(), points: pts.clone(), colour: "#333", markers: true },
+                    plot::Series { label: format!("refit ({:.3}+{:.3}x)^{:.3}{:+.3}", coef[0], coef[1], coef[2], coef[3]), points: curve(coef), colour: "#1f77b4", markers: false },
+                    plot::Series { label: "seed (1.216+0.331x)^-0.623-0.038".into(), points: curve(direct::SEED_COEFFICIENTS), colour: "#d62728", markers: false },
+                ],
+                true,
+            )?;
+            let json = serde_json::json!({
+                "form": "A_d = max(0, (a + b*N*rho)^c + d)", "coefficients": coef, "rms": rms,
+                "seed_coefficients": direct::SEED_COEFFICIENTS, "seed_rms_on_our_data": seed_rms,
+                "placement": format!("{placement:?}").to_lowercase(), "bundles": bundles, "rays": rays, "seed": seed,
+            });
+            write_atomic(&out.join("direct_fit.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+            println!("refit: a {:.4} b {:.4} c {:.4} d {:.4} (rms {rms:.4}); seed formula rms on our data {seed_rms:.4}", coef[0], coef[1], coef[2], coef[3]);
+            println!("at N = 100, ρ = 0.3: measured fit {:.4}, seed {:.4}", direct::model(&coef, 30.0), direct::model(&direct::SEED_COEFFICIENTS, 30.0));
         }
     }
     Ok(())
