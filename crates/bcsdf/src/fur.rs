@@ -55,6 +55,7 @@ struct Projection {
     sigma_ma: f64,
     sigma_ms: f64,
     optical_radius: f64,
+    slice: crate::medulla::SigmaG,
 }
 
 /// Per-node data for one conditioning direction.
@@ -166,6 +167,7 @@ impl FurBcsdf {
             sigma_ma: p.sigma_ma / cos_t,
             sigma_ms,
             optical_radius: sigma_ms * p.kappa,
+            slice: self.profiles.slice(sigma_ms * p.kappa, p.g),
         }
     }
 
@@ -192,9 +194,9 @@ impl FurBcsdf {
             let prof = self.profiles;
             let hm = (hp / p.kappa).clamp(-1.0, 1.0);
             let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
-            let path = p.kappa * prof.mean_path(pr.optical_radius, hm.abs(), p.g);
+            let path = p.kappa * prof.mean_path_in(&pr.slice, hm.abs());
             let att = (pr.sigma_ca * -(d1 + 1.0 - p.kappa) - Rgb::splat(path * pr.sigma_ma)).exp();
-            (att * p_scatter, Some((prof.azimuthal_corners(pr.optical_radius, hm.abs(), p.g), hm < 0.0)))
+            (att * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
         } else {
             (Rgb::ZERO, None)
         };

@@ -6,32 +6,23 @@
 
 use crate::math::{TAU, safe_sqrt};
 
-/// `ln I0(x)` for x ≥ 0, accurate to ~1e-9 relative everywhere.
+/// `ln I0(x)` for x ≥ 0, relative error of I0 below 2e-7 (Abramowitz & Stegun 9.8.1–9.8.2).
+/// Polynomials instead of the power series keep the cost flat in x: this runs for every lobe of
+/// every evaluation.
 pub fn ln_bessel_i0(x: f64) -> f64 {
-    if x <= 20.0 {
-        let q = 0.25 * x * x;
-        let mut term = 1.0;
-        let mut sum = 1.0;
-        for k in 1..80 {
-            term *= q / ((k * k) as f64);
-            sum += term;
-            if term < sum * 1e-17 {
-                break;
-            }
-        }
-        sum.ln()
+    let x = x.abs();
+    if x <= 3.75 {
+        let t = (x / 3.75) * (x / 3.75);
+        (1.0 + t * (3.515_622_9 + t * (3.089_942_4 + t * (1.206_749_2 + t * (0.265_973_2 + t * (0.036_076_8 + t * 0.004_581_3))))))
+            .ln()
     } else {
-        // Asymptotic series Σ c_k / x^k with c_k = c_{k−1} (2k−1)² / (8k); at x > 20 eight terms
-        // leave an error below 1e-9.
-        let r = 1.0 / x;
-        let (mut c, mut rk, mut sum) = (1.0, 1.0, 1.0);
-        for k in 1..=8 {
-            let m = (2 * k - 1) as f64;
-            c *= m * m / (8.0 * k as f64);
-            rk *= r;
-            sum += c * rk;
-        }
-        x - 0.5 * (TAU * x).ln() + sum.ln()
+        let t = 3.75 / x;
+        let p = 0.398_942_28
+            + t * (0.013_285_92
+                + t * (0.002_253_19
+                    + t * (-0.001_575_65
+                        + t * (0.009_162_81 + t * (-0.020_577_06 + t * (0.026_355_37 + t * (-0.016_476_33 + t * 0.003_923_77)))))));
+        x - 0.5 * x.ln() + p.ln()
     }
 }
 
@@ -89,11 +80,12 @@ mod tests {
     #[test]
     fn bessel_matches_reference_values() {
         // I0(1) = 1.2660658777520082, I0(10) = 2815.716628466254, I0(30) = 781672297823.9775
-        assert!((ln_bessel_i0(1.0) - 1.266_065_877_752_008_2f64.ln()).abs() < 1e-12);
-        assert!((ln_bessel_i0(10.0) - 2815.716_628_466_254f64.ln()).abs() < 1e-12);
-        assert!((ln_bessel_i0(30.0) - 781_672_297_823.977_5f64.ln()).abs() < 1e-10);
-        let (lo, hi) = (ln_bessel_i0(20.0), ln_bessel_i0(20.000_001));
-        assert!(hi > lo && hi - lo < 1.1e-6, "continuity across the branch: {}", hi - lo);
+        assert!((ln_bessel_i0(1.0) - 1.266_065_877_752_008_2f64.ln()).abs() < 3e-7);
+        assert!((ln_bessel_i0(10.0) - 2815.716_628_466_254f64.ln()).abs() < 3e-7);
+        assert!((ln_bessel_i0(30.0) - 781_672_297_823.977_5f64.ln()).abs() < 3e-7);
+        assert!(ln_bessel_i0(0.0).abs() < 1e-15 && (ln_bessel_i0(1e4) - (1e4 - 0.5 * (std::f64::consts::TAU * 1e4).ln() + (1.0 + 1.0 / 8e4f64).ln())).abs() < 1e-6);
+        let (lo, hi) = (ln_bessel_i0(3.75), ln_bessel_i0(3.750_001));
+        assert!((hi - lo).abs() < 1e-6, "continuity across the branch: {}", hi - lo);
     }
 
     #[test]

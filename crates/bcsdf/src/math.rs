@@ -223,8 +223,13 @@ impl Div<f64> for Rgb {
 
 /// Wraps an angle to (−π, π].
 pub fn wrap_angle(a: f64) -> f64 {
-    let mut x = (a + PI).rem_euclid(TAU) - PI;
-    if x <= -PI {
+    // The hot path sees differences of a few turns: subtract turns directly, fall back to
+    // `rem_euclid` (slow) only for large or non-finite inputs.
+    let mut x = if a.abs() < 8.0 * TAU { a } else { (a + PI).rem_euclid(TAU) - PI };
+    while x > PI {
+        x -= TAU;
+    }
+    while x <= -PI {
         x += TAU;
     }
     x

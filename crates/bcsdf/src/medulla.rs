@@ -175,6 +175,13 @@ impl Lerp {
     }
 }
 
+/// Interpolation position in (σ, g), shared by all offsets of one conditioning direction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SigmaG {
+    s: Lerp,
+    g: Lerp,
+}
+
 /// Interpolation weights of one azimuthal lookup: 8 cells with their weights.
 #[derive(Clone, Copy, Debug)]
 pub struct AzimuthalCorners {
@@ -342,10 +349,21 @@ impl MedullaProfiles {
         (Lerp::at(gr.sigma_coord(sigma), gr.n_sigma), Lerp::at(g / gr.g_max * (gr.n_g - 1) as f64, gr.n_g))
     }
 
+    /// The (σ, g) interpolation position, computed once per conditioning direction.
+    pub fn slice(&self, sigma: f64, g: f64) -> SigmaG {
+        let (s, g) = self.sg_lerps(sigma, g);
+        SigmaG { s, g }
+    }
+
     /// Corners of the azimuthal profile for optical radius `sigma`, offset |h| and anisotropy `g`.
     pub fn azimuthal_corners(&self, sigma: f64, h_abs: f64, g: f64) -> AzimuthalCorners {
+        self.azimuthal_corners_in(&self.slice(sigma, g), h_abs)
+    }
+
+    /// [`Self::azimuthal_corners`] at a precomputed (σ, g) position.
+    pub fn azimuthal_corners_in(&self, sg: &SigmaG, h_abs: f64) -> AzimuthalCorners {
         let gr = &self.grid;
-        let (ls, lg) = self.sg_lerps(sigma, g);
+        let (ls, lg) = (sg.s, sg.g);
         let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
         let mut cells = [0; 8];
         let mut weights = [0.0; 8];
@@ -364,8 +382,13 @@ impl MedullaProfiles {
 
     /// Mean path length after the first scattering event, in cylinder radii.
     pub fn mean_path(&self, sigma: f64, h_abs: f64, g: f64) -> f64 {
+        self.mean_path_in(&self.slice(sigma, g), h_abs)
+    }
+
+    /// [`Self::mean_path`] at a precomputed (σ, g) position.
+    pub fn mean_path_in(&self, sg: &SigmaG, h_abs: f64) -> f64 {
         let gr = &self.grid;
-        let (ls, lg) = self.sg_lerps(sigma, g);
+        let (ls, lg) = (sg.s, sg.g);
         let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
         let mut acc = 0.0;
         for (s, ws) in ls.pairs() {

@@ -9,6 +9,7 @@
 pub mod bundle;
 pub mod cli;
 pub mod direct;
+pub mod fit;
 pub mod io;
 pub mod medulla;
 pub mod plot;

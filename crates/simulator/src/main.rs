@@ -19,6 +19,95 @@ struct Cli {
     command: Command,
 }
 
+/// The bundle and simulation settings shared by `rdm` and `fit`.
+#[derive(clap::Args, Debug)]
+struct BundleArgs {
+    /// Fiber preset.
+    #[arg(long, default_value = "red-fox")]
+    preset: String,
+    /// Overrides, e.g. `kappa=0.5,sigma_ca=0.1/0.2/0.4`.
+    #[arg(long)]
+    fiber: Option<String>,
+    /// Fibers in the bundle.
+    #[arg(long, default_value_t = 100)]
+    n: usize,
+    /// Density ρ = N r²/R².
+    #[arg(long, default_value_t = 0.3)]
+    rho: f64,
+    /// Incident longitudinal angle θ_i (radians).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    theta_i: f64,
+    #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+    placement: Placement,
+    /// Path budget.
+    #[arg(long, default_value_t = 1 << 20)]
+    rays: u64,
+    /// Stop when the energy-weighted relative standard error of the bins is below this.
+    #[arg(long, default_value_t = 0.02)]
+    noise: f64,
+    /// Independent random placements the photons are spread over.
+    #[arg(long, default_value_t = 16)]
+    realisations: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Runs the bundle simulation of `a` with a progress bar; returns the fiber model, the map and its
+/// metadata.
+fn run_rdm(a: &BundleArgs) -> anyhow::Result<(bcsdf::FurBcsdf, simulator::rdm::Rdm, serde_json::Value)> {
+    let params = cli::fiber_params(&a.preset, a.fiber.as_deref())?;
+    if !(a.theta_i.abs() <= std::f64::consts::FRAC_PI_2) {
+        bail!("--theta-i = {} must lie in [-π/2, π/2] (radians)", a.theta_i);
+    }
+    if !(a.noise >= 0.0) || a.rays == 0 {
+        bail!("--noise must be ≥ 0 and --rays ≥ 1");
+    }
+    if a.realisations == 0 {
+        bail!("--realisations must be at least 1");
+    }
+    let bundles: Vec<Bundle> = (0..a.realisations)
+        .map(|k| Bundle::generate(a.n, a.rho, a.placement, a.seed.wrapping_mul(1_000_003).wrapping_add(k)))
+        .collect::<Result<_, _>>()?;
+    let fiber_model = bcsdf::FurBcsdf::new(params);
+    let settings = RdmSettings { max_rays: a.rays, noise_target: a.noise, seed: a.seed, ..Default::default() };
+    let bar = indicatif::ProgressBar::new(a.rays);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("rdm [{elapsed_precise}] {wide_bar} {pos}/{len} rays {msg} (ETA {eta})")
+            .expect("template"),
+    );
+    let start = Instant::now();
+    let rdm = simulate(&fiber_model, &bundles, a.theta_i, &settings, |done, nz| {
+        bar.set_position(done);
+        bar.set_message(format!("noise {nz:.4}"));
+    });
+    bar.finish();
+    let secs = start.elapsed().as_secs_f64();
+    let threads = rayon::current_num_threads() as f64;
+    let meta = serde_json::json!({
+        "fiber": cli::fiber_json(&params), "n": a.n, "rho": a.rho, "theta_i": a.theta_i,
+        "placement": format!("{:?}", a.placement).to_lowercase(), "realisations": a.realisations, "seed": a.seed,
+        "rays": rdm.rays, "interactions": rdm.interactions, "dropped": rdm.dropped, "a_d": rdm.a_d,
+        "noise": rdm.noise(), "seconds": secs,
+    });
+    let e = rdm.energy();
+    println!(
+        "{} rays, {:.2} interactions/ray, A_d {:.4}, exitant energy {:.4} {:.4} {:.4}, noise {:.4}",
+        rdm.rays,
+        rdm.interactions as f64 / rdm.rays as f64,
+        rdm.a_d,
+        e.0[0],
+        e.0[1],
+        e.0[2],
+        rdm.noise()
+    );
+    println!("{secs:.2} s, {:.3e} fiber interactions per second per core ({threads} threads)", rdm.interactions as f64 / secs / threads);
+    Ok((fiber_model, rdm, meta))
+}
+
+fn channel_mean(v: &[Vec<f64>; 3]) -> Vec<f64> {
+    (0..v[0].len()).map(|k| (v[0][k] + v[1][k] + v[2][k]) / 3.0).collect()
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Tabulate the medulla scattering profiles the fur BCSDF embeds.
@@ -38,36 +127,19 @@ enum Command {
     },
     /// Simulate the Radiance Distribution Map of one bundle (safetensors + heat-map PNG).
     Rdm {
-        /// Fiber preset.
-        #[arg(long, default_value = "red-fox")]
-        preset: String,
-        /// Overrides, e.g. `kappa=0.5,sigma_ca=0.1/0.2/0.4`.
-        #[arg(long)]
-        fiber: Option<String>,
-        /// Fibers in the bundle.
-        #[arg(long, default_value_t = 100)]
-        n: usize,
-        /// Density ρ = N r²/R².
-        #[arg(long, default_value_t = 0.3)]
-        rho: f64,
-        /// Incident longitudinal angle θ_i (radians).
-        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-        theta_i: f64,
-        #[arg(long, value_enum, default_value_t = Placement::Uniform)]
-        placement: Placement,
-        /// Path budget.
-        #[arg(long, default_value_t = 1 << 20)]
-        rays: u64,
-        /// Stop when the energy-weighted relative standard error of the bins is below this.
-        #[arg(long, default_value_t = 0.02)]
-        noise: f64,
-        /// Independent random placements the photons are spread over.
-        #[arg(long, default_value_t = 16)]
-        realisations: u64,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        #[command(flatten)]
+        bundle: BundleArgs,
         /// Output file (.safetensors); the PNG goes beside it.
         #[arg(long, default_value = "out/rdm.safetensors")]
+        out: PathBuf,
+    },
+    /// Simulate an RDM, fit the aggregated model's 15 outputs to it, and plot both (Fig. 7/8 style).
+    Fit {
+        #[command(flatten)]
+        bundle: BundleArgs,
+        /// Output prefix: writes PREFIX.safetensors (RDM), PREFIX_maps.png, PREFIX_theta.svg,
+        /// PREFIX_phi.svg and PREFIX_fit.json.
+        #[arg(long, default_value = "out/fit")]
         out: PathBuf,
     },
     /// Measure direct transmission A_d over N × ρ, refit the seed's formula, plot both.
@@ -120,50 +192,67 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             write_atomic(&out, &bytes)?;
             println!("wrote {} ({} bytes) in {secs:.1} s", out.display(), bytes.len());
         }
-        Command::Rdm { preset, fiber, n, rho, theta_i, placement, rays, noise, realisations, seed, out } => {
-            let params = cli::fiber_params(&preset, fiber.as_deref())?;
-            if !(theta_i.abs() <= std::f64::consts::FRAC_PI_2) {
-                bail!("--theta-i = {theta_i} must lie in [-π/2, π/2] (radians)");
-            }
-            if !(noise >= 0.0) || rays == 0 {
-                bail!("--noise must be ≥ 0 and --rays ≥ 1");
-            }
-            if realisations == 0 {
-                bail!("--realisations must be at least 1");
-            }
-            let bundles: Vec<Bundle> =
-                (0..realisations).map(|k| Bundle::generate(n, rho, placement, seed.wrapping_mul(1_000_003).wrapping_add(k))).collect::<Result<_, _>>()?;
-            let fiber_model = bcsdf::FurBcsdf::new(params);
-            let settings = RdmSettings { max_rays: rays, noise_target: noise, seed, ..Default::default() };
-            let bar = indicatif::ProgressBar::new(rays);
-            bar.set_style(indicatif::ProgressStyle::with_template("rdm [{elapsed_precise}] {wide_bar} {pos}/{len} rays {msg} (ETA {eta})").expect("template"));
-            let start = Instant::now();
-            let rdm = simulate(&fiber_model, &bundles, theta_i, &settings, |done, nz| {
-                bar.set_position(done);
-                bar.set_message(format!("noise {nz:.4}"));
-            });
-            bar.finish();
-            let secs = start.elapsed().as_secs_f64();
-            let threads = rayon::current_num_threads() as f64;
-            let meta = serde_json::json!({
-                "fiber": cli::fiber_json(&params), "n": n, "rho": rho, "theta_i": theta_i,
-                "placement": format!("{placement:?}").to_lowercase(), "realisations": realisations, "seed": seed, "rays": rdm.rays,
-                "interactions": rdm.interactions, "dropped": rdm.dropped, "a_d": rdm.a_d, "noise": rdm.noise(),
-                "seconds": secs,
-            });
+        Command::Rdm { bundle, out } => {
+            let (_, rdm, meta) = run_rdm(&bundle)?;
             simulator::rdm::write(&out, &rdm, &meta)?;
-            let mean: Vec<f64> = (0..rdm.data[0].len()).map(|k| (rdm.data[0][k] + rdm.data[1][k] + rdm.data[2][k]) / 3.0).collect();
             let png = out.with_extension("png");
-            plot::heatmap_png(&png, &mean, rdm.n_theta, rdm.n_phi, 4.0, 8)?;
-            let e = rdm.energy();
-            println!(
-                "wrote {} and {}: {} rays, {:.2} interactions/ray, A_d {:.4}, exitant energy {:.4} {:.4} {:.4}, noise {:.4}",
-                out.display(), png.display(), rdm.rays, rdm.interactions as f64 / rdm.rays as f64, rdm.a_d, e.0[0], e.0[1], e.0[2], rdm.noise()
-            );
-            println!(
-                "{secs:.2} s, {:.3e} fiber interactions per second per core ({threads} threads)",
-                rdm.interactions as f64 / secs / threads
-            );
+            plot::heatmap_png(&png, &channel_mean(&rdm.data), rdm.n_theta, rdm.n_phi, 4.0, 8)?;
+            println!("wrote {} and {}", out.display(), png.display());
+        }
+        Command::Fit { bundle, out } => {
+            let (fiber_model, rdm, meta) = run_rdm(&bundle)?;
+            let with = |suffix: &str| {
+                let mut s = out.as_os_str().to_owned();
+                s.push(suffix);
+                PathBuf::from(s)
+            };
+            simulator::rdm::write(&with(".safetensors"), &rdm, &meta)?;
+            let start = Instant::now();
+            let fit = simulator::fit::fit(&fiber_model, &rdm);
+            let fit_secs = start.elapsed().as_secs_f64();
+            // Side by side on one log scale: simulated | fitted.
+            let (sim, model) = (channel_mean(&rdm.data), channel_mean(&fit.model));
+            let (nt, np) = (rdm.n_theta, rdm.n_phi);
+            let mut both = vec![0.0; nt * (2 * np + 2)];
+            for it in 0..nt {
+                for ip in 0..np {
+                    both[it * (2 * np + 2) + ip] = sim[it * np + ip];
+                    both[it * (2 * np + 2) + np + 2 + ip] = model[it * np + ip];
+                }
+            }
+            plot::heatmap_png(&with("_maps.png"), &both, nt, 2 * np + 2, 4.0, 8)?;
+            let dt = std::f64::consts::PI / nt as f64;
+            let dp = std::f64::consts::TAU / np as f64;
+            // 1D profiles: over θ (integrated over φ) and over φ (integrated over θ with cos θ).
+            let theta_profile = |m: &[f64]| -> Vec<(f64, f64)> {
+                (0..nt).map(|it| (rdm.bin_centre(it, 0).0.to_degrees(), (0..np).map(|ip| m[it * np + ip]).sum::<f64>() * dp)).collect()
+            };
+            let phi_profile = |m: &[f64]| -> Vec<(f64, f64)> {
+                (0..np)
+                    .map(|ip| (rdm.bin_centre(0, ip).1.to_degrees(), (0..nt).map(|it| m[it * np + ip] * rdm.bin_centre(it, ip).0.cos()).sum::<f64>() * dt))
+                    .collect()
+            };
+            let series = |a: Vec<(f64, f64)>, b: Vec<(f64, f64)>| {
+                vec![
+                    plot::Series { label: "simulated".into(), points: a, colour: "#333", markers: true },
+                    plot::Series { label: "fitted".into(), points: b, colour: "#1f77b4", markers: false },
+                ]
+            };
+            plot::line_chart_svg(&with("_theta.svg"), "RDM over θ_r (integrated over φ)", "θ_r (degrees)", "energy per unit θ·cos", &series(theta_profile(&sim), theta_profile(&model)), false)?;
+            plot::line_chart_svg(&with("_phi.svg"), "RDM over φ (integrated over θ_r)", "φ (degrees, 0 = back)", "energy per radian", &series(phi_profile(&sim), phi_profile(&model)), false)?;
+            let json = serde_json::json!({
+                "rdm": meta,
+                "outputs": fit.outputs.iter().map(|o| bcsdf::aggregated::OUTPUT_NAMES.iter().zip(o.to_array()).map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>()).collect::<Vec<_>>(),
+                "rel_l2": fit.rel_l2,
+                "regions": fit.regions.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>(),
+                "fit_seconds": fit_secs,
+            });
+            write_atomic(&with("_fit.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+            println!("fit in {fit_secs:.1} s: relative L2 error per channel {:.4} {:.4} {:.4}", fit.rel_l2[0], fit.rel_l2[1], fit.rel_l2[2]);
+            for (k, v) in &fit.regions {
+                println!("  {k}: {v:.4}");
+            }
+            println!("wrote {}_maps.png, _theta.svg, _phi.svg, _fit.json, .safetensors", out.display());
         }
         Command::Direct { out, placement, bundles, rays, seed } => {
             if bundles == 0 || rays == 0 {

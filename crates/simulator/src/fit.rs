@@ -1,0 +1,375 @@
+//! Fitting the aggregated model's 15 outputs to one simulated RDM, per colour channel.
+//!
+//! Model per bin: u·F(bin) + Σ_x A_x·G_x(bin) with F the single fiber's BCSDF and G_x the extended
+//! lobe shapes, all integrated over the bin (16 and 4 sub-samples) so the sharp R lobe is compared
+//! as energy per bin, not as a point value. The four amplitudes (u, A_t, A_m, A_b) enter linearly:
+//! for given shapes they are the non-negative least-squares solution (variable projection), so
+//! Levenberg–Marquardt only searches the ten shape parameters, reparametrised to stay valid:
+//! θ_x = (π/2)·tanh(p), β_x = clamp(e^p), y_k = e^q (y4 fixed to 1; the spline is normalised).
+//! The residual is weighted by each bin's solid angle (an L2 error over the sphere).
+
+use crate::rdm::Rdm;
+use bcsdf::aggregated::AggregatedOutputs;
+use bcsdf::longitudinal::Longitudinal;
+use bcsdf::math::{FRAC_PI_2, Vec3};
+use bcsdf::spline::AzimuthalSpline;
+use bcsdf::{AggregatedBcsdf, FurBcsdf};
+
+const SUB_F: usize = 4;
+const SUB_G: usize = 2;
+const NP: usize = 10;
+
+/// Result of fitting one RDM.
+#[derive(Clone, Debug)]
+pub struct Fit {
+    pub outputs: [AggregatedOutputs; 3],
+    /// Relative L2 error over the whole map, per channel.
+    pub rel_l2: [f64; 3],
+    /// Relative L2 error per region (back |φ| < π/2, front, poles |θ| > 60°), channel mean.
+    pub regions: [(String, f64); 3],
+    /// The fitted model's map, per channel (same layout as the RDM).
+    pub model: [Vec<f64>; 3],
+}
+
+fn world_dir(theta: f64, phi: f64) -> Vec3 {
+    Vec3::new(theta.cos() * phi.cos(), theta.cos() * phi.sin(), theta.sin())
+}
+/// Bundle frame (axis z) → fiber frame (tangent +x), as in the random walk.
+fn to_local(d: Vec3) -> Vec3 {
+    Vec3::new(d.z, d.x, d.y)
+}
+
+fn sub_points(rdm: &Rdm, it: usize, ip: usize, k: usize) -> impl Iterator<Item = (f64, f64)> + '_ {
+    let dt = std::f64::consts::PI / rdm.n_theta as f64;
+    let dp = std::f64::consts::TAU / rdm.n_phi as f64;
+    (0..k * k).map(move |s| {
+        let (a, b) = (s / k, s % k);
+        (-FRAC_PI_2 + (it as f64 + (a as f64 + 0.5) / k as f64) * dt, -std::f64::consts::PI + (ip as f64 + (b as f64 + 0.5) / k as f64) * dp)
+    })
+}
+
+struct Problem<'a> {
+    rdm: &'a Rdm,
+    /// √(solid angle) per bin.
+    w: Vec<f64>,
+    /// Bin-averaged single-fiber eval per channel.
+    f: [Vec<f64>; 3],
+    /// Sub-sample (sin θ, cos θ, φ) per bin for the extended shapes.
+    subs: Vec<[(f64, f64, f64); SUB_G * SUB_G]>,
+}
+
+fn decode(p: &[f64; NP]) -> ([f64; 3], [f64; 3], [f64; 5]) {
+    let th = [FRAC_PI_2 * p[0].tanh(), FRAC_PI_2 * p[1].tanh(), FRAC_PI_2 * p[2].tanh()];
+    let be = [p[3], p[4], p[5]].map(|x| x.exp().clamp(0.03, 1.5));
+    let y = [p[6].exp(), p[7].exp(), p[8].exp(), p[9].exp(), 1.0];
+    (th, be, y)
+}
+
+impl Problem<'_> {
+    fn shapes(&self, p: &[f64; NP]) -> [Vec<f64>; 3] {
+        let (th, be, y) = decode(p);
+        let m = [0, 1, 2].map(|x| Longitudinal::new(th[x].sin(), be[x]));
+        let spline = AzimuthalSpline::new(y);
+        std::array::from_fn(|x| {
+            self.subs
+                .iter()
+                .map(|ss| ss.iter().map(|&(s, c, phi)| m[x].eval(s, c) * spline.eval(phi)).sum::<f64>() / ss.len() as f64)
+                .collect()
+        })
+    }
+
+    /// Weighted NNLS for (u, A_t, A_m, A_b) by enumerating active sets; returns amplitudes and cost.
+    fn amplitudes(&self, ch: usize, g: &[Vec<f64>; 3]) -> ([f64; 4], f64) {
+        let cols: [&Vec<f64>; 4] = [&self.f[ch], &g[0], &g[1], &g[2]];
+        let target = &self.rdm.data[ch];
+        let n = target.len();
+        let mut ata = [[0.0; 4]; 4];
+        let mut atb = [0.0; 4];
+        let mut btb = 0.0;
+        for b in 0..n {
+            let w2 = self.w[b] * self.w[b];
+            for i in 0..4 {
+                atb[i] += w2 * cols[i][b] * target[b];
+                for j in 0..4 {
+                    ata[i][j] += w2 * cols[i][b] * cols[j][b];
+                }
+            }
+            btb += w2 * target[b] * target[b];
+        }
+        let mut best = ([0.0; 4], btb);
+        for mask in 1u32..16 {
+            let idx: Vec<usize> = (0..4).filter(|i| mask & (1 << i) != 0).collect();
+            let k = idx.len();
+            let mut m = vec![vec![0.0; k + 1]; k];
+            for (r, &i) in idx.iter().enumerate() {
+                for (c, &j) in idx.iter().enumerate() {
+                    m[r][c] = ata[i][j] + if r == c { 1e-12 * ata[i][i].max(1e-300) } else { 0.0 };
+                }
+                m[r][k] = atb[i];
+            }
+            let Some(x) = gauss(m) else { continue };
+            if x.iter().any(|&v| v < 0.0 || !v.is_finite()) {
+                continue;
+            }
+            let mut a = [0.0; 4];
+            for (r, &i) in idx.iter().enumerate() {
+                a[i] = x[r];
+            }
+            if a[0] > 1.0 {
+                continue;
+            }
+            // cost = |b|² − 2 aᵀAᵀb + aᵀAᵀA a
+            let mut cost = btb;
+            for i in 0..4 {
+                cost -= 2.0 * a[i] * atb[i];
+                for j in 0..4 {
+                    cost += a[i] * ata[i][j] * a[j];
+                }
+            }
+            if cost < best.1 {
+                best = (a, cost.max(0.0));
+            }
+        }
+        best
+    }
+
+    fn cost(&self, ch: usize, p: &[f64; NP]) -> f64 {
+        self.amplitudes(ch, &self.shapes(p)).1
+    }
+}
+
+fn gauss(mut m: Vec<Vec<f64>>) -> Option<Vec<f64>> {
+    let k = m.len();
+    for col in 0..k {
+        let piv = (col..k).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if m[piv][col].abs() < 1e-300 {
+            return None;
+        }
+        m.swap(col, piv);
+        for r in col + 1..k {
+            let f = m[r][col] / m[col][col];
+            for c in col..=k {
+                m[r][c] -= f * m[col][c];
+            }
+        }
+    }
+    let mut x = vec![0.0; k];
+    for r in (0..k).rev() {
+        let s: f64 = (r + 1..k).map(|c| m[r][c] * x[c]).sum();
+        x[r] = (m[r][k] - s) / m[r][r];
+    }
+    Some(x)
+}
+
+/// Minimises `cost` over p by damped Gauss–Newton on its numeric gradient/Hessian
+/// (a Levenberg–Marquardt step on the scalar cost).
+fn minimise(cost: impl Fn(&[f64; NP]) -> f64, start: [f64; NP], iterations: usize) -> ([f64; NP], f64) {
+    let mut p = start;
+    let mut c = cost(&p);
+    let mut lambda = 1e-2;
+    let h = 1e-4;
+    for _ in 0..iterations {
+        let mut grad = [0.0; NP];
+        let mut hess = [[0.0; NP]; NP];
+        let mut cp = [0.0; NP];
+        for i in 0..NP {
+            let mut q = p;
+            q[i] += h;
+            cp[i] = cost(&q);
+            let mut r = p;
+            r[i] -= h;
+            let cm = cost(&r);
+            grad[i] = (cp[i] - cm) / (2.0 * h);
+            hess[i][i] = ((cp[i] - 2.0 * c + cm) / (h * h)).max(1e-12);
+        }
+        for i in 0..NP {
+            for j in i + 1..NP {
+                let mut q = p;
+                q[i] += h;
+                q[j] += h;
+                let v = (cost(&q) - cp[i] - cp[j] + c) / (h * h);
+                hess[i][j] = v;
+                hess[j][i] = v;
+            }
+        }
+        let mut improved = false;
+        for _ in 0..12 {
+            let mut m = vec![vec![0.0; NP + 1]; NP];
+            for i in 0..NP {
+                for j in 0..NP {
+                    m[i][j] = hess[i][j] + if i == j { lambda * hess[i][i].abs().max(1e-9) } else { 0.0 };
+                }
+                m[i][NP] = -grad[i];
+            }
+            if let Some(step) = gauss(m) {
+                let trial: [f64; NP] = std::array::from_fn(|i| p[i] + step[i].clamp(-2.0, 2.0));
+                let tc = cost(&trial);
+                if tc.is_finite() && tc < c {
+                    let gain = (c - tc) / c.max(1e-300);
+                    p = trial;
+                    c = tc;
+                    lambda = (lambda * 0.3).max(1e-9);
+                    improved = true;
+                    if gain < 1e-7 {
+                        return (p, c);
+                    }
+                    break;
+                }
+            }
+            lambda *= 8.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    (p, c)
+}
+
+/// Fits the aggregated model of `fiber` bundles to `rdm` (per channel).
+pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
+    let nb = rdm.n_theta * rdm.n_phi;
+    let w_src = Vec3::new(rdm.theta_i.cos(), 0.0, rdm.theta_i.sin());
+    let frame = fiber.prepare(to_local(w_src));
+    let mut f: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; nb]);
+    let mut w = vec![0.0; nb];
+    let mut subs = Vec::with_capacity(nb);
+    for it in 0..rdm.n_theta {
+        let sa = rdm.bin_solid_angle(it);
+        for ip in 0..rdm.n_phi {
+            let b = it * rdm.n_phi + ip;
+            w[b] = sa.sqrt();
+            let mut acc = bcsdf::Rgb::ZERO;
+            for (t, p) in sub_points(rdm, it, ip, SUB_F) {
+                acc += frame.eval(to_local(world_dir(t, p)));
+            }
+            for c in 0..3 {
+                f[c][b] = acc.0[c] / (SUB_F * SUB_F) as f64;
+            }
+            let mut ss = [(0.0, 0.0, 0.0); SUB_G * SUB_G];
+            for (k, (t, p)) in sub_points(rdm, it, ip, SUB_G).enumerate() {
+                ss[k] = (t.sin(), t.cos(), p);
+            }
+            subs.push(ss);
+        }
+    }
+    let prob = Problem { rdm, w, f, subs };
+    let starts = [
+        [1.5, 0.0, -1.5, (0.3f64).ln(), (0.6f64).ln(), (0.3f64).ln(), 0.0, 0.0, 0.0, 0.0],
+        [2.0, 0.0, -2.0, (0.15f64).ln(), (0.9f64).ln(), (0.15f64).ln(), -1.5, -1.0, -0.5, -0.2],
+    ];
+    let mut outputs = [AggregatedOutputs::from_array([0.0; 15]); 3];
+    let mut model: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; nb]);
+    let mut rel_l2 = [0.0; 3];
+    for ch in 0..3 {
+        let (p, _) = starts
+            .iter()
+            .map(|s| minimise(|p| prob.cost(ch, p), *s, 40))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("two starts");
+        let g = prob.shapes(&p);
+        let (a, cost) = prob.amplitudes(ch, &g);
+        let (th, be, y) = decode(&p);
+        outputs[ch] = AggregatedOutputs {
+            u: a[0],
+            theta_t: th[0],
+            theta_m: th[1],
+            theta_b: th[2],
+            beta_t: be[0],
+            beta_m: be[1],
+            beta_b: be[2],
+            a_t: a[1],
+            a_m: a[2],
+            a_b: a[3],
+            y,
+        };
+        for b in 0..nb {
+            model[ch][b] = a[0] * prob.f[ch][b] + a[1] * g[0][b] + a[2] * g[1][b] + a[3] * g[2][b];
+        }
+        let norm: f64 = (0..nb).map(|b| (prob.w[b] * rdm.data[ch][b]).powi(2)).sum();
+        rel_l2[ch] = (cost / norm.max(1e-300)).sqrt();
+    }
+    // Regions, channel mean.
+    let region = |sel: &dyn Fn(f64, f64) -> bool| -> f64 {
+        let (mut num, mut den) = (0.0, 0.0);
+        for it in 0..rdm.n_theta {
+            for ip in 0..rdm.n_phi {
+                let (t, p) = rdm.bin_centre(it, ip);
+                if !sel(t, p) {
+                    continue;
+                }
+                let b = it * rdm.n_phi + ip;
+                let w2 = prob.w[b] * prob.w[b];
+                for c in 0..3 {
+                    num += w2 * (model[c][b] - rdm.data[c][b]).powi(2);
+                    den += w2 * rdm.data[c][b].powi(2);
+                }
+            }
+        }
+        (num / den.max(1e-300)).sqrt()
+    };
+    let regions = [
+        ("back (|φ| < π/2)".to_string(), region(&|_, p| p.abs() < FRAC_PI_2)),
+        ("front (|φ| ≥ π/2)".to_string(), region(&|_, p| p.abs() >= FRAC_PI_2)),
+        ("poles (|θ| > 60°)".to_string(), region(&|t, _| t.abs() > 60f64.to_radians())),
+    ];
+    Fit { outputs, rel_l2, regions, model }
+}
+
+/// The aggregated BCSDF built from a fit (for checks: its frame at θ_i reproduces `fit.model`).
+pub fn fitted_bcsdf(fiber: FurBcsdf, rho: f64, n: f64, a_d: f64) -> AggregatedBcsdf {
+    AggregatedBcsdf::new(fiber, rho, n, a_d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bundle::{Bundle, Placement};
+    use crate::rdm::{RdmSettings, simulate};
+    use bcsdf::FiberParams;
+
+    #[test]
+    fn fit_recovers_a_synthetic_map_exactly() {
+        // A map made by the aggregated model itself must be fitted almost perfectly.
+        let fiber = FurBcsdf::new(FiberParams::preset("red-fox").unwrap());
+        let truth = AggregatedOutputs {
+            u: 0.5, theta_t: 1.2, theta_m: 0.05, theta_b: -1.25, beta_t: 0.3, beta_m: 0.7, beta_b: 0.25,
+            a_t: 0.08, a_m: 0.15, a_b: 0.06, y: [0.3, 0.4, 0.6, 0.8, 1.0],
+        };
+        let agg = AggregatedBcsdf::new(fiber.clone(), 0.3, 100.0, 0.0);
+        let theta_i: f64 = 0.3;
+        let w_src = Vec3::new(theta_i.cos(), 0.0, theta_i.sin());
+        let frame = agg.prepare(to_local(w_src), &[truth; 3]);
+        let (nt, np) = (24, 48);
+        let mut rdm = Rdm {
+            n_theta: nt, n_phi: np, data: std::array::from_fn(|_| vec![0.0; nt * np]), std_err: vec![0.0; nt * np],
+            a_d: 0.0, rays: 1, interactions: 0, dropped: 0, theta_i,
+        };
+        for it in 0..nt {
+            for ip in 0..np {
+                let mut acc = bcsdf::Rgb::ZERO;
+                for (t, p) in sub_points(&rdm, it, ip, SUB_F) {
+                    acc += frame.eval(to_local(world_dir(t, p)));
+                }
+                for c in 0..3 {
+                    rdm.data[c][it * np + ip] = acc.0[c] / (SUB_F * SUB_F) as f64;
+                }
+            }
+        }
+        let fit = fit(&fiber, &rdm);
+        assert!(fit.rel_l2.iter().all(|&e| e < 0.05), "{:?}", fit.rel_l2);
+    }
+
+    #[test]
+    fn fit_of_a_simulated_bundle_is_finite_and_bounded() {
+        let fiber = FurBcsdf::new(FiberParams::preset("red-fox").unwrap());
+        let b: Vec<Bundle> = (0..4).map(|k| Bundle::generate(30, 0.3, Placement::Uniform, k).unwrap()).collect();
+        let s = RdmSettings { n_theta: 18, n_phi: 36, max_rays: 40_000, batch: 40_000, noise_target: 0.0, ..Default::default() };
+        let rdm = simulate(&fiber, &b, 0.0, &s, |_, _| {});
+        let fit = fit(&fiber, &rdm);
+        for o in &fit.outputs {
+            assert!(o.to_array().iter().all(|v| v.is_finite()));
+            assert!(o.u >= 0.0 && o.u <= 1.0 && o.a_t >= 0.0 && o.a_m >= 0.0 && o.a_b >= 0.0);
+        }
+        assert!(fit.rel_l2.iter().all(|&e| e.is_finite() && e < 1.0), "{:?}", fit.rel_l2);
+    }
+}
