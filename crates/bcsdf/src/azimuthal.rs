@@ -4,18 +4,25 @@ use crate::math::{PI, TAU, wrap_angle};
 use crate::sampling::inverse_normal_cdf;
 
 /// Wrapped normal of standard deviation `s` centred at 0, evaluated at angle `d`.
-/// Enough images are summed that the truncation is below 1e-17 of the peak, so the density
-/// matches [`sample_wrapped_gaussian`] exactly and integrates to 1.
+/// Images farther than 7 s are dropped (each below e^{−24.5} ≈ 2e-11 of the peak), so the density
+/// differs from what [`sample_wrapped_gaussian`] draws by less than that and integrates to 1 within
+/// it; most lobes then cost a single exponential.
 pub fn wrapped_gaussian(d: f64, s: f64) -> f64 {
     let d = wrap_angle(d);
-    let images = ((9.0 * s / PI - 1.0) * 0.5).ceil().max(0.0) as i32;
+    let reach = 7.0 * s;
     let inv = 1.0 / (2.0 * s * s);
+    let norm = 1.0 / (s * (TAU).sqrt());
+    if reach < PI {
+        // Only the central image can be within reach.
+        return if d.abs() < reach { (-d * d * inv).exp() * norm } else { 0.0 };
+    }
+    let images = ((reach / PI - 1.0) * 0.5).ceil().max(0.0) as i32;
     let mut sum = 0.0;
     for k in -images..=images {
         let x = d + TAU * k as f64;
         sum += (-x * x * inv).exp();
     }
-    sum / (s * (TAU).sqrt())
+    sum * norm
 }
 
 /// Draws an offset from the wrapped normal of width `s` (not yet wrapped: the caller adds the
@@ -35,6 +42,7 @@ mod tests {
             let i: f64 =
                 (0..n).map(|j| wrapped_gaussian(-PI + (j as f64 + 0.5) * TAU / n as f64, s) * TAU / n as f64).sum();
             assert!((i - 1.0).abs() < 1e-9, "s = {s}: {i}");
+            assert!(wrapped_gaussian(PI, s) >= 0.0 && wrapped_gaussian(0.0, s).is_finite());
         }
     }
 }

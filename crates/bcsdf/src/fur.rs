@@ -136,6 +136,11 @@ impl FurBcsdf {
                 (gamma.sin(), w * gamma.cos())
             })
             .collect();
+        // Exact ±h symmetry (Newton leaves the two halves a few ulps apart; `prepare` mirrors).
+        let raw: Vec<(f64, f64)> = (0..n)
+            .map(|k| if k < n.div_ceil(2) { raw[k] } else { (-raw[n - 1 - k].0, raw[n - 1 - k].1) })
+            .map(|(h, w)| (if h.abs() < 1e-15 { 0.0 } else { h }, w))
+            .collect();
         let total: f64 = raw.iter().map(|r| r.1).sum();
         let nodes = raw.into_iter().map(|(h, w)| (h, w / total)).collect();
         Self { params, profiles, nodes }
@@ -224,8 +229,19 @@ impl FurBcsdf {
         let mut nodes = Vec::with_capacity(self.nodes.len());
         let mut energy = [Rgb::ZERO; LOBE_COUNT];
         let mut node_total = 0.0;
-        for &(h, w) in &self.nodes {
-            let (e, gamma_i, gamma_t, cn) = self.node(&pr, h);
+        let n = self.nodes.len();
+        let mut cache: Vec<([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>)> = Vec::with_capacity(n / 2 + 1);
+        for (k, &(h, w)) in self.nodes.iter().enumerate() {
+            // Nodes come in ±h pairs with equal energies and mirrored geometry: compute the first
+            // half, mirror the second (which also makes the model exactly symmetric in φ).
+            let (e, gamma_i, gamma_t, cn) = if k < n.div_ceil(2) {
+                let v = self.node(&pr, h);
+                cache.push(v);
+                v
+            } else {
+                let (e, gi, gt, cn) = cache[n - 1 - k];
+                (e, -gi, -gt, cn.map(|(c, m)| (c, !m)))
+            };
             let means = e.map(Rgb::mean);
             let total: f64 = means.iter().sum();
             let weight = if total > 0.0 && total.is_finite() { w } else { 0.0 };
