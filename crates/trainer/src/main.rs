@@ -1,0 +1,145 @@
+use anyhow::{bail, Context, Result};
+use bcsdf::dataset::{read_shards, synthetic_shard, write_shard};
+use clap::{Parser, Subcommand};
+use inference::{Mlp, Weights};
+use std::path::PathBuf;
+use trainer::train::{train, TrainConfig};
+
+/// Trains, evaluates and checks the aggregated-fur MLP (13 → 50 → 50 → 15).
+#[derive(Parser, Debug)]
+#[command(name = "trainer", version)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Writes a synthetic dataset shard (smooth stand-in for the simulator's fits).
+    Synth {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 20_000)]
+        count: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Trains a model on dataset shards and writes the weights file, loss CSV and PNG.
+    Train {
+        /// Dataset shards (safetensors, `furlod-aggregated-dataset` v1).
+        #[arg(long, num_args = 1.., required = true)]
+        data: Vec<PathBuf>,
+        /// Output weights file, e.g. models/default.safetensors.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        epochs: usize,
+        #[arg(long, default_value_t = 256)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 3e-3)]
+        lr: f64,
+        #[arg(long, default_value_t = 3e-5)]
+        lr_min: f64,
+        #[arg(long, default_value_t = 0.1)]
+        val_fraction: f64,
+        #[arg(long, default_value_t = 20)]
+        patience: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Per-output error of a model on the validation split of the data it was trained on.
+    Eval {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long, num_args = 1.., required = true)]
+        data: Vec<PathBuf>,
+    },
+    /// burn forward vs the inference kernel on domain corners and random inputs.
+    Parity {
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, default_value_t = 100_000)]
+        count: usize,
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Use the kernel's portable path instead of AVX2+FMA.
+        #[arg(long)]
+        portable: bool,
+    },
+}
+
+fn command_line() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
+}
+
+fn load(model: &Option<PathBuf>) -> Result<(Weights, Box<Mlp>)> {
+    let bytes = match model {
+        Some(p) => std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?,
+        None => inference::DEFAULT_MODEL_BYTES.to_vec(),
+    };
+    let w = Weights::from_bytes(&bytes)?;
+    let k = Mlp::from_weights(&w);
+    Ok((w, k))
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Synth { out, count, seed } => {
+            if count == 0 {
+                bail!("--count must be positive");
+            }
+            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            let shard = synthetic_shard(count, seed, &command_line());
+            write_shard(&out, &shard)?;
+            println!("wrote {} synthetic rows to {}", count, out.display());
+        }
+        Cmd::Train { data, out, epochs, batch_size, lr, lr_min, val_fraction, patience, seed, quiet } => {
+            let shard = read_shards(&data)?;
+            let cfg = TrainConfig { max_epochs: epochs, batch_size, lr, lr_min, val_fraction, patience, seed, progress: !quiet };
+            println!("training on {} rows ({}), seed {seed}", shard.len(), shard.info.source);
+            let res = train(&shard, &cfg)?;
+            trainer::save(&out, &shard, &cfg, &res, &command_line())?;
+            let (csv, png) = trainer::curve_paths(&out);
+            println!(
+                "{} epochs in {:.1} s; best epoch {} with validation loss {:.4e} ({} train / {} val rows)",
+                res.history.len(),
+                res.seconds,
+                res.best_epoch,
+                res.best_val_loss,
+                res.n_train,
+                res.n_val
+            );
+            println!("wrote {}, {}, {}", out.display(), csv.display(), png.display());
+        }
+        Cmd::Eval { model, data } => {
+            let (w, k) = load(&Some(model))?;
+            let shard = read_shards(&data)?;
+            let seed: u64 = w.metadata.get("seed").and_then(|s| s.parse().ok()).unwrap_or(1);
+            let vf: f64 = w.metadata.get("val_fraction").and_then(|s| s.parse().ok()).unwrap_or(0.1);
+            if let Some(h) = w.metadata.get("training_data_hash") {
+                let now = trainer::encode::data_hash(&shard);
+                if &now != h {
+                    println!("warning: data hash {now} differs from the model's training data {h}; the split is not the training split");
+                }
+            }
+            println!("{}", trainer::eval::evaluate(&k, &shard, vf, seed));
+        }
+        Cmd::Parity { model, count, seed, portable } => {
+            let (w, mut k) = load(&model)?;
+            k.set_portable(portable);
+            let xs = trainer::parity::inputs(count, seed);
+            let r = trainer::parity::run(&w, &k, &xs);
+            println!("{r}");
+            if !r.passed() {
+                bail!("parity failed: max relative difference {:.3e} > {:.0e}", r.max_rel, trainer::parity::THRESHOLD);
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,199 @@
+//! The training loop: Adam on the MSE of standardised encoded outputs, cosine learning-rate decay,
+//! early stopping on the validation loss, best weights kept.
+
+use crate::encode::{network_inputs, shuffle, split, OutputNorm};
+use crate::model::{Mlp, LEAKY_RELU_SLOPE};
+use anyhow::{bail, Result};
+use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
+use bcsdf::dataset::{input_domain, Shard, INPUT_LOG_SCALE};
+use bcsdf::sampling::Rng;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use indicatif::{ProgressBar, ProgressStyle};
+use inference::Weights;
+use std::collections::BTreeMap;
+
+/// Hyper-parameters of one run.
+#[derive(Clone, Debug)]
+pub struct TrainConfig {
+    pub max_epochs: usize,
+    pub batch_size: usize,
+    /// Initial learning rate; decays with a cosine to `lr_min` over `max_epochs`.
+    pub lr: f64,
+    pub lr_min: f64,
+    pub val_fraction: f64,
+    /// Stop after this many epochs without a relative validation improvement of 1e-4.
+    pub patience: usize,
+    pub seed: u64,
+    pub progress: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true }
+    }
+}
+
+/// One row of the loss curve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpochRecord {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub val_loss: f64,
+    pub lr: f64,
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct TrainResult {
+    /// The best weights (lowest validation loss); metadata still empty.
+    pub weights: Weights,
+    pub history: Vec<EpochRecord>,
+    pub best_epoch: usize,
+    pub best_val_loss: f64,
+    pub n_train: usize,
+    pub n_val: usize,
+    pub seconds: f64,
+}
+
+/// Learning rate at `epoch` (0-based) of a cosine schedule.
+pub fn lr_at(cfg: &TrainConfig, epoch: usize) -> f64 {
+    let t = epoch as f64 / cfg.max_epochs.max(1) as f64;
+    cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + (std::f64::consts::PI * t).cos())
+}
+
+fn gather(rows: &[usize], x: &[[f32; INPUT_COUNT]], y: &[[f32; OUTPUT_COUNT]]) -> (Vec<f32>, Vec<f32>) {
+    let xb = rows.iter().flat_map(|&r| x[r]).collect();
+    let yb = rows.iter().flat_map(|&r| y[r]).collect();
+    (xb, yb)
+}
+
+/// MSE of the (non-autodiff) model over `rows`, in standardised encoded space.
+pub fn mse(model: &Mlp, rows: &[usize], x: &[[f32; INPUT_COUNT]], y: &[[f32; OUTPUT_COUNT]], device: &Device) -> f64 {
+    let mut sum = 0.0;
+    for chunk in rows.chunks(4096) {
+        let (xb, yb) = gather(chunk, x, y);
+        let out = model.forward(Tensor::from_data(TensorData::new(xb, [chunk.len(), INPUT_COUNT]), device));
+        let out = out.into_data().try_to_vec::<f32>().expect("f32 tensor");
+        sum += out.iter().zip(&yb).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+    }
+    sum / (rows.len() * OUTPUT_COUNT).max(1) as f64
+}
+
+/// Assembles a weights file body from host layers and the normalisation.
+pub fn weights_from(layers: [Vec<f32>; 6], norm: &OutputNorm) -> Weights {
+    let [l1_weight, l1_bias, l2_weight, l2_bias, l3_weight, l3_bias] = layers;
+    let d = input_domain();
+    Weights {
+        l1_weight,
+        l1_bias,
+        l2_weight,
+        l2_bias,
+        l3_weight,
+        l3_bias,
+        input_min: d.map(|p| p.0 as f32),
+        input_max: d.map(|p| p.1 as f32),
+        input_log: INPUT_LOG_SCALE,
+        output_mean: norm.mean,
+        output_std: norm.std,
+        leaky_relu_slope: LEAKY_RELU_SLOPE as f32,
+        metadata: BTreeMap::new(),
+    }
+}
+
+/// Trains on `data` with `cfg`.
+pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
+    if data.len() < 2 {
+        bail!("the dataset holds {} samples; training needs at least 2", data.len());
+    }
+    if cfg.batch_size == 0 || cfg.max_epochs == 0 {
+        bail!("batch size and epochs must be positive");
+    }
+    if !(cfg.val_fraction > 0.0 && cfg.val_fraction < 1.0) {
+        bail!("validation fraction {} must lie in (0, 1)", cfg.val_fraction);
+    }
+    if !(cfg.lr.is_finite() && cfg.lr > 0.0 && cfg.lr_min.is_finite() && cfg.lr_min >= 0.0) {
+        bail!("learning rates must be finite and positive");
+    }
+    let start = std::time::Instant::now();
+    let (train_rows, val_rows) = split(data.len(), cfg.val_fraction, cfg.seed);
+    let norm = OutputNorm::fit(&data.targets, &train_rows);
+    let x: Vec<[f32; INPUT_COUNT]> = data.inputs.iter().map(network_inputs).collect();
+    let y: Vec<[f32; OUTPUT_COUNT]> = data.targets.iter().map(|t| norm.standardise(t)).collect();
+
+    let device = Device::flex().autodiff();
+    let mut model = Mlp::init(cfg.seed, &device);
+    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let mut rng = Rng::new(cfg.seed ^ 0x6261_7463_68);
+    let mut order = train_rows.clone();
+    let steps_per_epoch = order.len().div_ceil(cfg.batch_size);
+    let bar = if cfg.progress {
+        let b = ProgressBar::new((steps_per_epoch * cfg.max_epochs) as u64);
+        b.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} steps {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+
+    let mut history = Vec::new();
+    let mut best = (f64::INFINITY, 0usize, model.valid().layers());
+    let mut stale = 0;
+    for epoch in 0..cfg.max_epochs {
+        let lr = lr_at(cfg, epoch);
+        shuffle(&mut order, &mut rng);
+        let mut train_sum = 0.0;
+        for batch in order.chunks(cfg.batch_size) {
+            let (xb, yb) = gather(batch, &x, &y);
+            let xt = Tensor::<2>::from_data(TensorData::new(xb, [batch.len(), INPUT_COUNT]), &device);
+            let yt = Tensor::<2>::from_data(TensorData::new(yb, [batch.len(), OUTPUT_COUNT]), &device);
+            let loss = (model.forward(xt) - yt).square().mean();
+            let lv = loss.clone().into_scalar::<f32>() as f64;
+            if !lv.is_finite() {
+                bail!("training diverged at epoch {epoch}: loss is {lv}; lower --lr");
+            }
+            train_sum += lv * batch.len() as f64;
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(lr, model, grads);
+            bar.inc(1);
+        }
+        let train_loss = train_sum / order.len() as f64;
+        let valid = model.valid();
+        let val_loss = mse(&valid, &val_rows, &x, &y, &Device::flex());
+        history.push(EpochRecord { epoch, train_loss, val_loss, lr });
+        bar.set_message(format!("epoch {epoch} train {train_loss:.3e} val {val_loss:.3e} best {:.3e}", best.0.min(val_loss)));
+        if val_loss < best.0 * (1.0 - 1e-4) {
+            best = (val_loss, epoch, valid.layers());
+            stale = 0;
+        } else {
+            stale += 1;
+            if stale >= cfg.patience {
+                bar.println(format!("early stop at epoch {epoch}: no improvement for {} epochs", cfg.patience));
+                break;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let (best_val_loss, best_epoch, layers) = best;
+    Ok(TrainResult {
+        weights: weights_from(layers, &norm),
+        history,
+        best_epoch,
+        best_val_loss,
+        n_train: train_rows.len(),
+        n_val: val_rows.len(),
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The loss curve as CSV text.
+pub fn history_csv(history: &[EpochRecord]) -> String {
+    let mut s = String::from("epoch,train_loss,val_loss,lr\n");
+    for r in history {
+        s.push_str(&format!("{},{:.6e},{:.6e},{:.6e}\n", r.epoch, r.train_loss, r.val_loss, r.lr));
+    }
+    s
+}
