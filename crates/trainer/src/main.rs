@@ -85,8 +85,14 @@ fn load(model: &Option<PathBuf>) -> Result<(Weights, Box<Mlp>)> {
     Ok((w, k))
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Synth { out, count, seed } => {
             if count == 0 {

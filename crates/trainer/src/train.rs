@@ -197,3 +197,42 @@ pub fn history_csv(history: &[EpochRecord]) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bcsdf::dataset::synthetic_shard;
+
+    fn tiny() -> TrainConfig {
+        TrainConfig { max_epochs: 3, batch_size: 64, progress: false, seed: 9, ..TrainConfig::default() }
+    }
+
+    #[test]
+    fn retraining_with_the_same_seed_reproduces_the_model() {
+        let data = synthetic_shard(400, 2, "test");
+        let a = train(&data, &tiny()).unwrap();
+        let b = train(&data, &tiny()).unwrap();
+        let max_diff = a
+            .weights
+            .l2_weight
+            .iter()
+            .zip(&b.weights.l2_weight)
+            .chain(a.weights.l3_weight.iter().zip(&b.weights.l3_weight))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert!(max_diff <= 1e-5, "weights differ by {max_diff}");
+        assert!((a.best_val_loss - b.best_val_loss).abs() <= 1e-6 * a.best_val_loss);
+        // And the loss went down.
+        assert!(a.history.last().unwrap().train_loss < a.history[0].train_loss, "{:?}", a.history);
+        let c = train(&data, &TrainConfig { seed: 10, ..tiny() }).unwrap();
+        assert_ne!(a.weights.l1_weight, c.weights.l1_weight);
+    }
+
+    #[test]
+    fn cosine_schedule_ends_near_lr_min() {
+        let cfg = TrainConfig { max_epochs: 100, lr: 1e-2, lr_min: 1e-4, ..TrainConfig::default() };
+        assert!((lr_at(&cfg, 0) - 1e-2).abs() < 1e-12);
+        assert!(lr_at(&cfg, 99) < 2e-4 && lr_at(&cfg, 99) > 1e-4);
+        assert!((0..99).all(|e| lr_at(&cfg, e + 1) < lr_at(&cfg, e)));
+    }
+}
