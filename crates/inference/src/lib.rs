@@ -63,8 +63,9 @@ pub struct Mlp {
     /// z = x' · in_scale + in_offset with x' = x or ln x.
     in_scale: [f32; INPUT_COUNT],
     in_offset: [f32; INPUT_COUNT],
-    out_std: [f32; OUTPUT_COUNT],
-    out_mean: [f32; OUTPUT_COUNT],
+    /// Output de-standardisation and per-output decode constants, padded to [`OP`].
+    out_std: [f32; OP],
+    out_mean: [f32; OP],
     slope: f32,
     fma: bool,
     metadata: BTreeMap<String, String>,
@@ -156,6 +157,78 @@ fn leaky<const N: usize>(v: &mut [f32; N], slope: f32) {
     }
 }
 
+/// Per-slot decode constants derived from [`OUTPUT_ENCODING`] (padding slots decode to 0).
+struct DecodeTable {
+    lo: [f32; OP],
+    hi: [f32; OP],
+    /// −1 for the logit (exp(−t) feeds the logistic), +1 for log outputs, 0 for angles/padding.
+    exp_sign: [f32; OP],
+    is_logit: [f32; OP],
+    is_log: [f32; OP],
+    is_angle: [f32; OP],
+}
+
+const DECODE: DecodeTable = {
+    let mut d = DecodeTable {
+        lo: [0.0; OP],
+        hi: [0.0; OP],
+        exp_sign: [0.0; OP],
+        is_logit: [0.0; OP],
+        is_log: [0.0; OP],
+        is_angle: [0.0; OP],
+    };
+    let mut k = 0;
+    while k < OUTPUT_COUNT {
+        match OUTPUT_ENCODING[k] {
+            Encoding::Logit => {
+                d.lo[k] = -weights::LOGIT_LIMIT as f32;
+                d.hi[k] = weights::LOGIT_LIMIT as f32;
+                d.exp_sign[k] = -1.0;
+                d.is_logit[k] = 1.0;
+            }
+            Encoding::Angle => {
+                d.lo[k] = -1.0;
+                d.hi[k] = 1.0;
+                d.is_angle[k] = 1.0;
+            }
+            Encoding::Log => {
+                d.lo[k] = LOG_FLOOR_LN;
+                d.hi[k] = weights::LOG_MAX as f32;
+                d.exp_sign[k] = 1.0;
+                d.is_log[k] = 1.0;
+            }
+        }
+        k += 1;
+    }
+    d
+};
+
+/// ln(1e-8) in f32.
+const LOG_FLOOR_LN: f32 = -18.420_681;
+
+/// `exp` for |x| ≤ 80 on 16 slots at once (Cephes `expf`: Cody–Waite reduction and a degree-6
+/// polynomial, within 2 ulp); vectorises.
+#[inline(always)]
+fn exp_lanes(x: &[f32; OP]) -> [f32; OP] {
+    let mut out = [0f32; OP];
+    for k in 0..OP {
+        let v = x[k].clamp(-80.0, 80.0);
+        let n = (v * std::f32::consts::LOG2_E + 0.5).floor();
+        let r = v - n * 0.693_359_4 - n * -2.121_944_4e-4;
+        let z = r * r;
+        let mut p = 1.987_569_1e-4f32;
+        p = p * r + 1.398_199_9e-3;
+        p = p * r + 8.333_452e-3;
+        p = p * r + 4.166_579_6e-2;
+        p = p * r + 1.666_666_5e-1;
+        p = p * r + 5.000_000_1e-1;
+        let y = p * z + r + 1.0;
+        let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+        out[k] = y * scale;
+    }
+    out
+}
+
 /// The largest f32 not above π/2 (`FRAC_PI_2` as f32 rounds up, past the valid range).
 pub const HALF_PI_BELOW: f32 = f32::from_bits(0x3fc9_0fda);
 
@@ -163,7 +236,8 @@ fn sigmoid(t: f32) -> f32 {
     1.0 / (1.0 + (-t).exp())
 }
 
-/// Decodes one encoded output value `t` (after de-standardisation).
+/// Decodes one encoded output value `t` (after de-standardisation) with the standard library's
+/// `exp`: the scalar reference of the kernel's vectorised decoding.
 #[inline]
 pub fn decode_value(k: usize, t: f32) -> f32 {
     match OUTPUT_ENCODING[k] {
@@ -188,8 +262,8 @@ impl Mlp {
             in_log: w.input_log,
             in_scale: [0.0; INPUT_COUNT],
             in_offset: [0.0; INPUT_COUNT],
-            out_std: w.output_std,
-            out_mean: w.output_mean,
+            out_std: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_std[k] } else { 0.0 }),
+            out_mean: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_mean[k] } else { 0.0 }),
             slope: w.leaky_relu_slope,
             fma: cpu_has_fma(),
             metadata: w.metadata.clone(),
@@ -309,14 +383,30 @@ impl Mlp {
         #[cfg(target_arch = "x86_64")]
         if self.fma {
             // SAFETY: `fma` is only set when the CPU reports AVX2 and FMA (see `cpu_has_fma`).
-            return unsafe { raw_avx2(self, x) };
+            return unsafe { avx2::raw(self, x) };
         }
         self.raw_impl::<false>(x)
     }
 
-    #[inline]
-    fn decode_row(&self, r: impl Fn(usize) -> f32) -> [f32; OUTPUT_COUNT] {
-        std::array::from_fn(|k| decode_value(k, r(k) * self.out_std[k] + self.out_mean[k]))
+    /// Decodes a padded raw row; branch-free over the 16 slots so it vectorises (one vector
+    /// `exp` for the logistic and the log outputs).
+    #[inline(always)]
+    fn decode_row(&self, r: &[f32; OP]) -> [f32; OUTPUT_COUNT] {
+        let mut arg = [0f32; OP];
+        let mut ang = [0f32; OP];
+        for k in 0..OP {
+            let t = r[k] * self.out_std[k] + self.out_mean[k];
+            let t = t.max(DECODE.lo[k]).min(DECODE.hi[k]);
+            arg[k] = t * DECODE.exp_sign[k];
+            ang[k] = t * HALF_PI_BELOW;
+        }
+        let e = exp_lanes(&arg);
+        let mut out = [0f32; OP];
+        for k in 0..OP {
+            let logistic = 1.0 / (1.0 + e[k]);
+            out[k] = DECODE.is_logit[k] * logistic + DECODE.is_log[k] * e[k] + DECODE.is_angle[k] * ang[k];
+        }
+        std::array::from_fn(|k| out[k])
     }
 
     /// One inference: decoded outputs in `OUTPUT_NAMES` order. Inputs outside the domain are
@@ -324,13 +414,13 @@ impl Mlp {
     #[inline]
     pub fn forward(&self, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
         let r = self.dispatch_raw(x);
-        self.decode_row(|k| r[k])
+        self.decode_row(&r)
     }
 
     /// [`LANES`] inferences at once (SIMD across lanes); same semantics as [`Self::forward`].
     pub fn forward_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = self.dispatch_lanes(x);
-        std::array::from_fn(|l| self.decode_row(|k| r[k][l]))
+        std::array::from_fn(|l| self.decode_row(&std::array::from_fn(|k| r[k][l])))
     }
 
     /// Raw outputs of [`Self::forward_lanes`], `[lane][output]`.
@@ -344,7 +434,7 @@ impl Mlp {
         #[cfg(target_arch = "x86_64")]
         if self.fma {
             // SAFETY: `fma` is only set when the CPU reports AVX2 and FMA.
-            return unsafe { lanes_avx2(self, x) };
+            return unsafe { avx2::lanes(self, x) };
         }
         self.lanes_impl::<false>(x)
     }
@@ -412,16 +502,157 @@ pub fn to_outputs(o: &[f32; OUTPUT_COUNT]) -> AggregatedOutputs {
     AggregatedOutputs::from_array(o.map(|v| v as f64))
 }
 
+/// Explicit AVX2+FMA versions of the two kernels: accumulators live in registers (the
+/// auto-vectorised portable code keeps them in memory), 8 outputs per register.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn raw_avx2(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
-    m.raw_impl::<true>(x)
-}
+mod avx2 {
+    use super::{Mlp, HIDDEN, HP, INPUT_COUNT, LANES, OP};
+    use std::arch::x86_64::*;
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn lanes_avx2(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; LANES]; OP] {
-    m.lanes_impl::<true>(x)
+    /// Loads 8 floats at `p[at..at + 8]`.
+    #[inline(always)]
+    fn ld(p: &[f32], at: usize) -> __m256 {
+        assert!(at + 8 <= p.len());
+        // SAFETY: bounds checked above; `loadu` has no alignment requirement. Only reached from
+        // functions compiled with AVX2 enabled.
+        unsafe { _mm256_loadu_ps(p.as_ptr().add(at)) }
+    }
+
+    #[inline(always)]
+    fn st(p: &mut [f32], at: usize, v: __m256) {
+        assert!(at + 8 <= p.len());
+        // SAFETY: as in `ld`.
+        unsafe { _mm256_storeu_ps(p.as_mut_ptr().add(at), v) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    fn leaky(v: __m256, slope: __m256) -> __m256 {
+        _mm256_max_ps(v, _mm256_mul_ps(v, slope))
+    }
+
+    /// One inference; see [`Mlp::forward_raw`].
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn raw(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+        let z = m.normalise(x);
+        let slope = _mm256_set1_ps(m.slope);
+
+        // Layer 1: 7 accumulators (56 outputs), one broadcast per input.
+        let mut a: [__m256; 7] = [_mm256_setzero_ps(); 7];
+        for (j, aj) in a.iter_mut().enumerate() {
+            *aj = ld(&m.b1, 8 * j);
+        }
+        for i in 0..INPUT_COUNT {
+            let xb = _mm256_set1_ps(z[i]);
+            for (j, aj) in a.iter_mut().enumerate() {
+                *aj = _mm256_fmadd_ps(xb, ld(&m.w1[i], 8 * j), *aj);
+            }
+        }
+        let mut h = [0f32; HP];
+        for (j, aj) in a.iter().enumerate() {
+            st(&mut h, 8 * j, leaky(*aj, slope));
+        }
+
+        // Layer 2: the same, 50 inputs.
+        for (j, aj) in a.iter_mut().enumerate() {
+            *aj = ld(&m.b2, 8 * j);
+        }
+        for i in 0..HIDDEN {
+            let xb = _mm256_set1_ps(h[i]);
+            for (j, aj) in a.iter_mut().enumerate() {
+                *aj = _mm256_fmadd_ps(xb, ld(&m.w2[i], 8 * j), *aj);
+            }
+        }
+        for (j, aj) in a.iter().enumerate() {
+            st(&mut h, 8 * j, leaky(*aj, slope));
+        }
+
+        // Layer 3: 16 outputs = 2 registers, 4 interleaved partial sums to shorten the chains.
+        let mut c = [[_mm256_setzero_ps(); 2]; 4];
+        c[0] = [ld(&m.b3, 0), ld(&m.b3, 8)];
+        let full = HIDDEN / 4 * 4;
+        for i0 in (0..full).step_by(4) {
+            for (p, cp) in c.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(h[i0 + p]);
+                cp[0] = _mm256_fmadd_ps(xb, ld(&m.w3[i0 + p], 0), cp[0]);
+                cp[1] = _mm256_fmadd_ps(xb, ld(&m.w3[i0 + p], 8), cp[1]);
+            }
+        }
+        for i in full..HIDDEN {
+            let xb = _mm256_set1_ps(h[i]);
+            c[0][0] = _mm256_fmadd_ps(xb, ld(&m.w3[i], 0), c[0][0]);
+            c[0][1] = _mm256_fmadd_ps(xb, ld(&m.w3[i], 8), c[0][1]);
+        }
+        let mut out = [0f32; OP];
+        for r in 0..2 {
+            let s = _mm256_add_ps(_mm256_add_ps(c[0][r], c[1][r]), _mm256_add_ps(c[2][r], c[3][r]));
+            st(&mut out, 8 * r, s);
+        }
+        out
+    }
+
+    /// `out[j] = leaky?(b[j] + Σ_i w[i][j] h[i])` for 8 lanes, in blocks of 8 outputs.
+    #[inline(always)]
+    fn layer_lanes<const NI: usize, const NO: usize, const OUT: usize>(
+        h: &[__m256; NI],
+        w: &[[f32; NO]; NI],
+        b: &[f32; NO],
+        act: Option<__m256>,
+        out: &mut [__m256; OUT],
+    ) {
+        let blocks = OUT / 8;
+        for jb in 0..blocks {
+            // SAFETY (all intrinsics below): only inlined into AVX2+FMA functions.
+            unsafe {
+                let mut acc = [_mm256_setzero_ps(); 8];
+                for (jj, aj) in acc.iter_mut().enumerate() {
+                    *aj = _mm256_set1_ps(b[8 * jb + jj]);
+                }
+                for i in 0..NI {
+                    let hv = h[i];
+                    let wi = &w[i][8 * jb..8 * jb + 8];
+                    for (jj, aj) in acc.iter_mut().enumerate() {
+                        *aj = _mm256_fmadd_ps(_mm256_set1_ps(wi[jj]), hv, *aj);
+                    }
+                }
+                for (jj, aj) in acc.iter().enumerate() {
+                    out[8 * jb + jj] = match act {
+                        Some(slope) => _mm256_max_ps(*aj, _mm256_mul_ps(*aj, slope)),
+                        None => *aj,
+                    };
+                }
+            }
+        }
+    }
+
+    /// [`LANES`] inferences, SIMD across the lanes; returns `[output][lane]`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; LANES]; OP] {
+        let mut zt = [[0f32; LANES]; INPUT_COUNT];
+        for (l, xl) in x.iter().enumerate() {
+            let zl = m.normalise(xl);
+            for k in 0..INPUT_COUNT {
+                zt[k][l] = zl[k];
+            }
+        }
+        let mut z = [_mm256_setzero_ps(); INPUT_COUNT];
+        for k in 0..INPUT_COUNT {
+            z[k] = ld(&zt[k], 0);
+        }
+        let slope = Some(_mm256_set1_ps(m.slope));
+        let mut h1 = [_mm256_setzero_ps(); HP];
+        layer_lanes::<INPUT_COUNT, HP, HP>(&z, &m.w1, &m.b1, slope, &mut h1);
+        let h1: &[__m256; HIDDEN] = h1[..HIDDEN].try_into().expect("HP >= HIDDEN");
+        let mut h2 = [_mm256_setzero_ps(); HP];
+        layer_lanes::<HIDDEN, HP, HP>(h1, &m.w2, &m.b2, slope, &mut h2);
+        let h2: &[__m256; HIDDEN] = h2[..HIDDEN].try_into().expect("HP >= HIDDEN");
+        let mut o = [_mm256_setzero_ps(); OP];
+        layer_lanes::<HIDDEN, OP, OP>(h2, &m.w3, &m.b3, None, &mut o);
+        let mut out = [[0f32; LANES]; OP];
+        for k in 0..OP {
+            st(&mut out[k], 0, o[k]);
+        }
+        out
+    }
 }
 
 fn cpu_has_fma() -> bool {

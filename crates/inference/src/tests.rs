@@ -77,15 +77,19 @@ fn kernel_matches_the_f64_reference_on_both_paths() {
 
 #[test]
 fn lanes_and_batch_match_single() {
-    let m = Mlp::from_weights(&random_weights(3));
+    let w = random_weights(3);
+    let mut m = Mlp::from_weights(&w);
     let mut rng = Rng::new(9);
     let xs: Vec<[f32; INPUT_COUNT]> = (0..21).map(|_| sample_input(&mut rng).map(|v| v as f32)).collect();
-    let mut out = vec![[0f32; OUTPUT_COUNT]; xs.len()];
-    m.forward_batch(&xs, &mut out);
-    for (x, o) in xs.iter().zip(&out) {
-        let s = m.forward(x);
-        for k in 0..OUTPUT_COUNT {
-            assert!(rel(o[k] as f64, s[k] as f64, k) < 1e-5, "{}: {} vs {}", OUTPUT_NAMES[k], o[k], s[k]);
+    for portable in [false, true] {
+        m.set_portable(portable);
+        let mut out = vec![[0f32; OUTPUT_COUNT]; xs.len()];
+        m.forward_batch(&xs, &mut out);
+        for (x, o) in xs.iter().zip(&out) {
+            let want = reference(&w, &x.map(|v| v as f64));
+            for k in 0..OUTPUT_COUNT {
+                assert!(rel(o[k] as f64, want[k], k) < 1e-5, "portable={portable} {}: {} vs {}", OUTPUT_NAMES[k], o[k], want[k]);
+            }
         }
     }
 }
@@ -253,4 +257,25 @@ fn embedded_default_model_loads_and_is_usable() {
     }
     assert!(m.metadata().contains_key("note"));
     assert_eq!(MULTIPLY_ADDS, 3900);
+}
+
+#[test]
+fn vector_exp_and_decoding_match_the_scalar_reference() {
+    let mut worst = 0f64;
+    for i in 0..=20000 {
+        let x = -20.0 + 40.0 * i as f32 / 20000.0;
+        let e = exp_lanes(&[x; OP])[0] as f64;
+        worst = worst.max((e - (x as f64).exp()).abs() / (x as f64).exp());
+    }
+    assert!(worst < 3e-7, "exp_lanes relative error {worst}");
+    let m = Mlp::from_weights(&random_weights(21));
+    let mut rng = Rng::new(8);
+    for _ in 0..2000 {
+        let r: [f32; OP] = std::array::from_fn(|_| (rng.uniform() * 40.0 - 20.0) as f32);
+        let got = m.decode_row(&r);
+        for k in 0..OUTPUT_COUNT {
+            let want = decode_value(k, r[k] * m.out_std[k] + m.out_mean[k]) as f64;
+            assert!(rel(got[k] as f64, want, k) < 1e-6, "{}: {} vs {want}", OUTPUT_NAMES[k], got[k]);
+        }
+    }
 }
