@@ -67,13 +67,13 @@ pub struct Mlp {
     out_std: [f32; OP],
     out_mean: [f32; OP],
     slope: f32,
-    fma: bool,
+    path: Path,
     metadata: BTreeMap<String, String>,
 }
 
 impl std::fmt::Debug for Mlp {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Mlp").field("slope", &self.slope).field("fma", &self.fma).field("metadata", &self.metadata).finish()
+        f.debug_struct("Mlp").field("slope", &self.slope).field("path", &self.path).field("metadata", &self.metadata).finish()
     }
 }
 
@@ -213,7 +213,8 @@ fn exp_lanes(x: &[f32; OP]) -> [f32; OP] {
     let mut out = [0f32; OP];
     for k in 0..OP {
         let v = x[k].clamp(-80.0, 80.0);
-        let n = (v * std::f32::consts::LOG2_E + 0.5).floor();
+        // Round to nearest with the 1.5·2^23 trick (`floor` is a libm call without SSE4.1).
+        let n = (v * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
         let r = v - n * 0.693_359_4 - n * -2.121_944_4e-4;
         let z = r * r;
         let mut p = 1.987_569_1e-4f32;
@@ -265,7 +266,7 @@ impl Mlp {
             out_std: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_std[k] } else { 0.0 }),
             out_mean: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_mean[k] } else { 0.0 }),
             slope: w.leaky_relu_slope,
-            fma: cpu_has_fma(),
+            path: Path::detect(),
             metadata: w.metadata.clone(),
         });
         for i in 0..INPUT_COUNT {
@@ -315,12 +316,21 @@ impl Mlp {
 
     /// Forces the portable (non-FMA) path, e.g. to compare both in tests.
     pub fn set_portable(&mut self, portable: bool) {
-        self.fma = !portable && cpu_has_fma();
+        self.path = if portable { Path::Portable } else { Path::detect() };
     }
 
     /// Whether the AVX2+FMA path is in use.
     pub fn uses_fma(&self) -> bool {
-        self.fma
+        self.path != Path::Portable
+    }
+
+    /// The code path in use: `portable`, `avx2+fma` or `avx2+fma+avx512vl`.
+    pub fn path_name(&self) -> &'static str {
+        match self.path {
+            Path::Portable => "portable",
+            Path::Avx2 => "avx2+fma",
+            Path::Avx512 => "avx2+fma+avx512vl",
+        }
     }
 
     #[inline(always)]
@@ -381,9 +391,11 @@ impl Mlp {
     #[inline]
     fn dispatch_raw(&self, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
         #[cfg(target_arch = "x86_64")]
-        if self.fma {
-            // SAFETY: `fma` is only set when the CPU reports AVX2 and FMA (see `cpu_has_fma`).
-            return unsafe { avx2::raw(self, x) };
+        match self.path {
+            // SAFETY: the paths are only chosen when the CPU reports the features (`Path::detect`).
+            Path::Avx512 => return unsafe { avx2::raw512(self, x) },
+            Path::Avx2 => return unsafe { avx2::raw(self, x) },
+            Path::Portable => {}
         }
         self.raw_impl::<false>(x)
     }
@@ -413,12 +425,24 @@ impl Mlp {
     /// clamped (NaN to the lower bound); the result is always finite and valid.
     #[inline]
     pub fn forward(&self, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+        #[cfg(target_arch = "x86_64")]
+        match self.path {
+            // SAFETY: the paths are only chosen when the CPU reports the features (`Path::detect`).
+            Path::Avx512 => return unsafe { avx2::forward512(self, x) },
+            Path::Avx2 => return unsafe { avx2::forward(self, x) },
+            Path::Portable => {}
+        }
         let r = self.dispatch_raw(x);
         self.decode_row(&r)
     }
 
     /// [`LANES`] inferences at once (SIMD across lanes); same semantics as [`Self::forward`].
     pub fn forward_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+        #[cfg(target_arch = "x86_64")]
+        if self.path != Path::Portable {
+            // SAFETY: AVX2 and FMA were detected (`Path::detect`).
+            return unsafe { avx2::forward_lanes(self, x) };
+        }
         let r = self.dispatch_lanes(x);
         std::array::from_fn(|l| self.decode_row(&std::array::from_fn(|k| r[k][l])))
     }
@@ -432,8 +456,8 @@ impl Mlp {
     #[inline]
     fn dispatch_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; LANES]; OP] {
         #[cfg(target_arch = "x86_64")]
-        if self.fma {
-            // SAFETY: `fma` is only set when the CPU reports AVX2 and FMA.
+        if self.path != Path::Portable {
+            // SAFETY: AVX2 and FMA were detected (`Path::detect`).
             return unsafe { avx2::lanes(self, x) };
         }
         self.lanes_impl::<false>(x)
@@ -506,7 +530,7 @@ pub fn to_outputs(o: &[f32; OUTPUT_COUNT]) -> AggregatedOutputs {
 /// auto-vectorised portable code keeps them in memory), 8 outputs per register.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Mlp, HIDDEN, HP, INPUT_COUNT, LANES, OP};
+    use super::{Mlp, HIDDEN, HP, INPUT_COUNT, LANES, OP, OUTPUT_COUNT};
     use std::arch::x86_64::*;
 
     /// Loads 8 floats at `p[at..at + 8]`.
@@ -525,46 +549,27 @@ mod avx2 {
         unsafe { _mm256_storeu_ps(p.as_mut_ptr().add(at), v) }
     }
 
-    #[target_feature(enable = "avx2,fma")]
-    fn leaky(v: __m256, slope: __m256) -> __m256 {
-        _mm256_max_ps(v, _mm256_mul_ps(v, slope))
+    /// One inference; see [`Mlp::forward_raw`]. `P` interleaved partial sums in layers 1 and 2
+    /// (2 needs 14 accumulators: only with AVX-512VL's 32 registers).
+    #[inline(always)]
+    fn raw_body<const P: usize>(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+        // SAFETY: only inlined into functions compiled with AVX2+FMA (checked at load time).
+        unsafe { raw_body_inner::<P>(m, x) }
     }
 
-    /// One inference; see [`Mlp::forward_raw`].
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn raw(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+    #[inline(always)]
+    unsafe fn raw_body_inner<const P: usize>(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+      unsafe {
         let z = m.normalise(x);
         let slope = _mm256_set1_ps(m.slope);
 
         // Layer 1: 7 accumulators (56 outputs), one broadcast per input.
-        let mut a: [__m256; 7] = [_mm256_setzero_ps(); 7];
-        for (j, aj) in a.iter_mut().enumerate() {
-            *aj = ld(&m.b1, 8 * j);
-        }
-        for i in 0..INPUT_COUNT {
-            let xb = _mm256_set1_ps(z[i]);
-            for (j, aj) in a.iter_mut().enumerate() {
-                *aj = _mm256_fmadd_ps(xb, ld(&m.w1[i], 8 * j), *aj);
-            }
-        }
         let mut h = [0f32; HP];
-        for (j, aj) in a.iter().enumerate() {
-            st(&mut h, 8 * j, leaky(*aj, slope));
-        }
+        dense_p::<INPUT_COUNT, P>(&z, &m.w1, &m.b1, slope, &mut h);
 
         // Layer 2: the same, 50 inputs.
-        for (j, aj) in a.iter_mut().enumerate() {
-            *aj = ld(&m.b2, 8 * j);
-        }
-        for i in 0..HIDDEN {
-            let xb = _mm256_set1_ps(h[i]);
-            for (j, aj) in a.iter_mut().enumerate() {
-                *aj = _mm256_fmadd_ps(xb, ld(&m.w2[i], 8 * j), *aj);
-            }
-        }
-        for (j, aj) in a.iter().enumerate() {
-            st(&mut h, 8 * j, leaky(*aj, slope));
-        }
+        let h1: [f32; HIDDEN] = std::array::from_fn(|i| h[i]);
+        dense_p::<HIDDEN, P>(&h1, &m.w2, &m.b2, slope, &mut h);
 
         // Layer 3: 16 outputs = 2 registers, 4 interleaved partial sums to shorten the chains.
         let mut c = [[_mm256_setzero_ps(); 2]; 4];
@@ -588,6 +593,80 @@ mod avx2 {
             st(&mut out, 8 * r, s);
         }
         out
+      }
+    }
+
+    /// A hidden layer (56 padded outputs = 7 registers) with `P` interleaved partial sums, then
+    /// LeakyReLU, stored to `out`.
+    #[inline(always)]
+    unsafe fn dense_p<const NI: usize, const P: usize>(
+        x: &[f32; NI],
+        w: &[[f32; HP]; NI],
+        b: &[f32; HP],
+        slope: __m256,
+        out: &mut [f32; HP],
+    ) {
+      unsafe {
+        let mut a = [[_mm256_setzero_ps(); 7]; P];
+        for j in 0..7 {
+            a[0][j] = ld(b, 8 * j);
+        }
+        let full = NI / P * P;
+        let mut i = 0;
+        while i < full {
+            for (p, ap) in a.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(x[i + p]);
+                for (j, aj) in ap.iter_mut().enumerate() {
+                    *aj = _mm256_fmadd_ps(xb, ld(&w[i + p], 8 * j), *aj);
+                }
+            }
+            i += P;
+        }
+        while i < NI {
+            let xb = _mm256_set1_ps(x[i]);
+            for (j, aj) in a[0].iter_mut().enumerate() {
+                *aj = _mm256_fmadd_ps(xb, ld(&w[i], 8 * j), *aj);
+            }
+            i += 1;
+        }
+        for j in 0..7 {
+            let mut v = a[0][j];
+            for ap in a.iter().skip(1) {
+                v = _mm256_add_ps(v, ap[j]);
+            }
+            st(out, 8 * j, _mm256_max_ps(v, _mm256_mul_ps(v, slope)));
+        }
+      }
+    }
+
+    /// AVX2+FMA: one chain per accumulator (16 registers).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn raw(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+        raw_body::<1>(m, x)
+    }
+
+    /// AVX2+FMA with AVX-512VL's 32 ymm registers: two chains per accumulator.
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    pub(super) fn raw512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+        raw_body::<2>(m, x)
+    }
+
+    /// Decoded single inference (decoding vectorised with AVX2 too).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn forward(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+        m.decode_row(&raw_body::<1>(m, x))
+    }
+
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    pub(super) fn forward512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+        m.decode_row(&raw_body::<2>(m, x))
+    }
+
+    /// Decoded lanes.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+        let r = lanes(m, x);
+        std::array::from_fn(|l| m.decode_row(&std::array::from_fn(|k| r[k][l])))
     }
 
     /// `out[j] = leaky?(b[j] + Σ_i w[i][j] h[i])` for 8 lanes, in blocks of 8 outputs.
@@ -655,14 +734,27 @@ mod avx2 {
     }
 }
 
-fn cpu_has_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+/// Which compiled kernel runs, chosen once at load time from the CPU's features.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Path {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+impl Path {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") && has!("fma") {
+                if has!("avx512f") && has!("avx512vl") {
+                    return Path::Avx512;
+                }
+                return Path::Avx2;
+            }
+        }
+        Path::Portable
     }
 }
 

@@ -59,8 +59,14 @@ fn kernel_matches_the_f64_reference_on_both_paths() {
     let w = random_weights(11);
     let mut m = Mlp::from_weights(&w);
     let mut rng = Rng::new(5);
-    for portable in [false, true] {
-        m.set_portable(portable);
+    let detected = Path::detect();
+    let paths: Vec<Path> = [Path::Portable, Path::Avx2, Path::Avx512]
+        .into_iter()
+        .filter(|p| *p == Path::Portable || detected == Path::Avx512 || *p == detected)
+        .collect();
+    for path in paths {
+        m.path = path;
+        let portable = path;
         let mut worst = 0f64;
         for _ in 0..2000 {
             let x = sample_input(&mut rng);
@@ -71,7 +77,7 @@ fn kernel_matches_the_f64_reference_on_both_paths() {
                 worst = worst.max(rel(got[k] as f64, want[k], k));
             }
         }
-        assert!(worst < 1e-5, "portable={portable}: worst relative difference {worst}");
+        assert!(worst < 1e-5, "{portable:?}: worst relative difference {worst}");
     }
 }
 

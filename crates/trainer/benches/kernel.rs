@@ -61,7 +61,7 @@ fn bench(c: &mut Criterion) {
             MULTIPLY_ADDS as f64 / peak
         );
     }
-    println!("kernel path: {}", if kernel.uses_fma() { "AVX2+FMA" } else { "portable" });
+    println!("kernel path: {}", kernel.path_name());
     let xs = inputs(1024);
     let mut g = c.benchmark_group("mlp");
     g.sample_size(20).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));

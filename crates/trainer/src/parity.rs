@@ -30,7 +30,7 @@ pub struct ParityReport {
     /// Worst relative difference per output.
     pub per_output_max_rel: [f64; OUTPUT_COUNT],
     pub raw_max_abs: f64,
-    pub kernel_fma: bool,
+    pub kernel_path: &'static str,
 }
 
 impl ParityReport {
@@ -41,7 +41,7 @@ impl ParityReport {
 
 impl std::fmt::Display for ParityReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "parity: burn flex vs inference kernel ({} path) on {} inputs", if self.kernel_fma { "AVX2+FMA" } else { "portable" }, self.count)?;
+        writeln!(f, "parity: burn flex vs inference kernel ({} path) on {} inputs", self.kernel_path, self.count)?;
         writeln!(f, "  raw network outputs: max abs diff {:.3e}", self.raw_max_abs)?;
         writeln!(f, "  decoded outputs: max abs {:.3e}, mean abs {:.3e}, max rel {:.3e}, mean rel {:.3e}", self.max_abs, self.mean_abs, self.max_rel, self.mean_rel)?;
         write!(f, "  worst rel per output:")?;
@@ -85,7 +85,7 @@ pub fn run(weights: &Weights, kernel: &Mlp, xs: &[[f32; INPUT_COUNT]]) -> Parity
         mean_rel: 0.0,
         per_output_max_rel: [0.0; OUTPUT_COUNT],
         raw_max_abs: 0.0,
-        kernel_fma: kernel.uses_fma(),
+        kernel_path: kernel.path_name(),
     };
     let (mut sum_abs, mut sum_rel) = (0.0, 0.0);
     for chunk in xs.chunks(8192) {
