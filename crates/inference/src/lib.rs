@@ -439,28 +439,34 @@ impl Mlp {
     /// [`LANES`] inferences at once (SIMD across lanes); same semantics as [`Self::forward`].
     pub fn forward_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         #[cfg(target_arch = "x86_64")]
-        if self.path != Path::Portable {
-            // SAFETY: AVX2 and FMA were detected (`Path::detect`).
-            return unsafe { avx2::forward_lanes(self, x) };
+        match self.path {
+            // SAFETY: the paths are only chosen when the CPU reports the features (`Path::detect`).
+            Path::Avx512 => return unsafe { avx2::forward_lanes512(self, x) },
+            Path::Avx2 => return unsafe { avx2::forward_lanes(self, x) },
+            Path::Portable => {}
         }
         let r = self.dispatch_lanes(x);
-        std::array::from_fn(|l| self.decode_row(&std::array::from_fn(|k| r[k][l])))
+        std::array::from_fn(|l| self.decode_row(&r[l]))
     }
 
     /// Raw outputs of [`Self::forward_lanes`], `[lane][output]`.
     pub fn forward_lanes_raw(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = self.dispatch_lanes(x);
-        std::array::from_fn(|l| std::array::from_fn(|k| r[k][l]))
+        std::array::from_fn(|l| std::array::from_fn(|k| r[l][k]))
     }
 
+    /// Raw lanes, `[lane][padded output]`.
     #[inline]
-    fn dispatch_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; LANES]; OP] {
+    fn dispatch_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
         #[cfg(target_arch = "x86_64")]
-        if self.path != Path::Portable {
-            // SAFETY: AVX2 and FMA were detected (`Path::detect`).
-            return unsafe { avx2::lanes(self, x) };
+        match self.path {
+            // SAFETY: the paths are only chosen when the CPU reports the features (`Path::detect`).
+            Path::Avx512 => return unsafe { avx2::lanes512(self, x) },
+            Path::Avx2 => return unsafe { avx2::lanes(self, x) },
+            Path::Portable => {}
         }
-        self.lanes_impl::<false>(x)
+        let r = self.lanes_impl::<false>(x);
+        std::array::from_fn(|l| std::array::from_fn(|k| r[k][l]))
     }
 
     /// Any number of inferences (in blocks of [`LANES`]); `out.len()` must equal `x.len()`.
@@ -662,75 +668,105 @@ mod avx2 {
         m.decode_row(&raw_body::<2>(m, x))
     }
 
-    /// Decoded lanes.
+    /// `L` inferences interleaved: each weight row is read once and used for all `L` inputs, and
+    /// the `L × 7` accumulators are independent chains (no latency stall). `L = 2` fits AVX2's 16
+    /// registers, `L = 4` AVX-512VL's 32.
+    #[inline(always)]
+    unsafe fn raw_multi<const L: usize>(m: &Mlp, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
+      unsafe {
+        let slope = _mm256_set1_ps(m.slope);
+        let z: [[f32; INPUT_COUNT]; L] = std::array::from_fn(|l| m.normalise(&x[l]));
+        let mut h = [[0f32; HP]; L];
+        hidden_multi::<INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h);
+        let h1: [[f32; HIDDEN]; L] = std::array::from_fn(|l| std::array::from_fn(|i| h[l][i]));
+        hidden_multi::<HIDDEN, L>(&h1, &m.w2, &m.b2, slope, &mut h);
+        let mut c = [[_mm256_setzero_ps(); 2]; L];
+        for cl in c.iter_mut() {
+            *cl = [ld(&m.b3, 0), ld(&m.b3, 8)];
+        }
+        for i in 0..HIDDEN {
+            let w0 = ld(&m.w3[i], 0);
+            let w1 = ld(&m.w3[i], 8);
+            for (l, cl) in c.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(h[l][i]);
+                cl[0] = _mm256_fmadd_ps(xb, w0, cl[0]);
+                cl[1] = _mm256_fmadd_ps(xb, w1, cl[1]);
+            }
+        }
+        let mut out = [[0f32; OP]; L];
+        for l in 0..L {
+            st(&mut out[l], 0, c[l][0]);
+            st(&mut out[l], 8, c[l][1]);
+        }
+        out
+      }
+    }
+
+    #[inline(always)]
+    unsafe fn hidden_multi<const NI: usize, const L: usize>(
+        x: &[[f32; NI]; L],
+        w: &[[f32; HP]; NI],
+        b: &[f32; HP],
+        slope: __m256,
+        out: &mut [[f32; HP]; L],
+    ) {
+      unsafe {
+        let mut a = [[_mm256_setzero_ps(); 7]; L];
+        for al in a.iter_mut() {
+            for (j, aj) in al.iter_mut().enumerate() {
+                *aj = ld(b, 8 * j);
+            }
+        }
+        for i in 0..NI {
+            for (l, al) in a.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(x[l][i]);
+                for (j, aj) in al.iter_mut().enumerate() {
+                    *aj = _mm256_fmadd_ps(xb, ld(&w[i], 8 * j), *aj);
+                }
+            }
+        }
+        for (l, al) in a.iter().enumerate() {
+            for (j, aj) in al.iter().enumerate() {
+                st(&mut out[l], 8 * j, _mm256_max_ps(*aj, _mm256_mul_ps(*aj, slope)));
+            }
+        }
+      }
+    }
+
+    /// [`LANES`] raw inferences, `[lane][output]`, in groups of 2 (AVX2).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
+        let mut out = [[0f32; OP]; LANES];
+        for g in 0..LANES / 2 {
+            // SAFETY: AVX2+FMA are enabled for this function.
+            let r = unsafe { raw_multi::<2>(m, &x[2 * g..2 * g + 2]) };
+            out[2 * g..2 * g + 2].copy_from_slice(&r);
+        }
+        out
+    }
+
+    /// The same in groups of 4 (AVX-512VL registers).
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    pub(super) fn lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
+        let mut out = [[0f32; OP]; LANES];
+        for g in 0..LANES / 4 {
+            // SAFETY: AVX2+FMA are enabled for this function.
+            let r = unsafe { raw_multi::<4>(m, &x[4 * g..4 * g + 4]) };
+            out[4 * g..4 * g + 4].copy_from_slice(&r);
+        }
+        out
+    }
+
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = lanes(m, x);
-        std::array::from_fn(|l| m.decode_row(&std::array::from_fn(|k| r[k][l])))
+        std::array::from_fn(|l| m.decode_row(&r[l]))
     }
 
-    /// `out[j] = leaky?(b[j] + Σ_i w[i][j] h[i])` for 8 lanes, in blocks of 8 outputs.
-    #[inline(always)]
-    fn layer_lanes<const NI: usize, const NO: usize, const OUT: usize>(
-        h: &[__m256; NI],
-        w: &[[f32; NO]; NI],
-        b: &[f32; NO],
-        act: Option<__m256>,
-        out: &mut [__m256; OUT],
-    ) {
-        let blocks = OUT / 8;
-        for jb in 0..blocks {
-            // SAFETY (all intrinsics below): only inlined into AVX2+FMA functions.
-            unsafe {
-                let mut acc = [_mm256_setzero_ps(); 8];
-                for (jj, aj) in acc.iter_mut().enumerate() {
-                    *aj = _mm256_set1_ps(b[8 * jb + jj]);
-                }
-                for i in 0..NI {
-                    let hv = h[i];
-                    let wi = &w[i][8 * jb..8 * jb + 8];
-                    for (jj, aj) in acc.iter_mut().enumerate() {
-                        *aj = _mm256_fmadd_ps(_mm256_set1_ps(wi[jj]), hv, *aj);
-                    }
-                }
-                for (jj, aj) in acc.iter().enumerate() {
-                    out[8 * jb + jj] = match act {
-                        Some(slope) => _mm256_max_ps(*aj, _mm256_mul_ps(*aj, slope)),
-                        None => *aj,
-                    };
-                }
-            }
-        }
-    }
-
-    /// [`LANES`] inferences, SIMD across the lanes; returns `[output][lane]`.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; LANES]; OP] {
-        let mut zt = [[0f32; LANES]; INPUT_COUNT];
-        for (l, xl) in x.iter().enumerate() {
-            let zl = m.normalise(xl);
-            for k in 0..INPUT_COUNT {
-                zt[k][l] = zl[k];
-            }
-        }
-        let mut z = [_mm256_setzero_ps(); INPUT_COUNT];
-        for k in 0..INPUT_COUNT {
-            z[k] = ld(&zt[k], 0);
-        }
-        let slope = Some(_mm256_set1_ps(m.slope));
-        let mut h1 = [_mm256_setzero_ps(); HP];
-        layer_lanes::<INPUT_COUNT, HP, HP>(&z, &m.w1, &m.b1, slope, &mut h1);
-        let h1: &[__m256; HIDDEN] = h1[..HIDDEN].try_into().expect("HP >= HIDDEN");
-        let mut h2 = [_mm256_setzero_ps(); HP];
-        layer_lanes::<HIDDEN, HP, HP>(h1, &m.w2, &m.b2, slope, &mut h2);
-        let h2: &[__m256; HIDDEN] = h2[..HIDDEN].try_into().expect("HP >= HIDDEN");
-        let mut o = [_mm256_setzero_ps(); OP];
-        layer_lanes::<HIDDEN, OP, OP>(h2, &m.w3, &m.b3, None, &mut o);
-        let mut out = [[0f32; LANES]; OP];
-        for k in 0..OP {
-            st(&mut out[k], 0, o[k]);
-        }
-        out
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    pub(super) fn forward_lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+        let r = lanes512(m, x);
+        std::array::from_fn(|l| m.decode_row(&r[l]))
     }
 }
 

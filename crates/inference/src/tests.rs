@@ -25,6 +25,15 @@ fn random_weights(seed: u64) -> Weights {
     }
 }
 
+/// The kernel paths this CPU can run.
+fn available_paths() -> Vec<Path> {
+    let detected = Path::detect();
+    [Path::Portable, Path::Avx2, Path::Avx512]
+        .into_iter()
+        .filter(|p| *p == Path::Portable || detected == Path::Avx512 || *p == detected)
+        .collect()
+}
+
 /// Straightforward f64 reference of the documented forward pass.
 fn reference(w: &Weights, x: &[f64; INPUT_COUNT]) -> [f64; OUTPUT_COUNT] {
     let z = normalise_inputs(x);
@@ -59,12 +68,7 @@ fn kernel_matches_the_f64_reference_on_both_paths() {
     let w = random_weights(11);
     let mut m = Mlp::from_weights(&w);
     let mut rng = Rng::new(5);
-    let detected = Path::detect();
-    let paths: Vec<Path> = [Path::Portable, Path::Avx2, Path::Avx512]
-        .into_iter()
-        .filter(|p| *p == Path::Portable || detected == Path::Avx512 || *p == detected)
-        .collect();
-    for path in paths {
+    for path in available_paths() {
         m.path = path;
         let portable = path;
         let mut worst = 0f64;
@@ -87,14 +91,14 @@ fn lanes_and_batch_match_single() {
     let mut m = Mlp::from_weights(&w);
     let mut rng = Rng::new(9);
     let xs: Vec<[f32; INPUT_COUNT]> = (0..21).map(|_| sample_input(&mut rng).map(|v| v as f32)).collect();
-    for portable in [false, true] {
-        m.set_portable(portable);
+    for portable in available_paths() {
+        m.path = portable;
         let mut out = vec![[0f32; OUTPUT_COUNT]; xs.len()];
         m.forward_batch(&xs, &mut out);
         for (x, o) in xs.iter().zip(&out) {
             let want = reference(&w, &x.map(|v| v as f64));
             for k in 0..OUTPUT_COUNT {
-                assert!(rel(o[k] as f64, want[k], k) < 1e-5, "portable={portable} {}: {} vs {}", OUTPUT_NAMES[k], o[k], want[k]);
+                assert!(rel(o[k] as f64, want[k], k) < 1e-5, "{portable:?} {}: {} vs {}", OUTPUT_NAMES[k], o[k], want[k]);
             }
         }
     }
