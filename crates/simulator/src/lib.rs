@@ -8,6 +8,7 @@
 
 pub mod bundle;
 pub mod cli;
+pub mod dataset;
 pub mod direct;
 pub mod fit;
 pub mod io;

@@ -142,6 +142,40 @@ enum Command {
         #[arg(long, default_value = "out/fit")]
         out: PathBuf,
     },
+    /// Generate the training set: sample the input domain, simulate, fit, write shards (resumable).
+    Dataset {
+        /// Output folder.
+        #[arg(long, default_value = "data/dataset")]
+        out: PathBuf,
+        /// Bundle simulations (each gives three pairs, one per colour channel).
+        #[arg(long, default_value_t = 1700)]
+        samples: u64,
+        /// Samples per shard file.
+        #[arg(long, default_value_t = 50)]
+        shard_size: u64,
+        /// Process only shards j with j mod n = i, written as `i/n`.
+        #[arg(long, default_value = "0/1")]
+        shard: String,
+        /// Photons per RDM.
+        #[arg(long, default_value_t = 65_536)]
+        rays: u64,
+        /// Fiber interactions per RDM at most (bounds dense, large bundles).
+        #[arg(long, default_value_t = 400_000)]
+        max_interactions: u64,
+        #[arg(long, default_value_t = 18)]
+        n_theta: usize,
+        #[arg(long, default_value_t = 36)]
+        n_phi: usize,
+        #[arg(long, default_value_t = 8)]
+        realisations: u64,
+        #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+        placement: Placement,
+        /// Fits with a larger relative L2 error are dropped.
+        #[arg(long, default_value_t = 0.5)]
+        max_fit_error: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Measure direct transmission A_d over N × ρ, refit the seed's formula, plot both.
     Direct {
         /// Output folder (CSV, SVG plot, JSON coefficients).
@@ -253,6 +287,43 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("  {k}: {v:.4}");
             }
             println!("wrote {}_maps.png, _theta.svg, _phi.svg, _fit.json, .safetensors", out.display());
+        }
+        Command::Dataset { out, samples, shard_size, shard, rays, max_interactions, n_theta, n_phi, realisations, placement, max_fit_error, seed } => {
+            let (i, n) = shard
+                .split_once('/')
+                .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)))
+                .filter(|&(i, n)| n > 0 && i < n)
+                .with_context(|| format!("--shard `{shard}` must be i/n with 0 ≤ i < n"))?;
+            if samples == 0 || shard_size == 0 || rays == 0 || n_theta < 2 || n_phi < 2 || realisations == 0 {
+                bail!("--samples, --shard-size, --rays, --realisations must be ≥ 1 and --n-theta, --n-phi ≥ 2");
+            }
+            let command = format!(
+                "simulator dataset --samples {samples} --shard-size {shard_size} --rays {rays} --max-interactions {max_interactions} --n-theta {n_theta} --n-phi {n_phi} --realisations {realisations} --placement {} --max-fit-error {max_fit_error} --seed {seed}",
+                format!("{placement:?}").to_lowercase()
+            );
+            let settings = simulator::dataset::DatasetSettings { samples, shard_size, rays, max_interactions, n_theta, n_phi, realisations, placement, seed, max_fit_error, command };
+            let shards: Vec<u64> = (0..samples.div_ceil(shard_size)).filter(|j| j % n == i).collect();
+            let todo: Vec<u64> = shards.iter().copied().filter(|&j| {
+                let (a, b) = simulator::dataset::shard_paths(&out, j);
+                !(a.exists() && b.exists())
+            }).collect();
+            let todo_samples: u64 = todo.iter().map(|&j| ((j + 1) * shard_size).min(samples) - j * shard_size).sum();
+            println!("{} of {} shards to do ({} already complete), {todo_samples} samples", todo.len(), shards.len(), shards.len() - todo.len());
+            let bar = indicatif::ProgressBar::new(todo_samples);
+            bar.set_style(indicatif::ProgressStyle::with_template("dataset [{elapsed_precise}] {wide_bar} {pos}/{len} samples (ETA {eta}) {msg}").expect("template"));
+            let start = Instant::now();
+            let (mut pairs, mut dropped, mut failed) = (0usize, 0u32, 0u32);
+            for j in todo {
+                if let Some(st) = simulator::dataset::run_shard(&out, j, &settings, &|| bar.inc(1))? {
+                    pairs += st.pairs;
+                    dropped += st.dropped;
+                    failed += st.failed_samples;
+                    bar.set_message(format!("{pairs} pairs, {dropped} fits dropped"));
+                }
+            }
+            bar.finish();
+            let secs = start.elapsed().as_secs_f64();
+            println!("wrote {pairs} pairs in {secs:.0} s ({dropped} fits dropped, {failed} samples failed to place)");
         }
         Command::Direct { out, placement, bundles, rays, seed } => {
             if bundles == 0 || rays == 0 {

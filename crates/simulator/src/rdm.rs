@@ -34,12 +34,15 @@ pub struct RdmSettings {
     pub batch: u64,
     /// Scattering events after which a photon is dropped (counted).
     pub max_bounces: u32,
+    /// Stop after the batch in which the total number of fiber interactions passes this (bounds
+    /// the cost of dense, large bundles where photons bounce hundreds of times).
+    pub max_interactions: u64,
     pub seed: u64,
 }
 
 impl Default for RdmSettings {
     fn default() -> Self {
-        Self { n_theta: 36, n_phi: 72, max_rays: 1 << 20, noise_target: 0.02, batch: 1 << 14, max_bounces: 100_000, seed: 1 }
+        Self { n_theta: 36, n_phi: 72, max_rays: 1 << 20, noise_target: 0.02, batch: 1 << 14, max_bounces: 100_000, max_interactions: u64::MAX, seed: 1 }
     }
 }
 
@@ -221,7 +224,7 @@ pub fn simulate(fiber: &FurBcsdf, realisations: &[Bundle], theta_i: f64, s: &Rdm
         let rdm = finish(&total, s, theta_i);
         let noise = rdm.noise();
         progress(next_ray, noise);
-        if noise <= s.noise_target || next_ray >= s.max_rays {
+        if noise <= s.noise_target || next_ray >= s.max_rays || total.interactions >= s.max_interactions {
             return rdm;
         }
     }
