@@ -16,7 +16,7 @@ use bcsdf::spline::AzimuthalSpline;
 use bcsdf::{AggregatedBcsdf, FurBcsdf};
 
 const SUB_F: usize = 4;
-const SUB_G: usize = 2;
+const SUB_G: usize = 4;
 const NP: usize = 10;
 
 /// Result of fitting one RDM.
@@ -54,8 +54,9 @@ struct Problem<'a> {
     w: Vec<f64>,
     /// Bin-averaged single-fiber eval per channel.
     f: [Vec<f64>; 3],
-    /// Sub-sample (sin θ, cos θ, φ) per bin for the extended shapes.
-    subs: Vec<[(f64, f64, f64); SUB_G * SUB_G]>,
+    /// Sub-sample (sin θ, cos θ) per θ row and φ per φ column, for the extended shapes.
+    sub_theta: Vec<[(f64, f64); SUB_G]>,
+    sub_phi: Vec<[f64; SUB_G]>,
 }
 
 fn decode(p: &[f64; NP]) -> ([f64; 3], [f64; 3], [f64; 5]) {
@@ -68,13 +69,20 @@ fn decode(p: &[f64; NP]) -> ([f64; 3], [f64; 3], [f64; 5]) {
 impl Problem<'_> {
     fn shapes(&self, p: &[f64; NP]) -> [Vec<f64>; 3] {
         let (th, be, y) = decode(p);
-        let m = [0, 1, 2].map(|x| Longitudinal::new(th[x].sin(), be[x]));
         let spline = AzimuthalSpline::new(y);
+        // The extended lobes are products M(θ)·N(φ), so their bin averages factor into a row
+        // average of M and a column average of N: O(rows + columns) evaluations per shape.
+        let cols: Vec<f64> =
+            self.sub_phi.iter().map(|ps| ps.iter().map(|&phi| spline.eval(phi)).sum::<f64>() / ps.len() as f64).collect();
         std::array::from_fn(|x| {
-            self.subs
-                .iter()
-                .map(|ss| ss.iter().map(|&(s, c, phi)| m[x].eval(s, c) * spline.eval(phi)).sum::<f64>() / ss.len() as f64)
-                .collect()
+            let m = Longitudinal::new(th[x].sin(), be[x]);
+            let rows: Vec<f64> =
+                self.sub_theta.iter().map(|ts| ts.iter().map(|&(s, c)| m.eval(s, c)).sum::<f64>() / ts.len() as f64).collect();
+            let mut g = Vec::with_capacity(rows.len() * cols.len());
+            for r in &rows {
+                g.extend(cols.iter().map(|c| r * c));
+            }
+            g
         })
     }
 
@@ -232,7 +240,6 @@ pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
     let frame = fiber.prepare(to_local(w_src));
     let mut f: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; nb]);
     let mut w = vec![0.0; nb];
-    let mut subs = Vec::with_capacity(nb);
     for it in 0..rdm.n_theta {
         let sa = rdm.bin_solid_angle(it);
         for ip in 0..rdm.n_phi {
@@ -245,14 +252,22 @@ pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
             for c in 0..3 {
                 f[c][b] = acc.0[c] / (SUB_F * SUB_F) as f64;
             }
-            let mut ss = [(0.0, 0.0, 0.0); SUB_G * SUB_G];
-            for (k, (t, p)) in sub_points(rdm, it, ip, SUB_G).enumerate() {
-                ss[k] = (t.sin(), t.cos(), p);
-            }
-            subs.push(ss);
         }
     }
-    let prob = Problem { rdm, w, f, subs };
+    let dt = std::f64::consts::PI / rdm.n_theta as f64;
+    let dp = std::f64::consts::TAU / rdm.n_phi as f64;
+    let sub_theta = (0..rdm.n_theta)
+        .map(|it| {
+            std::array::from_fn(|a| {
+                let t = -FRAC_PI_2 + (it as f64 + (a as f64 + 0.5) / SUB_G as f64) * dt;
+                (t.sin(), t.cos())
+            })
+        })
+        .collect();
+    let sub_phi = (0..rdm.n_phi)
+        .map(|ip| std::array::from_fn(|b| -std::f64::consts::PI + (ip as f64 + (b as f64 + 0.5) / SUB_G as f64) * dp))
+        .collect();
+    let prob = Problem { rdm, w, f, sub_theta, sub_phi };
     let starts = [
         [1.5, 0.0, -1.5, (0.3f64).ln(), (0.6f64).ln(), (0.3f64).ln(), 0.0, 0.0, 0.0, 0.0],
         [2.0, 0.0, -2.0, (0.15f64).ln(), (0.9f64).ln(), (0.15f64).ln(), -1.5, -1.0, -0.5, -0.2],
