@@ -13,8 +13,16 @@
 //!
 //! Layout: weights are kept `[d_in][d_out]` (the file's and burn's layout) with the output width
 //! padded to a multiple of 8 (50 → 56, 15 → 16), so a layer is a sequence of broadcast-FMA updates
-//! of 8-wide accumulators, which LLVM vectorises. On x86-64 a copy compiled for AVX2+FMA is chosen
-//! at load time when the CPU has them; elsewhere the portable path runs.
+//! of 8-wide accumulators (`acc[j..j+8] += x_i · W[i][j..j+8]`), 7 registers for a hidden layer,
+//! 2 for the output layer.
+//!
+//! Code paths, chosen once at load time from the CPU's features ([`Mlp::path_name`]):
+//! - `avx2+fma+avx512vl`: explicit intrinsics on 256-bit registers, using AVX-512VL's 32 registers
+//!   for two partial-sum chains per accumulator (single) and 4 interleaved inferences (lanes);
+//! - `avx2+fma`: the same with one chain (single) and 2 interleaved inferences (lanes);
+//! - `portable`: plain Rust that LLVM auto-vectorises for the baseline target (any CPU).
+//! All three are tested against an f64 reference. Decoding is branch-free over the 16 output slots
+//! with a vectorised `exp` (Cephes `expf` polynomial, < 3e-7 relative).
 
 pub mod weights;
 
