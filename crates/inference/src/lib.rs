@@ -217,22 +217,26 @@ const LOG_FLOOR_LN: f32 = -18.420_681;
 /// `exp` for |x| ≤ 80 on 16 slots at once (Cephes `expf`: Cody–Waite reduction and a degree-6
 /// polynomial, within 2 ulp); vectorises.
 #[inline(always)]
-fn exp_lanes(x: &[f32; OP]) -> [f32; OP] {
+fn exp_lanes<const FMA: bool>(x: &[f32; OP]) -> [f32; OP] {
     let mut out = [0f32; OP];
     for k in 0..OP {
         let v = x[k].clamp(-80.0, 80.0);
-        // Round to nearest with the 1.5·2^23 trick (`floor` is a libm call without SSE4.1).
-        let n = (v * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+        // Round to nearest with the 1.5·2^23 trick (`floor` is a libm call without SSE4.1); the
+        // integer is read from the mantissa bits, since an `as i32` cast (saturating) does not
+        // vectorise.
+        let shifted = v * std::f32::consts::LOG2_E + 12_582_912.0;
+        let ni = shifted.to_bits().wrapping_sub(0x4b40_0000) as i32;
+        let n = shifted - 12_582_912.0;
         let r = v - n * 0.693_359_4 - n * -2.121_944_4e-4;
         let z = r * r;
         let mut p = 1.987_569_1e-4f32;
-        p = p * r + 1.398_199_9e-3;
-        p = p * r + 8.333_452e-3;
-        p = p * r + 4.166_579_6e-2;
-        p = p * r + 1.666_666_5e-1;
-        p = p * r + 5.000_000_1e-1;
-        let y = p * z + r + 1.0;
-        let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+        p = madd::<FMA>(p, r, 1.398_199_9e-3);
+        p = madd::<FMA>(p, r, 8.333_452e-3);
+        p = madd::<FMA>(p, r, 4.166_579_6e-2);
+        p = madd::<FMA>(p, r, 1.666_666_5e-1);
+        p = madd::<FMA>(p, r, 5.000_000_1e-1);
+        let y = madd::<FMA>(p, z, r + 1.0);
+        let scale = f32::from_bits((ni.wrapping_add(127) as u32) << 23);
         out[k] = y * scale;
     }
     out
@@ -343,14 +347,20 @@ impl Mlp {
 
     #[inline(always)]
     fn normalise(&self, x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
-        let mut z = [0f32; INPUT_COUNT];
+        // Three separate loops so the clamp and the affine map vectorise.
+        let mut v = [0f32; INPUT_COUNT];
         for k in 0..INPUT_COUNT {
             // max/min (not clamp): NaN becomes the lower bound, ±inf the bounds.
-            let mut v = x[k].max(self.in_min[k]).min(self.in_max[k]);
+            v[k] = x[k].max(self.in_min[k]).min(self.in_max[k]);
+        }
+        for k in 0..INPUT_COUNT {
             if self.in_log[k] {
-                v = v.ln();
+                v[k] = v[k].ln();
             }
-            z[k] = v * self.in_scale[k] + self.in_offset[k];
+        }
+        let mut z = [0f32; INPUT_COUNT];
+        for k in 0..INPUT_COUNT {
+            z[k] = v[k] * self.in_scale[k] + self.in_offset[k];
         }
         z
     }
@@ -411,7 +421,7 @@ impl Mlp {
     /// Decodes a padded raw row; branch-free over the 16 slots so it vectorises (one vector
     /// `exp` for the logistic and the log outputs).
     #[inline(always)]
-    fn decode_row(&self, r: &[f32; OP]) -> [f32; OUTPUT_COUNT] {
+    fn decode_row<const FMA: bool>(&self, r: &[f32; OP]) -> [f32; OUTPUT_COUNT] {
         let mut arg = [0f32; OP];
         let mut ang = [0f32; OP];
         for k in 0..OP {
@@ -420,13 +430,13 @@ impl Mlp {
             arg[k] = t * DECODE.exp_sign[k];
             ang[k] = t * HALF_PI_BELOW;
         }
-        let e = exp_lanes(&arg);
-        let mut out = [0f32; OP];
-        for k in 0..OP {
+        let e = exp_lanes::<FMA>(&arg);
+        let mut out = [0f32; OUTPUT_COUNT];
+        for k in 0..OUTPUT_COUNT {
             let logistic = 1.0 / (1.0 + e[k]);
             out[k] = DECODE.is_logit[k] * logistic + DECODE.is_log[k] * e[k] + DECODE.is_angle[k] * ang[k];
         }
-        std::array::from_fn(|k| out[k])
+        out
     }
 
     /// One inference: decoded outputs in `OUTPUT_NAMES` order. Inputs outside the domain are
@@ -441,7 +451,7 @@ impl Mlp {
             Path::Portable => {}
         }
         let r = self.dispatch_raw(x);
-        self.decode_row(&r)
+        self.decode_row::<false>(&r)
     }
 
     /// [`LANES`] inferences at once (SIMD across lanes); same semantics as [`Self::forward`].
@@ -454,7 +464,7 @@ impl Mlp {
             Path::Portable => {}
         }
         let r = self.dispatch_lanes(x);
-        std::array::from_fn(|l| self.decode_row(&r[l]))
+        std::array::from_fn(|l| self.decode_row::<false>(&r[l]))
     }
 
     /// Raw outputs of [`Self::forward_lanes`], `[lane][output]`.
@@ -579,11 +589,11 @@ mod avx2 {
 
         // Layer 1: 7 accumulators (56 outputs), one broadcast per input.
         let mut h = [0f32; HP];
-        dense_p::<INPUT_COUNT, P>(&z, &m.w1, &m.b1, slope, &mut h);
+        dense_p::<INPUT_COUNT, INPUT_COUNT, P>(&z, &m.w1, &m.b1, slope, &mut h);
 
         // Layer 2: the same, 50 inputs.
-        let h1: [f32; HIDDEN] = std::array::from_fn(|i| h[i]);
-        dense_p::<HIDDEN, P>(&h1, &m.w2, &m.b2, slope, &mut h);
+        let h1 = h;
+        dense_p::<HIDDEN, HP, P>(&h1, &m.w2, &m.b2, slope, &mut h);
 
         // Layer 3: 16 outputs = 2 registers, 4 interleaved partial sums to shorten the chains.
         let mut c = [[_mm256_setzero_ps(); 2]; 4];
@@ -613,8 +623,8 @@ mod avx2 {
     /// A hidden layer (56 padded outputs = 7 registers) with `P` interleaved partial sums, then
     /// LeakyReLU, stored to `out`.
     #[inline(always)]
-    unsafe fn dense_p<const NI: usize, const P: usize>(
-        x: &[f32; NI],
+    unsafe fn dense_p<const NI: usize, const XW: usize, const P: usize>(
+        x: &[f32; XW],
         w: &[[f32; HP]; NI],
         b: &[f32; HP],
         slope: __m256,
@@ -668,12 +678,12 @@ mod avx2 {
     /// Decoded single inference (decoding vectorised with AVX2 too).
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn forward(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-        m.decode_row(&raw_body::<1>(m, x))
+        m.decode_row::<true>(&raw_body::<1>(m, x))
     }
 
     #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
     pub(super) fn forward512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-        m.decode_row(&raw_body::<2>(m, x))
+        m.decode_row::<true>(&raw_body::<2>(m, x))
     }
 
     /// `L` inferences interleaved: each weight row is read once and used for all `L` inputs, and
@@ -683,11 +693,14 @@ mod avx2 {
     unsafe fn raw_multi<const L: usize>(m: &Mlp, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
       unsafe {
         let slope = _mm256_set1_ps(m.slope);
-        let z: [[f32; INPUT_COUNT]; L] = std::array::from_fn(|l| m.normalise(&x[l]));
+        let mut z = [[0f32; INPUT_COUNT]; L];
+        for l in 0..L {
+            z[l] = m.normalise(&x[l]);
+        }
+        let mut h1 = [[0f32; HP]; L];
+        hidden_multi::<INPUT_COUNT, INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h1);
         let mut h = [[0f32; HP]; L];
-        hidden_multi::<INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h);
-        let h1: [[f32; HIDDEN]; L] = std::array::from_fn(|l| std::array::from_fn(|i| h[l][i]));
-        hidden_multi::<HIDDEN, L>(&h1, &m.w2, &m.b2, slope, &mut h);
+        hidden_multi::<HIDDEN, HP, L>(&h1, &m.w2, &m.b2, slope, &mut h);
         let mut c = [[_mm256_setzero_ps(); 2]; L];
         for cl in c.iter_mut() {
             *cl = [ld(&m.b3, 0), ld(&m.b3, 8)];
@@ -711,8 +724,8 @@ mod avx2 {
     }
 
     #[inline(always)]
-    unsafe fn hidden_multi<const NI: usize, const L: usize>(
-        x: &[[f32; NI]; L],
+    unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize>(
+        x: &[[f32; XW]; L],
         w: &[[f32; HP]; NI],
         b: &[f32; HP],
         slope: __m256,
@@ -768,13 +781,21 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = lanes(m, x);
-        std::array::from_fn(|l| m.decode_row(&r[l]))
+        let mut out = [[0f32; OUTPUT_COUNT]; LANES];
+        for l in 0..LANES {
+            out[l] = m.decode_row::<true>(&r[l]);
+        }
+        out
     }
 
     #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
     pub(super) fn forward_lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = lanes512(m, x);
-        std::array::from_fn(|l| m.decode_row(&r[l]))
+        let mut out = [[0f32; OUTPUT_COUNT]; LANES];
+        for l in 0..LANES {
+            out[l] = m.decode_row::<true>(&r[l]);
+        }
+        out
     }
 }
 

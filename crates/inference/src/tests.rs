@@ -274,18 +274,20 @@ fn vector_exp_and_decoding_match_the_scalar_reference() {
     let mut worst = 0f64;
     for i in 0..=20000 {
         let x = -20.0 + 40.0 * i as f32 / 20000.0;
-        let e = exp_lanes(&[x; OP])[0] as f64;
-        worst = worst.max((e - (x as f64).exp()).abs() / (x as f64).exp());
+        for e in [exp_lanes::<false>(&[x; OP])[0] as f64, exp_lanes::<true>(&[x; OP])[0] as f64] {
+            worst = worst.max((e - (x as f64).exp()).abs() / (x as f64).exp());
+        }
     }
     assert!(worst < 3e-7, "exp_lanes relative error {worst}");
     let m = Mlp::from_weights(&random_weights(21));
     let mut rng = Rng::new(8);
     for _ in 0..2000 {
         let r: [f32; OP] = std::array::from_fn(|_| (rng.uniform() * 40.0 - 20.0) as f32);
-        let got = m.decode_row(&r);
-        for k in 0..OUTPUT_COUNT {
-            let want = decode_value(k, r[k] * m.out_std[k] + m.out_mean[k]) as f64;
-            assert!(rel(got[k] as f64, want, k) < 1e-6, "{}: {} vs {want}", OUTPUT_NAMES[k], got[k]);
+        for got in [m.decode_row::<false>(&r), m.decode_row::<true>(&r)] {
+            for k in 0..OUTPUT_COUNT {
+                let want = decode_value(k, r[k] * m.out_std[k] + m.out_mean[k]) as f64;
+                assert!(rel(got[k] as f64, want, k) < 1e-6, "{}: {} vs {want}", OUTPUT_NAMES[k], got[k]);
+            }
         }
     }
 }
