@@ -21,8 +21,12 @@
 //!   for two partial-sum chains per accumulator (single) and 4 interleaved inferences (lanes);
 //! - `avx2+fma`: the same with one chain (single) and 2 interleaved inferences (lanes);
 //! - `portable`: plain Rust that LLVM auto-vectorises for the baseline target (any CPU).
+//!
 //! All three are tested against an f64 reference. Decoding is branch-free over the 16 output slots
 //! with a vectorised `exp` (Cephes `expf` polynomial, < 3e-7 relative).
+
+// Index loops over fixed-size arrays are the clearest form of the kernels (and what LLVM unrolls).
+#![allow(clippy::needless_range_loop)]
 
 pub mod weights;
 
@@ -50,6 +54,8 @@ pub static DEFAULT_MODEL_BYTES: &[u8] = include_bytes!("../../../models/default.
 pub enum InferenceError {
     #[error("network input `{name}` is {value}, which is not a finite number")]
     NotFinite { name: &'static str, value: f64 },
+    #[error("forward_batch: {inputs} inputs but {outputs} output slots")]
+    BatchLength { inputs: usize, outputs: usize },
     #[error(transparent)]
     Weights(#[from] WeightsError),
     #[error("cannot read weights file {path}: {message}")]
@@ -234,7 +240,7 @@ fn exp_lanes<const FMA: bool>(x: &[f32; OP]) -> [f32; OP] {
         p = madd::<FMA>(p, r, 8.333_452e-3);
         p = madd::<FMA>(p, r, 4.166_579_6e-2);
         p = madd::<FMA>(p, r, 1.666_666_5e-1);
-        p = madd::<FMA>(p, r, 5.000_000_1e-1);
+        p = madd::<FMA>(p, r, 0.5);
         let y = madd::<FMA>(p, z, r + 1.0);
         let scale = f32::from_bits((ni.wrapping_add(127) as u32) << 23);
         out[k] = y * scale;
@@ -488,8 +494,10 @@ impl Mlp {
     }
 
     /// Any number of inferences (in blocks of [`LANES`]); `out.len()` must equal `x.len()`.
-    pub fn forward_batch(&self, x: &[[f32; INPUT_COUNT]], out: &mut [[f32; OUTPUT_COUNT]]) {
-        assert_eq!(x.len(), out.len(), "forward_batch: input and output lengths differ");
+    pub fn forward_batch(&self, x: &[[f32; INPUT_COUNT]], out: &mut [[f32; OUTPUT_COUNT]]) -> Result<(), InferenceError> {
+        if x.len() != out.len() {
+            return Err(InferenceError::BatchLength { inputs: x.len(), outputs: out.len() });
+        }
         let mut xc = x.chunks_exact(LANES);
         let mut oc = out.chunks_exact_mut(LANES);
         for (xs, os) in (&mut xc).zip(&mut oc) {
@@ -499,6 +507,7 @@ impl Mlp {
         for (xi, oi) in xc.remainder().iter().zip(oc.into_remainder()) {
             *oi = self.forward(xi);
         }
+        Ok(())
     }
 
     /// The caller-facing API: checks the inputs (NaN/Inf refused with the input's name), then

@@ -94,7 +94,7 @@ fn lanes_and_batch_match_single() {
     for portable in available_paths() {
         m.path = portable;
         let mut out = vec![[0f32; OUTPUT_COUNT]; xs.len()];
-        m.forward_batch(&xs, &mut out);
+        m.forward_batch(&xs, &mut out).unwrap();
         for (x, o) in xs.iter().zip(&out) {
             let want = reference(&w, &x.map(|v| v as f64));
             for k in 0..OUTPUT_COUNT {
@@ -150,6 +150,11 @@ fn out_of_domain_inputs_are_clamped() {
 #[test]
 fn predict_rejects_nan_with_the_input_name() {
     let m = Mlp::from_weights(&random_weights(7));
+    let mut short = vec![[0f32; OUTPUT_COUNT]; 2];
+    assert_eq!(
+        m.forward_batch(&[[0.5; INPUT_COUNT]; 3], &mut short).unwrap_err().to_string(),
+        "forward_batch: 3 inputs but 2 output slots"
+    );
     let mut x = sample_input(&mut Rng::new(3));
     x[12] = f64::NAN;
     assert_eq!(m.predict(&x).unwrap_err().to_string(), "network input `theta_i` is NaN, which is not a finite number");

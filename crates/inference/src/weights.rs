@@ -32,6 +32,8 @@
 //! `training_data_source`, `training_command`, `seed`, `epochs`, `val_loss`, `note`, ...), which
 //! the loader keeps but does not interpret.
 
+#![allow(clippy::needless_range_loop)]
+
 use bcsdf::aggregated::{INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT, OUTPUT_NAMES};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};

@@ -88,7 +88,7 @@ fn table(weights: &Weights, kernel: &Mlp, xs: &[[f32; INPUT_COUNT]]) {
     });
     let mut out = vec![[0f32; 15]; 1024];
     let batch = min_ns(30, 20, 1024, || {
-        kernel.forward_batch(black_box(xs), &mut out);
+        kernel.forward_batch(black_box(xs), &mut out).unwrap();
         black_box(&out);
     });
     let burn1 = min_ns(15, 2_000, 1, || {
@@ -160,7 +160,7 @@ fn bench(c: &mut Criterion) {
     let mut out = vec![[0f32; 15]; 1024];
     g.bench_function(BenchmarkId::new("kernel/batch", 1024), |b| {
         b.iter(|| {
-            kernel.forward_batch(black_box(&xs), &mut out);
+            kernel.forward_batch(black_box(&xs), &mut out).unwrap();
             black_box(&out);
         })
     });

@@ -75,7 +75,7 @@ pub fn network_inputs(x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
 /// A deterministic train/validation split: a seeded permutation, the last `val_fraction` held out.
 pub fn split(n: usize, val_fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
     let mut idx: Vec<usize> = (0..n).collect();
-    shuffle(&mut idx, &mut Rng::new(seed ^ 0x7370_6c69_74));
+    shuffle(&mut idx, &mut Rng::new(seed ^ 0x0073_706c_6974));
     let n_val = ((n as f64 * val_fraction).round() as usize).clamp(usize::from(n > 1), n.saturating_sub(1));
     let val = idx.split_off(n - n_val);
     (idx, val)

@@ -3,6 +3,8 @@
 //! burn 0.22 with the pure-Rust `flex` CPU backend. The binary `trainer` has the subcommands
 //! `synth` (synthetic dataset shards), `train`, `eval` and `parity`; see the README.
 
+#![allow(clippy::needless_range_loop)]
+
 pub mod encode;
 pub mod eval;
 pub mod model;

@@ -57,7 +57,8 @@ pub fn loss_plot(history: &[EpochRecord], best_epoch: usize) -> RgbImage {
         let bx = px(best_epoch);
         line(&mut img, (bx, y0), (bx, y0 - 15.0), Rgb([0, 160, 0]));
     }
-    let curves: [(fn(&EpochRecord) -> f64, Rgb<u8>); 2] =
+    type Curve = (fn(&EpochRecord) -> f64, Rgb<u8>);
+    let curves: [Curve; 2] =
         [(|r| r.train_loss, Rgb([30, 80, 220])), (|r| r.val_loss, Rgb([220, 40, 40]))];
     for (get, c) in curves {
         for (i, w) in history.windows(2).enumerate() {

@@ -124,7 +124,7 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
     let device = Device::flex().autodiff();
     let mut model = Mlp::init(cfg.seed, &device);
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let mut rng = Rng::new(cfg.seed ^ 0x6261_7463_68);
+    let mut rng = Rng::new(cfg.seed ^ 0x0062_6174_6368);
     let mut order = train_rows.clone();
     let steps_per_epoch = order.len().div_ceil(cfg.batch_size);
     let bar = if cfg.progress {
