@@ -7,8 +7,9 @@
 //!   [`OUTPUT_NAMES`](bcsdf::aggregated::OUTPUT_NAMES) order. Inputs are clamped to the model's
 //!   domain (NaN maps to the lower bound); outputs are always finite and valid.
 //! - [`Mlp::forward_lanes`]: 8 inputs at once, SIMD across the lanes.
-//! - [`Mlp::predict`] / [`Mlp::predict_rgb`]: the caller-facing API on `f64` values that rejects NaN
-//!   and returns [`AggregatedOutputs`].
+//! - [`Mlp::predict`] / [`Mlp::predict_rgb`] / [`Mlp::predict_params`]: the caller-facing API on
+//!   `f64` values that rejects NaN and returns [`AggregatedOutputs`] (per colour channel) or
+//!   [`AggregatedParams`].
 //! - [`default_model`]: the model embedded from `models/default.safetensors`.
 //!
 //! Layout: weights are kept `[d_in][d_out]` (the file's and burn's layout) with the output width
@@ -30,7 +31,7 @@
 
 pub mod weights;
 
-use bcsdf::aggregated::{AggregatedOutputs, INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT};
+use bcsdf::aggregated::{AggregatedOutputs, AggregatedParams, INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT};
 use bcsdf::FiberParams;
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
@@ -54,6 +55,8 @@ pub static DEFAULT_MODEL_BYTES: &[u8] = include_bytes!("../../../models/default.
 pub enum InferenceError {
     #[error("network input `{name}` is {value}, which is not a finite number")]
     NotFinite { name: &'static str, value: f64 },
+    #[error("direct transmission a_d is {0}, which is not a finite number")]
+    NotFiniteDirect(f64),
     #[error("forward_batch: {inputs} inputs but {outputs} output slots")]
     BatchLength { inputs: usize, outputs: usize },
     #[error(transparent)]
@@ -540,6 +543,26 @@ impl Mlp {
         }
         let out = self.forward_lanes(&lanes);
         Ok([to_outputs(&out[0]), to_outputs(&out[1]), to_outputs(&out[2])])
+    }
+}
+
+impl Mlp {
+    /// [`Self::predict_rgb`] packed as [`AggregatedParams`]. The direct transmission `a_d` is not a
+    /// network output (it comes from the fitted A_d(N, ρ) curve of MODEL.md §3), so the caller
+    /// passes it; it must be finite.
+    pub fn predict_params(
+        &self,
+        fiber: &FiberParams,
+        rho: f64,
+        n_fibers: f64,
+        theta_i: f64,
+        a_d: f64,
+    ) -> Result<AggregatedParams, InferenceError> {
+        if !a_d.is_finite() {
+            return Err(InferenceError::NotFiniteDirect(a_d));
+        }
+        let outputs = self.predict_rgb(fiber, rho, n_fibers, theta_i)?;
+        Ok(AggregatedParams { fiber: *fiber, rho, n_fibers, outputs, a_d })
     }
 }
 

@@ -161,7 +161,12 @@ fn predict_rejects_nan_with_the_input_name() {
     let fiber = FiberParams::preset("red-fox").unwrap();
     let e = m.predict_rgb(&fiber, 0.3, f64::INFINITY, 0.2).unwrap_err();
     assert_eq!(e.to_string(), "network input `n_fibers` is inf, which is not a finite number");
+    let e = m.predict_params(&fiber, 0.3, 50.0, 0.2, f64::NAN).unwrap_err();
+    assert_eq!(e.to_string(), "direct transmission a_d is NaN, which is not a finite number");
+    let p = m.predict_params(&fiber, 0.3, 50.0, 0.2, 0.1).unwrap();
     let rgb = m.predict_rgb(&fiber, 0.3, 50.0, 0.2).unwrap();
+    assert_eq!(p.outputs, rgb);
+    assert_eq!((p.rho, p.n_fibers, p.a_d), (0.3, 50.0, 0.1));
     for (c, o) in rgb.iter().enumerate() {
         let mut x = [0f64; INPUT_COUNT];
         x[..10].copy_from_slice(&fiber.to_array(c));
