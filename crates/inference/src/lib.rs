@@ -7,18 +7,31 @@
 //!   [`OUTPUT_NAMES`](bcsdf::aggregated::OUTPUT_NAMES) order. Inputs are clamped to the model's
 //!   domain (NaN maps to the lower bound); outputs are always finite and valid.
 //! - [`Mlp::forward_lanes`]: 8 inputs at once, SIMD across the lanes.
-//! - [`Mlp::predict`] / [`Mlp::predict_rgb`]: the caller-facing API on `f64` values that rejects NaN
-//!   and returns [`AggregatedOutputs`].
+//! - [`Mlp::predict`] / [`Mlp::predict_rgb`] / [`Mlp::predict_params`]: the caller-facing API on
+//!   `f64` values that rejects NaN and returns [`AggregatedOutputs`] (per colour channel) or
+//!   [`AggregatedParams`].
 //! - [`default_model`]: the model embedded from `models/default.safetensors`.
 //!
 //! Layout: weights are kept `[d_in][d_out]` (the file's and burn's layout) with the output width
 //! padded to a multiple of 8 (50 → 56, 15 → 16), so a layer is a sequence of broadcast-FMA updates
-//! of 8-wide accumulators, which LLVM vectorises. On x86-64 a copy compiled for AVX2+FMA is chosen
-//! at load time when the CPU has them; elsewhere the portable path runs.
+//! of 8-wide accumulators (`acc[j..j+8] += x_i · W[i][j..j+8]`), 7 registers for a hidden layer,
+//! 2 for the output layer.
+//!
+//! Code paths, chosen once at load time from the CPU's features ([`Mlp::path_name`]):
+//! - `avx2+fma+avx512vl`: explicit intrinsics on 256-bit registers, using AVX-512VL's 32 registers
+//!   for two partial-sum chains per accumulator (single) and 4 interleaved inferences (lanes);
+//! - `avx2+fma`: the same with one chain (single) and 2 interleaved inferences (lanes);
+//! - `portable`: plain Rust that LLVM auto-vectorises for the baseline target (any CPU).
+//!
+//! All three are tested against an f64 reference. Decoding is branch-free over the 16 output slots
+//! with a vectorised `exp` (Cephes `expf` polynomial, < 3e-7 relative).
+
+// Index loops over fixed-size arrays are the clearest form of the kernels (and what LLVM unrolls).
+#![allow(clippy::needless_range_loop)]
 
 pub mod weights;
 
-use bcsdf::aggregated::{AggregatedOutputs, INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT};
+use bcsdf::aggregated::{AggregatedOutputs, AggregatedParams, INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT};
 use bcsdf::FiberParams;
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
@@ -42,6 +55,10 @@ pub static DEFAULT_MODEL_BYTES: &[u8] = include_bytes!("../../../models/default.
 pub enum InferenceError {
     #[error("network input `{name}` is {value}, which is not a finite number")]
     NotFinite { name: &'static str, value: f64 },
+    #[error("direct transmission a_d is {0}, which is not a finite number")]
+    NotFiniteDirect(f64),
+    #[error("forward_batch: {inputs} inputs but {outputs} output slots")]
+    BatchLength { inputs: usize, outputs: usize },
     #[error(transparent)]
     Weights(#[from] WeightsError),
     #[error("cannot read weights file {path}: {message}")]
@@ -209,22 +226,26 @@ const LOG_FLOOR_LN: f32 = -18.420_681;
 /// `exp` for |x| ≤ 80 on 16 slots at once (Cephes `expf`: Cody–Waite reduction and a degree-6
 /// polynomial, within 2 ulp); vectorises.
 #[inline(always)]
-fn exp_lanes(x: &[f32; OP]) -> [f32; OP] {
+fn exp_lanes<const FMA: bool>(x: &[f32; OP]) -> [f32; OP] {
     let mut out = [0f32; OP];
     for k in 0..OP {
         let v = x[k].clamp(-80.0, 80.0);
-        // Round to nearest with the 1.5·2^23 trick (`floor` is a libm call without SSE4.1).
-        let n = (v * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+        // Round to nearest with the 1.5·2^23 trick (`floor` is a libm call without SSE4.1); the
+        // integer is read from the mantissa bits, since an `as i32` cast (saturating) does not
+        // vectorise.
+        let shifted = v * std::f32::consts::LOG2_E + 12_582_912.0;
+        let ni = shifted.to_bits().wrapping_sub(0x4b40_0000) as i32;
+        let n = shifted - 12_582_912.0;
         let r = v - n * 0.693_359_4 - n * -2.121_944_4e-4;
         let z = r * r;
         let mut p = 1.987_569_1e-4f32;
-        p = p * r + 1.398_199_9e-3;
-        p = p * r + 8.333_452e-3;
-        p = p * r + 4.166_579_6e-2;
-        p = p * r + 1.666_666_5e-1;
-        p = p * r + 5.000_000_1e-1;
-        let y = p * z + r + 1.0;
-        let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+        p = madd::<FMA>(p, r, 1.398_199_9e-3);
+        p = madd::<FMA>(p, r, 8.333_452e-3);
+        p = madd::<FMA>(p, r, 4.166_579_6e-2);
+        p = madd::<FMA>(p, r, 1.666_666_5e-1);
+        p = madd::<FMA>(p, r, 0.5);
+        let y = madd::<FMA>(p, z, r + 1.0);
+        let scale = f32::from_bits((ni.wrapping_add(127) as u32) << 23);
         out[k] = y * scale;
     }
     out
@@ -335,14 +356,20 @@ impl Mlp {
 
     #[inline(always)]
     fn normalise(&self, x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
-        let mut z = [0f32; INPUT_COUNT];
+        // Three separate loops so the clamp and the affine map vectorise.
+        let mut v = [0f32; INPUT_COUNT];
         for k in 0..INPUT_COUNT {
             // max/min (not clamp): NaN becomes the lower bound, ±inf the bounds.
-            let mut v = x[k].max(self.in_min[k]).min(self.in_max[k]);
+            v[k] = x[k].max(self.in_min[k]).min(self.in_max[k]);
+        }
+        for k in 0..INPUT_COUNT {
             if self.in_log[k] {
-                v = v.ln();
+                v[k] = v[k].ln();
             }
-            z[k] = v * self.in_scale[k] + self.in_offset[k];
+        }
+        let mut z = [0f32; INPUT_COUNT];
+        for k in 0..INPUT_COUNT {
+            z[k] = v[k] * self.in_scale[k] + self.in_offset[k];
         }
         z
     }
@@ -403,7 +430,7 @@ impl Mlp {
     /// Decodes a padded raw row; branch-free over the 16 slots so it vectorises (one vector
     /// `exp` for the logistic and the log outputs).
     #[inline(always)]
-    fn decode_row(&self, r: &[f32; OP]) -> [f32; OUTPUT_COUNT] {
+    fn decode_row<const FMA: bool>(&self, r: &[f32; OP]) -> [f32; OUTPUT_COUNT] {
         let mut arg = [0f32; OP];
         let mut ang = [0f32; OP];
         for k in 0..OP {
@@ -412,13 +439,13 @@ impl Mlp {
             arg[k] = t * DECODE.exp_sign[k];
             ang[k] = t * HALF_PI_BELOW;
         }
-        let e = exp_lanes(&arg);
-        let mut out = [0f32; OP];
-        for k in 0..OP {
+        let e = exp_lanes::<FMA>(&arg);
+        let mut out = [0f32; OUTPUT_COUNT];
+        for k in 0..OUTPUT_COUNT {
             let logistic = 1.0 / (1.0 + e[k]);
             out[k] = DECODE.is_logit[k] * logistic + DECODE.is_log[k] * e[k] + DECODE.is_angle[k] * ang[k];
         }
-        std::array::from_fn(|k| out[k])
+        out
     }
 
     /// One inference: decoded outputs in `OUTPUT_NAMES` order. Inputs outside the domain are
@@ -433,7 +460,7 @@ impl Mlp {
             Path::Portable => {}
         }
         let r = self.dispatch_raw(x);
-        self.decode_row(&r)
+        self.decode_row::<false>(&r)
     }
 
     /// [`LANES`] inferences at once (SIMD across lanes); same semantics as [`Self::forward`].
@@ -446,7 +473,7 @@ impl Mlp {
             Path::Portable => {}
         }
         let r = self.dispatch_lanes(x);
-        std::array::from_fn(|l| self.decode_row(&r[l]))
+        std::array::from_fn(|l| self.decode_row::<false>(&r[l]))
     }
 
     /// Raw outputs of [`Self::forward_lanes`], `[lane][output]`.
@@ -470,8 +497,10 @@ impl Mlp {
     }
 
     /// Any number of inferences (in blocks of [`LANES`]); `out.len()` must equal `x.len()`.
-    pub fn forward_batch(&self, x: &[[f32; INPUT_COUNT]], out: &mut [[f32; OUTPUT_COUNT]]) {
-        assert_eq!(x.len(), out.len(), "forward_batch: input and output lengths differ");
+    pub fn forward_batch(&self, x: &[[f32; INPUT_COUNT]], out: &mut [[f32; OUTPUT_COUNT]]) -> Result<(), InferenceError> {
+        if x.len() != out.len() {
+            return Err(InferenceError::BatchLength { inputs: x.len(), outputs: out.len() });
+        }
         let mut xc = x.chunks_exact(LANES);
         let mut oc = out.chunks_exact_mut(LANES);
         for (xs, os) in (&mut xc).zip(&mut oc) {
@@ -481,6 +510,7 @@ impl Mlp {
         for (xi, oi) in xc.remainder().iter().zip(oc.into_remainder()) {
             *oi = self.forward(xi);
         }
+        Ok(())
     }
 
     /// The caller-facing API: checks the inputs (NaN/Inf refused with the input's name), then
@@ -513,6 +543,26 @@ impl Mlp {
         }
         let out = self.forward_lanes(&lanes);
         Ok([to_outputs(&out[0]), to_outputs(&out[1]), to_outputs(&out[2])])
+    }
+}
+
+impl Mlp {
+    /// [`Self::predict_rgb`] packed as [`AggregatedParams`]. The direct transmission `a_d` is not a
+    /// network output (it comes from the fitted A_d(N, ρ) curve of MODEL.md §3), so the caller
+    /// passes it; it must be finite.
+    pub fn predict_params(
+        &self,
+        fiber: &FiberParams,
+        rho: f64,
+        n_fibers: f64,
+        theta_i: f64,
+        a_d: f64,
+    ) -> Result<AggregatedParams, InferenceError> {
+        if !a_d.is_finite() {
+            return Err(InferenceError::NotFiniteDirect(a_d));
+        }
+        let outputs = self.predict_rgb(fiber, rho, n_fibers, theta_i)?;
+        Ok(AggregatedParams { fiber: *fiber, rho, n_fibers, outputs, a_d })
     }
 }
 
@@ -571,11 +621,11 @@ mod avx2 {
 
         // Layer 1: 7 accumulators (56 outputs), one broadcast per input.
         let mut h = [0f32; HP];
-        dense_p::<INPUT_COUNT, P>(&z, &m.w1, &m.b1, slope, &mut h);
+        dense_p::<INPUT_COUNT, INPUT_COUNT, P>(&z, &m.w1, &m.b1, slope, &mut h);
 
         // Layer 2: the same, 50 inputs.
-        let h1: [f32; HIDDEN] = std::array::from_fn(|i| h[i]);
-        dense_p::<HIDDEN, P>(&h1, &m.w2, &m.b2, slope, &mut h);
+        let h1 = h;
+        dense_p::<HIDDEN, HP, P>(&h1, &m.w2, &m.b2, slope, &mut h);
 
         // Layer 3: 16 outputs = 2 registers, 4 interleaved partial sums to shorten the chains.
         let mut c = [[_mm256_setzero_ps(); 2]; 4];
@@ -605,8 +655,8 @@ mod avx2 {
     /// A hidden layer (56 padded outputs = 7 registers) with `P` interleaved partial sums, then
     /// LeakyReLU, stored to `out`.
     #[inline(always)]
-    unsafe fn dense_p<const NI: usize, const P: usize>(
-        x: &[f32; NI],
+    unsafe fn dense_p<const NI: usize, const XW: usize, const P: usize>(
+        x: &[f32; XW],
         w: &[[f32; HP]; NI],
         b: &[f32; HP],
         slope: __m256,
@@ -660,12 +710,12 @@ mod avx2 {
     /// Decoded single inference (decoding vectorised with AVX2 too).
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn forward(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-        m.decode_row(&raw_body::<1>(m, x))
+        m.decode_row::<true>(&raw_body::<1>(m, x))
     }
 
     #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
     pub(super) fn forward512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-        m.decode_row(&raw_body::<2>(m, x))
+        m.decode_row::<true>(&raw_body::<2>(m, x))
     }
 
     /// `L` inferences interleaved: each weight row is read once and used for all `L` inputs, and
@@ -675,11 +725,14 @@ mod avx2 {
     unsafe fn raw_multi<const L: usize>(m: &Mlp, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
       unsafe {
         let slope = _mm256_set1_ps(m.slope);
-        let z: [[f32; INPUT_COUNT]; L] = std::array::from_fn(|l| m.normalise(&x[l]));
+        let mut z = [[0f32; INPUT_COUNT]; L];
+        for l in 0..L {
+            z[l] = m.normalise(&x[l]);
+        }
+        let mut h1 = [[0f32; HP]; L];
+        hidden_multi::<INPUT_COUNT, INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h1);
         let mut h = [[0f32; HP]; L];
-        hidden_multi::<INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h);
-        let h1: [[f32; HIDDEN]; L] = std::array::from_fn(|l| std::array::from_fn(|i| h[l][i]));
-        hidden_multi::<HIDDEN, L>(&h1, &m.w2, &m.b2, slope, &mut h);
+        hidden_multi::<HIDDEN, HP, L>(&h1, &m.w2, &m.b2, slope, &mut h);
         let mut c = [[_mm256_setzero_ps(); 2]; L];
         for cl in c.iter_mut() {
             *cl = [ld(&m.b3, 0), ld(&m.b3, 8)];
@@ -703,8 +756,8 @@ mod avx2 {
     }
 
     #[inline(always)]
-    unsafe fn hidden_multi<const NI: usize, const L: usize>(
-        x: &[[f32; NI]; L],
+    unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize>(
+        x: &[[f32; XW]; L],
         w: &[[f32; HP]; NI],
         b: &[f32; HP],
         slope: __m256,
@@ -760,13 +813,21 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = lanes(m, x);
-        std::array::from_fn(|l| m.decode_row(&r[l]))
+        let mut out = [[0f32; OUTPUT_COUNT]; LANES];
+        for l in 0..LANES {
+            out[l] = m.decode_row::<true>(&r[l]);
+        }
+        out
     }
 
     #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
     pub(super) fn forward_lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
         let r = lanes512(m, x);
-        std::array::from_fn(|l| m.decode_row(&r[l]))
+        let mut out = [[0f32; OUTPUT_COUNT]; LANES];
+        for l in 0..LANES {
+            out[l] = m.decode_row::<true>(&r[l]);
+        }
+        out
     }
 }
 

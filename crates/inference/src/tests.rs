@@ -94,7 +94,7 @@ fn lanes_and_batch_match_single() {
     for portable in available_paths() {
         m.path = portable;
         let mut out = vec![[0f32; OUTPUT_COUNT]; xs.len()];
-        m.forward_batch(&xs, &mut out);
+        m.forward_batch(&xs, &mut out).unwrap();
         for (x, o) in xs.iter().zip(&out) {
             let want = reference(&w, &x.map(|v| v as f64));
             for k in 0..OUTPUT_COUNT {
@@ -150,13 +150,23 @@ fn out_of_domain_inputs_are_clamped() {
 #[test]
 fn predict_rejects_nan_with_the_input_name() {
     let m = Mlp::from_weights(&random_weights(7));
+    let mut short = vec![[0f32; OUTPUT_COUNT]; 2];
+    assert_eq!(
+        m.forward_batch(&[[0.5; INPUT_COUNT]; 3], &mut short).unwrap_err().to_string(),
+        "forward_batch: 3 inputs but 2 output slots"
+    );
     let mut x = sample_input(&mut Rng::new(3));
     x[12] = f64::NAN;
     assert_eq!(m.predict(&x).unwrap_err().to_string(), "network input `theta_i` is NaN, which is not a finite number");
     let fiber = FiberParams::preset("red-fox").unwrap();
     let e = m.predict_rgb(&fiber, 0.3, f64::INFINITY, 0.2).unwrap_err();
     assert_eq!(e.to_string(), "network input `n_fibers` is inf, which is not a finite number");
+    let e = m.predict_params(&fiber, 0.3, 50.0, 0.2, f64::NAN).unwrap_err();
+    assert_eq!(e.to_string(), "direct transmission a_d is NaN, which is not a finite number");
+    let p = m.predict_params(&fiber, 0.3, 50.0, 0.2, 0.1).unwrap();
     let rgb = m.predict_rgb(&fiber, 0.3, 50.0, 0.2).unwrap();
+    assert_eq!(p.outputs, rgb);
+    assert_eq!((p.rho, p.n_fibers, p.a_d), (0.3, 50.0, 0.1));
     for (c, o) in rgb.iter().enumerate() {
         let mut x = [0f64; INPUT_COUNT];
         x[..10].copy_from_slice(&fiber.to_array(c));
@@ -274,18 +284,20 @@ fn vector_exp_and_decoding_match_the_scalar_reference() {
     let mut worst = 0f64;
     for i in 0..=20000 {
         let x = -20.0 + 40.0 * i as f32 / 20000.0;
-        let e = exp_lanes(&[x; OP])[0] as f64;
-        worst = worst.max((e - (x as f64).exp()).abs() / (x as f64).exp());
+        for e in [exp_lanes::<false>(&[x; OP])[0] as f64, exp_lanes::<true>(&[x; OP])[0] as f64] {
+            worst = worst.max((e - (x as f64).exp()).abs() / (x as f64).exp());
+        }
     }
     assert!(worst < 3e-7, "exp_lanes relative error {worst}");
     let m = Mlp::from_weights(&random_weights(21));
     let mut rng = Rng::new(8);
     for _ in 0..2000 {
         let r: [f32; OP] = std::array::from_fn(|_| (rng.uniform() * 40.0 - 20.0) as f32);
-        let got = m.decode_row(&r);
-        for k in 0..OUTPUT_COUNT {
-            let want = decode_value(k, r[k] * m.out_std[k] + m.out_mean[k]) as f64;
-            assert!(rel(got[k] as f64, want, k) < 1e-6, "{}: {} vs {want}", OUTPUT_NAMES[k], got[k]);
+        for got in [m.decode_row::<false>(&r), m.decode_row::<true>(&r)] {
+            for k in 0..OUTPUT_COUNT {
+                let want = decode_value(k, r[k] * m.out_std[k] + m.out_mean[k]) as f64;
+                assert!(rel(got[k] as f64, want, k) < 1e-6, "{}: {} vs {want}", OUTPUT_NAMES[k], got[k]);
+            }
         }
     }
 }
