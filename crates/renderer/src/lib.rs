@@ -1,1 +1,114 @@
-//! Placeholder: filled in by its issue.
+//! # renderer — the reference fur path tracer
+//!
+//! Full strand geometry (chains of round cone segments) in a binned-SAH BVH, path traced with
+//! next-event estimation and MIS, shaded with the single-fiber fur BCSDF of the `bcsdf` crate
+//! and Lambertian surfaces. Scenes are TOML files or built-ins; see `README.md` in this crate for
+//! the scene format, the integrator conventions and the command line.
+//!
+//! Modules: [`spec`] (scene format and parser), [`scene`] (building, ray queries),
+//! [`geometry`] (primitives), [`bvh`], [`render`] (integrator), [`output`] (PNG/EXR, compare),
+//! [`builtins`].
+
+pub mod builtins;
+pub mod bvh;
+pub mod geometry;
+pub mod output;
+pub mod render;
+pub mod scene;
+pub mod spec;
+
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+
+pub use render::{render, Image, Settings};
+pub use scene::Scene;
+pub use spec::{parse, SceneSpec, SpecError};
+
+/// Where a scene came from.
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    pub spec: SceneSpec,
+    pub name: String,
+    pub base_dir: PathBuf,
+}
+
+/// Loads `arg`: a path to a TOML file if such a file exists or `arg` ends in `.toml`, else a
+/// built-in name.
+pub fn load(arg: &str) -> Result<Loaded> {
+    let path = Path::new(arg);
+    if path.exists() || arg.ends_with(".toml") {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scene file {arg}"))?;
+        let spec = spec::parse(&text, arg)?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        return Ok(Loaded { spec, name, base_dir });
+    }
+    match builtins::builtin(arg) {
+        Some(text) => {
+            let spec = spec::parse(&text, &format!("builtin:{arg}"))?;
+            Ok(Loaded { spec, name: arg.to_string(), base_dir: PathBuf::from(".") })
+        }
+        None => anyhow::bail!(
+            "`{arg}` is neither a scene file nor a built-in scene; built-ins: {}",
+            builtins::BUILTIN_NAMES.join(", ")
+        ),
+    }
+}
+
+/// Loads and builds in one step (convenience for tests and tools).
+pub fn build(arg: &str) -> Result<Scene> {
+    let l = load(arg)?;
+    Ok(Scene::build(&l.spec, &l.name, &l.base_dir)?)
+}
+
+/// Statistics written next to every render.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Stats {
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub max_depth: u32,
+    pub seed: u64,
+    pub threads: usize,
+    pub exposure: f64,
+    pub tonemap: output::ToneMap,
+    pub wall_s: f64,
+    pub scene_build_s: f64,
+    pub bvh_build_s: f64,
+    pub render_s: f64,
+    pub samples: u64,
+    pub rays_traced: u64,
+    pub rays_per_s: f64,
+    pub average_bounces_per_path: f64,
+    pub depth_limited_paths: u64,
+    pub strands: u64,
+    pub segments: u64,
+    pub triangles: u64,
+    pub spheres: u64,
+    pub bvh_nodes: u64,
+    pub bvh_bytes: u64,
+    pub geometry_bytes: u64,
+    pub bytes_per_segment: Option<f64>,
+    pub interrupted: bool,
+    pub tiles_done: u32,
+    pub tiles_total: u32,
+    pub counters: render::Counters,
+    pub mean_radiance: [f64; 3],
+}
+
+/// Mean pixel value over rendered pixels.
+pub fn mean_radiance(img: &Image) -> [f64; 3] {
+    let mut s = [0.0; 3];
+    let mut n = 0usize;
+    for (p, d) in img.pixels.iter().zip(&img.done) {
+        if *d {
+            for c in 0..3 {
+                s[c] += p.0[c];
+            }
+            n += 1;
+        }
+    }
+    let n = n.max(1) as f64;
+    s.map(|v| v / n)
+}

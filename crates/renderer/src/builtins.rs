@@ -1,0 +1,300 @@
+//! Built-in scenes, written in the TOML scene format (so `renderer show NAME` prints a working
+//! example file). Each has a small size (`NAME`, seconds to render) and a large one
+//! (`NAME-large`, millions of segments, thinner fibers at the same coverage).
+//!
+//! Units: metres. The furball is hamster sized (a 4 cm radius body with 2.5 cm fur).
+
+/// Names accepted by [`builtin`].
+pub const BUILTIN_NAMES: [&str; 10] = [
+    "furball",
+    "furball-large",
+    "pelt",
+    "pelt-large",
+    "block",
+    "block-large",
+    "critters",
+    "critters-large",
+    "furnace",
+    "lambert",
+];
+
+/// The TOML text of a built-in scene, or `None`.
+pub fn builtin(name: &str) -> Option<String> {
+    let (base, large) = match name.strip_suffix("-large") {
+        Some(b) => (b, true),
+        None => (name, false),
+    };
+    // Large variants: `k`× the strands at 1/√k the radius (same projected coverage).
+    let scale = |count: u32, radius: f64, k: u32| -> (u32, f64) {
+        if large { (count * k, radius / (k as f64).sqrt()) } else { (count, radius) }
+    };
+    let text = match base {
+        "furball" => {
+            let (n, r) = scale(3000, 4e-4, 100);
+            let seg = if large { 12 } else { 8 };
+            format!(
+                r#"# A hamster-sized ball of fur on a floor, under a sky and a round lamp.
+[render]
+width = 256
+height = 256
+spp = 16
+
+[camera]
+from = [0.0, 0.11, 0.30]
+to = [0.0, 0.045, 0.0]
+fov = 32
+
+[environment]
+top = [0.9, 1.0, 1.2]
+bottom = [0.25, 0.22, 0.2]
+
+[[sphere_light]]
+center = [0.25, 0.4, 0.3]
+radius = 0.06
+radiance = 20
+
+[[plane]]
+name = "floor"
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = 0.4
+
+[[sphere]]
+name = "body"
+center = [0, 0.045, 0]
+radius = 0.04
+albedo = [0.6, 0.45, 0.4]
+
+[[fur]]
+on = "body"
+count = {n}
+segments = {seg}
+length = 0.025
+length_jitter = 0.3
+radius = {r:?}
+taper = 0.3
+randomness = 0.35
+droop = 0.6
+wave_amplitude = 0.002
+wave_frequency = 1.5
+seed = 7
+preset = "red-fox"
+"#
+            )
+        }
+        "pelt" => {
+            let (n, r) = scale(4000, 3e-4, 100);
+            let seg = if large { 8 } else { 6 };
+            format!(
+                r#"# A flat patch of fur lit from the side by a low sun.
+[render]
+width = 256
+height = 256
+spp = 16
+
+[camera]
+from = [0.0, 0.07, 0.11]
+to = [0.0, 0.0, 0.0]
+fov = 40
+
+[environment]
+radiance = 0.1
+
+[[directional]]
+direction = [1.0, 0.35, 0.2]
+irradiance = 4.0
+
+[[plane]]
+name = "skin"
+point = [0, 0, 0]
+normal = [0, 1, 0]
+size = 0.1
+albedo = [0.5, 0.35, 0.3]
+
+[[plane]]
+name = "table"
+point = [0, -0.001, 0]
+normal = [0, 1, 0]
+albedo = 0.3
+
+[[fur]]
+on = "skin"
+count = {n}
+segments = {seg}
+length = 0.015
+length_jitter = 0.4
+radius = {r:?}
+taper = 0.25
+randomness = 0.3
+droop = 0.8
+curl_radius = 0.001
+curl_turns = 1.0
+seed = 3
+preset = "example-b"
+"#
+            )
+        }
+        "block" => {
+            let (n, r) = scale(2000, 2e-4, 100);
+            let seg = if large { 16 } else { 4 };
+            format!(
+                r#"# A block of parallel fibers (cf. the paper's Fig. 11) over a floor, lit by a lamp.
+[render]
+width = 256
+height = 256
+spp = 16
+
+[camera]
+from = [0.02, 0.04, 0.12]
+to = [0.0, 0.0, 0.0]
+fov = 45
+
+[environment]
+radiance = 0.15
+
+[[sphere_light]]
+center = [-0.05, 0.15, 0.1]
+radius = 0.03
+radiance = 25
+
+[[plane]]
+point = [0, -0.02, 0]
+normal = [0, 1, 0]
+albedo = 0.5
+
+[[block]]
+center = [0, 0, 0]
+axis = [1, 0, 0]
+length = 0.1
+width = 0.03
+height = 0.03
+count = {n}
+radius = {r:?}
+segments = {seg}
+seed = 11
+preset = "light"
+"#
+            )
+        }
+        "critters" => {
+            let (n, r) = scale(1500, 4e-4, 100);
+            let seg = if large { 10 } else { 6 };
+            let balls = [
+                ([-0.11, 0.035, -0.05], 0.03, "red-fox", 1),
+                ([0.0, 0.045, -0.1], 0.04, "dark", 2),
+                ([0.1, 0.03, -0.03], 0.028, "light", 3),
+                ([-0.04, 0.025, 0.05], 0.022, "example-b", 4),
+                ([0.06, 0.025, 0.07], 0.02, "red-fox", 5),
+            ];
+            let mut s = String::from(
+                r#"# Several furballs in one view: the case the paper is written for.
+[render]
+width = 320
+height = 200
+spp = 16
+
+[camera]
+from = [0.0, 0.18, 0.42]
+to = [0.0, 0.03, -0.02]
+fov = 38
+
+[environment]
+top = [0.9, 1.0, 1.15]
+bottom = [0.2, 0.2, 0.2]
+
+[[sphere_light]]
+center = [-0.3, 0.5, 0.35]
+radius = 0.08
+radiance = 15
+
+[[plane]]
+name = "floor"
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = [0.45, 0.42, 0.38]
+"#,
+            );
+            for (i, (c, rad, preset, seed)) in balls.iter().enumerate() {
+                let count = (n as f64 * (rad / 0.03f64).powi(2)).round().max(1.0) as u32;
+                s.push_str(&format!(
+                    r#"
+[[sphere]]
+name = "critter{i}"
+center = {c:?}
+radius = {rad:?}
+albedo = 0.5
+
+[[fur]]
+on = "critter{i}"
+count = {count}
+segments = {seg}
+length = {len:?}
+length_jitter = 0.3
+radius = {r:?}
+randomness = 0.35
+droop = 0.5
+seed = {seed}
+preset = "{preset}"
+"#,
+                    len = rad * 0.6
+                ));
+            }
+            s
+        }
+        // Test scenes (no large size).
+        "furnace" if !large => r#"# White furnace: lossless fur on a white Lambertian ball inside a uniform white sky.
+# Every pixel converges to exactly 1 (up to paths cut by max_depth).
+[render]
+width = 32
+height = 32
+spp = 16
+
+[camera]
+from = [0, 0, 0.2]
+to = [0, 0, 0]
+fov = 30
+
+[environment]
+radiance = 1.0
+
+[[sphere]]
+name = "ball"
+center = [0, 0, 0]
+radius = 0.03
+albedo = 1.0
+
+[[fur]]
+on = "ball"
+count = 1500
+segments = 4
+length = 0.015
+radius = 3e-4
+randomness = 0.4
+preset = "lossless"
+"#
+        .to_string(),
+        "lambert" if !large => r#"# Lambertian check: a coloured ball under a uniform sky. A convex Lambertian object with
+# albedo a inside a uniform environment L has radiance a·L everywhere (the sky shows L).
+[render]
+width = 32
+height = 32
+spp = 16
+
+[camera]
+from = [0, 0, 3]
+to = [0, 0, 0]
+fov = 30
+
+[environment]
+radiance = 2.0
+
+[[sphere]]
+center = [0, 0, 0]
+radius = 0.6
+albedo = [0.2, 0.5, 0.8]
+"#
+        .to_string(),
+        _ => return None,
+    };
+    Some(text)
+}

@@ -1,0 +1,485 @@
+//! A binned-SAH bounding volume hierarchy with a parallel (rayon) build and stack traversal for
+//! closest-hit and any-hit queries.
+//!
+//! Nodes are 32 bytes, stored depth first (the left child follows its parent), leaves hold up
+//! to [`MAX_LEAF`] primitive references. The build partitions a reference array in place; above
+//! [`PAR_THRESHOLD`] references the two halves are built on separate rayon tasks into their own
+//! node vectors, which the parent concatenates.
+
+use crate::geometry::Ray;
+
+/// Largest leaf the builder makes.
+pub const MAX_LEAF: usize = 8;
+/// Subtrees larger than this are built in parallel.
+pub const PAR_THRESHOLD: usize = 16 * 1024;
+const BINS: usize = 16;
+/// SAH cost of one traversal step relative to one primitive test.
+const TRAVERSAL_COST: f32 = 1.0;
+
+/// One node. `b & COUNT_MASK` is the leaf's primitive count (0 for an interior node, whose split
+/// axis is `b >> 30`); `a` is the first reference of a leaf or the right child of an interior node.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+pub struct Node {
+    pub min: [f32; 3],
+    pub a: u32,
+    pub max: [f32; 3],
+    pub b: u32,
+}
+
+const COUNT_MASK: u32 = 0x3FFF_FFFF;
+
+/// A primitive reference during the build: its bounds and id.
+#[derive(Clone, Copy, Debug)]
+pub struct BuildRef {
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+    pub id: u32,
+}
+
+impl BuildRef {
+    fn centroid(&self, k: usize) -> f32 {
+        0.5 * (self.min[k] + self.max[k])
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Aabb {
+    min: [f32; 3],
+    max: [f32; 3],
+}
+
+impl Aabb {
+    const EMPTY: Aabb = Aabb { min: [f32::INFINITY; 3], max: [f32::NEG_INFINITY; 3] };
+    fn grow(&mut self, lo: &[f32; 3], hi: &[f32; 3]) {
+        for k in 0..3 {
+            self.min[k] = self.min[k].min(lo[k]);
+            self.max[k] = self.max[k].max(hi[k]);
+        }
+    }
+    fn grow_point(&mut self, p: [f32; 3]) {
+        self.grow(&p, &p);
+    }
+    fn union(mut self, o: &Aabb) -> Aabb {
+        self.grow(&o.min, &o.max);
+        self
+    }
+    fn half_area(&self) -> f32 {
+        let d = [self.max[0] - self.min[0], self.max[1] - self.min[1], self.max[2] - self.min[2]];
+        if d[0] < 0.0 {
+            return 0.0;
+        }
+        d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+    }
+}
+
+/// The hierarchy: nodes plus the primitive ids in leaf order.
+#[derive(Debug, Default)]
+pub struct Bvh {
+    pub nodes: Vec<Node>,
+    pub prims: Vec<u32>,
+}
+
+impl Bvh {
+    /// Builds over `refs` (consumed), in parallel on the current rayon pool.
+    pub fn build(mut refs: Vec<BuildRef>) -> Bvh {
+        if refs.is_empty() {
+            return Bvh::default();
+        }
+        // Pad boxes by a relative epsilon so f32 traversal never culls a primitive that the f64
+        // intersection would hit.
+        for r in refs.iter_mut() {
+            for k in 0..3 {
+                let pad = 1e-6 * (1.0 + r.min[k].abs().max(r.max[k].abs()));
+                r.min[k] -= pad;
+                r.max[k] += pad;
+            }
+        }
+        let nodes = build_par(&mut refs, 0);
+        let prims = refs.iter().map(|r| r.id).collect();
+        Bvh { nodes, prims }
+    }
+
+    /// Heap bytes of the hierarchy.
+    pub fn bytes(&self) -> usize {
+        self.nodes.len() * std::mem::size_of::<Node>() + self.prims.len() * 4
+    }
+
+    pub fn depth(&self) -> usize {
+        fn rec(n: &[Node], i: usize) -> usize {
+            let node = &n[i];
+            if node.b & COUNT_MASK != 0 { 1 } else { 1 + rec(n, i + 1).max(rec(n, node.a as usize)) }
+        }
+        if self.nodes.is_empty() { 0 } else { rec(&self.nodes, 0) }
+    }
+
+    /// Closest hit: `hit(prim, tmax)` tests one primitive and returns its distance if it is
+    /// nearer than `tmax`; the traversal shrinks `tmax` accordingly. Returns the winning primitive.
+    #[inline]
+    pub fn closest<F: FnMut(u32, f64) -> Option<f64>>(&self, ray: &Ray, tmax: &mut f64, mut hit: F) -> Option<u32> {
+        if self.nodes.is_empty() {
+            return None;
+        }
+        let tr = TravRay::new(ray);
+        let mut best = None;
+        let mut stack = [0u32; 64];
+        let mut sp = 0usize;
+        let mut idx = 0u32;
+        loop {
+            let node = &self.nodes[idx as usize];
+            let count = node.b & COUNT_MASK;
+            if count != 0 {
+                let first = node.a as usize;
+                for &p in &self.prims[first..first + count as usize] {
+                    if let Some(t) = hit(p, *tmax) {
+                        if t < *tmax {
+                            *tmax = t;
+                            best = Some(p);
+                        }
+                    }
+                }
+            } else {
+                let axis = (node.b >> 30) as usize;
+                let (near, far) = if tr.neg[axis] { (node.a, idx + 1) } else { (idx + 1, node.a) };
+                let tn = tr.slab(&self.nodes[near as usize], *tmax as f32);
+                let tf = tr.slab(&self.nodes[far as usize], *tmax as f32);
+                match (tn, tf) {
+                    (Some(a), Some(b)) => {
+                        // Visit the nearer box first.
+                        let (first, second) = if a <= b { (near, far) } else { (far, near) };
+                        stack[sp] = second;
+                        sp += 1;
+                        idx = first;
+                        continue;
+                    }
+                    (Some(_), None) => {
+                        idx = near;
+                        continue;
+                    }
+                    (None, Some(_)) => {
+                        idx = far;
+                        continue;
+                    }
+                    (None, None) => {}
+                }
+            }
+            // Pop, skipping boxes that the shrunken tmax now rules out.
+            loop {
+                if sp == 0 {
+                    return best;
+                }
+                sp -= 1;
+                let cand = stack[sp];
+                if tr.slab(&self.nodes[cand as usize], *tmax as f32).is_some() {
+                    idx = cand;
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Any hit before `tmax`: stops at the first primitive for which `hit(prim)` is true.
+    #[inline]
+    pub fn any<F: FnMut(u32) -> bool>(&self, ray: &Ray, tmax: f64, mut hit: F) -> bool {
+        if self.nodes.is_empty() {
+            return false;
+        }
+        let tr = TravRay::new(ray);
+        let tm = tmax as f32;
+        if tr.slab(&self.nodes[0], tm).is_none() {
+            return false;
+        }
+        let mut stack = [0u32; 64];
+        let mut sp = 0usize;
+        let mut idx = 0u32;
+        loop {
+            let node = &self.nodes[idx as usize];
+            let count = node.b & COUNT_MASK;
+            if count != 0 {
+                let first = node.a as usize;
+                for &p in &self.prims[first..first + count as usize] {
+                    if hit(p) {
+                        return true;
+                    }
+                }
+            } else {
+                let l = idx + 1;
+                let r = node.a;
+                let hl = tr.slab(&self.nodes[l as usize], tm).is_some();
+                let hr = tr.slab(&self.nodes[r as usize], tm).is_some();
+                if hl && hr {
+                    stack[sp] = r;
+                    sp += 1;
+                    idx = l;
+                    continue;
+                } else if hl {
+                    idx = l;
+                    continue;
+                } else if hr {
+                    idx = r;
+                    continue;
+                }
+            }
+            if sp == 0 {
+                return false;
+            }
+            sp -= 1;
+            idx = stack[sp];
+        }
+    }
+}
+
+struct TravRay {
+    o: [f32; 3],
+    inv: [f32; 3],
+    neg: [bool; 3],
+}
+
+impl TravRay {
+    fn new(ray: &Ray) -> Self {
+        let d = [ray.d.x as f32, ray.d.y as f32, ray.d.z as f32];
+        let mut inv = [0f32; 3];
+        for k in 0..3 {
+            // A zero component would give 0·∞ = NaN on a slab through the origin.
+            let dk = if d[k].abs() < 1e-20 { 1e-20f32.copysign(d[k]) } else { d[k] };
+            inv[k] = 1.0 / dk;
+        }
+        TravRay {
+            o: [ray.o.x as f32, ray.o.y as f32, ray.o.z as f32],
+            inv,
+            neg: [inv[0] < 0.0, inv[1] < 0.0, inv[2] < 0.0],
+        }
+    }
+    /// Entry distance into the node's box if the ray overlaps it within [0, tmax].
+    #[inline(always)]
+    fn slab(&self, n: &Node, tmax: f32) -> Option<f32> {
+        let mut t0 = 0f32;
+        let mut t1 = tmax;
+        for k in 0..3 {
+            let a = (n.min[k] - self.o[k]) * self.inv[k];
+            let b = (n.max[k] - self.o[k]) * self.inv[k];
+            let (lo, hi) = if self.neg[k] { (b, a) } else { (a, b) };
+            t0 = t0.max(lo);
+            t1 = t1.min(hi);
+        }
+        // Conservative by a relative ulp margin for the f32 rounding of the slab distances.
+        (t0 <= t1 * (1.0 + 4.0 * f32::EPSILON)).then_some(t0)
+    }
+}
+
+fn bounds_of(refs: &[BuildRef]) -> (Aabb, Aabb) {
+    let mut b = Aabb::EMPTY;
+    let mut c = Aabb::EMPTY;
+    for r in refs {
+        b.grow(&r.min, &r.max);
+        c.grow_point([r.centroid(0), r.centroid(1), r.centroid(2)]);
+    }
+    (b, c)
+}
+
+fn bounds_par(refs: &[BuildRef]) -> (Aabb, Aabb) {
+    if refs.len() < PAR_THRESHOLD {
+        return bounds_of(refs);
+    }
+    let (l, r) = refs.split_at(refs.len() / 2);
+    let ((bl, cl), (br, cr)) = rayon::join(|| bounds_par(l), || bounds_par(r));
+    (bl.union(&br), cl.union(&cr))
+}
+
+/// Chooses a split: `Some((axis, bin boundary position))` or `None` for a leaf.
+fn find_split(refs: &[BuildRef], bounds: &Aabb, cbounds: &Aabb) -> Option<(usize, usize, f32, f32)> {
+    let n = refs.len();
+    let mut best: Option<(usize, usize, f32, f32)> = None; // axis, split bin, cost, scale
+    let mut best_cost = f32::INFINITY;
+    for axis in 0..3 {
+        let lo = cbounds.min[axis];
+        let ext = cbounds.max[axis] - lo;
+        if !(ext > 0.0) {
+            continue;
+        }
+        let scale = BINS as f32 / ext;
+        let mut counts = [0usize; BINS];
+        let mut boxes = [Aabb::EMPTY; BINS];
+        for r in refs {
+            let b = (((r.centroid(axis) - lo) * scale) as usize).min(BINS - 1);
+            counts[b] += 1;
+            boxes[b].grow(&r.min, &r.max);
+        }
+        // Sweep from the right, then from the left.
+        let mut right_area = [0f32; BINS];
+        let mut acc = Aabb::EMPTY;
+        let mut cnt = 0;
+        let mut right_count = [0usize; BINS];
+        for i in (1..BINS).rev() {
+            acc = acc.union(&boxes[i]);
+            cnt += counts[i];
+            right_area[i] = acc.half_area();
+            right_count[i] = cnt;
+        }
+        let mut acc = Aabb::EMPTY;
+        let mut cnt = 0;
+        for i in 1..BINS {
+            acc = acc.union(&boxes[i - 1]);
+            cnt += counts[i - 1];
+            if cnt == 0 || right_count[i] == 0 {
+                continue;
+            }
+            let cost = acc.half_area() * cnt as f32 + right_area[i] * right_count[i] as f32;
+            if cost < best_cost {
+                best_cost = cost;
+                best = Some((axis, i, lo, scale));
+            }
+        }
+    }
+    let parent = bounds.half_area().max(1e-30);
+    let leaf_cost = n as f32;
+    let split_cost = TRAVERSAL_COST + best_cost / parent;
+    match best {
+        Some(b) if n > MAX_LEAF || split_cost < leaf_cost => Some(b),
+        _ if n > MAX_LEAF => None, // degenerate centroids: caller splits by count
+        _ => None,
+    }
+}
+
+fn make_node(bounds: &Aabb) -> Node {
+    Node { min: bounds.min, max: bounds.max, a: 0, b: 0 }
+}
+
+/// Splits `refs` in place; returns the left size and the axis.
+fn split(refs: &mut [BuildRef], bounds: &Aabb, cbounds: &Aabb) -> Option<(usize, usize)> {
+    let n = refs.len();
+    if n <= 1 {
+        return None;
+    }
+    match find_split(refs, bounds, cbounds) {
+        Some((axis, bin, lo, scale)) => {
+            let mut i = 0;
+            let mut j = n;
+            while i < j {
+                let b = (((refs[i].centroid(axis) - lo) * scale) as usize).min(BINS - 1);
+                if b < bin {
+                    i += 1;
+                } else {
+                    j -= 1;
+                    refs.swap(i, j);
+                }
+            }
+            if i == 0 || i == n {
+                Some((n / 2, axis))
+            } else {
+                Some((i, axis))
+            }
+        }
+        None if n > MAX_LEAF => Some((n / 2, 0)),
+        None => None,
+    }
+}
+
+fn build_seq(refs: &mut [BuildRef], base: usize, nodes: &mut Vec<Node>, bounds: Aabb, cbounds: Aabb) {
+    let me = nodes.len();
+    nodes.push(make_node(&bounds));
+    match split(refs, &bounds, &cbounds) {
+        None => {
+            nodes[me].a = base as u32;
+            nodes[me].b = refs.len() as u32;
+        }
+        Some((mid, axis)) => {
+            let (l, r) = refs.split_at_mut(mid);
+            let (bl, cl) = bounds_of(l);
+            build_seq(l, base, nodes, bl, cl);
+            nodes[me].a = nodes.len() as u32;
+            nodes[me].b = (axis as u32) << 30;
+            let (br, cr) = bounds_of(r);
+            build_seq(r, base + mid, nodes, br, cr);
+        }
+    }
+}
+
+/// Builds the subtree over `refs` (which start at `base` in the global reference array) and
+/// returns its nodes with indices relative to the returned vector.
+fn build_par(refs: &mut [BuildRef], base: usize) -> Vec<Node> {
+    let (bounds, cbounds) = bounds_par(refs);
+    if refs.len() < PAR_THRESHOLD {
+        let mut nodes = Vec::with_capacity(refs.len() / 2 + 1);
+        build_seq(refs, base, &mut nodes, bounds, cbounds);
+        return nodes;
+    }
+    let mut root = make_node(&bounds);
+    match split(refs, &bounds, &cbounds) {
+        None => {
+            root.a = base as u32;
+            root.b = refs.len() as u32;
+            vec![root]
+        }
+        Some((mid, axis)) => {
+            let (l, r) = refs.split_at_mut(mid);
+            let (left, right) = rayon::join(|| build_par(l, base), || build_par(r, base + mid));
+            let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
+            root.a = (1 + left.len()) as u32;
+            root.b = (axis as u32) << 30;
+            nodes.push(root);
+            append_shifted(&mut nodes, &left, 1);
+            append_shifted(&mut nodes, &right, 1 + left.len() as u32);
+            nodes
+        }
+    }
+}
+
+fn append_shifted(dst: &mut Vec<Node>, src: &[Node], shift: u32) {
+    dst.extend(src.iter().map(|n| {
+        let mut n = *n;
+        if n.b & COUNT_MASK == 0 {
+            n.a += shift;
+        }
+        n
+    }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bcsdf::sampling::Rng;
+    use bcsdf::Vec3;
+    use crate::geometry::Sphere;
+
+    #[test]
+    fn bvh_matches_brute_force() {
+        let mut rng = Rng::new(3);
+        let spheres: Vec<Sphere> = (0..40_000)
+            .map(|_| Sphere {
+                center: Vec3::new(rng.uniform() * 10.0, rng.uniform() * 10.0, rng.uniform() * 10.0),
+                radius: 0.01 + 0.05 * rng.uniform(),
+            })
+            .collect();
+        let refs = spheres
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let (min, max) = s.bounds();
+                BuildRef { min, max, id: i as u32 }
+            })
+            .collect();
+        let bvh = Bvh::build(refs);
+        assert!(bvh.depth() < 64);
+        let mut seen = bvh.prims.clone();
+        seen.sort_unstable();
+        assert!(seen.iter().enumerate().all(|(i, &p)| i as u32 == p));
+        for _ in 0..300 {
+            let o = Vec3::new(rng.uniform() * 10.0, rng.uniform() * 10.0, -1.0);
+            let d = Vec3::new(rng.uniform() - 0.5, rng.uniform() - 0.5, 1.0).normalized();
+            let ray = Ray::new(o, d);
+            let mut tmax = f64::INFINITY;
+            let got = bvh.closest(&ray, &mut tmax, |p, tm| spheres[p as usize].intersect(&ray, 0.0, tm));
+            let mut bt = f64::INFINITY;
+            let mut bp = None;
+            for (i, s) in spheres.iter().enumerate() {
+                if let Some(t) = s.intersect(&ray, 0.0, bt) {
+                    bt = t;
+                    bp = Some(i as u32);
+                }
+            }
+            assert_eq!(got, bp);
+            assert_eq!(bvh.any(&ray, f64::INFINITY, |p| spheres[p as usize].intersect(&ray, 0.0, 1e30).is_some()), bp.is_some());
+        }
+    }
+}

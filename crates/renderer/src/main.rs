@@ -1,0 +1,336 @@
+//! `renderer` command line: render, compare, bench-bvh, show.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use renderer::output::{self, ToneMap};
+use renderer::{render, Scene, Settings, Stats};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+#[derive(Parser, Debug)]
+#[command(name = "renderer", version, about = "Reference path tracer for fur (furlod)")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Render a scene (a TOML file or a built-in name) to PNG + EXR + JSON statistics.
+    Render(RenderArgs),
+    /// Compare two EXR images: relMSE, MSE, PSNR and a false-colour difference PNG.
+    Compare(CompareArgs),
+    /// Measure BVH build time, memory and traversal speed on a scene.
+    BenchBvh(BenchArgs),
+    /// Print a built-in scene's TOML (a documented example of the scene format).
+    Show {
+        /// Built-in scene name.
+        name: String,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RenderArgs {
+    /// Scene: path to a .toml file, or a built-in (furball, pelt, block, critters, each also
+    /// as NAME-large; furnace, lambert).
+    scene: String,
+    /// Image width in pixels [default: scene's, else 256].
+    #[arg(long)]
+    width: Option<u32>,
+    /// Image height in pixels [default: scene's, else 256].
+    #[arg(long)]
+    height: Option<u32>,
+    /// Samples per pixel [default: scene's, else 16].
+    #[arg(long)]
+    spp: Option<u32>,
+    /// Maximum number of scattering events per path [default: scene's, else 256].
+    #[arg(long)]
+    max_depth: Option<u32>,
+    /// Random seed [default: scene's, else 0].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output path stem: writes STEM.png, STEM.exr and STEM.json [default: the scene name].
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Exposure in stops for the PNG (linear × 2^exposure) [default: scene's, else 0].
+    #[arg(long, allow_hyphen_values = true)]
+    exposure: Option<f64>,
+    /// Tone mapping for the PNG.
+    #[arg(long, value_enum, default_value_t = ToneMap::Aces)]
+    tonemap: ToneMap,
+    /// Tile edge in pixels.
+    #[arg(long, default_value_t = 16)]
+    tile: u32,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct CompareArgs {
+    /// Test image (EXR).
+    a: PathBuf,
+    /// Reference image (EXR); relMSE divides by its squared value.
+    b: PathBuf,
+    /// Write the false-colour per-pixel relative squared error here.
+    #[arg(long)]
+    diff: Option<PathBuf>,
+    /// Error that maps to white in the difference image [default: the 99th percentile].
+    #[arg(long)]
+    scale: Option<f64>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchArgs {
+    /// Scene (file or built-in).
+    #[arg(default_value = "furball-large")]
+    scene: String,
+    /// Number of rays per measurement.
+    #[arg(long, default_value_t = 1_000_000)]
+    rays: usize,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+static CANCEL: AtomicBool = AtomicBool::new(false);
+
+fn main() {
+    let cli = Cli::parse();
+    let code = match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            2
+        }
+    };
+    std::process::exit(code);
+}
+
+fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        if t == 0 {
+            bail!("--threads must be at least 1");
+        }
+        b = b.num_threads(t);
+    }
+    b.build().context("cannot start the thread pool")
+}
+
+fn run(cli: Cli) -> Result<i32> {
+    match cli.cmd {
+        Cmd::Render(a) => cmd_render(a),
+        Cmd::Compare(a) => cmd_compare(a),
+        Cmd::BenchBvh(a) => cmd_bench(a),
+        Cmd::Show { name } => match renderer::builtins::builtin(&name) {
+            Some(t) => {
+                print!("{t}");
+                Ok(0)
+            }
+            None => bail!("no built-in scene `{name}`; built-ins: {}", renderer::builtins::BUILTIN_NAMES.join(", ")),
+        },
+    }
+}
+
+fn cmd_render(a: RenderArgs) -> Result<i32> {
+    let t_wall = Instant::now();
+    let loaded = renderer::load(&a.scene)?;
+    let r = &loaded.spec.render;
+    let s = Settings {
+        width: a.width.or(r.width.map(|c| c.0)).unwrap_or(256),
+        height: a.height.or(r.height.map(|c| c.0)).unwrap_or(256),
+        spp: a.spp.or(r.spp.map(|c| c.0)).unwrap_or(16),
+        max_depth: a.max_depth.or(r.max_depth.map(|c| c.0)).unwrap_or(256),
+        seed: a.seed.or(r.seed).unwrap_or(0),
+        tile: a.tile,
+    };
+    let exposure = a.exposure.or(r.exposure.map(|e| e.0)).unwrap_or(0.0);
+    if s.width == 0 || s.height == 0 || s.width > 32768 || s.height > 32768 {
+        bail!("--width and --height must be in [1, 32768], got {}x{}", s.width, s.height);
+    }
+    if s.spp == 0 {
+        bail!("--spp must be at least 1");
+    }
+    if s.tile == 0 {
+        bail!("--tile must be at least 1");
+    }
+    if !exposure.is_finite() {
+        bail!("--exposure must be finite");
+    }
+    let stem = a.output.clone().unwrap_or_else(|| PathBuf::from(&loaded.name));
+    let pool = pool(a.threads)?;
+    let threads = pool.current_num_threads();
+    ctrlc::set_handler(|| {
+        if CANCEL.swap(true, Ordering::SeqCst) {
+            eprintln!("\ninterrupted twice: exiting without writing");
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupt: finishing the tiles in flight, then writing the partial image (Ctrl-C again to abort)");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+
+    let t_build = Instant::now();
+    let scene = pool.install(|| Scene::build(&loaded.spec, &loaded.name, &loaded.base_dir))?;
+    let scene_build_s = t_build.elapsed().as_secs_f64();
+    if !a.quiet {
+        eprintln!(
+            "{}: {} strands, {} segments, {} triangles; BVH {} nodes, {:.1} MiB, built in {:.3} s",
+            loaded.name,
+            scene.strands,
+            scene.segments.len(),
+            scene.triangles.len(),
+            scene.bvh.nodes.len(),
+            scene.bvh.bytes() as f64 / (1 << 20) as f64,
+            scene.bvh_build_s
+        );
+    }
+    let tiles = s.width.div_ceil(s.tile) as u64 * s.height.div_ceil(s.tile) as u64;
+    let pb = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(tiles) };
+    pb.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} tiles, ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let img = pool.install(|| render(&scene, &s, &CANCEL, &|| pb.inc(1)));
+    pb.finish_and_clear();
+
+    let png = stem.with_extension("png");
+    let exr = stem.with_extension("exr");
+    let json = stem.with_extension("json");
+    output::write_exr(&exr, img.width, img.height, &img.pixels)?;
+    output::write_png(&png, img.width, img.height, &img.pixels, exposure, a.tonemap)?;
+    let c = img.counters;
+    let rays = c.rays();
+    let stats = Stats {
+        scene: loaded.name.clone(),
+        width: s.width,
+        height: s.height,
+        spp: s.spp,
+        max_depth: s.max_depth,
+        seed: s.seed,
+        threads,
+        exposure,
+        tonemap: a.tonemap,
+        wall_s: t_wall.elapsed().as_secs_f64(),
+        scene_build_s,
+        bvh_build_s: scene.bvh_build_s,
+        render_s: img.render_s,
+        samples: c.paths,
+        rays_traced: rays,
+        rays_per_s: if img.render_s > 0.0 { rays as f64 / img.render_s } else { 0.0 },
+        average_bounces_per_path: if c.paths > 0 { c.bounces as f64 / c.paths as f64 } else { 0.0 },
+        depth_limited_paths: c.depth_limited_paths,
+        strands: scene.strands,
+        segments: scene.segments.len() as u64,
+        triangles: scene.triangles.len() as u64,
+        spheres: scene.spheres.len() as u64,
+        bvh_nodes: scene.bvh.nodes.len() as u64,
+        bvh_bytes: scene.bvh.bytes() as u64,
+        geometry_bytes: scene.geometry_bytes() as u64,
+        bytes_per_segment: (!scene.segments.is_empty()).then(|| scene.geometry_bytes() as f64 / scene.segments.len() as f64),
+        interrupted: img.interrupted,
+        tiles_done: img.tiles_done,
+        tiles_total: img.tiles_total,
+        counters: c,
+        mean_radiance: renderer::mean_radiance(&img),
+    };
+    let text = serde_json::to_string_pretty(&stats)? + "\n";
+    output::write_atomic(&json, |tmp| std::fs::write(tmp, &text).with_context(|| format!("cannot write {}", json.display())))?;
+    if !a.quiet {
+        eprintln!(
+            "{} spp in {:.2} s: {:.2} Mrays/s, {:.1} bounces/path; wrote {}, {}, {}",
+            s.spp,
+            img.render_s,
+            stats.rays_per_s / 1e6,
+            stats.average_bounces_per_path,
+            png.display(),
+            exr.display(),
+            json.display()
+        );
+    }
+    if img.interrupted {
+        eprintln!("interrupted: {}/{} tiles rendered (the rest are black)", img.tiles_done, img.tiles_total);
+        return Ok(130);
+    }
+    Ok(0)
+}
+
+fn cmd_compare(a: CompareArgs) -> Result<i32> {
+    let (wa, ha, pa) = output::read_exr(&a.a)?;
+    let (wb, hb, pb) = output::read_exr(&a.b)?;
+    if (wa, ha) != (wb, hb) {
+        bail!("image sizes differ: {} is {wa}x{ha}, {} is {wb}x{hb}", a.a.display(), a.b.display());
+    }
+    if let Some(s) = a.scale {
+        if !(s > 0.0 && s.is_finite()) {
+            bail!("--scale must be a finite number > 0, got {s}");
+        }
+    }
+    let m = output::metrics(&pa, &pb);
+    let err = output::rel_error_map(&pa, &pb);
+    let scale = a.scale.unwrap_or_else(|| {
+        let mut v = err.clone();
+        v.sort_by(f64::total_cmp);
+        let p = v[((v.len() as f64 * 0.99) as usize).min(v.len() - 1)];
+        if p > 0.0 { p } else { 1e-6 }
+    });
+    if let Some(d) = &a.diff {
+        output::write_error_png(d, wa, ha, &err, scale)?;
+    }
+    if a.json {
+        let v = serde_json::json!({
+            "rel_mse": m.rel_mse, "mse": m.mse,
+            "psnr_db": if m.psnr_db.is_finite() { Some(m.psnr_db) } else { None },
+            "rel_mse_eps": m.rel_mse_eps, "diff_scale": scale,
+            "diff": a.diff.as_ref().map(|p| p.display().to_string()),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("relMSE  {:.6e}   (mean of (a-b)^2/(b^2+{}), b = reference)", m.rel_mse, m.rel_mse_eps);
+        println!("MSE     {:.6e}", m.mse);
+        println!("PSNR    {:.2} dB (peak 1.0)", m.psnr_db);
+        if let Some(d) = &a.diff {
+            println!("diff    {}: per-pixel relative squared error, black = 0 to white = {scale:.3e} (colour bar along the bottom)", d.display());
+        }
+    }
+    Ok(0)
+}
+
+fn cmd_bench(a: BenchArgs) -> Result<i32> {
+    let loaded = renderer::load(&a.scene)?;
+    let pool = pool(a.threads)?;
+    let threads = pool.current_num_threads();
+    let t = Instant::now();
+    let scene = pool.install(|| Scene::build(&loaded.spec, &loaded.name, &loaded.base_dir))?;
+    let build_total = t.elapsed().as_secs_f64();
+    let res = pool.install(|| renderer::render::bench_traversal(&scene, a.rays));
+    let nseg = scene.segments.len().max(1) as f64;
+    let v = serde_json::json!({
+        "scene": loaded.name,
+        "threads": threads,
+        "strands": scene.strands,
+        "segments": scene.segments.len(),
+        "scene_build_s": build_total,
+        "bvh_build_s": scene.bvh_build_s,
+        "bvh_nodes": scene.bvh.nodes.len(),
+        "bvh_depth": scene.bvh.depth(),
+        "bvh_bytes": scene.bvh.bytes(),
+        "bvh_bytes_per_segment": scene.bvh.bytes() as f64 / nseg,
+        "geometry_bytes_per_segment": scene.geometry_bytes() as f64 / nseg,
+        "primary_closest_rays_per_s": res.primary_per_s,
+        "primary_hit_fraction": res.primary_hit_fraction,
+        "secondary_closest_rays_per_s": res.secondary_per_s,
+        "shadow_any_hit_rays_per_s": res.shadow_per_s,
+    });
+    println!("{}", serde_json::to_string_pretty(&v)?);
+    Ok(0)
+}

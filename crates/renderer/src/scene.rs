@@ -1,0 +1,667 @@
+//! The built scene: geometry, materials, lights, the BVH, and ray queries.
+
+use crate::bvh::{BuildRef, Bvh};
+use crate::geometry::{v3, Plane, Ray, Segment, Sphere, Triangle};
+use crate::spec::{EnvSpec, SceneSpec};
+use bcsdf::sampling::Rng;
+use bcsdf::{FiberParams, FurBcsdf, Rgb, Vec3};
+use std::path::Path;
+use std::time::Instant;
+
+/// A surface or fiber material.
+#[derive(Clone, Debug)]
+pub enum Material {
+    Lambert(Rgb),
+    Fur(Box<FurBcsdf>),
+}
+
+/// Emitters. Directional lights and the environment are infinitely far.
+#[derive(Clone, Debug)]
+pub enum Light {
+    Directional { to_light: Vec3, irradiance: Rgb },
+    Sphere { sphere: Sphere, radiance: Rgb },
+    Environment,
+}
+
+#[derive(Clone, Debug)]
+pub enum Environment {
+    Uniform(Rgb),
+    Gradient { top: Rgb, bottom: Rgb, up: Vec3 },
+}
+
+impl Environment {
+    pub fn radiance(&self, d: Vec3) -> Rgb {
+        match self {
+            Environment::Uniform(c) => *c,
+            Environment::Gradient { top, bottom, up } => {
+                let t = (0.5 * (d.dot(*up) + 1.0)).clamp(0.0, 1.0);
+                *bottom * (1.0 - t) + *top * t
+            }
+        }
+    }
+    pub fn is_black(&self) -> bool {
+        match self {
+            Environment::Uniform(c) => c.is_black(),
+            Environment::Gradient { top, bottom, .. } => top.is_black() && bottom.is_black(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Camera {
+    pub from: Vec3,
+    pub forward: Vec3,
+    pub right: Vec3,
+    pub up: Vec3,
+    /// tan(fov/2).
+    pub tan_half: f64,
+}
+
+impl Camera {
+    pub fn new(from: Vec3, to: Vec3, up: Vec3, fov_deg: f64) -> Self {
+        let forward = (to - from).normalized();
+        let right = forward.cross(up).normalized();
+        let up = right.cross(forward);
+        Self { from, forward, right, up, tan_half: (fov_deg.to_radians() * 0.5).tan() }
+    }
+    /// Ray through film position (sx, sy) ∈ [0,1]² (y down), for an image of `aspect` = w / h.
+    pub fn ray(&self, sx: f64, sy: f64, aspect: f64) -> Ray {
+        let x = (2.0 * sx - 1.0) * self.tan_half * aspect;
+        let y = (1.0 - 2.0 * sy) * self.tan_half;
+        Ray::new(self.from, (self.forward + self.right * x + self.up * y).normalized())
+    }
+}
+
+/// One fur asset: a contiguous range of strands and segments sharing a material.
+#[derive(Clone, Debug)]
+pub struct FurAsset {
+    pub first_segment: u32,
+    pub first_strand: u32,
+    pub strands: u32,
+    pub segments: u32,
+    pub material: u32,
+}
+
+/// What the integrator needs at an intersection.
+#[derive(Clone, Copy, Debug)]
+pub struct Hit {
+    pub t: f64,
+    pub p: Vec3,
+    /// Surfaces: geometric normal (unit, not flipped). Fibers: the fiber tangent.
+    pub n: Vec3,
+    pub kind: HitKind,
+    pub material: u32,
+    /// Primitive id (BVH id space, or `PLANE_BASE + i` for infinite planes).
+    pub prim: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum HitKind {
+    Surface,
+    Fiber { strand: u32, radius: f32 },
+    /// An emitting sphere; the index is into `Scene::lights`.
+    Light(u32),
+}
+
+/// Infinite planes live outside the BVH; their primitive ids start here.
+pub const PLANE_BASE: u32 = u32::MAX - 65_536;
+/// No primitive to skip.
+pub const NO_PRIM: u32 = u32::MAX;
+
+/// What a spawned ray must ignore so it does not re-hit the surface it leaves.
+#[derive(Clone, Copy, Debug)]
+pub struct Skip {
+    pub prim: u32,
+    /// For fiber origins: hits on the same strand closer than `strand_t` are ignored (they are the
+    /// fiber itself at a joint of two segments; the far-field BCSDF already accounts for the
+    /// passage through the fiber).
+    pub strand: u32,
+    pub strand_t: f64,
+}
+
+impl Skip {
+    pub const NONE: Skip = Skip { prim: NO_PRIM, strand: NO_PRIM, strand_t: 0.0 };
+}
+
+#[derive(Debug)]
+pub struct Scene {
+    pub name: String,
+    pub camera: Camera,
+    pub segments: Vec<Segment>,
+    pub seg_strand: Vec<u32>,
+    pub triangles: Vec<Triangle>,
+    pub tri_material: Vec<u32>,
+    pub spheres: Vec<Sphere>,
+    pub sphere_material: Vec<u32>,
+    pub planes: Vec<(Plane, u32)>,
+    pub fur: Vec<FurAsset>,
+    pub materials: Vec<Material>,
+    pub lights: Vec<Light>,
+    pub environment: Option<Environment>,
+    pub bvh: Bvh,
+    pub bvh_build_s: f64,
+    pub strands: u64,
+    /// Scene scale for ray epsilons.
+    pub scale: f64,
+}
+
+/// Scene-construction errors beyond the file format.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error("field `fur[{index}].on`: no surface named `{name}` (named surfaces: {known})")]
+    UnknownSurface { index: usize, name: String, known: String },
+    #[error("field `fur[{index}].on`: surface `{name}` is an infinite plane; give it a `size` to grow fur on it")]
+    InfinitePlane { index: usize, name: String },
+    #[error("field `{field}`: duplicate surface name `{name}`")]
+    DuplicateName { field: String, name: String },
+    #[error("field `mesh[{index}].obj`: {message}")]
+    Obj { index: usize, message: String },
+    #[error("the scene has {0} primitives; at most {max} are supported", max = PLANE_BASE)]
+    TooLarge(u64),
+    #[error("the scene has no light: add an `environment`, a `[[directional]]` or a `[[sphere_light]]`")]
+    NoLight,
+}
+
+/// A surface fur can grow on.
+enum GrowSurface {
+    Sphere(Sphere),
+    /// Triangles with cumulative areas.
+    Triangles { tris: Vec<Triangle>, cdf: Vec<f64> },
+}
+
+impl GrowSurface {
+    /// Root position and outward unit normal for two uniforms.
+    fn sample(&self, u0: f64, u1: f64, u2: f64) -> (Vec3, Vec3) {
+        match self {
+            GrowSurface::Sphere(s) => {
+                let z = 1.0 - 2.0 * u0;
+                let r = (1.0 - z * z).max(0.0).sqrt();
+                let phi = bcsdf::math::TAU * u1;
+                let n = Vec3::new(r * phi.cos(), z, r * phi.sin());
+                (s.center + n * s.radius, n)
+            }
+            GrowSurface::Triangles { tris, cdf } => {
+                let total = *cdf.last().unwrap_or(&0.0);
+                let target = u0 * total;
+                let i = cdf.partition_point(|&c| c <= target).min(tris.len() - 1);
+                let t = &tris[i];
+                let (a, b, c) = (v3(t.v[0]), v3(t.v[1]), v3(t.v[2]));
+                let su = u1.sqrt();
+                let p = a * (1.0 - su) + b * (su * (1.0 - u2)) + c * (su * u2);
+                (p, t.normal())
+            }
+        }
+    }
+}
+
+fn vec(a: [f64; 3]) -> Vec3 {
+    Vec3::new(a[0], a[1], a[2])
+}
+
+/// Two triangles for a square plane of edge `size`.
+fn square(point: Vec3, normal: Vec3, size: f64) -> [Triangle; 2] {
+    let (t, b) = normal.orthonormal_basis();
+    let h = 0.5 * size;
+    let c = |x: f64, y: f64| point + t * (x * h) + b * (y * h);
+    // Wind counter-clockwise around `normal`.
+    let (p00, p10, p11, p01) = (c(-1.0, -1.0), c(1.0, -1.0), c(1.0, 1.0), c(-1.0, 1.0));
+    let mut tris = [Triangle::new(p00, p10, p11), Triangle::new(p00, p11, p01)];
+    if tris[0].normal().dot(normal) < 0.0 {
+        tris = [Triangle::new(p00, p11, p10), Triangle::new(p00, p01, p11)];
+    }
+    tris
+}
+
+/// Parses the `v` and `f` records of a Wavefront OBJ file.
+pub fn load_obj(text: &str, scale: f64, translate: Vec3) -> Result<Vec<Triangle>, String> {
+    let mut verts: Vec<Vec3> = Vec::new();
+    let mut tris = Vec::new();
+    for (ln, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => {
+                let c: Vec<f64> = it.take(3).map(|s| s.parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("line {}: bad vertex: {e}", ln + 1))?;
+                if c.len() != 3 || c.iter().any(|x| !x.is_finite()) {
+                    return Err(format!("line {}: a vertex needs three finite coordinates", ln + 1));
+                }
+                verts.push(Vec3::new(c[0], c[1], c[2]) * scale + translate);
+            }
+            Some("f") => {
+                let mut idx = Vec::new();
+                for tok in it {
+                    let first = tok.split('/').next().unwrap_or("");
+                    let i: i64 = first.parse().map_err(|_| format!("line {}: bad face index `{tok}`", ln + 1))?;
+                    let n = verts.len() as i64;
+                    let k = if i > 0 { i - 1 } else { n + i };
+                    if i == 0 || k < 0 || k >= n {
+                        return Err(format!("line {}: face index {i} out of range (1..={n})", ln + 1));
+                    }
+                    idx.push(k as usize);
+                }
+                if idx.len() < 3 {
+                    return Err(format!("line {}: a face needs at least three vertices", ln + 1));
+                }
+                for j in 1..idx.len() - 1 {
+                    let t = Triangle::new(verts[idx[0]], verts[idx[j]], verts[idx[j + 1]]);
+                    if t.area() > 0.0 {
+                        tris.push(t);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    if tris.is_empty() {
+        return Err("no triangles in the file".into());
+    }
+    Ok(tris)
+}
+
+/// Grows one strand: returns its vertices and radii.
+#[allow(clippy::too_many_arguments)]
+fn grow_strand(fs: &crate::spec::FurSpec, root: Vec3, n: Vec3, rng: &mut Rng, out: &mut Vec<Segment>) {
+    let (t1, t2) = n.orthonormal_basis();
+    // Initial direction: the normal, tilted at random by up to `randomness` × 90°.
+    let tilt = fs.randomness * bcsdf::math::FRAC_PI_2 * rng.uniform().sqrt();
+    let az = bcsdf::math::TAU * rng.uniform();
+    let mut dir = (n * tilt.cos() + (t1 * az.cos() + t2 * az.sin()) * tilt.sin()).normalized();
+    let length = fs.length * (1.0 - fs.length_jitter * rng.uniform());
+    let nseg = fs.segments as usize;
+    let step = length / nseg as f64;
+    let (e1, e2) = dir.orthonormal_basis();
+    let curl_phase = bcsdf::math::TAU * rng.uniform();
+    let wave_phase = bcsdf::math::TAU * rng.uniform();
+    let gravity = Vec3::new(0.0, -1.0, 0.0);
+    let mut base = root;
+    let mut prev = root;
+    let r_root = fs.radius;
+    let r_at = |s: f64| r_root * (1.0 - s * (1.0 - fs.taper));
+    for k in 1..=nseg {
+        let s = k as f64 / nseg as f64;
+        // Droop bends the direction toward gravity a little at every step.
+        if fs.droop != 0.0 {
+            dir = (dir + gravity * (fs.droop / nseg as f64)).normalized();
+        }
+        base = base + dir * step;
+        let curl_angle = curl_phase + bcsdf::math::TAU * fs.curl_turns * s;
+        let curl = (e1 * curl_angle.cos() + e2 * curl_angle.sin()) * (fs.curl_radius * s) - e1 * (curl_phase.cos() * fs.curl_radius * s) - e2 * (curl_phase.sin() * fs.curl_radius * s);
+        let wave = e1 * (fs.wave_amplitude * s * (bcsdf::math::TAU * fs.wave_frequency * s + wave_phase).sin());
+        let p = base + curl + wave;
+        out.push(Segment::new(prev, r_at((k - 1) as f64 / nseg as f64), p, r_at(s)));
+        prev = p;
+    }
+}
+
+impl Scene {
+    /// Builds a scene from its spec. `base_dir` resolves relative OBJ paths.
+    pub fn build(spec: &SceneSpec, name: &str, base_dir: &Path) -> Result<Scene, BuildError> {
+        let mut materials: Vec<Material> = Vec::new();
+        let lambert = |materials: &mut Vec<Material>, c: Rgb| -> u32 {
+            materials.push(Material::Lambert(c));
+            (materials.len() - 1) as u32
+        };
+        let mut triangles = Vec::new();
+        let mut tri_material = Vec::new();
+        let mut spheres = Vec::new();
+        let mut sphere_material = Vec::new();
+        let mut planes = Vec::new();
+        let mut named: Vec<(String, Option<GrowSurface>)> = Vec::new();
+        let add_name = |named: &mut Vec<(String, Option<GrowSurface>)>, field: String, name: &Option<String>, s: Option<GrowSurface>| {
+            if let Some(n) = name {
+                if named.iter().any(|(m, _)| m == n) {
+                    return Err(BuildError::DuplicateName { field, name: n.clone() });
+                }
+                named.push((n.clone(), s));
+            }
+            Ok(())
+        };
+        for (i, s) in spec.sphere.iter().enumerate() {
+            let sph = Sphere { center: vec(s.center.0), radius: s.radius.0 };
+            let m = lambert(&mut materials, s.albedo.0);
+            spheres.push(sph);
+            sphere_material.push(m);
+            add_name(&mut named, format!("sphere[{i}].name"), &s.name, Some(GrowSurface::Sphere(sph)))?;
+        }
+        for (i, p) in spec.plane.iter().enumerate() {
+            let normal = vec(p.normal.0).normalized();
+            let point = vec(p.point.0);
+            let m = lambert(&mut materials, p.albedo.0);
+            match p.size {
+                Some(size) => {
+                    let tris = square(point, normal, size.0);
+                    for t in tris {
+                        triangles.push(t);
+                        tri_material.push(m);
+                    }
+                    let cdf = vec![tris[0].area(), tris[0].area() + tris[1].area()];
+                    add_name(&mut named, format!("plane[{i}].name"), &p.name, Some(GrowSurface::Triangles { tris: tris.to_vec(), cdf }))?;
+                }
+                None => {
+                    planes.push((Plane { point, normal }, m));
+                    add_name(&mut named, format!("plane[{i}].name"), &p.name, None)?;
+                }
+            }
+        }
+        for (i, ms) in spec.mesh.iter().enumerate() {
+            let path = base_dir.join(&ms.obj);
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| BuildError::Obj { index: i, message: format!("cannot read {}: {e}", path.display()) })?;
+            let tris = load_obj(&text, ms.scale.0, vec(ms.translate.0))
+                .map_err(|e| BuildError::Obj { index: i, message: format!("{}: {e}", path.display()) })?;
+            let m = lambert(&mut materials, ms.albedo.0);
+            let mut cdf = Vec::with_capacity(tris.len());
+            let mut acc = 0.0;
+            for t in &tris {
+                acc += t.area();
+                cdf.push(acc);
+                triangles.push(*t);
+                tri_material.push(m);
+            }
+            add_name(&mut named, format!("mesh[{i}].name"), &ms.name, Some(GrowSurface::Triangles { tris, cdf }))?;
+        }
+
+        // Fur.
+        let mut segments: Vec<Segment> = Vec::new();
+        let mut seg_strand: Vec<u32> = Vec::new();
+        let mut fur = Vec::new();
+        let mut strands: u64 = 0;
+        for (i, fs) in spec.fur.iter().enumerate() {
+            let surf = match named.iter().find(|(n, _)| *n == fs.on) {
+                None => {
+                    let known: Vec<&str> = named.iter().map(|(n, _)| n.as_str()).collect();
+                    return Err(BuildError::UnknownSurface {
+                        index: i,
+                        name: fs.on.clone(),
+                        known: if known.is_empty() { "none".into() } else { known.join(", ") },
+                    });
+                }
+                Some((_, None)) => return Err(BuildError::InfinitePlane { index: i, name: fs.on.clone() }),
+                Some((_, Some(s))) => s,
+            };
+            let material = push_fur_material(&mut materials, fs.material);
+            let first_segment = segments.len() as u32;
+            let first_strand = strands as u32;
+            // Generate strands in parallel chunks, deterministically (one stream per strand).
+            let chunk = 4096usize;
+            let count = fs.count as usize;
+            let chunks: Vec<Vec<Segment>> = {
+                use rayon::prelude::*;
+                (0..count.div_ceil(chunk))
+                    .into_par_iter()
+                    .map(|c| {
+                        let mut out = Vec::with_capacity(chunk * fs.segments as usize);
+                        for s in c * chunk..((c + 1) * chunk).min(count) {
+                            let mut rng = Rng::for_stream(fs.seed, s as u64);
+                            let (p, n) = surf.sample(rng.uniform(), rng.uniform(), rng.uniform());
+                            grow_strand(fs, p, n, &mut rng, &mut out);
+                        }
+                        out
+                    })
+                    .collect()
+            };
+            for (c, segs) in chunks.into_iter().enumerate() {
+                let per = fs.segments as usize;
+                for (j, s) in segs.into_iter().enumerate() {
+                    segments.push(s);
+                    seg_strand.push(first_strand + (c * chunk + j / per) as u32);
+                }
+            }
+            strands += fs.count as u64;
+            fur.push(FurAsset { first_segment, first_strand, strands: fs.count, segments: segments.len() as u32 - first_segment, material });
+        }
+        for b in &spec.block {
+            let material = push_fur_material(&mut materials, b.material);
+            let first_segment = segments.len() as u32;
+            let first_strand = strands as u32;
+            let axis = vec(b.axis).normalized();
+            let (e1, e2) = axis.orthonormal_basis();
+            let center = vec(b.center);
+            let mut rng = Rng::new(b.seed);
+            for s in 0..b.count {
+                let x = (rng.uniform() - 0.5) * b.width;
+                let y = (rng.uniform() - 0.5) * b.height;
+                let start = center + e1 * x + e2 * y - axis * (0.5 * b.length);
+                let step = b.length / b.segments as f64;
+                for k in 0..b.segments {
+                    let p0 = start + axis * (k as f64 * step);
+                    let p1 = start + axis * ((k + 1) as f64 * step);
+                    segments.push(Segment::new(p0, b.radius, p1, b.radius));
+                    seg_strand.push(first_strand + s);
+                }
+            }
+            strands += b.count as u64;
+            fur.push(FurAsset { first_segment, first_strand, strands: b.count, segments: segments.len() as u32 - first_segment, material });
+        }
+
+        let total = segments.len() as u64 + triangles.len() as u64 + spheres.len() as u64;
+        if total >= PLANE_BASE as u64 || strands >= NO_PRIM as u64 {
+            return Err(BuildError::TooLarge(total));
+        }
+
+        // Lights.
+        let mut lights = Vec::new();
+        for d in &spec.directional {
+            if !d.irradiance.0.is_black() {
+                lights.push(Light::Directional { to_light: vec(d.direction.0).normalized(), irradiance: d.irradiance.0 });
+            }
+        }
+        for s in &spec.sphere_light {
+            lights.push(Light::Sphere { sphere: Sphere { center: vec(s.center.0), radius: s.radius.0 }, radiance: s.radiance.0 });
+        }
+        let environment = spec.environment.as_ref().map(|e| match e {
+            EnvSpec::Uniform(c) => Environment::Uniform(*c),
+            EnvSpec::Gradient { top, bottom, up } => Environment::Gradient { top: *top, bottom: *bottom, up: vec(*up).normalized() },
+        });
+        if let Some(env) = &environment {
+            if !env.is_black() {
+                lights.push(Light::Environment);
+            }
+        }
+        if lights.is_empty() {
+            return Err(BuildError::NoLight);
+        }
+
+        // BVH over segments, then triangles, then spheres.
+        let t0 = Instant::now();
+        let nseg = segments.len();
+        let ntri = triangles.len();
+        let refs: Vec<BuildRef> = {
+            use rayon::prelude::*;
+            let mut refs: Vec<BuildRef> = segments
+                .par_iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let (min, max) = s.bounds();
+                    BuildRef { min, max, id: i as u32 }
+                })
+                .collect();
+            refs.extend(triangles.iter().enumerate().map(|(i, t)| {
+                let (min, max) = t.bounds();
+                BuildRef { min, max, id: (nseg + i) as u32 }
+            }));
+            refs.extend(spheres.iter().enumerate().map(|(i, s)| {
+                let (min, max) = s.bounds();
+                BuildRef { min, max, id: (nseg + ntri + i) as u32 }
+            }));
+            refs
+        };
+        let mut lo = Vec3::splat_f(f64::INFINITY);
+        let mut hi = Vec3::splat_f(f64::NEG_INFINITY);
+        for r in &refs {
+            lo = lo.min(v3(r.min));
+            hi = hi.max(v3(r.max));
+        }
+        let bvh = Bvh::build(refs);
+        let bvh_build_s = t0.elapsed().as_secs_f64();
+        let cam = &spec.camera;
+        let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
+        let mut scale = vec(cam.from).abs().max_component().max(1e-3);
+        if lo.is_finite() && hi.is_finite() {
+            scale = scale.max(lo.abs().max_component()).max(hi.abs().max_component());
+        }
+        Ok(Scene {
+            name: name.to_string(),
+            camera,
+            segments,
+            seg_strand,
+            triangles,
+            tri_material,
+            spheres,
+            sphere_material,
+            planes,
+            fur,
+            materials,
+            lights,
+            environment,
+            bvh,
+            bvh_build_s,
+            strands,
+            scale,
+        })
+    }
+
+    /// Bytes of strand geometry plus the BVH.
+    pub fn geometry_bytes(&self) -> usize {
+        self.segments.len() * std::mem::size_of::<Segment>()
+            + self.seg_strand.len() * 4
+            + self.triangles.len() * std::mem::size_of::<Triangle>()
+            + self.bvh.bytes()
+    }
+
+    fn fur_material(&self, seg: u32) -> u32 {
+        let i = self.fur.partition_point(|a| a.first_segment <= seg).saturating_sub(1);
+        self.fur[i].material
+    }
+
+    /// Tests primitive `id` (BVH id space).
+    #[inline]
+    fn test_prim(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip) -> Option<f64> {
+        if id == skip.prim {
+            return None;
+        }
+        let nseg = self.segments.len() as u32;
+        let ntri = self.triangles.len() as u32;
+        if id < nseg {
+            let seg = &self.segments[id as usize];
+            let h = seg.intersect(ray, 0.0, tmax)?;
+            if self.seg_strand[id as usize] == skip.strand && h.t < skip.strand_t {
+                return None;
+            }
+            Some(h.t)
+        } else if id < nseg + ntri {
+            self.triangles[(id - nseg) as usize].intersect(ray, 0.0, tmax)
+        } else {
+            self.spheres[(id - nseg - ntri) as usize].intersect(ray, 0.0, tmax)
+        }
+    }
+
+    /// Closest hit with geometry or an emitting sphere.
+    pub fn intersect(&self, ray: &Ray, skip: &Skip) -> Option<Hit> {
+        let mut tmax = f64::INFINITY;
+        let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip));
+        for (i, (pl, _)) in self.planes.iter().enumerate() {
+            let id = PLANE_BASE + i as u32;
+            if id == skip.prim {
+                continue;
+            }
+            if let Some(t) = pl.intersect(ray, 0.0, tmax) {
+                tmax = t;
+                best = Some(id);
+            }
+        }
+        let mut light_hit = None;
+        for (i, l) in self.lights.iter().enumerate() {
+            if let Light::Sphere { sphere, .. } = l {
+                if let Some(t) = sphere.intersect(ray, 0.0, tmax) {
+                    tmax = t;
+                    light_hit = Some(i as u32);
+                }
+            }
+        }
+        let t = tmax;
+        let p = ray.at(t);
+        if let Some(li) = light_hit {
+            let Light::Sphere { sphere, .. } = &self.lights[li as usize] else { unreachable!() };
+            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, prim: NO_PRIM });
+        }
+        let id = best?;
+        let nseg = self.segments.len() as u32;
+        let ntri = self.triangles.len() as u32;
+        if id >= PLANE_BASE {
+            let (pl, m) = &self.planes[(id - PLANE_BASE) as usize];
+            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, prim: id });
+        }
+        if id < nseg {
+            let seg = &self.segments[id as usize];
+            // Re-run the exact test for the tangent (cheap: one primitive).
+            let fh = seg.intersect(ray, 0.0, f64::INFINITY).filter(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
+            let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
+            return Some(Hit {
+                t,
+                p,
+                n: tangent,
+                kind: HitKind::Fiber { strand: self.seg_strand[id as usize], radius: seg.r0.max(seg.r1) },
+                material: self.fur_material(id),
+                prim: id,
+            });
+        }
+        if id < nseg + ntri {
+            let i = (id - nseg) as usize;
+            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], prim: id });
+        }
+        let i = (id - nseg - ntri) as usize;
+        let s = &self.spheres[i];
+        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], prim: id })
+    }
+
+    /// Whether anything blocks the ray before `tmax` (emitting spheres do not block).
+    pub fn occluded(&self, ray: &Ray, tmax: f64, skip: &Skip) -> bool {
+        for (i, (pl, _)) in self.planes.iter().enumerate() {
+            if PLANE_BASE + i as u32 != skip.prim && pl.intersect(ray, 0.0, tmax).is_some() {
+                return true;
+            }
+        }
+        self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some())
+    }
+}
+
+fn push_fur_material(materials: &mut Vec<Material>, p: FiberParams) -> u32 {
+    materials.push(Material::Fur(Box::new(FurBcsdf::new(p))));
+    (materials.len() - 1) as u32
+}
+
+trait SplatF {
+    fn splat_f(v: f64) -> Self;
+}
+impl SplatF for Vec3 {
+    fn splat_f(v: f64) -> Self {
+        Vec3::new(v, v, v)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn obj_parsing() {
+        let obj = "# quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1/1/1 2/2/2 3 4\n";
+        let tris = load_obj(obj, 2.0, Vec3::new(0.0, 0.0, 1.0)).unwrap();
+        assert_eq!(tris.len(), 2);
+        assert_eq!(tris[0].v[2], [2.0, 2.0, 1.0]);
+        let e = load_obj("v 0 0 0\nf 1 2 3\n", 1.0, Vec3::ZERO).unwrap_err();
+        assert_eq!(e, "line 2: face index 2 out of range (1..=1)");
+        let tris = load_obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n", 1.0, Vec3::ZERO).unwrap();
+        assert_eq!(tris.len(), 1);
+    }
+
+    #[test]
+    fn square_faces_its_normal() {
+        for n in [Vec3::Y, Vec3::new(0.0, 0.0, -1.0), Vec3::new(1.0, 1.0, 0.0).normalized()] {
+            let t = square(Vec3::ZERO, n, 2.0);
+            assert!(t[0].normal().dot(n) > 0.999 && t[1].normal().dot(n) > 0.999);
+            assert!((t[0].area() + t[1].area() - 4.0).abs() < 1e-6);
+        }
+    }
+}
