@@ -1,0 +1,271 @@
+//! End-to-end checks of the integrator: furnace, analytic Lambertian scenes, determinism, CLI.
+
+use bcsdf::Rgb;
+use renderer::geometry::Ray;
+use renderer::render::{render, Image, Settings};
+use renderer::scene::Scene;
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+
+fn build_src(src: &str) -> Scene {
+    let spec = renderer::parse(src, "test.toml").unwrap();
+    Scene::build(&spec, "test", std::path::Path::new(".")).unwrap()
+}
+
+fn run(scene: &Scene, s: &Settings, threads: usize) -> Image {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| render(scene, s, &AtomicBool::new(false), &|| {}))
+}
+
+fn settings(w: u32, h: u32, spp: u32) -> Settings {
+    Settings { width: w, height: h, spp, max_depth: 256, seed: 1, tile: 16 }
+}
+
+/// Lossless fur on a white ball in a uniform white sky: every pixel is 1.
+fn check_furnace(src: &str, spp: u32) {
+    let scene = build_src(src);
+    let img = run(&scene, &settings(32, 32, spp), 2);
+    assert_eq!(img.counters.invalid_samples, 0);
+    let mean = renderer::mean_radiance(&img);
+    for c in mean {
+        assert!((c - 1.0).abs() < 0.01, "furnace mean {mean:?}");
+    }
+    // A pixel's own variance estimate is unreliable at a few samples (the estimator is close to
+    // discrete), so its noise is taken as the larger of its own and the median pixel's.
+    let mut vars: Vec<f64> = img.variance.iter().copied().filter(|v| *v > 0.0).collect();
+    vars.sort_by(f64::total_cmp);
+    let typical = vars.get(vars.len() / 2).copied().unwrap_or(0.0).sqrt();
+    let mut worst = 0.0f64;
+    for (p, v) in img.pixels.iter().zip(&img.variance) {
+        let sigma = v.sqrt().max(typical);
+        for c in p.0 {
+            let dev = (c - 1.0).abs();
+            worst = worst.max(dev / (sigma + 1e-9));
+            assert!(dev <= 5.0 * sigma + 1e-9, "pixel {c} off by {:.1} sigma ({sigma}); {:?}", dev / sigma, img.counters);
+        }
+    }
+    // Cut paths would darken the image: with max_depth 256 there must be (almost) none.
+    assert!(img.counters.depth_limited_paths * 1000 <= img.counters.paths, "{:?}", img.counters);
+    eprintln!("furnace mean {mean:?}, worst deviation {worst:.2} sigma, {:.1} bounces/path", img.counters.bounces as f64 / img.counters.paths as f64);
+}
+
+#[test]
+fn furnace_lossless_fur_is_white() {
+    let src = renderer::builtins::builtin("furnace").unwrap();
+    check_furnace(&src, 16);
+}
+
+#[test]
+fn furnace_with_medulla_free_lossless_fur() {
+    // Another lossless fiber (no medulla), denser fur: still exactly 1.
+    let src = renderer::builtins::builtin("furnace")
+        .unwrap()
+        .replace("count = 1500", "count = 3000")
+        .replace("preset = \"lossless\"", "preset = \"lossless\"\n[fur.fiber]\nkappa = 0.0");
+    check_furnace(&src, 16);
+}
+
+#[test]
+fn absorbing_fur_never_exceeds_the_furnace() {
+    let src = renderer::builtins::builtin("furnace").unwrap().replace("preset = \"lossless\"", "preset = \"light\"");
+    let scene = build_src(&src);
+    let img = run(&scene, &settings(24, 24, 8), 2);
+    for (p, v) in img.pixels.iter().zip(&img.variance) {
+        for c in p.0 {
+            assert!(c <= 1.0 + 6.0 * v.sqrt() + 0.02, "pixel {c} above the furnace");
+        }
+    }
+}
+
+#[test]
+fn lambertian_ball_in_uniform_sky_is_albedo_times_sky() {
+    let src = renderer::builtins::builtin("lambert").unwrap();
+    let scene = build_src(&src);
+    let (w, h) = (32, 32);
+    let img = run(&scene, &settings(w, h, 32), 2);
+    let sphere = scene.spheres[0];
+    let expect_in = Rgb::new(0.4, 1.0, 1.6);
+    let expect_out = Rgb::splat(2.0);
+    let (mut n_in, mut n_out) = (0, 0);
+    let mut sum_in = Rgb::ZERO;
+    for y in 0..h {
+        for x in 0..w {
+            // Classify the pixel by its four corners (the silhouette is convex).
+            let hits = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+                .iter()
+                .filter(|(dx, dy)| {
+                    let r: Ray = scene.camera.ray((x as f64 + dx) / w as f64, (y as f64 + dy) / h as f64, 1.0);
+                    sphere.intersect(&r, 0.0, f64::INFINITY).is_some()
+                })
+                .count();
+            let k = (y * w + x) as usize;
+            let p = img.pixels[k];
+            let sigma = img.variance[k].sqrt();
+            if hits == 4 {
+                n_in += 1;
+                sum_in += p;
+                for c in 0..3 {
+                    assert!((p.0[c] - expect_in.0[c]).abs() <= 6.0 * sigma * expect_in.0[c] + 0.05, "({x},{y}) {p:?}");
+                }
+            } else if hits == 0 {
+                n_out += 1;
+                assert_eq!(p, expect_out, "sky pixel ({x},{y})");
+            }
+        }
+    }
+    assert!(n_in > 200 && n_out > 200, "{n_in} {n_out}");
+    let mean = sum_in / n_in as f64;
+    for c in 0..3 {
+        assert!((mean.0[c] / expect_in.0[c] - 1.0).abs() < 0.01, "mean {mean:?} vs {expect_in:?}");
+    }
+}
+
+#[test]
+fn lambertian_plane_under_a_directional_light_is_exact() {
+    // L = albedo/π · E · cos θ = 0.6/π · π · cos 60° = 0.3, noise free (delta light, no sky).
+    let src = r#"
+[camera]
+from = [0, 2, 0.5]
+to = [0, 0, 0]
+fov = 30
+[[directional]]
+direction = [0.8660254037844386, 0.5, 0]
+irradiance = 3.141592653589793
+[[plane]]
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = 0.6
+"#;
+    let scene = build_src(src);
+    let img = run(&scene, &settings(16, 16, 2), 2);
+    for p in &img.pixels {
+        for c in p.0 {
+            assert!((c - 0.3).abs() < 1e-9, "{c}");
+        }
+    }
+}
+
+#[test]
+fn sphere_light_over_a_plane_matches_the_analytic_irradiance() {
+    // A point directly below a sphere light of radius r at height d sees E = π L (r/d)²; the
+    // Lambertian floor then has radiance albedo · L · (r/d)². Look straight down at that point.
+    let src = r#"
+[camera]
+from = [0, 0.5, 0]
+to = [0, 0, 0]
+up = [0, 0, 1]
+fov = 0.5
+[[sphere_light]]
+center = [0, 1, 0]
+radius = 0.25
+radiance = 8
+[[plane]]
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = 0.5
+"#;
+    let scene = build_src(src);
+    let img = run(&scene, &settings(4, 4, 256), 2);
+    let expect = 0.5 * 8.0 * 0.0625;
+    let mean = renderer::mean_radiance(&img);
+    for c in mean {
+        assert!((c / expect - 1.0).abs() < 0.01, "{mean:?} vs {expect}");
+    }
+}
+
+#[test]
+fn images_do_not_depend_on_thread_count_or_tiles() {
+    let scene = renderer::build("furball").unwrap();
+    let s = settings(40, 40, 2);
+    let a = run(&scene, &s, 1);
+    let b = run(&scene, &s, 2);
+    let c = run(&scene, &Settings { tile: 7, ..s.clone() }, 3);
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.pixels, c.pixels);
+    assert_eq!(a.counters, b.counters);
+    // A different seed gives a different image.
+    let d = run(&scene, &Settings { seed: 2, ..s }, 2);
+    assert_ne!(a.pixels, d.pixels);
+}
+
+#[test]
+fn cancelled_render_returns_a_valid_partial_image() {
+    let scene = renderer::build("lambert").unwrap();
+    let img = render(&scene, &settings(32, 32, 1), &AtomicBool::new(true), &|| {});
+    assert!(img.interrupted);
+    assert_eq!(img.tiles_done, 0);
+    assert_eq!(img.pixels.len(), 32 * 32);
+    assert!(img.pixels.iter().all(|p| p.is_finite()));
+}
+
+#[test]
+fn every_builtin_parses_and_small_ones_build() {
+    for name in renderer::builtins::BUILTIN_NAMES {
+        let l = renderer::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if !name.ends_with("-large") {
+            let s = Scene::build(&l.spec, name, &l.base_dir).unwrap();
+            assert!(!s.lights.is_empty());
+        } else {
+            // Large variants reach millions of segments.
+            let segs: u64 = l.spec.fur.iter().map(|f| f.count as u64 * f.segments as u64).sum::<u64>()
+                + l.spec.block.iter().map(|b| b.count as u64 * b.segments as u64).sum::<u64>();
+            assert!(segs >= 2_000_000, "{name}: {segs} segments");
+        }
+    }
+}
+
+#[test]
+fn fur_reference_errors_name_the_field() {
+    let src = renderer::builtins::builtin("furnace").unwrap().replace("on = \"ball\"", "on = \"bal\"");
+    let spec = renderer::parse(&src, "t.toml").unwrap();
+    let e = Scene::build(&spec, "t", std::path::Path::new(".")).unwrap_err();
+    assert_eq!(e.to_string(), "field `fur[0].on`: no surface named `bal` (named surfaces: ball)");
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_renderer"))
+}
+
+#[test]
+fn cli_renders_and_writes_all_outputs() {
+    let dir = std::env::temp_dir().join(format!("furlod-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stem = dir.join("lam");
+    let out = bin()
+        .args(["render", "lambert", "--width", "16", "--height", "12", "--spp", "2", "--threads", "2", "-q", "-o"])
+        .arg(&stem)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for ext in ["png", "exr", "json"] {
+        assert!(stem.with_extension(ext).exists(), "{ext}");
+    }
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(stem.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(stats["samples"], 16 * 12 * 2);
+    assert_eq!(stats["width"], 16);
+    assert!(stats["rays_traced"].as_u64().unwrap() >= 384);
+    // Compare an image with itself.
+    let exr = stem.with_extension("exr");
+    let out = bin().args(["compare", "--json", "--diff"]).arg(dir.join("d.png")).arg(&exr).arg(&exr).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(m["rel_mse"], 0.0);
+    assert!(dir.join("d.png").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn cli_reports_bad_scenes_with_field_and_line() {
+    let dir = std::env::temp_dir().join(format!("furlod-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("bad.toml");
+    std::fs::write(&f, "[camera]\nfrom = [0, 0, 1]\nto = [0, 0, 0]\nfov = -5\n[environment]\nradiance = 1\n").unwrap();
+    let out = bin().arg("render").arg(&f).arg("-q").output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml:4:7: field `camera.fov`: must be in (0, 180) degrees, got -5"), "{err}");
+    let out = bin().args(["render", "no-such-scene", "-q"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("is neither a scene file nor a built-in scene"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
