@@ -178,6 +178,65 @@ impl Bvh {
         }
     }
 
+    /// Like [`Self::closest`] but also returns how many nodes were visited and primitives tested
+    /// (for `renderer bench-bvh`).
+    pub fn closest_counted<F: FnMut(u32, f64) -> Option<f64>>(&self, ray: &Ray, tmax: &mut f64, mut hit: F) -> (Option<u32>, u64, u64) {
+        let mut nodes = 0u64;
+        let mut prims = 0u64;
+        if self.nodes.is_empty() {
+            return (None, 0, 0);
+        }
+        let tr = TravRay::new(ray);
+        let mut best = None;
+        let mut stack = [0u32; 64];
+        let mut sp = 0usize;
+        let mut idx = 0u32;
+        loop {
+            nodes += 1;
+            let node = &self.nodes[idx as usize];
+            let count = node.b & COUNT_MASK;
+            if count != 0 {
+                let first = node.a as usize;
+                for &p in &self.prims[first..first + count as usize] {
+                    prims += 1;
+                    if let Some(t) = hit(p, *tmax) {
+                        if t < *tmax {
+                            *tmax = t;
+                            best = Some(p);
+                        }
+                    }
+                }
+            } else {
+                let (near, far) = (idx + 1, node.a);
+                let tn = tr.slab(&self.nodes[near as usize], *tmax as f32);
+                let tf = tr.slab(&self.nodes[far as usize], *tmax as f32);
+                match (tn, tf) {
+                    (Some(a), Some(b)) => {
+                        let (first, second) = if a <= b { (near, far) } else { (far, near) };
+                        stack[sp] = second;
+                        sp += 1;
+                        idx = first;
+                        continue;
+                    }
+                    (Some(_), None) => { idx = near; continue; }
+                    (None, Some(_)) => { idx = far; continue; }
+                    (None, None) => {}
+                }
+            }
+            loop {
+                if sp == 0 {
+                    return (best, nodes, prims);
+                }
+                sp -= 1;
+                let cand = stack[sp];
+                if tr.slab(&self.nodes[cand as usize], *tmax as f32).is_some() {
+                    idx = cand;
+                    break;
+                }
+            }
+        }
+    }
+
     /// Any hit before `tmax`: stops at the first primitive for which `hit(prim)` is true.
     #[inline]
     pub fn any<F: FnMut(u32) -> bool>(&self, ray: &Ray, tmax: f64, mut hit: F) -> bool {

@@ -330,6 +330,8 @@ fn cmd_bench(a: BenchArgs) -> Result<i32> {
         "primary_hit_fraction": res.primary_hit_fraction,
         "secondary_closest_rays_per_s": res.secondary_per_s,
         "shadow_any_hit_rays_per_s": res.shadow_per_s,
+        "primary_nodes_per_ray": res.primary_nodes_per_ray,
+        "primary_prims_per_ray": res.primary_prims_per_ray,
     });
     println!("{}", serde_json::to_string_pretty(&v)?);
     Ok(0)

@@ -400,6 +400,9 @@ pub struct BenchResult {
     pub primary_hit_fraction: f64,
     pub secondary_per_s: f64,
     pub shadow_per_s: f64,
+    /// Mean BVH nodes visited and primitives tested per primary ray.
+    pub primary_nodes_per_ray: f64,
+    pub primary_prims_per_ray: f64,
 }
 
 /// Times `n` camera rays (closest hit), `n` secondary rays in uniform random directions from the
@@ -455,7 +458,24 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
         std::hint::black_box(count);
         n as f64 / t.elapsed().as_secs_f64().max(1e-9)
     };
+    let (mut nv, mut np) = (0u64, 0u64);
+    let mut rng = Rng::new(5);
+    let probe = 2000;
+    for _ in 0..probe {
+        let ray = scene.camera.ray(rng.uniform(), rng.uniform(), 1.0);
+        let mut tmax = f64::INFINITY;
+        let (_, a, b) = scene.bvh.closest_counted(&ray, &mut tmax, |id, tm| scene.test_prim(id, &ray, tm, &Skip::NONE));
+        nv += a;
+        np += b;
+    }
     let secondary_per_s = secondary(false);
     let shadow_per_s = secondary(true);
-    BenchResult { primary_per_s: n as f64 / primary_s.max(1e-9), primary_hit_fraction: frac, secondary_per_s, shadow_per_s }
+    BenchResult {
+        primary_per_s: n as f64 / primary_s.max(1e-9),
+        primary_hit_fraction: frac,
+        secondary_per_s,
+        shadow_per_s,
+        primary_nodes_per_ray: nv as f64 / probe as f64,
+        primary_prims_per_ray: np as f64 / probe as f64,
+    }
 }

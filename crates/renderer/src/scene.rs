@@ -72,7 +72,8 @@ impl Camera {
     }
 }
 
-/// One fur asset: a contiguous range of strands and segments sharing a material.
+/// One fur asset: a contiguous range of strands sharing a material. (`first_segment` counts
+/// segments in generation order; after the BVH build segments are stored in leaf order.)
 #[derive(Clone, Debug)]
 pub struct FurAsset {
     pub first_segment: u32,
@@ -492,7 +493,21 @@ impl Scene {
             lo = lo.min(v3(r.min));
             hi = hi.max(v3(r.max));
         }
-        let bvh = Bvh::build(refs);
+        let mut bvh = Bvh::build(refs);
+        // Store the segments in leaf order (and renumber them), so a traversal reads neighbouring
+        // segments from neighbouring memory instead of chasing ids across the whole array.
+        let (segments, seg_strand) = {
+            let mut new_seg = Vec::with_capacity(nseg);
+            let mut new_strand = Vec::with_capacity(nseg);
+            for p in bvh.prims.iter_mut() {
+                if (*p as usize) < nseg {
+                    new_seg.push(segments[*p as usize]);
+                    new_strand.push(seg_strand[*p as usize]);
+                    *p = (new_seg.len() - 1) as u32;
+                }
+            }
+            (new_seg, new_strand)
+        };
         let bvh_build_s = t0.elapsed().as_secs_f64();
         let cam = &spec.camera;
         let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
@@ -529,14 +544,15 @@ impl Scene {
             + self.bvh.bytes()
     }
 
-    fn fur_material(&self, seg: u32) -> u32 {
-        let i = self.fur.partition_point(|a| a.first_segment <= seg).saturating_sub(1);
+    /// The material of a strand (fur assets are contiguous strand ranges).
+    fn fur_material(&self, strand: u32) -> u32 {
+        let i = self.fur.partition_point(|a| a.first_strand <= strand).saturating_sub(1);
         self.fur[i].material
     }
 
     /// Tests primitive `id` (BVH id space).
     #[inline]
-    fn test_prim(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip) -> Option<f64> {
+    pub fn test_prim(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip) -> Option<f64> {
         if id == skip.prim {
             return None;
         }
@@ -602,7 +618,7 @@ impl Scene {
                 p,
                 n: tangent,
                 kind: HitKind::Fiber { strand: self.seg_strand[id as usize], radius: seg.r0.max(seg.r1) },
-                material: self.fur_material(id),
+                material: self.fur_material(self.seg_strand[id as usize]),
                 prim: id,
             });
         }
