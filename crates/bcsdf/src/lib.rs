@@ -26,14 +26,20 @@
 pub mod math;
 pub mod params;
 pub mod sampling;
+pub mod spline;
 pub mod aggregated;
 pub mod dataset;
-mod fur;
+pub mod azimuthal;
+pub mod fresnel;
+pub mod fur;
+pub mod longitudinal;
+pub mod medulla;
 
-pub use fur::FurBcsdf;
+pub use fur::{FurBcsdf, FurFrame, LobeBreakdown};
+pub use medulla::MedullaProfiles;
 
 pub use math::{Rgb, Vec3};
-pub use aggregated::{AggregatedOutputs, AggregatedParams};
+pub use aggregated::{AggregatedBcsdf, AggregatedFrame, AggregatedModel, AggregatedOutputs, AggregatedParams};
 pub use params::{FiberParams, ParamError, ParamSpec, PARAM_SPECS};
 
 /// The scattering lobes of the single-fiber model.
