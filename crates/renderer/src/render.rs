@@ -17,7 +17,7 @@ use crate::geometry::Ray;
 use crate::scene::{HitKind, Light, Material, Scene, Skip};
 use bcsdf::math::{PI, TAU};
 use bcsdf::sampling::Rng;
-use bcsdf::{Bcsdf, FurBcsdf, Rgb, Vec3};
+use bcsdf::{FurFrame, Rgb, Vec3};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -119,7 +119,8 @@ fn sphere_cone(p: Vec3, c: Vec3, r: f64) -> Option<(f64, f64, Vec3)> {
 /// Shading at one vertex.
 enum Bsdf<'a> {
     Lambert { albedo: Rgb, n: Vec3 },
-    Fur { f: &'a FurBcsdf, u: Vec3, y: Vec3, z: Vec3 },
+    /// The fur BCSDF prepared once for this vertex's `wo` (eval, pdf and sample reuse it).
+    Fur { f: FurFrame<'a>, u: Vec3, y: Vec3, z: Vec3 },
 }
 
 impl Bsdf<'_> {
@@ -127,20 +128,19 @@ impl Bsdf<'_> {
         Vec3::new(w.dot(u), w.dot(y), w.dot(z))
     }
     /// f · cos (for fibers, the BCSDF's own cosine) and the solid-angle pdf of sampling `wi`.
-    fn eval_pdf(&self, wi: Vec3, wo: Vec3) -> (Rgb, f64) {
+    fn eval_pdf(&self, wi: Vec3) -> (Rgb, f64) {
         match self {
             Bsdf::Lambert { albedo, n } => {
                 let c = n.dot(wi);
                 if c <= 0.0 { (Rgb::ZERO, 0.0) } else { (*albedo * (c / PI), c / PI) }
             }
             Bsdf::Fur { f, u, y, z } => {
-                let (li, lo) = (Self::local(*u, *y, *z, wi), Self::local(*u, *y, *z, wo));
-                (f.eval(li, lo), f.pdf(li, lo))
+                f.eval_pdf(Self::local(*u, *y, *z, wi))
             }
         }
     }
     /// (wi, weight = f·cos/pdf, pdf).
-    fn sample(&self, wo: Vec3, rng: &mut Rng) -> Option<(Vec3, Rgb, f64)> {
+    fn sample(&self, rng: &mut Rng) -> Option<(Vec3, Rgb, f64)> {
         match self {
             Bsdf::Lambert { albedo, n } => {
                 let (u0, u1) = (rng.uniform(), rng.uniform());
@@ -156,7 +156,7 @@ impl Bsdf<'_> {
                 Some((wi, *albedo, c / PI))
             }
             Bsdf::Fur { f, u, y, z } => {
-                let s = f.sample(Self::local(*u, *y, *z, wo), rng.uniform4())?;
+                let s = f.sample(rng.uniform4())?;
                 if !(s.pdf > 0.0) || !s.pdf.is_finite() {
                     return None;
                 }
@@ -215,7 +215,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             Material::Lambert(a) => Bsdf::Lambert { albedo: *a, n: if hit.n.dot(wo) < 0.0 { -hit.n } else { hit.n } },
             Material::Fur(f) => {
                 let (y, z) = hit.n.orthonormal_basis();
-                Bsdf::Fur { f, u: hit.n, y, z }
+                let wo_local = Bsdf::local(hit.n, y, z, wo);
+                Bsdf::Fur { f: f.prepare(wo_local), u: hit.n, y, z }
             }
         };
         let (origin_for, spawn_skip) = match hit.kind {
@@ -259,7 +260,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         };
         if let Some((wi, le, pdf, dist, delta)) = light_sample {
             if !le.is_black() {
-                let (f, bpdf) = bsdf.eval_pdf(wi, wo);
+                let (f, bpdf) = bsdf.eval_pdf(wi);
                 if !f.is_black() {
                     c.shadow_rays += 1;
                     let sray = Ray::new(origin(wi), wi);
@@ -274,7 +275,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         }
 
         // Continue the path.
-        let Some((wi, weight, pdf)) = bsdf.sample(wo, rng) else { break };
+        let Some((wi, weight, pdf)) = bsdf.sample(rng) else { break };
         beta *= weight;
         if !beta.is_finite() || beta.is_black() {
             break;
