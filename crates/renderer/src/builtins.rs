@@ -265,7 +265,7 @@ albedo = 1.0
 
 [[fur]]
 on = "ball"
-count = 1500
+count = 6000
 segments = 4
 length = 0.015
 radius = 3e-4

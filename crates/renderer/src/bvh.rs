@@ -19,7 +19,7 @@ const TRAVERSAL_COST: f32 = 1.0;
 /// One node. `b & COUNT_MASK` is the leaf's primitive count (0 for an interior node, whose split
 /// axis is `b >> 30`); `a` is the first reference of a leaf or the right child of an interior node.
 #[derive(Clone, Copy, Debug, Default)]
-#[repr(C)]
+#[repr(C, align(32))]
 pub struct Node {
     pub min: [f32; 3],
     pub a: u32,

@@ -57,12 +57,12 @@ fn furnace_lossless_fur_is_white() {
 
 #[test]
 fn furnace_with_medulla_free_lossless_fur() {
-    // Another lossless fiber (no medulla), denser fur: still exactly 1.
+    // Another lossless fiber (no medulla) in much denser fur (≈ 10 bounces per path): still 1.
     let src = renderer::builtins::builtin("furnace")
         .unwrap()
-        .replace("count = 1500", "count = 3000")
+        .replace("count = 6000", "count = 20000")
         .replace("preset = \"lossless\"", "preset = \"lossless\"\n[fur.fiber]\nkappa = 0.0");
-    check_furnace(&src, 16);
+    check_furnace(&src, 8);
 }
 
 #[test]
