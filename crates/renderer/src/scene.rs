@@ -1,6 +1,6 @@
 //! The built scene: geometry, materials, lights, the BVH, and ray queries.
 
-use crate::bvh::{BuildRef, Bvh};
+use crate::bvh::{BuildRef, Bvh, Bvh4};
 use crate::geometry::{v3, Plane, Ray, Segment, Sphere, Triangle};
 use crate::spec::{EnvSpec, SceneSpec};
 use bcsdf::sampling::Rng;
@@ -139,7 +139,7 @@ pub struct Scene {
     pub materials: Vec<Material>,
     pub lights: Vec<Light>,
     pub environment: Option<Environment>,
-    pub bvh: Bvh,
+    pub bvh: Bvh4,
     pub bvh_build_s: f64,
     pub strands: u64,
     /// Scene scale for ray epsilons.
@@ -508,6 +508,7 @@ impl Scene {
             }
             (new_seg, new_strand)
         };
+        let bvh = Bvh4::from_binary(bvh);
         let bvh_build_s = t0.elapsed().as_secs_f64();
         let cam = &spec.camera;
         let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
