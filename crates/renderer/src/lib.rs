@@ -9,6 +9,7 @@
 //! [`geometry`] (primitives), [`bvh`], [`render`] (integrator), [`output`] (PNG/EXR, compare),
 //! [`builtins`].
 
+pub mod accel;
 pub mod builtins;
 pub mod bvh;
 pub mod geometry;
@@ -61,6 +62,12 @@ pub fn build(arg: &str) -> Result<Scene> {
     Ok(Scene::build(&l.spec, &l.name, &l.base_dir)?)
 }
 
+/// [`build`] with a choice of BVH builder.
+pub fn build_with(arg: &str, kind: accel::BvhKind) -> Result<Scene> {
+    let l = load(arg)?;
+    Ok(Scene::build_with(&l.spec, &l.name, &l.base_dir, kind)?)
+}
+
 /// Statistics written next to every render.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Stats {
@@ -75,6 +82,7 @@ pub struct Stats {
     pub tonemap: output::ToneMap,
     pub wall_s: f64,
     pub scene_build_s: f64,
+    pub bvh: accel::BvhKind,
     pub bvh_build_s: f64,
     pub render_s: f64,
     pub samples: u64,

@@ -3,6 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use renderer::accel::BvhKind;
 use renderer::output::{self, ToneMap};
 use renderer::{render, Scene, Settings, Stats};
 use std::path::PathBuf;
@@ -66,6 +67,9 @@ struct RenderArgs {
     /// Tile edge in pixels.
     #[arg(long, default_value_t = 16)]
     tile: u32,
+    /// BVH builder.
+    #[arg(long, value_enum, default_value_t = BvhKind::Obvhs)]
+    bvh: BvhKind,
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
@@ -99,6 +103,9 @@ struct BenchArgs {
     /// Worker threads [default: all cores].
     #[arg(long)]
     threads: Option<usize>,
+    /// BVH builder.
+    #[arg(long, value_enum, default_value_t = BvhKind::Obvhs)]
+    bvh: BvhKind,
 }
 
 static CANCEL: AtomicBool = AtomicBool::new(false);
@@ -179,7 +186,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     .context("cannot install the Ctrl-C handler")?;
 
     let t_build = Instant::now();
-    let scene = pool.install(|| Scene::build(&loaded.spec, &loaded.name, &loaded.base_dir))?;
+    let scene = pool.install(|| Scene::build_with(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh))?;
     let scene_build_s = t_build.elapsed().as_secs_f64();
     if !a.quiet {
         eprintln!(
@@ -188,7 +195,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
             scene.strands,
             scene.segments.len(),
             scene.triangles.len(),
-            scene.bvh.nodes.len(),
+            scene.bvh.node_count(),
             scene.bvh.bytes() as f64 / (1 << 20) as f64,
             scene.bvh_build_s
         );
@@ -222,6 +229,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         tonemap: a.tonemap,
         wall_s: t_wall.elapsed().as_secs_f64(),
         scene_build_s,
+        bvh: a.bvh,
         bvh_build_s: scene.bvh_build_s,
         render_s: img.render_s,
         samples: c.paths,
@@ -233,7 +241,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         segments: scene.segments.len() as u64,
         triangles: scene.triangles.len() as u64,
         spheres: scene.spheres.len() as u64,
-        bvh_nodes: scene.bvh.nodes.len() as u64,
+        bvh_nodes: scene.bvh.node_count() as u64,
         bvh_bytes: scene.bvh.bytes() as u64,
         geometry_bytes: scene.geometry_bytes() as u64,
         bytes_per_segment: (!scene.segments.is_empty()).then(|| scene.geometry_bytes() as f64 / scene.segments.len() as f64),
@@ -310,7 +318,7 @@ fn cmd_bench(a: BenchArgs) -> Result<i32> {
     let pool = pool(a.threads)?;
     let threads = pool.current_num_threads();
     let t = Instant::now();
-    let scene = pool.install(|| Scene::build(&loaded.spec, &loaded.name, &loaded.base_dir))?;
+    let scene = pool.install(|| Scene::build_with(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh))?;
     let build_total = t.elapsed().as_secs_f64();
     let res = pool.install(|| renderer::render::bench_traversal(&scene, a.rays));
     let nseg = scene.segments.len().max(1) as f64;
@@ -320,9 +328,9 @@ fn cmd_bench(a: BenchArgs) -> Result<i32> {
         "strands": scene.strands,
         "segments": scene.segments.len(),
         "scene_build_s": build_total,
+        "bvh": a.bvh,
         "bvh_build_s": scene.bvh_build_s,
-        "bvh_nodes": scene.bvh.nodes.len(),
-        "bvh_depth": scene.bvh.depth(),
+        "bvh_nodes": scene.bvh.node_count(),
         "bvh_bytes": scene.bvh.bytes(),
         "bvh_bytes_per_segment": scene.bvh.bytes() as f64 / nseg,
         "geometry_bytes_per_segment": scene.geometry_bytes() as f64 / nseg,

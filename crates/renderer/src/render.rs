@@ -401,7 +401,7 @@ pub struct BenchResult {
     pub primary_hit_fraction: f64,
     pub secondary_per_s: f64,
     pub shadow_per_s: f64,
-    /// Mean BVH nodes visited and primitives tested per primary ray.
+    /// Mean BVH nodes visited (own BVH only, else 0) and primitives tested per primary ray.
     pub primary_nodes_per_ray: f64,
     pub primary_prims_per_ray: f64,
 }
@@ -465,9 +465,20 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
     for _ in 0..probe {
         let ray = scene.camera.ray(rng.uniform(), rng.uniform(), 1.0);
         let mut tmax = f64::INFINITY;
-        let (_, a, b) = scene.bvh.closest_counted(&ray, &mut tmax, |id, tm| scene.test_prim(id, &ray, tm, &Skip::NONE));
-        nv += a;
-        np += b;
+        match &scene.bvh {
+            crate::accel::Accel::Sah4(b) => {
+                let (_, a, c) = b.closest_counted(&ray, &mut tmax, |id, tm| scene.test_prim(id, &ray, tm, &Skip::NONE));
+                nv += a;
+                np += c;
+            }
+            crate::accel::Accel::Cw(_) => {
+                // obvhs does not count nodes; count primitive tests only.
+                scene.bvh.closest(&ray, &mut tmax, |id, tm| {
+                    np += 1;
+                    scene.test_prim(id, &ray, tm, &Skip::NONE)
+                });
+            }
+        }
     }
     let secondary_per_s = secondary(false);
     let shadow_per_s = secondary(true);

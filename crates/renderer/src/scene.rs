@@ -1,6 +1,7 @@
 //! The built scene: geometry, materials, lights, the BVH, and ray queries.
 
-use crate::bvh::{BuildRef, Bvh, Bvh4};
+use crate::accel::{Accel, BvhKind};
+use crate::bvh::BuildRef;
 use crate::geometry::{v3, Plane, Ray, Segment, Sphere, Triangle};
 use crate::spec::{EnvSpec, SceneSpec};
 use bcsdf::sampling::Rng;
@@ -139,7 +140,7 @@ pub struct Scene {
     pub materials: Vec<Material>,
     pub lights: Vec<Light>,
     pub environment: Option<Environment>,
-    pub bvh: Bvh4,
+    pub bvh: Accel,
     pub bvh_build_s: f64,
     pub strands: u64,
     /// Scene scale for ray epsilons.
@@ -297,6 +298,11 @@ fn grow_strand(fs: &crate::spec::FurSpec, root: Vec3, n: Vec3, rng: &mut Rng, ou
 impl Scene {
     /// Builds a scene from its spec. `base_dir` resolves relative OBJ paths.
     pub fn build(spec: &SceneSpec, name: &str, base_dir: &Path) -> Result<Scene, BuildError> {
+        Self::build_with(spec, name, base_dir, BvhKind::default())
+    }
+
+    /// [`Self::build`] with a choice of BVH builder.
+    pub fn build_with(spec: &SceneSpec, name: &str, base_dir: &Path, kind: BvhKind) -> Result<Scene, BuildError> {
         let mut materials: Vec<Material> = Vec::new();
         let lambert = |materials: &mut Vec<Material>, c: Rgb| -> u32 {
             materials.push(Material::Lambert(c));
@@ -493,13 +499,13 @@ impl Scene {
             lo = lo.min(v3(r.min));
             hi = hi.max(v3(r.max));
         }
-        let mut bvh = Bvh::build(refs);
+        let mut bvh = Accel::build(refs, kind);
         // Store the segments in leaf order (and renumber them), so a traversal reads neighbouring
         // segments from neighbouring memory instead of chasing ids across the whole array.
         let (segments, seg_strand) = {
             let mut new_seg = Vec::with_capacity(nseg);
             let mut new_strand = Vec::with_capacity(nseg);
-            for p in bvh.prims.iter_mut() {
+            for p in bvh.prims_mut().iter_mut() {
                 if (*p as usize) < nseg {
                     new_seg.push(segments[*p as usize]);
                     new_strand.push(seg_strand[*p as usize]);
@@ -508,7 +514,6 @@ impl Scene {
             }
             (new_seg, new_strand)
         };
-        let bvh = Bvh4::from_binary(bvh);
         let bvh_build_s = t0.elapsed().as_secs_f64();
         let cam = &spec.camera;
         let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
