@@ -93,6 +93,9 @@ pub struct Hit {
     pub n: Vec3,
     pub kind: HitKind,
     pub material: u32,
+    /// Fibers: the azimuthal offset h ∈ [−1, 1] of the hit (see [`crate::geometry::FiberHit`]);
+    /// 0 on surfaces. The far-field BCSDF integrates over h and does not use it.
+    pub h: f64,
     /// Primitive id (BVH id space, or `PLANE_BASE + i` for infinite planes).
     pub prim: u32,
 }
@@ -605,36 +608,38 @@ impl Scene {
         let p = ray.at(t);
         if let Some(li) = light_hit {
             let Light::Sphere { sphere, .. } = &self.lights[li as usize] else { unreachable!() };
-            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, prim: NO_PRIM });
+            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, h: 0.0, prim: NO_PRIM });
         }
         let id = best?;
         let nseg = self.segments.len() as u32;
         let ntri = self.triangles.len() as u32;
         if id >= PLANE_BASE {
             let (pl, m) = &self.planes[(id - PLANE_BASE) as usize];
-            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, prim: id });
+            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, h: 0.0, prim: id });
         }
         if id < nseg {
             let seg = &self.segments[id as usize];
             // Re-run the exact test for the tangent (cheap: one primitive).
             let fh = seg.intersect(ray, 0.0, f64::INFINITY).filter(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
             let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
+            let h = fh.map_or(0.0, |h| h.h);
             return Some(Hit {
                 t,
                 p,
                 n: tangent,
                 kind: HitKind::Fiber { strand: self.seg_strand[id as usize], radius: seg.r0.max(seg.r1) },
                 material: self.fur_material(self.seg_strand[id as usize]),
+                h,
                 prim: id,
             });
         }
         if id < nseg + ntri {
             let i = (id - nseg) as usize;
-            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], prim: id });
+            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], h: 0.0, prim: id });
         }
         let i = (id - nseg - ntri) as usize;
         let s = &self.spheres[i];
-        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], prim: id })
+        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], h: 0.0, prim: id })
     }
 
     /// Whether anything blocks the ray before `tmax` (emitting spheres do not block).

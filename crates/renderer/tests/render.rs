@@ -269,3 +269,73 @@ fn cli_reports_bad_scenes_with_field_and_line() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("is neither a scene file nor a built-in scene"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn fur_grows_on_an_obj_mesh_and_rays_leaving_fibers_do_not_self_intersect() {
+    let dir = std::env::temp_dir().join(format!("furlod-obj-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A unit cube (quads, fanned into 12 triangles).
+    std::fs::write(
+        dir.join("cube.obj"),
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
+         f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n",
+    )
+    .unwrap();
+    let toml = r#"
+[camera]
+from = [0.5, 1.5, 3]
+to = [0, 0, 0]
+fov = 40
+[environment]
+radiance = 1
+[[mesh]]
+name = "box"
+obj = "cube.obj"
+scale = 0.5
+translate = [-0.25, -0.25, -0.25]
+albedo = 1
+[[fur]]
+on = "box"
+count = 400
+segments = 4
+length = 0.2
+radius = 0.004
+preset = "lossless"
+"#;
+    std::fs::write(dir.join("s.toml"), toml).unwrap();
+    let l = renderer::load(dir.join("s.toml").to_str().unwrap()).unwrap();
+    let scene = Scene::build(&l.spec, "s", &l.base_dir).unwrap();
+    assert_eq!(scene.triangles.len(), 12);
+    assert_eq!(scene.segments.len(), 1600);
+    // Strands start on the cube and are no longer than 0.2.
+    for s in &scene.segments {
+        assert!(s.p0.iter().chain(s.p1.iter()).all(|c| c.abs() <= 0.25 + 0.2 + 1e-5), "{s:?}");
+    }
+    // Rays leaving a fiber hit point, in any direction, never hit that fiber again at t ≈ 0.
+    let mut rng = bcsdf::sampling::Rng::new(9);
+    let mut checked = 0;
+    for _ in 0..4000 {
+        let ray = scene.camera.ray(rng.uniform(), rng.uniform(), 1.0);
+        let Some(h) = scene.intersect(&ray, &renderer::scene::Skip::NONE) else { continue };
+        let renderer::scene::HitKind::Fiber { strand, radius } = h.kind else { continue };
+        assert!((-1.0..=1.0).contains(&h.h));
+        let skip = renderer::scene::Skip { prim: h.prim, strand, strand_t: 4.0 * radius as f64 };
+        for _ in 0..8 {
+            let z = 1.0 - 2.0 * rng.uniform();
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let p = std::f64::consts::TAU * rng.uniform();
+            let d = bcsdf::Vec3::new(r * p.cos(), r * p.sin(), z);
+            if let Some(h2) = scene.intersect(&Ray::new(h.p, d), &skip) {
+                assert!(h2.prim != h.prim);
+                assert!(h2.t > 1e-7, "self-intersection at t = {}", h2.t);
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 500, "{checked}");
+    // Furnace: lossless fur on a white cube renders 1.
+    let img = run(&scene, &settings(24, 24, 8), 2);
+    let mean = renderer::mean_radiance(&img);
+    assert!((mean[0] - 1.0).abs() < 0.01, "{mean:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
