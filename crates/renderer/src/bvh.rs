@@ -809,7 +809,7 @@ mod tests4 {
                 hits += bp.is_some() as usize;
                 let any = bvh.any(&ray, f64::INFINITY, |p| spheres[p as usize].intersect(&ray, 0.0, 1e30).is_some());
                 assert_eq!(any, bp.is_some());
-                if let Some(_) = bp {
+                if bp.is_some() {
                     // Nothing is hit before the closest hit.
                     assert!(!bvh.any(&ray, bt * 0.999, |p| spheres[p as usize].intersect(&ray, 0.0, bt * 0.999).is_some()));
                 }

@@ -9,6 +9,10 @@
 //! [`geometry`] (primitives), [`bvh`], [`render`] (integrator), [`output`] (PNG/EXR, compare),
 //! [`builtins`].
 
+// `!(x > 0.0)` is deliberate throughout: it is true for NaN as well; index loops over the three
+// axes / four BVH lanes read clearer than zipped iterators.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop, clippy::collapsible_if)]
+
 pub mod accel;
 pub mod builtins;
 pub mod bvh;

@@ -1,5 +1,9 @@
 //! `renderer` command line: render, compare, bench-bvh, show.
 
+// `!(x > 0.0)` is deliberate throughout: it is true for NaN as well; index loops over the three
+// axes / four BVH lanes read clearer than zipped iterators.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop, clippy::collapsible_if)]
+
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};

@@ -116,7 +116,8 @@ fn sphere_cone(p: Vec3, c: Vec3, r: f64) -> Option<(f64, f64, Vec3)> {
     Some((pdf, cos_max, dv / d2.sqrt()))
 }
 
-/// Shading at one vertex.
+/// Shading at one vertex (a stack value per vertex: boxing the large variant would allocate).
+#[allow(clippy::large_enum_variant)]
 enum Bsdf<'a> {
     Lambert { albedo: Rgb, n: Vec3 },
     /// The fur BCSDF prepared once for this vertex's `wo` (eval, pdf and sample reuse it).

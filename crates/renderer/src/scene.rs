@@ -288,7 +288,7 @@ fn grow_strand(fs: &crate::spec::FurSpec, root: Vec3, n: Vec3, rng: &mut Rng, ou
         if fs.droop != 0.0 {
             dir = (dir + gravity * (fs.droop / nseg as f64)).normalized();
         }
-        base = base + dir * step;
+        base += dir * step;
         let curl_angle = curl_phase + bcsdf::math::TAU * fs.curl_turns * s;
         let curl = (e1 * curl_angle.cos() + e2 * curl_angle.sin()) * (fs.curl_radius * s) - e1 * (curl_phase.cos() * fs.curl_radius * s) - e2 * (curl_phase.sin() * fs.curl_radius * s);
         let wave = e1 * (fs.wave_amplitude * s * (bcsdf::math::TAU * fs.wave_frequency * s + wave_phase).sin());
