@@ -339,3 +339,29 @@ preset = "lossless"
     assert!((mean[0] - 1.0).abs() < 0.01, "{mean:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn lambertian_plane_under_a_gradient_sky() {
+    // L(ω) = B + (T − B)(1 + cos θ)/2 over the upper hemisphere; a plane of albedo a reflects
+    // a · (B + (T − B) · (1 + 2/3) / 2) = a · (B + 5/6 (T − B)).
+    let src = r#"
+[camera]
+from = [0, 2, 0.5]
+to = [0, 0, 0]
+fov = 20
+[environment]
+top = [1.2, 0.6, 2.4]
+bottom = [0.0, 0.6, 1.2]
+[[plane]]
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = 0.5
+"#;
+    let scene = build_src(src);
+    let img = run(&scene, &settings(16, 16, 64), 2);
+    let mean = renderer::mean_radiance(&img);
+    let expect = [0.5 * (5.0 / 6.0) * 1.2, 0.5 * 0.6, 0.5 * (1.2 + 5.0 / 6.0 * 1.2)];
+    for c in 0..3 {
+        assert!((mean[c] / expect[c] - 1.0).abs() < 0.01, "{mean:?} vs {expect:?}");
+    }
+}
