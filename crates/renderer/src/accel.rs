@@ -15,7 +15,7 @@ use obvhs::{Boundable, BvhBuildParams};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BvhKind {
-    /// `obvhs` CWBVH (compressed 8-wide), PLOC "medium" build with reinsertion.
+    /// `obvhs` CWBVH (compressed 8-wide), PLOC "fast" build with reinsertion.
     #[default]
     Obvhs,
     /// Our binned-SAH binary build collapsed to 4-wide nodes.
@@ -53,7 +53,7 @@ impl Accel {
             })
             .collect();
         let mut core = std::time::Duration::ZERO;
-        let mut cw = build_cwbvh(&prims, BvhBuildParams::medium_build(), &mut core);
+        let mut cw = build_cwbvh(&prims, BvhBuildParams::fast_build(), &mut core);
         // obvhs reports leaf slots in `primitive_indices`, indexing `prims`; map them to our ids.
         for p in cw.primitive_indices.iter_mut() {
             *p = refs[*p as usize].id;
