@@ -183,6 +183,14 @@ fn images_do_not_depend_on_thread_count_or_tiles() {
     assert_eq!(a.pixels, b.pixels);
     assert_eq!(a.pixels, c.pixels);
     assert_eq!(a.counters, b.counters);
+    // The scene (strand growth and BVH build run on the pool too) built on other thread counts
+    // renders the same image.
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let other = pool.install(|| renderer::build("furball").unwrap());
+        assert_eq!(other.segments.len(), scene.segments.len());
+        assert_eq!(run(&other, &s, 2).pixels, a.pixels, "scene built on {threads} threads");
+    }
     // A different seed gives a different image.
     let d = run(&scene, &Settings { seed: 2, ..s }, 2);
     assert_ne!(a.pixels, d.pixels);
