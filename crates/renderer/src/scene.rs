@@ -286,7 +286,11 @@ fn grow_strand(fs: &crate::spec::FurSpec, root: Vec3, n: Vec3, rng: &mut Rng, ou
         let s = k as f64 / nseg as f64;
         // Droop bends the direction toward gravity a little at every step.
         if fs.droop != 0.0 {
-            dir = (dir + gravity * (fs.droop / nseg as f64)).normalized();
+            let bent = dir + gravity * (fs.droop / nseg as f64);
+            // A strand pointing straight up with a large droop could cancel exactly: keep going.
+            if bent.length() > 1e-9 {
+                dir = bent.normalized();
+            }
         }
         base += dir * step;
         let curl_angle = curl_phase + bcsdf::math::TAU * fs.curl_turns * s;
