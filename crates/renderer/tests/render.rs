@@ -373,3 +373,45 @@ albedo = 0.5
         assert!((mean[c] / expect[c] - 1.0).abs() < 0.01, "{mean:?} vs {expect:?}");
     }
 }
+
+#[cfg(unix)]
+#[test]
+fn cli_ctrl_c_writes_a_valid_partial_image() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let dir = std::env::temp_dir().join(format!("furlod-int-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stem = dir.join("int");
+    // Long enough (minutes) that the interrupt always lands mid-render.
+    let mut child = bin()
+        .args(["render", "furball", "--spp", "4096", "--width", "64", "--height", "64", "--tile", "8", "--threads", "2", "-o"])
+        .arg(&stem)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The summary line after the scene build means the Ctrl-C handler is installed.
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    loop {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "renderer exited early");
+        if line.contains("BVH") {
+            break;
+        }
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let st = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(st.success());
+    let mut rest = String::new();
+    let _ = std::io::Read::read_to_string(&mut err, &mut rest);
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{rest}");
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(stem.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(stats["interrupted"], true);
+    assert!(stats["tiles_done"].as_u64().unwrap() < 64);
+    let (w, h, px) = renderer::output::read_exr(&stem.with_extension("exr")).unwrap();
+    assert_eq!((w, h), (64, 64));
+    assert!(px.iter().all(|p| p.is_finite()));
+    assert!(stem.with_extension("png").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
