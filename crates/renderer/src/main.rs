@@ -112,6 +112,16 @@ struct BenchArgs {
     bvh: BvhKind,
 }
 
+/// Writes to stdout; a closed pipe (`renderer compare … | head -1`) is not an error.
+fn emit(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r.context("cannot write to stdout"),
+    }
+}
+
 static CANCEL: AtomicBool = AtomicBool::new(false);
 
 fn main() {
@@ -144,7 +154,7 @@ fn run(cli: Cli) -> Result<i32> {
         Cmd::BenchBvh(a) => cmd_bench(a),
         Cmd::Show { name } => match renderer::builtins::builtin(&name) {
             Some(t) => {
-                print!("{t}");
+                emit(&t)?;
                 Ok(0)
             }
             None => bail!("no built-in scene `{name}`; built-ins: {}", renderer::builtins::BUILTIN_NAMES.join(", ")),
@@ -305,14 +315,15 @@ fn cmd_compare(a: CompareArgs) -> Result<i32> {
             "rel_mse_eps": m.rel_mse_eps, "diff_scale": scale,
             "diff": a.diff.as_ref().map(|p| p.display().to_string()),
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        emit(&(serde_json::to_string_pretty(&v)? + "\n"))?;
     } else {
-        println!("relMSE  {:.6e}   (mean of (a-b)^2/(b^2+{}), b = reference)", m.rel_mse, m.rel_mse_eps);
-        println!("MSE     {:.6e}", m.mse);
-        println!("PSNR    {:.2} dB (peak 1.0)", m.psnr_db);
+        let mut t = format!("relMSE  {:.6e}   (mean of (a-b)^2/(b^2+{}), b = reference)\n", m.rel_mse, m.rel_mse_eps);
+        t += &format!("MSE     {:.6e}\n", m.mse);
+        t += &format!("PSNR    {:.2} dB (peak 1.0)\n", m.psnr_db);
         if let Some(d) = &a.diff {
-            println!("diff    {}: per-pixel relative squared error, black = 0 to white = {scale:.3e} (colour bar along the bottom)", d.display());
+            t += &format!("diff    {}: per-pixel relative squared error, black = 0 to white = {scale:.3e} (colour bar along the bottom)\n", d.display());
         }
+        emit(&t)?;
     }
     Ok(0)
 }
@@ -345,6 +356,6 @@ fn cmd_bench(a: BenchArgs) -> Result<i32> {
         "primary_nodes_per_ray": res.primary_nodes_per_ray,
         "primary_prims_per_ray": res.primary_prims_per_ray,
     });
-    println!("{}", serde_json::to_string_pretty(&v)?);
+    emit(&(serde_json::to_string_pretty(&v)? + "\n"))?;
     Ok(0)
 }
