@@ -177,7 +177,6 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
     let mut prev_pdf = 0.0; // 0: no MIS (camera ray)
     let mut prev_p = ray.o;
     let nl = scene.lights.len();
-    let p_sel = 1.0 / nl as f64;
     let eps = 1e-9 * scene.scale;
     let mut bounces = 0u32;
     c.paths += 1;
@@ -187,7 +186,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         let Some(hit) = hit else {
             if let Some(env) = &scene.environment {
                 let le = env.radiance(ray.d);
-                let w = if prev_pdf > 0.0 { power_heuristic(prev_pdf, p_sel / (4.0 * PI)) } else { 1.0 };
+                let p_env = scene.env_light.map_or(0.0, |i| scene.light_prob[i]);
+                let w = if prev_pdf > 0.0 { power_heuristic(prev_pdf, p_env / (4.0 * PI)) } else { 1.0 };
                 l += beta * le * w;
             }
             break;
@@ -196,7 +196,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             if let Light::Sphere { sphere, radiance } = &scene.lights[li as usize] {
                 let w = if prev_pdf > 0.0 {
                     match sphere_cone(prev_p, sphere.center, sphere.radius) {
-                        Some((pdf, _, _)) => power_heuristic(prev_pdf, p_sel * pdf),
+                        Some((pdf, _, _)) => power_heuristic(prev_pdf, scene.light_prob[li as usize] * pdf),
                         None => 1.0,
                     }
                 } else {
@@ -237,7 +237,9 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         };
 
         // Next-event estimation.
-        let li_index = ((rng.uniform() * nl as f64) as usize).min(nl - 1);
+        let ul = rng.uniform() * scene.light_cdf[nl - 1];
+        let li_index = scene.light_cdf.partition_point(|&c| c <= ul).min(nl - 1);
+        let p_sel = scene.light_prob[li_index];
         let (u0, u1) = (rng.uniform(), rng.uniform());
         let light_sample: Option<(Vec3, Rgb, f64, f64, bool)> = match &scene.lights[li_index] {
             Light::Directional { to_light, irradiance } => Some((*to_light, *irradiance, 1.0, f64::INFINITY, true)),

@@ -142,6 +142,12 @@ pub struct Scene {
     pub fur: Vec<FurAsset>,
     pub materials: Vec<Material>,
     pub lights: Vec<Light>,
+    /// Probability of choosing each light for next-event estimation (see [`light_selection`]).
+    pub light_prob: Vec<f64>,
+    /// Cumulative `light_prob`, for sampling.
+    pub light_cdf: Vec<f64>,
+    /// Index of [`Light::Environment`] in `lights`, if any.
+    pub env_light: Option<usize>,
     pub environment: Option<Environment>,
     pub bvh: Accel,
     pub bvh_build_s: f64,
@@ -524,6 +530,15 @@ impl Scene {
         let bvh_build_s = t0.elapsed().as_secs_f64();
         let cam = &spec.camera;
         let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
+        let centre = if lo.is_finite() && hi.is_finite() { (lo + hi) * 0.5 } else { vec(cam.to) };
+        let light_prob = light_selection(&lights, environment.as_ref(), centre);
+        let mut light_cdf = Vec::with_capacity(light_prob.len());
+        let mut acc = 0.0;
+        for p in &light_prob {
+            acc += p;
+            light_cdf.push(acc);
+        }
+        let env_light = lights.iter().position(|l| matches!(l, Light::Environment));
         let mut scale = vec(cam.from).abs().max_component().max(1e-3);
         if lo.is_finite() && hi.is_finite() {
             scale = scale.max(lo.abs().max_component()).max(hi.abs().max_component());
@@ -541,6 +556,9 @@ impl Scene {
             fur,
             materials,
             lights,
+            light_prob,
+            light_cdf,
+            env_light,
             environment,
             bvh,
             bvh_build_s,
@@ -655,6 +673,40 @@ impl Scene {
         }
         self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some())
     }
+}
+
+/// Light-selection probabilities for next-event estimation: 80 % in proportion to each light's
+/// irradiance estimate at the centre of the scene's bounds (environment π·mean radiance,
+/// directional its irradiance, sphere π·L·sin²α as seen from the centre) and 20 % uniform, so
+/// no light is ever starved. Any positive probabilities keep the estimator unbiased; MIS uses
+/// the same numbers.
+pub fn light_selection(lights: &[Light], env: Option<&Environment>, centre: Vec3) -> Vec<f64> {
+    let n = lights.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let w: Vec<f64> = lights
+        .iter()
+        .map(|l| match l {
+            Light::Directional { irradiance, .. } => irradiance.mean(),
+            Light::Environment => match env {
+                Some(Environment::Uniform(c)) => bcsdf::math::PI * c.mean(),
+                Some(Environment::Gradient { top, bottom, .. }) => bcsdf::math::PI * 0.5 * (top.mean() + bottom.mean()),
+                None => 0.0,
+            },
+            Light::Sphere { sphere, radiance } => {
+                let d2 = (sphere.center - centre).length_squared().max(sphere.radius * sphere.radius);
+                bcsdf::math::PI * radiance.mean() * (sphere.radius * sphere.radius / d2).min(1.0)
+            }
+        })
+        .map(|x| if x.is_finite() && x > 0.0 { x } else { 0.0 })
+        .collect();
+    let total: f64 = w.iter().sum();
+    let uniform = 1.0 / n as f64;
+    if !(total > 0.0) {
+        return vec![uniform; n];
+    }
+    w.iter().map(|x| 0.8 * x / total + 0.2 * uniform).collect()
 }
 
 fn push_fur_material(materials: &mut Vec<Material>, p: FiberParams) -> u32 {

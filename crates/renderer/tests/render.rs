@@ -415,3 +415,32 @@ fn cli_ctrl_c_writes_a_valid_partial_image() {
     assert!(stem.with_extension("png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn two_lights_add_up() {
+    // Plane of albedo a under a directional light (E = π at 60°) and a uniform sky L:
+    // a · (E cos θ / π + L) = 0.6 · (0.5 + 0.25) = 0.45. Light selection is non-uniform here.
+    let src = r#"
+[camera]
+from = [0, 2, 0.5]
+to = [0, 0, 0]
+fov = 20
+[environment]
+radiance = 0.25
+[[directional]]
+direction = [0.8660254037844386, 0.5, 0]
+irradiance = 3.141592653589793
+[[plane]]
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = 0.6
+"#;
+    let scene = build_src(src);
+    assert!((scene.light_prob.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    assert!(scene.light_prob[0] != scene.light_prob[1]);
+    let img = run(&scene, &settings(16, 16, 64), 2);
+    let mean = renderer::mean_radiance(&img);
+    for c in mean {
+        assert!((c / 0.45 - 1.0).abs() < 0.01, "{mean:?}");
+    }
+}
