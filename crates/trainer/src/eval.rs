@@ -1,4 +1,5 @@
-//! Per-output error of a trained model on the held-out validation rows.
+//! Per-output error of a trained model on the held-out validation rows (the RDM-space error is in
+//! [`crate::rdm_eval`]).
 
 use crate::encode::{encode, split};
 use bcsdf::aggregated::{OUTPUT_COUNT, OUTPUT_NAMES};
@@ -27,10 +28,15 @@ pub struct EvalReport {
 /// Evaluates `model` on the rows that `split(n, val_fraction, seed)` holds out.
 pub fn evaluate(model: &Mlp, data: &Shard, val_fraction: f64, seed: u64) -> EvalReport {
     let (_, val) = split(data.len(), val_fraction, seed);
+    evaluate_rows(model, data, &val)
+}
+
+/// Per-output error on the given rows of `data` (all rows for a held-out set).
+pub fn evaluate_rows(model: &Mlp, data: &Shard, val: &[usize]) -> EvalReport {
     let mut per = [OutputError::default(); OUTPUT_COUNT];
     let mut sq = [0.0; OUTPUT_COUNT];
     let mut sq_enc = [0.0; OUTPUT_COUNT];
-    for &r in &val {
+    for &r in val {
         let pred = model.forward(&data.inputs[r]);
         for k in 0..OUTPUT_COUNT {
             let (p, t) = (pred[k] as f64, data.targets[r][k] as f64);
@@ -59,11 +65,6 @@ impl std::fmt::Display for EvalReport {
             let e = &self.per_output[k];
             writeln!(f, "{:<11} {:>11.3e} {:>11.3e} {:>11.3e} {:>13.3e}", OUTPUT_NAMES[k], e.mae, e.rmse, e.max_abs, e.rmse_encoded)?;
         }
-        writeln!(f, "mean fit error of the dataset on these rows: {:.3e}", self.mean_fit_error)?;
-        write!(
-            f,
-            "RDM-space error: not available yet — it needs the aggregated BCSDF and the simulated RDMs \
-             (simulator issue); the dataset format carries `fit_error` for the comparison"
-        )
+        write!(f, "mean fit error of the dataset on these rows: {:.3e}", self.mean_fit_error)
     }
 }

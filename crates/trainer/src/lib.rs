@@ -10,6 +10,7 @@ pub mod eval;
 pub mod model;
 pub mod parity;
 pub mod plot;
+pub mod rdm_eval;
 pub mod train;
 
 use anyhow::{Context, Result};

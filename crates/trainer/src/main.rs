@@ -50,12 +50,27 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
-    /// Per-output error of a model on the validation split of the data it was trained on.
+    /// Per-output error of a model on dataset rows, and its RDM-space error on validation RDMs.
     Eval {
         #[arg(long)]
         model: PathBuf,
-        #[arg(long, num_args = 1.., required = true)]
+        /// Dataset shards: by default the validation split the model was trained with is
+        /// re-created from them; with --held-out every row is used.
+        #[arg(long, num_args = 1..)]
         data: Vec<PathBuf>,
+        /// The --data shards are a held-out set (e.g. validation-*.safetensors): use all rows.
+        #[arg(long)]
+        held_out: bool,
+        /// Directory of validation RDMs (`sample-NNNNNN.safetensors`, written by `simulator dataset`):
+        /// aggregated BCSDF with the network's outputs vs the simulated map, next to the fit's error.
+        #[arg(long)]
+        rdm_dir: Option<PathBuf>,
+        /// Seed of the dataset's sampling sequence (default: the `seed` of the --data shards, else 1).
+        #[arg(long)]
+        rdm_seed: Option<u64>,
+        /// The dataset's --max-fit-error: the RDM summary also reports the pairs whose fit is below it.
+        #[arg(long, default_value_t = 0.5)]
+        max_fit_error: f64,
     },
     /// burn forward vs the inference kernel on domain corners and random inputs.
     Parity {
@@ -123,18 +138,41 @@ fn run(cli: Cli) -> Result<()> {
             );
             println!("wrote {}, {}, {}", out.display(), csv.display(), png.display());
         }
-        Cmd::Eval { model, data } => {
+        Cmd::Eval { model, data, held_out, rdm_dir, rdm_seed, max_fit_error } => {
+            if data.is_empty() && rdm_dir.is_none() {
+                bail!("eval needs --data shards, --rdm-dir, or both");
+            }
             let (w, k) = load(&Some(model))?;
-            let shard = read_shards(&data)?;
-            let seed: u64 = w.metadata.get("seed").and_then(|s| s.parse().ok()).unwrap_or(1);
-            let vf: f64 = w.metadata.get("val_fraction").and_then(|s| s.parse().ok()).unwrap_or(0.1);
-            if let Some(h) = w.metadata.get("training_data_hash") {
-                let now = trainer::encode::data_hash(&shard);
-                if &now != h {
-                    println!("warning: data hash {now} differs from the model's training data {h}; the split is not the training split");
+            let mut data_seed = None;
+            if !data.is_empty() {
+                let shard = read_shards(&data)?;
+                data_seed = Some(shard.info.seed);
+                if held_out {
+                    println!("per-output error on all {} rows of the held-out shards", shard.len());
+                    let rows: Vec<usize> = (0..shard.len()).collect();
+                    println!("{}", trainer::eval::evaluate_rows(&k, &shard, &rows));
+                } else {
+                    let seed: u64 = w.metadata.get("seed").and_then(|s| s.parse().ok()).unwrap_or(1);
+                    let vf: f64 = w.metadata.get("val_fraction").and_then(|s| s.parse().ok()).unwrap_or(0.1);
+                    if let Some(h) = w.metadata.get("training_data_hash") {
+                        let now = trainer::encode::data_hash(&shard);
+                        if &now != h {
+                            println!(
+                                "warning: data hash {now} differs from the model's training data {h}; the split is not \
+                                 the training split (use --held-out for a held-out set)"
+                            );
+                        }
+                    }
+                    println!("{}", trainer::eval::evaluate(&k, &shard, vf, seed));
                 }
             }
-            println!("{}", trainer::eval::evaluate(&k, &shard, vf, seed));
+            if let Some(dir) = rdm_dir {
+                let seed = rdm_seed.or(data_seed).unwrap_or(1);
+                let t0 = std::time::Instant::now();
+                let report = trainer::rdm_eval::evaluate_dir(&k, &dir, seed, max_fit_error)?;
+                println!("{report}");
+                println!("({} RDMs from {} with sequence seed {seed}, {:.1} s)", report.samples.len(), dir.display(), t0.elapsed().as_secs_f64());
+            }
         }
         Cmd::Parity { model, count, seed, portable } => {
             let (w, mut k) = load(&model)?;

@@ -60,7 +60,26 @@ fn synth_train_eval_parity() {
 
     let out = ok(&trainer(&["eval", "--model", s(&model), "--data", s(&data)]));
     assert!(out.contains("validation rows: 60"), "{out}");
-    assert!(out.contains("RDM-space error: not available"), "{out}");
+    let out = ok(&trainer(&["eval", "--model", s(&model), "--data", s(&data), "--held-out"]));
+    assert!(out.contains("validation rows: 600"), "{out}");
+
+    // RDM-space error on one validation RDM of the dataset sequence (seed 1, sample 9); a flat map.
+    let rdms = d.join("rdm");
+    let k = 9;
+    let point = simulator::dataset::map_point(&simulator::dataset::sequence(k, 1));
+    let (nt, np) = (6, 12);
+    let rdm = simulator::rdm::Rdm {
+        n_theta: nt, n_phi: np, data: std::array::from_fn(|_| vec![0.02; nt * np]), std_err: vec![0.0; nt * np],
+        a_d: 0.1, rays: 1, interactions: 0, dropped: 0, theta_i: point.theta_i,
+    };
+    let info = serde_json::json!({ "sample": k, "a_d": 0.1, "rays": 1, "point": format!("{point:?}") });
+    simulator::rdm::write(&rdms.join("sample-000009.safetensors"), &rdm, &info).unwrap();
+    let out = ok(&trainer(&["eval", "--model", s(&model), "--rdm-dir", s(&rdms)]));
+    assert!(out.contains("1 validation RDMs × 3 channels") && out.contains("all: network"), "{out}");
+    let e = err(&trainer(&["eval", "--model", s(&model), "--rdm-dir", s(&rdms), "--rdm-seed", "2"]));
+    assert!(e.contains("wrong --rdm-seed"), "{e}");
+    let e = err(&trainer(&["eval", "--model", s(&model), "--rdm-dir", s(&d.join("none"))]));
+    assert!(e.starts_with("error: cannot read RDM directory"), "{e}");
 
     let out = ok(&trainer(&["parity", "--model", s(&model), "--count", "9000"]));
     assert!(out.contains("on 9000 inputs") && out.contains("PASS"), "{out}");
