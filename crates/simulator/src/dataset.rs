@@ -90,6 +90,19 @@ pub fn map_point(x: &[f64; DIMS]) -> SamplePoint {
     SamplePoint { fiber, rho, n, theta_i: lerp(x[14], THETA_I_DOMAIN) }
 }
 
+/// `v` as the f32 nearest to it inside [lo, hi]: rounding to f32 can step outside a range whose
+/// bound is not representable (f32(π/2) > π/2), and the shard reader checks ranges exactly.
+pub fn f32_within(v: f64, lo: f64, hi: f64) -> f32 {
+    let mut x = v.clamp(lo, hi) as f32;
+    while x as f64 > hi {
+        x = f32::from_bits(if x > 0.0 { x.to_bits() - 1 } else { x.to_bits() + 1 });
+    }
+    while (x as f64) < lo {
+        x = f32::from_bits(if x >= 0.0 { x.to_bits() + 1 } else { x.to_bits() - 1 });
+    }
+    x
+}
+
 /// Whether sample `k` is held out for validation.
 pub fn is_validation(k: u64) -> bool {
     k % 10 == 9
@@ -134,14 +147,13 @@ pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleErr
             continue;
         }
         let x = p.fiber.to_array(c);
-        let mut input = [0f32; 13];
-        for i in 0..10 {
-            input[i] = x[i] as f32;
-        }
-        input[10] = p.rho as f32;
-        input[11] = p.n as f32;
-        input[12] = p.theta_i as f32;
-        pairs.push((input, arr.map(|v| v as f32), f.rel_l2[c] as f32));
+        let domain = bcsdf::dataset::input_domain();
+        let raw = [x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], p.rho, p.n as f64, p.theta_i];
+        let input: [f32; 13] = std::array::from_fn(|i| f32_within(raw[i], domain[i].0, domain[i].1));
+        let h = std::f64::consts::FRAC_PI_2;
+        let target: [f32; 15] =
+            std::array::from_fn(|k| if (1..=3).contains(&k) { f32_within(arr[k], -h, h) } else { arr[k] as f32 });
+        pairs.push((input, target, f.rel_l2[c] as f32));
     }
     Ok(SampleResult { pairs, rdm, dropped })
 }
@@ -241,6 +253,17 @@ mod tests {
         // Resume: a complete shard is skipped.
         assert!(run_shard(&dir, 0, &s, &|| {}).unwrap().is_none());
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn f32_rounding_stays_inside_ranges() {
+        let h = std::f64::consts::FRAC_PI_2;
+        assert!((std::f32::consts::FRAC_PI_2 as f64) > h, "the trap this guards against");
+        for v in [h, -h, h - 1e-9, 1.0, 0.0] {
+            let x = f32_within(v, -h, h);
+            assert!((x as f64).abs() <= h && ((x as f64) - v).abs() < 1e-6, "{v}: {x}");
+        }
+        assert_eq!(f32_within(5.0, 0.0, 4.0), 4.0);
     }
 
     #[test]
