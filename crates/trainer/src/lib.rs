@@ -38,7 +38,7 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     m.insert("val_fraction".into(), cfg.val_fraction.to_string());
     m.insert("batch_size".into(), cfg.batch_size.to_string());
     m.insert("lr".into(), format!("{} cosine to {}", cfg.lr, cfg.lr_min));
-    m.insert("optimizer".into(), "adam(beta1=0.9, beta2=0.999, eps=1e-8)".into());
+    m.insert("optimizer".into(), format!("adam(beta1=0.9, beta2=0.999, eps=1e-8, weight_decay={})", cfg.weight_decay));
     m.insert("loss".into(), "mse of standardised encoded outputs".into());
     m.insert("epochs_run".into(), res.history.len().to_string());
     m.insert("best_epoch".into(), res.best_epoch.to_string());
@@ -49,7 +49,15 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     if data.info.source.starts_with("synthetic") {
         m.insert("note".into(), SYNTHETIC_NOTE.into());
     } else {
-        m.insert("note".into(), "trained on simulator data".into());
+        m.insert(
+            "note".into(),
+            format!(
+                "trained on simulator data: {} (fiber, bundle, θ_i) → fitted-output pairs of simulated bundle RDMs \
+                 (first shard: {}); see training_command",
+                data.len(),
+                data.info.source
+            ),
+        );
     }
     m
 }

@@ -46,6 +46,9 @@ enum Cmd {
         patience: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// L2 weight decay of Adam (0: none).
+        #[arg(long, default_value_t = 0.0)]
+        weight_decay: f64,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -120,9 +123,12 @@ fn run(cli: Cli) -> Result<()> {
             write_shard(&out, &shard)?;
             println!("wrote {} synthetic rows to {}", count, out.display());
         }
-        Cmd::Train { data, out, epochs, batch_size, lr, lr_min, val_fraction, patience, seed, quiet } => {
+        Cmd::Train { data, out, epochs, batch_size, lr, lr_min, val_fraction, patience, seed, weight_decay, quiet } => {
             let shard = read_shards(&data)?;
-            let cfg = TrainConfig { max_epochs: epochs, batch_size, lr, lr_min, val_fraction, patience, seed, progress: !quiet };
+            if !(weight_decay >= 0.0 && weight_decay.is_finite()) {
+                bail!("--weight-decay {weight_decay} must be finite and >= 0");
+            }
+            let cfg = TrainConfig { max_epochs: epochs, batch_size, lr, lr_min, val_fraction, patience, seed, weight_decay, progress: !quiet };
             println!("training on {} rows ({}), seed {seed}", shard.len(), shard.info.source);
             let res = train(&shard, &cfg)?;
             trainer::save(&out, &shard, &cfg, &res, &command_line())?;

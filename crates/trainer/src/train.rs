@@ -7,6 +7,7 @@ use anyhow::{bail, Result};
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 use bcsdf::dataset::{input_domain, Shard, INPUT_LOG_SCALE};
 use bcsdf::sampling::Rng;
+use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -26,11 +27,13 @@ pub struct TrainConfig {
     pub patience: usize,
     pub seed: u64,
     pub progress: bool,
+    /// L2 penalty added to the gradients by Adam (0: none).
+    pub weight_decay: f64,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true }
+        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0 }
     }
 }
 
@@ -123,7 +126,8 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
 
     let device = Device::flex().autodiff();
     let mut model = Mlp::init(cfg.seed, &device);
-    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let decay = (cfg.weight_decay > 0.0).then(|| WeightDecayConfig::new(cfg.weight_decay as f32));
+    let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(decay).init();
     let mut rng = Rng::new(cfg.seed ^ 0x0062_6174_6368);
     let mut order = train_rows.clone();
     let steps_per_epoch = order.len().div_ceil(cfg.batch_size);
