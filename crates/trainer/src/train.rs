@@ -230,6 +230,10 @@ mod tests {
         assert!(a.history.last().unwrap().train_loss < a.history[0].train_loss, "{:?}", a.history);
         let c = train(&data, &TrainConfig { seed: 10, ..tiny() }).unwrap();
         assert_ne!(a.weights.l1_weight, c.weights.l1_weight);
+        // Weight decay shrinks the weights (same seed, same batches).
+        let d = train(&data, &TrainConfig { weight_decay: 0.5, ..tiny() }).unwrap();
+        let norm = |w: &Weights| w.l2_weight.iter().chain(&w.l3_weight).map(|x| x * x).sum::<f32>();
+        assert!(norm(&d.weights) < norm(&a.weights), "{} vs {}", norm(&d.weights), norm(&a.weights));
     }
 
     #[test]
