@@ -90,13 +90,12 @@ pub fn read_rdm(path: &Path, seed: u64) -> Result<ValidationRdm> {
         _ => vec![0.0; nb],
     };
     let point = map_point(&sequence(sample, seed));
-    if let Some(recorded) = info["point"].as_str() {
-        if recorded != format!("{point:?}") {
-            bail!(
-                "RDM {name}: sample {sample} re-created with seed {seed} is {point:?}, but the file records {recorded} \
-                 (wrong --rdm-seed?)"
-            );
-        }
+    let recorded = info["point"].as_str().with_context(|| format!("RDM {name}: `info.point` is missing"))?;
+    if recorded != format!("{point:?}") {
+        bail!(
+            "RDM {name}: sample {sample} re-created with seed {seed} is {point:?}, but the file records {recorded} \
+             (wrong --rdm-seed?)"
+        );
     }
     let rdm = Rdm { n_theta: nt, n_phi: np, data, std_err, a_d, rays, interactions: 0, dropped: 0, theta_i: point.theta_i };
     Ok(ValidationRdm { path: path.to_path_buf(), sample, point, rdm })
@@ -255,7 +254,8 @@ impl RdmReport {
         let mut c: [Vec<f64>; 3] = Default::default();
         for s in &self.samples {
             for ch in 0..3 {
-                if kept_only && !(s.fit[ch] <= self.max_fit_error) {
+                let kept = s.fit[ch] <= self.max_fit_error; // a NaN fit error is not kept
+                if kept_only && !kept {
                     continue;
                 }
                 c[0].push(s.network[ch]);
