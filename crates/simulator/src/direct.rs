@@ -2,6 +2,7 @@
 //! measured on random bundles, and the fit of the seed's form (a + b·N·ρ)^c + d to it.
 
 use crate::bundle::{Bundle, Placement};
+use crate::linalg::solve;
 use bcsdf::sampling::Rng;
 use rayon::prelude::*;
 
@@ -78,7 +79,8 @@ pub fn fit(points: &[(f64, f64)], start: [f64; 4]) -> ([f64; 4], f64) {
             for a in 0..4 {
                 m[a][a] *= 1.0 + lambda;
             }
-            let Some(step) = solve4(m, jtr.map(|v| -v)) else { lambda *= 10.0; continue };
+            let augmented = (0..4).map(|r| m[r].iter().copied().chain([-jtr[r]]).collect()).collect();
+            let Some(step) = solve(augmented) else { lambda *= 10.0; continue };
             let trial: [f64; 4] = std::array::from_fn(|k| c[k] + step[k]);
             let tc = cost(&trial);
             if tc.is_finite() && tc < current {
@@ -95,30 +97,6 @@ pub fn fit(points: &[(f64, f64)], start: [f64; 4]) -> ([f64; 4], f64) {
         }
     }
     (c, (current / points.len().max(1) as f64).sqrt())
-}
-
-fn solve4(mut a: [[f64; 4]; 4], mut b: [f64; 4]) -> Option<[f64; 4]> {
-    for col in 0..4 {
-        let piv = (col..4).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[piv][col].abs() < 1e-300 {
-            return None;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        for row in col + 1..4 {
-            let f = a[row][col] / a[col][col];
-            for k in col..4 {
-                a[row][k] -= f * a[col][k];
-            }
-            b[row] -= f * b[col];
-        }
-    }
-    let mut x = [0.0; 4];
-    for row in (0..4).rev() {
-        let s: f64 = (row + 1..4).map(|k| a[row][k] * x[k]).sum();
-        x[row] = (b[row] - s) / a[row][row];
-    }
-    Some(x)
 }
 
 #[cfg(test)]

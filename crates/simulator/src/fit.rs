@@ -13,7 +13,8 @@ use bcsdf::aggregated::AggregatedOutputs;
 use bcsdf::longitudinal::Longitudinal;
 use bcsdf::math::{FRAC_PI_2, Vec3};
 use bcsdf::spline::AzimuthalSpline;
-use bcsdf::{AggregatedBcsdf, FurBcsdf};
+use crate::linalg::solve;
+use bcsdf::FurBcsdf;
 
 const SUB_F: usize = 4;
 const SUB_G: usize = 4;
@@ -115,7 +116,7 @@ impl Problem<'_> {
                 }
                 m[r][k] = atb[i];
             }
-            let Some(x) = gauss(m) else { continue };
+            let Some(x) = solve(m) else { continue };
             if x.iter().any(|&v| v < 0.0 || !v.is_finite()) {
                 continue;
             }
@@ -144,29 +145,6 @@ impl Problem<'_> {
     fn cost(&self, ch: usize, p: &[f64; NP]) -> f64 {
         self.amplitudes(ch, &self.shapes(p)).1
     }
-}
-
-fn gauss(mut m: Vec<Vec<f64>>) -> Option<Vec<f64>> {
-    let k = m.len();
-    for col in 0..k {
-        let piv = (col..k).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
-        if m[piv][col].abs() < 1e-300 {
-            return None;
-        }
-        m.swap(col, piv);
-        for r in col + 1..k {
-            let f = m[r][col] / m[col][col];
-            for c in col..=k {
-                m[r][c] -= f * m[col][c];
-            }
-        }
-    }
-    let mut x = vec![0.0; k];
-    for r in (0..k).rev() {
-        let s: f64 = (r + 1..k).map(|c| m[r][c] * x[c]).sum();
-        x[r] = (m[r][k] - s) / m[r][r];
-    }
-    Some(x)
 }
 
 /// Minimises `cost` over p by damped Gauss–Newton on its numeric gradient/Hessian
@@ -209,7 +187,7 @@ fn minimise(cost: impl Fn(&[f64; NP]) -> f64, start: [f64; NP], iterations: usiz
                 }
                 m[i][NP] = -grad[i];
             }
-            if let Some(step) = gauss(m) {
+            if let Some(step) = solve(m) {
                 let trial: [f64; NP] = std::array::from_fn(|i| p[i] + step[i].clamp(-2.0, 2.0));
                 let tc = cost(&trial);
                 if tc.is_finite() && tc < c {
@@ -330,17 +308,12 @@ pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
     Fit { outputs, rel_l2, regions, model }
 }
 
-/// The aggregated BCSDF built from a fit (for checks: its frame at θ_i reproduces `fit.model`).
-pub fn fitted_bcsdf(fiber: FurBcsdf, rho: f64, n: f64, a_d: f64) -> AggregatedBcsdf {
-    AggregatedBcsdf::new(fiber, rho, n, a_d)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::bundle::{Bundle, Placement};
     use crate::rdm::{RdmSettings, simulate};
-    use bcsdf::FiberParams;
+    use bcsdf::{AggregatedBcsdf, FiberParams};
 
     #[test]
     fn fit_recovers_a_synthetic_map_exactly() {

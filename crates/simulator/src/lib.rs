@@ -12,6 +12,7 @@ pub mod dataset;
 pub mod direct;
 pub mod fit;
 pub mod io;
+pub mod linalg;
 pub mod medulla;
 pub mod plot;
 pub mod rdm;
