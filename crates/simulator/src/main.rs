@@ -148,7 +148,7 @@ enum Command {
         #[arg(long, default_value = "data/dataset")]
         out: PathBuf,
         /// Bundle simulations (each gives three pairs, one per colour channel).
-        #[arg(long, default_value_t = 1700)]
+        #[arg(long, default_value_t = 1850)]
         samples: u64,
         /// Samples per shard file.
         #[arg(long, default_value_t = 50)]
