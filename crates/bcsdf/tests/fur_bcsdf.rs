@@ -5,7 +5,7 @@
 mod common;
 
 use bcsdf::fur::LOBE_COUNT;
-use bcsdf::math::{FRAC_PI_2, PI};
+use bcsdf::math::PI;
 use bcsdf::sampling::Rng;
 use bcsdf::{Bcsdf, FiberParams, FurBcsdf, Rgb, Vec3};
 use common::*;
@@ -242,7 +242,6 @@ fn edge_cases_are_finite() {
         let (v, pdf) = frame.eval_pdf(Vec3::ZERO);
         assert!(v.is_finite() && pdf.is_finite(), "{name}: zero direction");
     }
-    let _ = FRAC_PI_2;
 }
 
 #[test]
