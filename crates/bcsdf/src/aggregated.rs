@@ -452,3 +452,16 @@ impl<F: Fn(f64) -> [AggregatedOutputs; 3] + Send + Sync> Bcsdf for AggregatedMod
         self.prepare(wo).albedo()
     }
 }
+
+/// Direct transmission A_d(N, ρ) of an aggregate of `n` fibers at density `rho`: the fraction of
+/// light that crosses the bundle without hitting a fiber (MODEL.md §3, the seed's functional form
+/// with our coefficients). Fitted by `simulator direct` on our bundles (docs/direct/direct_fit.json):
+/// A_d = max(0, (1.2502 + 3.8513·N·ρ)^(−0.7214) + 0.0006). Non-finite inputs give 0.
+pub fn direct_transmission(n: f64, rho: f64) -> f64 {
+    let x = n * rho;
+    if !x.is_finite() {
+        return 0.0;
+    }
+    let base = (1.2502 + 3.8513 * x.max(0.0)).powf(-0.7214) + 0.0006;
+    base.clamp(0.0, 1.0)
+}

@@ -17,6 +17,7 @@ pub mod accel;
 pub mod builtins;
 pub mod bvh;
 pub mod geometry;
+pub mod lod;
 pub mod output;
 pub mod render;
 pub mod scene;
@@ -94,7 +95,14 @@ pub struct Stats {
     pub rays_per_s: f64,
     pub average_bounces_per_path: f64,
     pub depth_limited_paths: u64,
+    /// Fur method and group size K (absent for `reference`).
+    pub method: lod::Method,
+    pub group_size: Option<u32>,
+    /// Strands rendered (aggregated strands for `naive`/`aggregated`) and strands grown.
     pub strands: u64,
+    pub source_strands: u64,
+    /// Seconds spent grouping strands and building aggregated strands.
+    pub lod_build_s: f64,
     pub segments: u64,
     pub triangles: u64,
     pub spheres: u64,

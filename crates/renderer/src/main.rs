@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use renderer::accel::BvhKind;
+use renderer::lod::{LodOptions, Method};
 use renderer::output::{self, ToneMap};
 use renderer::{render, Scene, Settings, Stats};
 use std::path::PathBuf;
@@ -74,6 +75,13 @@ struct RenderArgs {
     /// BVH builder.
     #[arg(long, value_enum, default_value_t = BvhKind::Obvhs)]
     bvh: BvhKind,
+    /// How fur is rendered: every strand (reference), aggregated strands with the single-fiber
+    /// BCSDF (naive) or with the aggregated BCSDF from the network (aggregated).
+    #[arg(long, value_enum, default_value_t = Method::Reference)]
+    method: Method,
+    /// Strands per aggregated strand (K) for naive and aggregated, 1..=1000.
+    #[arg(long, default_value_t = 8)]
+    group_size: u32,
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
@@ -200,13 +208,17 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     .context("cannot install the Ctrl-C handler")?;
 
     let t_build = Instant::now();
-    let scene = pool.install(|| Scene::build_with(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh))?;
+    let lod = LodOptions { method: a.method, group_size: a.group_size };
+    lod.validate()?;
+    let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh, lod))?;
     let scene_build_s = t_build.elapsed().as_secs_f64();
     if !a.quiet {
         eprintln!(
-            "{}: {} strands, {} segments, {} triangles; BVH {} nodes, {:.1} MiB, built in {:.3} s",
+            "{} ({:?}): {} strands ({} grown), {} segments, {} triangles; BVH {} nodes, {:.1} MiB, built in {:.3} s",
             loaded.name,
+            a.method,
             scene.strands,
+            scene.source_strands,
             scene.segments.len(),
             scene.triangles.len(),
             scene.bvh.node_count(),
@@ -251,7 +263,11 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         rays_per_s: if img.render_s > 0.0 { rays as f64 / img.render_s } else { 0.0 },
         average_bounces_per_path: if c.paths > 0 { c.bounces as f64 / c.paths as f64 } else { 0.0 },
         depth_limited_paths: c.depth_limited_paths,
+        method: a.method,
+        group_size: (a.method != Method::Reference).then_some(a.group_size),
         strands: scene.strands,
+        source_strands: scene.source_strands,
+        lod_build_s: scene.lod_build_s,
         segments: scene.segments.len() as u64,
         triangles: scene.triangles.len() as u64,
         spheres: scene.spheres.len() as u64,

@@ -17,6 +17,8 @@ use crate::geometry::Ray;
 use crate::scene::{HitKind, Light, Material, Scene, Skip};
 use bcsdf::math::{PI, TAU};
 use bcsdf::sampling::Rng;
+use crate::lod::Method;
+use bcsdf::aggregated::{direct_transmission, AggregatedBcsdf, AggregatedFrame};
 use bcsdf::{FurFrame, Rgb, Vec3};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -53,6 +55,15 @@ pub struct Counters {
     pub depth_limited_paths: u64,
     /// Samples dropped because they were not finite (should stay 0).
     pub invalid_samples: u64,
+    /// `aggregated`: hits shaded with the aggregated BCSDF (one network evaluation of the three
+    /// colour channels each).
+    pub network_calls: u64,
+    /// `aggregated`: network refusals (non-finite inputs); those hits use the single fiber.
+    pub inference_errors: u64,
+    /// `aggregated`: hits whose network outputs the repair rule had to change: values moved into
+    /// their ranges (or non-finite ones replaced), and energies scaled down to keep the total ≤ 1.
+    pub repaired_range_hits: u64,
+    pub repaired_energy_hits: u64,
 }
 
 impl Counters {
@@ -64,6 +75,10 @@ impl Counters {
         self.bounces += o.bounces;
         self.depth_limited_paths += o.depth_limited_paths;
         self.invalid_samples += o.invalid_samples;
+        self.network_calls += o.network_calls;
+        self.inference_errors += o.inference_errors;
+        self.repaired_range_hits += o.repaired_range_hits;
+        self.repaired_energy_hits += o.repaired_energy_hits;
     }
     pub fn rays(&self) -> u64 {
         self.camera_rays + self.extension_rays + self.shadow_rays
@@ -122,6 +137,8 @@ enum Bsdf<'a> {
     Lambert { albedo: Rgb, n: Vec3 },
     /// The fur BCSDF prepared once for this vertex's `wo` (eval, pdf and sample reuse it).
     Fur { f: FurFrame<'a>, u: Vec3, y: Vec3, z: Vec3 },
+    /// The aggregated BCSDF prepared for this vertex (network outputs at θ_i of `wo`).
+    Agg { f: AggregatedFrame<'a>, u: Vec3, y: Vec3, z: Vec3 },
 }
 
 impl Bsdf<'_> {
@@ -138,6 +155,7 @@ impl Bsdf<'_> {
             Bsdf::Fur { f, u, y, z } => {
                 f.eval_pdf(Self::local(*u, *y, *z, wi))
             }
+            Bsdf::Agg { f, u, y, z } => f.eval_pdf(Self::local(*u, *y, *z, wi)),
         }
     }
     /// (wi, weight = f·cos/pdf, pdf).
@@ -157,6 +175,14 @@ impl Bsdf<'_> {
                 Some((wi, *albedo, c / PI))
             }
             Bsdf::Fur { f, u, y, z } => {
+                let s = f.sample(rng.uniform4())?;
+                if !(s.pdf > 0.0) || !s.pdf.is_finite() {
+                    return None;
+                }
+                let wi = (*u * s.wi.x + *y * s.wi.y + *z * s.wi.z).normalized();
+                Some((wi, s.weight(), s.pdf))
+            }
+            Bsdf::Agg { f, u, y, z } => {
                 let s = f.sample(rng.uniform4())?;
                 if !(s.pdf > 0.0) || !s.pdf.is_finite() {
                     return None;
@@ -212,12 +238,43 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         }
         bounces += 1;
         let wo = -ray.d;
+        // Holds the aggregated BCSDF that this vertex's frame borrows.
+        let agg: AggregatedBcsdf;
         let bsdf = match &scene.materials[hit.material as usize] {
             Material::Lambert(a) => Bsdf::Lambert { albedo: *a, n: if hit.n.dot(wo) < 0.0 { -hit.n } else { hit.n } },
             Material::Fur(f) => {
                 let (y, z) = hit.n.orthonormal_basis();
                 let wo_local = Bsdf::local(hit.n, y, z, wo);
-                Bsdf::Fur { f: f.prepare(wo_local), u: hit.n, y, z }
+                let (n_fibers, rho) = match hit.kind {
+                    HitKind::Fiber { strand, .. } if scene.lod.method == Method::Aggregated => scene.aggregate_of(strand, hit.prim),
+                    _ => (1, 1.0),
+                };
+                let outputs = if n_fibers > 1 {
+                    // θ_i of the conditioning direction (the network input), one lane per channel.
+                    let theta = wo_local.x.clamp(-1.0, 1.0).asin();
+                    let theta = if theta.is_finite() { theta } else { 0.0 };
+                    match inference::default_model().predict_rgb(f.params(), rho, n_fibers as f64, theta) {
+                        Ok(o) => Some(o),
+                        Err(_) => {
+                            c.inference_errors += 1;
+                            None
+                        }
+                    }
+                } else {
+                    None
+                };
+                match outputs {
+                    Some(o) => {
+                        c.network_calls += 1;
+                        agg = AggregatedBcsdf::new((**f).clone(), rho, n_fibers as f64, direct_transmission(n_fibers as f64, rho));
+                        let frame = agg.prepare(wo_local, &o);
+                        let r = frame.repairs();
+                        c.repaired_range_hits += (r.clamped + r.non_finite > 0) as u64;
+                        c.repaired_energy_hits += (r.energy_scaled > 0) as u64;
+                        Bsdf::Agg { f: frame, u: hit.n, y, z }
+                    }
+                    None => Bsdf::Fur { f: f.prepare(wo_local), u: hit.n, y, z },
+                }
             }
         };
         let (origin_for, spawn_skip) = match hit.kind {

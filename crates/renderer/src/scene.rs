@@ -3,6 +3,7 @@
 use crate::accel::{Accel, BvhKind};
 use crate::bvh::BuildRef;
 use crate::geometry::{v3, Plane, Ray, Segment, Sphere, Triangle};
+use crate::lod::{LodError, LodOptions, Method};
 use crate::spec::{EnvSpec, SceneSpec};
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, FurBcsdf, Rgb, Vec3};
@@ -154,6 +155,16 @@ pub struct Scene {
     pub strands: u64,
     /// Scene scale for ray epsilons.
     pub scale: f64,
+    /// How fur is rendered and the group size (see [`crate::lod`]).
+    pub lod: LodOptions,
+    /// Strands the fur assets grow before aggregation (= `strands` for `reference`).
+    pub source_strands: u64,
+    /// Density ρ per segment (BVH order); empty for `reference` (every fiber is single).
+    pub seg_rho: Vec<f32>,
+    /// Fibers N per strand; empty for `reference`.
+    pub strand_n: Vec<u32>,
+    /// Seconds spent grouping and building aggregated strands.
+    pub lod_build_s: f64,
 }
 
 /// Scene-construction errors beyond the file format.
@@ -171,6 +182,8 @@ pub enum BuildError {
     TooLarge(u64),
     #[error("the scene has no light: add an `environment`, a `[[directional]]` or a `[[sphere_light]]`")]
     NoLight,
+    #[error(transparent)]
+    Lod(#[from] LodError),
 }
 
 /// A surface fur can grow on.
@@ -316,6 +329,18 @@ impl Scene {
 
     /// [`Self::build`] with a choice of BVH builder.
     pub fn build_with(spec: &SceneSpec, name: &str, base_dir: &Path, kind: BvhKind) -> Result<Scene, BuildError> {
+        Self::build_lod(spec, name, base_dir, kind, LodOptions::default())
+    }
+
+    /// [`Self::build_with`] with a rendering method: `naive` and `aggregated` replace every fur
+    /// asset's strands by aggregated strands of about `lod.group_size` fibers ([`crate::lod`]).
+    pub fn build_lod(spec: &SceneSpec, name: &str, base_dir: &Path, kind: BvhKind, lod: LodOptions) -> Result<Scene, BuildError> {
+        lod.validate()?;
+        let aggregate = lod.method != Method::Reference;
+        let mut seg_rho: Vec<f32> = Vec::new();
+        let mut strand_n: Vec<u32> = Vec::new();
+        let mut source_strands: u64 = 0;
+        let mut lod_build_s = 0.0;
         let mut materials: Vec<Material> = Vec::new();
         let lambert = |materials: &mut Vec<Material>, c: Rgb| -> u32 {
             materials.push(Material::Lambert(c));
@@ -420,15 +445,11 @@ impl Scene {
                     })
                     .collect()
             };
-            for (c, segs) in chunks.into_iter().enumerate() {
-                let per = fs.segments as usize;
-                for (j, s) in segs.into_iter().enumerate() {
-                    segments.push(s);
-                    seg_strand.push(first_strand + (c * chunk + j / per) as u32);
-                }
-            }
-            strands += fs.count as u64;
-            fur.push(FurAsset { first_segment, first_strand, strands: fs.count, segments: segments.len() as u32 - first_segment, material });
+            let asset: Vec<Segment> = chunks.into_iter().flatten().collect();
+            let n = add_asset(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, fs.count as usize, first_strand, aggregate.then_some(lod.group_size), fur.len(), &mut lod_build_s)?;
+            source_strands += fs.count as u64;
+            strands += n as u64;
+            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: segments.len() as u32 - first_segment, material });
         }
         for b in &spec.block {
             let material = push_fur_material(&mut materials, b.material);
@@ -438,7 +459,8 @@ impl Scene {
             let (e1, e2) = axis.orthonormal_basis();
             let center = vec(b.center);
             let mut rng = Rng::new(b.seed);
-            for s in 0..b.count {
+            let mut asset: Vec<Segment> = Vec::with_capacity((b.count * b.segments) as usize);
+            for _ in 0..b.count {
                 let x = (rng.uniform() - 0.5) * b.width;
                 let y = (rng.uniform() - 0.5) * b.height;
                 let start = center + e1 * x + e2 * y - axis * (0.5 * b.length);
@@ -446,12 +468,13 @@ impl Scene {
                 for k in 0..b.segments {
                     let p0 = start + axis * (k as f64 * step);
                     let p1 = start + axis * ((k + 1) as f64 * step);
-                    segments.push(Segment::new(p0, b.radius, p1, b.radius));
-                    seg_strand.push(first_strand + s);
+                    asset.push(Segment::new(p0, b.radius, p1, b.radius));
                 }
             }
-            strands += b.count as u64;
-            fur.push(FurAsset { first_segment, first_strand, strands: b.count, segments: segments.len() as u32 - first_segment, material });
+            let n = add_asset(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, b.count as usize, first_strand, aggregate.then_some(lod.group_size), fur.len(), &mut lod_build_s)?;
+            source_strands += b.count as u64;
+            strands += n as u64;
+            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: segments.len() as u32 - first_segment, material });
         }
 
         let total = segments.len() as u64 + triangles.len() as u64 + spheres.len() as u64;
@@ -515,17 +538,21 @@ impl Scene {
         let mut bvh = Accel::build(refs, kind);
         // Store the segments in leaf order (and renumber them), so a traversal reads neighbouring
         // segments from neighbouring memory instead of chasing ids across the whole array.
-        let (segments, seg_strand) = {
+        let (segments, seg_strand, seg_rho) = {
             let mut new_seg = Vec::with_capacity(nseg);
             let mut new_strand = Vec::with_capacity(nseg);
+            let mut new_rho = Vec::with_capacity(seg_rho.len());
             for p in bvh.prims_mut().iter_mut() {
                 if (*p as usize) < nseg {
                     new_seg.push(segments[*p as usize]);
                     new_strand.push(seg_strand[*p as usize]);
+                    if !seg_rho.is_empty() {
+                        new_rho.push(seg_rho[*p as usize]);
+                    }
                     *p = (new_seg.len() - 1) as u32;
                 }
             }
-            (new_seg, new_strand)
+            (new_seg, new_strand, new_rho)
         };
         let bvh_build_s = t0.elapsed().as_secs_f64();
         let cam = &spec.camera;
@@ -564,6 +591,11 @@ impl Scene {
             bvh_build_s,
             strands,
             scale,
+            lod,
+            source_strands,
+            seg_rho,
+            strand_n,
+            lod_build_s,
         })
     }
 
@@ -573,6 +605,17 @@ impl Scene {
             + self.seg_strand.len() * 4
             + self.triangles.len() * std::mem::size_of::<Triangle>()
             + self.bvh.bytes()
+            + self.seg_rho.len() * 4
+            + self.strand_n.len() * 4
+    }
+
+    /// Fibers N of a strand and the density ρ of a segment (1, 1 for single fibers).
+    #[inline]
+    pub fn aggregate_of(&self, strand: u32, prim: u32) -> (u32, f64) {
+        match (self.strand_n.get(strand as usize), self.seg_rho.get(prim as usize)) {
+            (Some(&n), Some(&r)) => (n, r as f64),
+            _ => (1, 1.0),
+        }
     }
 
     /// The material of a strand (fur assets are contiguous strand ranges).
@@ -707,6 +750,50 @@ pub fn light_selection(lights: &[Light], env: Option<&Environment>, centre: Vec3
         return vec![uniform; n];
     }
     w.iter().map(|x| 0.8 * x / total + 0.2 * uniform).collect()
+}
+
+/// Appends one fur asset's strands (`count` strands stored one after the other): as they are, or
+/// aggregated into groups of `group` ([`crate::lod::aggregate`]). Returns the strands appended.
+#[allow(clippy::too_many_arguments)]
+fn add_asset(
+    segments: &mut Vec<Segment>,
+    seg_strand: &mut Vec<u32>,
+    seg_rho: &mut Vec<f32>,
+    strand_n: &mut Vec<u32>,
+    asset: Vec<Segment>,
+    count: usize,
+    first_strand: u32,
+    group: Option<u32>,
+    index: usize,
+    lod_s: &mut f64,
+) -> Result<u32, BuildError> {
+    if count == 0 {
+        return Ok(0);
+    }
+    match group {
+        None => {
+            let per = asset.len() / count;
+            for (j, s) in asset.into_iter().enumerate() {
+                segments.push(s);
+                seg_strand.push(first_strand + (j / per) as u32);
+            }
+            Ok(count as u32)
+        }
+        Some(k) => {
+            let t = Instant::now();
+            let a = crate::lod::aggregate(index, &asset, count, k as usize)?;
+            let n = a.strand_n.len();
+            let per = a.segments.len() / n.max(1);
+            for (j, s) in a.segments.into_iter().enumerate() {
+                segments.push(s);
+                seg_strand.push(first_strand + (j / per) as u32);
+            }
+            seg_rho.extend(a.seg_rho);
+            strand_n.extend(a.strand_n);
+            *lod_s += t.elapsed().as_secs_f64();
+            Ok(n as u32)
+        }
+    }
 }
 
 fn push_fur_material(materials: &mut Vec<Material>, p: FiberParams) -> u32 {

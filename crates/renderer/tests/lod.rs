@@ -1,0 +1,88 @@
+//! Aggregated geometry and the `naive` / `aggregated` methods (issue 6, first part).
+
+use renderer::accel::BvhKind;
+use renderer::lod::{LodOptions, Method};
+use renderer::render::{render, Image, Settings};
+use renderer::scene::Scene;
+use std::sync::atomic::AtomicBool;
+
+fn build(name: &str, method: Method, k: u32) -> Scene {
+    let src = renderer::builtins::builtin(name).unwrap();
+    let spec = renderer::parse(&src, name).unwrap();
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), LodOptions { method, group_size: k }).unwrap()
+}
+
+fn run(scene: &Scene, s: &Settings, threads: usize) -> Image {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| render(scene, s, &AtomicBool::new(false), &|| {}))
+}
+
+#[test]
+fn aggregated_scenes_account_for_every_strand() {
+    let reference = build("furball", Method::Reference, 8);
+    for k in [1, 8, 64] {
+        let s = build("furball", Method::Naive, k);
+        assert_eq!(s.source_strands, reference.strands);
+        assert_eq!(s.strand_n.len() as u64, s.strands);
+        assert_eq!(s.strand_n.iter().map(|&n| n as u64).sum::<u64>(), reference.strands, "K = {k}");
+        assert_eq!(s.strands, reference.strands.div_ceil(k as u64));
+        assert_eq!(s.seg_rho.len(), s.segments.len());
+        // Aggregated strands are at least as thick as the thickest fiber they replace at the
+        // root (all strands of an asset share root radius and taper).
+        let r_ref = reference.segments.iter().map(|g| g.r0.max(g.r1)).fold(0.0f32, f32::max);
+        let r_root_min = s.segments.iter().map(|g| g.r0.max(g.r1)).fold(f32::INFINITY, f32::min);
+        if k > 1 {
+            assert!(r_root_min >= r_ref * 0.3 * 0.999, "K = {k}: {r_root_min} < tip of {r_ref}");
+        }
+    }
+    assert!(build("furball", Method::Aggregated, 1).segments.len() == reference.segments.len());
+}
+
+#[test]
+fn bad_group_sizes_are_named_errors() {
+    let src = renderer::builtins::builtin("furball").unwrap();
+    let spec = renderer::parse(&src, "furball").unwrap();
+    let e = Scene::build_lod(&spec, "f", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Naive, group_size: 0 })
+        .unwrap_err();
+    assert_eq!(e.to_string(), "--group-size must be in [1, 1000] (the network's N domain), got 0");
+}
+
+#[test]
+fn aggregated_method_renders_finite_deterministic_images() {
+    let scene = build("furball", Method::Aggregated, 8);
+    let s = Settings { width: 24, height: 24, spp: 2, max_depth: 64, seed: 3, tile: 8 };
+    let a = run(&scene, &s, 1);
+    let b = run(&scene, &Settings { tile: 5, ..s.clone() }, 2);
+    assert_eq!(a.counters.invalid_samples, 0);
+    assert_eq!(a.counters.inference_errors, 0);
+    assert!(a.counters.network_calls > 0, "{:?}", a.counters);
+    for p in &a.pixels {
+        assert!(p.is_finite() && p.0.iter().all(|&c| c >= 0.0), "{p:?}");
+    }
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters, b.counters);
+}
+
+/// Lossless fibers on a white ball in a white sky, rendered as aggregates of 8 with the network:
+/// an exact model gives 1. The measured mean is printed.
+#[test]
+fn aggregated_furnace() {
+    let scene = build("furnace", Method::Aggregated, 8);
+    let s = Settings { width: 32, height: 32, spp: 8, max_depth: 256, seed: 1, tile: 16 };
+    let img = run(&scene, &s, 2);
+    assert_eq!(img.counters.invalid_samples, 0);
+    let mean = renderer::mean_radiance(&img);
+    let var: f64 = img.variance.iter().sum::<f64>() / (img.variance.len() as f64).powi(2);
+    let sigma = var.sqrt();
+    eprintln!(
+        "aggregated furnace (K = 8): mean {mean:?} ± {sigma:.4}, {:.1} bounces/path, {:?}",
+        img.counters.bounces as f64 / img.counters.paths as f64,
+        img.counters
+    );
+    // Measured 1.0030 ± 0.0044 (8 spp, embedded model): the model meets 1 ± 2 %. Every hit's
+    // network energies exceed the budget and are scaled down by the repair rule
+    // (`repaired_energy_hits`), which is what closes the furnace for lossless fibers.
+    for c in mean {
+        assert!((c - 1.0).abs() <= 0.02, "aggregated furnace off 1 by more than 2 %: {mean:?}");
+    }
+}
