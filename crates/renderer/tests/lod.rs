@@ -86,3 +86,38 @@ fn aggregated_furnace() {
         assert!((c - 1.0).abs() <= 0.02, "aggregated furnace off 1 by more than 2 %: {mean:?}");
     }
 }
+
+/// Diagnostics (run with `--ignored --nocapture`): the network's energies for the built-in
+/// presets against the single fiber's albedo.
+#[test]
+#[ignore]
+fn probe_network_energies() {
+    use bcsdf::aggregated::{direct_transmission, AggregatedBcsdf};
+    use bcsdf::{FiberParams, FurBcsdf, Vec3};
+    for name in ["red-fox", "lossless", "dark"] {
+        let p = FiberParams::preset(name).unwrap();
+        for (n, rho) in [(8.0, 0.6), (8.0, 0.2), (8.0, 0.05), (64.0, 0.3), (64.0, 0.05)] {
+            for theta in [0.0f64, 0.6] {
+                let wo = Vec3::new(theta.sin(), theta.cos(), 0.0);
+                let o = inference::default_model().predict_rgb(&p, rho, n, theta).unwrap();
+                let a_d = direct_transmission(n, rho);
+                let agg = AggregatedBcsdf::new(FurBcsdf::new(p), rho, n, a_d);
+                let f = agg.prepare(wo, &o);
+                let single = FurBcsdf::new(p).prepare(wo).albedo();
+                eprintln!(
+                    "{name} N={n} rho={rho} th={theta}: single {:?}  raw u {:.3} At {:.3} Am {:.3} Ab {:.3} (green)  A_d {a_d:.3}  repaired albedo {:?} {:?}",
+                    single.0, o[1].u, o[1].a_t, o[1].a_m, o[1].a_b, f.albedo().0, f.repairs()
+                );
+            }
+        }
+    }
+    for k in [8, 64] {
+        let sc = build("furball", Method::Aggregated, k);
+        let mut h = [0usize; 6];
+        for &r in &sc.seg_rho {
+            h[(((r - 0.05) / 0.1) as usize).min(5)] += 1;
+        }
+        let at_min = sc.seg_rho.iter().filter(|&&r| r <= 0.0501).count();
+        eprintln!("furball K={k}: rho histogram (0.05-wide bins of 0.1 from 0.05) {h:?}, at the 0.05 floor {at_min} of {}", sc.seg_rho.len());
+    }
+}
