@@ -125,7 +125,7 @@ pub fn aggregate(asset: usize, segments: &[Segment], strands: usize, k: usize) -
     if strands == 0 {
         return Ok(Aggregated::default());
     }
-    if segments.len() % strands != 0 || segments.is_empty() {
+    if !segments.len().is_multiple_of(strands) || segments.is_empty() {
         return Err(LodError::Ragged { asset, segments: segments.len(), strands });
     }
     let per = segments.len() / strands;

@@ -121,3 +121,29 @@ fn probe_network_energies() {
         eprintln!("furball K={k}: rho histogram (0.05-wide bins of 0.1 from 0.05) {h:?}, at the 0.05 floor {at_min} of {}", sc.seg_rho.len());
     }
 }
+
+#[test]
+fn cli_methods_and_named_errors() {
+    let dir = std::env::temp_dir().join(format!("furlod-lod-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stem = dir.join("agg");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_renderer"))
+        .args(["render", "furball", "--width", "8", "--height", "8", "--spp", "1", "--method", "aggregated", "--group-size", "64", "-q", "-o"])
+        .arg(&stem)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(stem.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(json["method"], "aggregated");
+    assert_eq!(json["group_size"], 64);
+    assert_eq!(json["source_strands"], 3000);
+    assert_eq!(json["strands"], 47);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_renderer"))
+        .args(["render", "furball", "--method", "naive", "--group-size", "5000", "-q", "-o"])
+        .arg(&stem)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&out.stderr).trim(), "error: --group-size must be in [1, 1000] (the network's N domain), got 5000");
+    std::fs::remove_dir_all(&dir).ok();
+}
