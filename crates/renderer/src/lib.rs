@@ -103,6 +103,8 @@ pub struct Stats {
     pub source_strands: u64,
     /// Seconds spent grouping strands and building aggregated strands.
     pub lod_build_s: f64,
+    /// `aggregated`: which network shaded the aggregates.
+    pub model: Option<ModelInfo>,
     pub segments: u64,
     pub triangles: u64,
     pub spheres: u64,
@@ -115,6 +117,17 @@ pub struct Stats {
     pub tiles_total: u32,
     pub counters: render::Counters,
     pub mean_radiance: [f64; 3],
+}
+
+/// The network behind `--method aggregated`, as recorded in the statistics JSON.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ModelInfo {
+    /// `embedded` or the `--model` path.
+    pub path: String,
+    /// The weights' `training_data_source` metadata.
+    pub training_data_source: String,
+    /// Whether the weights' `note` marks them as a placeholder (no physical meaning).
+    pub placeholder: bool,
 }
 
 /// Mean pixel value over rendered pixels.

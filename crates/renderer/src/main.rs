@@ -82,6 +82,10 @@ struct RenderArgs {
     /// Strands per aggregated strand (K) for naive and aggregated, 1..=1000.
     #[arg(long, default_value_t = 8)]
     group_size: u32,
+    /// Network weights (.safetensors from `trainer export`) for `aggregated` [default: the model
+    /// embedded in the `inference` crate].
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
@@ -210,7 +214,27 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     let t_build = Instant::now();
     let lod = LodOptions { method: a.method, group_size: a.group_size };
     lod.validate()?;
-    let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh, lod))?;
+    // One model per process: leaking it gives the scene a 'static reference like the default's.
+    let model: &'static inference::Mlp = match &a.model {
+        Some(p) => Box::leak(inference::Mlp::load(p).with_context(|| format!("--model {}", p.display()))?),
+        None => inference::default_model(),
+    };
+    let mut scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh, lod))?;
+    scene.model = model;
+    let model_info = (a.method == Method::Aggregated).then(|| {
+        let m = model.metadata();
+        let get = |k: &str| m.get(k).cloned().unwrap_or_default();
+        renderer::ModelInfo {
+            path: a.model.as_ref().map_or_else(|| "embedded".to_string(), |p| p.display().to_string()),
+            training_data_source: get("training_data_source"),
+            placeholder: get("note").contains("PLACEHOLDER"),
+        }
+    });
+    if let Some(mi) = &model_info {
+        if mi.placeholder && !a.quiet {
+            eprintln!("warning: the network ({}) is a placeholder trained on synthetic data; its outputs carry no physical meaning", mi.path);
+        }
+    }
     let scene_build_s = t_build.elapsed().as_secs_f64();
     if !a.quiet {
         eprintln!(
@@ -268,6 +292,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         strands: scene.strands,
         source_strands: scene.source_strands,
         lod_build_s: scene.lod_build_s,
+        model: model_info,
         segments: scene.segments.len() as u64,
         triangles: scene.triangles.len() as u64,
         spheres: scene.spheres.len() as u64,

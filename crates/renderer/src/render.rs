@@ -253,7 +253,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                     // θ_i of the conditioning direction (the network input), one lane per channel.
                     let theta = wo_local.x.clamp(-1.0, 1.0).asin();
                     let theta = if theta.is_finite() { theta } else { 0.0 };
-                    match inference::default_model().predict_rgb(f.params(), rho, n_fibers as f64, theta) {
+                    match scene.model.predict_rgb(f.params(), rho, n_fibers as f64, theta) {
                         Ok(o) => Some(o),
                         Err(_) => {
                             c.inference_errors += 1;

@@ -165,6 +165,9 @@ pub struct Scene {
     pub strand_n: Vec<u32>,
     /// Seconds spent grouping and building aggregated strands.
     pub lod_build_s: f64,
+    /// The network that `aggregated` evaluates (the embedded default unless replaced, e.g. by
+    /// `renderer render --model`).
+    pub model: &'static inference::Mlp,
 }
 
 /// Scene-construction errors beyond the file format.
@@ -596,6 +599,7 @@ impl Scene {
             seg_rho,
             strand_n,
             lod_build_s,
+            model: inference::default_model(),
         })
     }
 

@@ -94,6 +94,9 @@ fn aggregated_furnace() {
 fn probe_network_energies() {
     use bcsdf::aggregated::{direct_transmission, AggregatedBcsdf};
     use bcsdf::{FiberParams, FurBcsdf, Vec3};
+    for (k, v) in inference::default_model().metadata() {
+        eprintln!("model {k}: {}", v.chars().take(200).collect::<String>());
+    }
     for name in ["red-fox", "lossless", "dark"] {
         let p = FiberParams::preset(name).unwrap();
         for (n, rho) in [(8.0, 0.6), (8.0, 0.2), (8.0, 0.05), (64.0, 0.3), (64.0, 0.05)] {
