@@ -465,3 +465,24 @@ pub fn direct_transmission(n: f64, rho: f64) -> f64 {
     let base = (1.2502 + 3.8513 * x.max(0.0)).powf(-0.7214) + 0.0006;
     base.clamp(0.0, 1.0)
 }
+
+#[cfg(test)]
+mod direct_tests {
+    use super::direct_transmission;
+
+    #[test]
+    fn direct_transmission_follows_the_fit_and_stays_in_range() {
+        // (1.2502 + 3.8513·8·0.05)^(−0.7214) + 0.0006
+        let want = (1.2502f64 + 3.8513 * 0.4).powf(-0.7214) + 0.0006;
+        assert!((direct_transmission(8.0, 0.05) - want).abs() < 1e-15);
+        let mut prev = 1.0;
+        for k in 0..200 {
+            let x = 0.05 * 1.1f64.powi(k);
+            let a = direct_transmission(x, 1.0);
+            assert!((0.0..=1.0).contains(&a) && a <= prev, "A_d({x}) = {a}");
+            prev = a;
+        }
+        assert_eq!(direct_transmission(f64::NAN, 0.3), 0.0);
+        assert_eq!(direct_transmission(f64::INFINITY, 0.3), 0.0);
+    }
+}
