@@ -262,12 +262,22 @@ impl AggregatedBcsdf {
     /// Prepares for conditioning direction `wo` with one set of outputs per colour channel;
     /// out-of-range outputs are repaired (see [`repair`]) and counted in the frame.
     pub fn prepare(&self, wo: Vec3, outputs: &[AggregatedOutputs; 3]) -> AggregatedFrame<'_> {
-        let fur = self.fiber.prepare(wo);
+        AggregatedFrame::new(&self.fiber, self.a_d, wo, outputs)
+    }
+}
+
+impl<'a> AggregatedFrame<'a> {
+    /// The frame of an aggregate of `fiber`s with direct transmission `a_d` (clamped to [0, 1]),
+    /// borrowing the member model: a renderer whose A_d varies per segment shades every hit from
+    /// one shared `FurBcsdf` without building an [`AggregatedBcsdf`] per hit.
+    pub fn new(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3]) -> Self {
+        let a_d = if a_d.is_finite() { a_d.clamp(0.0, 1.0) } else { 0.0 };
+        let fur = fiber.prepare(wo);
         let e_single = fur.albedo();
         let mut repairs = Repairs::default();
         let mut u = Rgb::ZERO;
         let ext: [Extended; 3] = std::array::from_fn(|c| {
-            let (o, r) = repair(&outputs[c], e_single.0[c], self.a_d);
+            let (o, r) = repair(&outputs[c], e_single.0[c], a_d);
             repairs.add(r);
             u.0[c] = o.u;
             Extended {
@@ -288,7 +298,7 @@ impl AggregatedBcsdf {
                 select[1 + 3 * x + c] = ext[c].a[x] / 3.0;
             }
         }
-        select[10] = self.a_d;
+        select[10] = a_d;
         let total: f64 = select.iter().sum();
         if total > 0.0 {
             select.iter_mut().for_each(|s| *s /= total);
@@ -300,7 +310,7 @@ impl AggregatedBcsdf {
             u,
             ext,
             direct: Longitudinal::new(-sin_o, BETA_DIRECT),
-            a_d: self.a_d,
+            a_d,
             select,
             repairs,
         }

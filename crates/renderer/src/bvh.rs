@@ -512,6 +512,20 @@ mod tests {
     use bcsdf::Vec3;
     use crate::geometry::Sphere;
 
+    /// The closest sphere hit by `ray` and its distance (∞ if none), by testing every sphere:
+    /// the reference for both BVHs.
+    pub(super) fn brute_closest(spheres: &[Sphere], ray: &Ray) -> (Option<u32>, f64) {
+        let mut bt = f64::INFINITY;
+        let mut bp = None;
+        for (i, s) in spheres.iter().enumerate() {
+            if let Some(t) = s.intersect(ray, 0.0, bt) {
+                bt = t;
+                bp = Some(i as u32);
+            }
+        }
+        (bp, bt)
+    }
+
     #[test]
     fn bvh_matches_brute_force() {
         let mut rng = Rng::new(3);
@@ -540,14 +554,7 @@ mod tests {
             let ray = Ray::new(o, d);
             let mut tmax = f64::INFINITY;
             let got = bvh.closest(&ray, &mut tmax, |p, tm| spheres[p as usize].intersect(&ray, 0.0, tm));
-            let mut bt = f64::INFINITY;
-            let mut bp = None;
-            for (i, s) in spheres.iter().enumerate() {
-                if let Some(t) = s.intersect(&ray, 0.0, bt) {
-                    bt = t;
-                    bp = Some(i as u32);
-                }
-            }
+            let (bp, _) = brute_closest(&spheres, &ray);
             assert_eq!(got, bp);
             assert_eq!(bvh.any(&ray, f64::INFINITY, |p| spheres[p as usize].intersect(&ray, 0.0, 1e30).is_some()), bp.is_some());
         }
@@ -769,6 +776,7 @@ fn collapse(bin: &[Node], root: u32, out: &mut Vec<Node4>) -> u32 {
 
 #[cfg(test)]
 mod tests4 {
+    use super::tests::brute_closest;
     use super::*;
     use crate::geometry::Sphere;
     use bcsdf::sampling::Rng;
@@ -797,14 +805,7 @@ mod tests4 {
                 let ray = Ray::new(o, d);
                 let mut tmax = f64::INFINITY;
                 let got = bvh.closest(&ray, &mut tmax, |p, tm| spheres[p as usize].intersect(&ray, 0.0, tm));
-                let mut bt = f64::INFINITY;
-                let mut bp = None;
-                for (i, s) in spheres.iter().enumerate() {
-                    if let Some(t) = s.intersect(&ray, 0.0, bt) {
-                        bt = t;
-                        bp = Some(i as u32);
-                    }
-                }
+                let (bp, bt) = brute_closest(&spheres, &ray);
                 assert_eq!(got, bp);
                 hits += bp.is_some() as usize;
                 let any = bvh.any(&ray, f64::INFINITY, |p| spheres[p as usize].intersect(&ray, 0.0, 1e30).is_some());

@@ -18,7 +18,7 @@ use crate::scene::{HitKind, Light, Material, Scene, Skip};
 use bcsdf::math::{PI, TAU};
 use bcsdf::sampling::Rng;
 use crate::lod::Method;
-use bcsdf::aggregated::{direct_transmission, AggregatedBcsdf, AggregatedFrame};
+use bcsdf::aggregated::{direct_transmission, AggregatedFrame};
 use bcsdf::{FurFrame, Rgb, Vec3};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -238,8 +238,6 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         }
         bounces += 1;
         let wo = -ray.d;
-        // Holds the aggregated BCSDF that this vertex's frame borrows.
-        let agg: AggregatedBcsdf;
         let bsdf = match &scene.materials[hit.material as usize] {
             Material::Lambert(a) => Bsdf::Lambert { albedo: *a, n: if hit.n.dot(wo) < 0.0 { -hit.n } else { hit.n } },
             Material::Fur(f) => {
@@ -266,8 +264,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                 match outputs {
                     Some(o) => {
                         c.network_calls += 1;
-                        agg = AggregatedBcsdf::new((**f).clone(), rho, n_fibers as f64, direct_transmission(n_fibers as f64, rho));
-                        let frame = agg.prepare(wo_local, &o);
+                        // Borrows the material's fiber model: no per-hit copy.
+                        let frame = AggregatedFrame::new(f, direct_transmission(n_fibers as f64, rho), wo_local, &o);
                         let r = frame.repairs();
                         c.repaired_range_hits += (r.clamped + r.non_finite > 0) as u64;
                         c.repaired_energy_hits += (r.energy_scaled > 0) as u64;
