@@ -270,7 +270,15 @@ impl<'a> AggregatedFrame<'a> {
     /// The frame of an aggregate of `fiber`s with direct transmission `a_d` (clamped to [0, 1]),
     /// borrowing the member model: a renderer whose A_d varies per segment shades every hit from
     /// one shared `FurBcsdf` without building an [`AggregatedBcsdf`] per hit.
+    /// Components below [`SKIP_ENERGY`] are dropped (see there).
     pub fn new(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3]) -> Self {
+        Self::with_threshold(fiber, a_d, wo, outputs, SKIP_ENERGY)
+    }
+
+    /// [`Self::new`] with a chosen energy threshold: a component (the inherited part, or one
+    /// extended lobe in one channel) whose energy is below `threshold` in every channel it has is
+    /// neither evaluated nor sampled. 0 keeps everything (the exact model).
+    pub fn with_threshold(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3], threshold: f64) -> Self {
         let a_d = if a_d.is_finite() { a_d.clamp(0.0, 1.0) } else { 0.0 };
         let fur = fiber.prepare(wo);
         let e_single = fur.albedo();
@@ -290,6 +298,19 @@ impl<'a> AggregatedFrame<'a> {
                 spline: AzimuthalSpline::new(o.y),
             }
         });
+        // Skip what carries (almost) no energy: dense bundles fit u ≈ 0, and the inherited part is
+        // the costly one (a full single-fiber evaluation per direction).
+        if (0..3).all(|c| u.0[c] * e_single.0[c] < threshold) {
+            u = Rgb::ZERO;
+        }
+        let mut ext = ext;
+        for e in ext.iter_mut() {
+            for a in e.a.iter_mut() {
+                if *a < threshold {
+                    *a = 0.0;
+                }
+            }
+        }
         let (sin_o, phi_o) = if wo.is_finite() { (wo.x.clamp(-1.0, 1.0), wo.z.atan2(wo.y)) } else { (0.0, 0.0) };
         let mut select = [0.0; 11];
         select[0] = (u * e_single).mean();
@@ -349,12 +370,18 @@ impl AggregatedFrame<'_> {
     /// Per-component values (inherited, top, middle, bottom, direct) and the pdf.
     fn evaluate(&self, wi: Vec3) -> ([Rgb; 5], f64) {
         let Some((s, c, phi)) = self.relative(wi) else { return ([Rgb::ZERO; 5], 0.0) };
-        let (fv, fpdf) = self.fur.eval_pdf(wi);
         let mut v = [Rgb::ZERO; 5];
-        v[0] = self.u * fv;
-        let mut pdf = self.select[0] * fpdf;
+        let mut pdf = 0.0;
+        if self.select[0] > 0.0 {
+            let (fv, fpdf) = self.fur.eval_pdf(wi);
+            v[0] = self.u * fv;
+            pdf = self.select[0] * fpdf;
+        }
         for ch in 0..3 {
             let e = &self.ext[ch];
+            if e.a.iter().all(|&a| a == 0.0) {
+                continue;
+            }
             let n = e.spline.eval(phi);
             for x in 0..3 {
                 let shape = e.m[x].eval(s, c) * n;
@@ -463,28 +490,47 @@ impl<F: Fn(f64) -> [AggregatedOutputs; 3] + Send + Sync> Bcsdf for AggregatedMod
     }
 }
 
+/// Energy below which a component of the aggregated BCSDF is dropped ([`AggregatedFrame::new`]):
+/// 10⁻³ of the incident energy per component and channel. The bias is an energy loss of at most
+/// 10⁻³ per component (4·10⁻³ per hit in the worst case); measured on lossless fibers in
+/// `crates/tests/tests/furnace.rs`.
+pub const SKIP_ENERGY: f64 = 1e-3;
+
+/// Coefficients (a, b, c, d) of A_d = max(0, (a + b·N·ρ)^c + d) fitted by `simulator direct` to
+/// bundles with the clumped placement (radial density ∝ 1 − (s/R)², docs/direct-clumped), the
+/// placement the training set is simulated with (it matches the cross-section of the renderer's
+/// aggregated strands, docs/bundle-simulation.md).
+pub const DIRECT_FIT_CLUMPED: [f64; 4] = [1.1811, 6.5900, -0.5730, 0.0137];
+/// The same fit for uniform non-overlapping placement (docs/direct).
+pub const DIRECT_FIT_UNIFORM: [f64; 4] = [1.2502, 3.8513, -0.7214, 0.0006];
+
 /// Direct transmission A_d(N, ρ) of an aggregate of `n` fibers at density `rho`: the fraction of
-/// light that crosses the bundle without hitting a fiber (MODEL.md §3, the seed's functional form
-/// with our coefficients). Fitted by `simulator direct` on our bundles (docs/direct/direct_fit.json):
-/// A_d = max(0, (1.2502 + 3.8513·N·ρ)^(−0.7214) + 0.0006). Non-finite inputs give 0.
+/// light that crosses the bundle without hitting a fiber (MODEL.md §3: the seed's functional form
+/// with our coefficients, [`DIRECT_FIT_CLUMPED`], the training placement). Non-finite inputs give 0.
 pub fn direct_transmission(n: f64, rho: f64) -> f64 {
+    direct_transmission_fit(&DIRECT_FIT_CLUMPED, n, rho)
+}
+
+/// A_d = max(0, (a + b·N·ρ)^c + d) with the given coefficients, at most 1.
+pub fn direct_transmission_fit(&[a, b, c, d]: &[f64; 4], n: f64, rho: f64) -> f64 {
     let x = n * rho;
     if !x.is_finite() {
         return 0.0;
     }
-    let base = (1.2502 + 3.8513 * x.max(0.0)).powf(-0.7214) + 0.0006;
-    base.clamp(0.0, 1.0)
+    ((a + b * x.max(0.0)).powf(c) + d).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]
 mod direct_tests {
-    use super::direct_transmission;
+    use super::{direct_transmission, direct_transmission_fit, DIRECT_FIT_UNIFORM};
 
     #[test]
     fn direct_transmission_follows_the_fit_and_stays_in_range() {
-        // (1.2502 + 3.8513·8·0.05)^(−0.7214) + 0.0006
-        let want = (1.2502f64 + 3.8513 * 0.4).powf(-0.7214) + 0.0006;
+        // (1.1811 + 6.59·8·0.05)^(−0.573) + 0.0137
+        let want = (1.1811f64 + 6.59 * 0.4).powf(-0.573) + 0.0137;
         assert!((direct_transmission(8.0, 0.05) - want).abs() < 1e-15);
+        let want = (1.2502f64 + 3.8513 * 0.4).powf(-0.7214) + 0.0006;
+        assert!((direct_transmission_fit(&DIRECT_FIT_UNIFORM, 8.0, 0.05) - want).abs() < 1e-15);
         let mut prev = 1.0;
         for k in 0..200 {
             let x = 0.05 * 1.1f64.powi(k);

@@ -4,9 +4,23 @@
 //! lobe shapes, all integrated over the bin (16 and 4 sub-samples) so the sharp R lobe is compared
 //! as energy per bin, not as a point value. The four amplitudes (u, A_t, A_m, A_b) enter linearly:
 //! for given shapes they are the non-negative least-squares solution (variable projection), so
-//! Levenberg–Marquardt only searches the ten shape parameters, reparametrised to stay valid:
-//! θ_x = (π/2)·tanh(p), β_x = clamp(e^p), y_k = e^q (y4 fixed to 1; the spline is normalised).
-//! The residual is weighted by each bin's solid angle (an L2 error over the sphere).
+//! Levenberg–Marquardt only searches the ten shape parameters. The residual is weighted by each
+//! bin's solid angle (an L2 error over the sphere). The map is fitted after averaging it with its
+//! mirror image in φ (the expected map is symmetric; the average halves the variance).
+//!
+//! **Identifiability.** The network learns the fitted outputs as functions of the inputs, so the
+//! fit must give one answer per map, not any of several equivalent ones. Three rules do that:
+//! - *Lobe roles are ordered*: θ_b ≤ θ_m ≤ θ_t with θ_m ∈ [−π/4, π/4], θ_t ∈ [max(θ_m, 0), π/2]
+//!   and θ_b ∈ [−π/2, min(θ_m, 0)] (t is the upper lobe, b the lower, m the middle one; without
+//!   the order the three lobes swap labels between neighbouring samples).
+//! - *Unused parameters take canonical values*: a small Tikhonov term (weight [`REG`] relative to
+//!   the map's energy) pulls every shape parameter to the middle of its range, which only
+//!   decides directions the map does not constrain (a lobe with A_x = 0, a flat spline); after the
+//!   fit a lobe with A_x = 0 gets exactly the canonical θ_x, β_x, and y = 1 when all three are 0.
+//! - *The spline is scale-free*, so y is reported normalised to mean 1 (y_k/y_4 ∈ [e^−4, e^4]).
+//!
+//! Every parameter is a smooth bounded map of an unbounded one (logistic or tanh), never a clamp,
+//! so the gradient never vanishes at a bound.
 
 use crate::rdm::Rdm;
 use bcsdf::aggregated::AggregatedOutputs;
@@ -60,11 +74,33 @@ struct Problem<'a> {
     sub_phi: Vec<[f64; SUB_G]>,
 }
 
+/// Weight of the Tikhonov term on the shape parameters, relative to the map's squared norm.
+pub const REG: f64 = 1e-5;
+/// Width ranges of the extended lobes (t, m, b).
+const BETA_RANGE: [(f64, f64); 3] = [(0.03, 1.0), (0.03, 1.5), (0.03, 1.0)];
+/// Largest |ln(y_k / y_4)|.
+const LOG_Y_RANGE: f64 = 4.0;
+
+fn logistic(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Shape parameters (unbounded) → (θ_t, θ_m, θ_b), (β_t, β_m, β_b), y (mean 1).
 fn decode(p: &[f64; NP]) -> ([f64; 3], [f64; 3], [f64; 5]) {
-    let th = [FRAC_PI_2 * p[0].tanh(), FRAC_PI_2 * p[1].tanh(), FRAC_PI_2 * p[2].tanh()];
-    let be = [p[3], p[4], p[5]].map(|x| x.exp().clamp(0.03, 1.5));
-    let y = [p[6].exp(), p[7].exp(), p[8].exp(), p[9].exp(), 1.0];
-    (th, be, y)
+    let q = std::f64::consts::FRAC_PI_4;
+    let theta_m = q * p[1].tanh();
+    let t_lo = theta_m.max(0.0);
+    let b_hi = theta_m.min(0.0);
+    let theta_t = t_lo + (FRAC_PI_2 - t_lo) * logistic(p[0]);
+    let theta_b = b_hi - (FRAC_PI_2 + b_hi) * logistic(p[2]);
+    let be: [f64; 3] = std::array::from_fn(|x| {
+        let (lo, hi) = BETA_RANGE[x];
+        lo + (hi - lo) * logistic(p[3 + x])
+    });
+    let mut y = [(LOG_Y_RANGE * p[6].tanh()).exp(), (LOG_Y_RANGE * p[7].tanh()).exp(), (LOG_Y_RANGE * p[8].tanh()).exp(), (LOG_Y_RANGE * p[9].tanh()).exp(), 1.0];
+    let mean = y.iter().sum::<f64>() / 5.0;
+    y.iter_mut().for_each(|v| *v /= mean);
+    ([theta_t, theta_m, theta_b], be, y)
 }
 
 impl Problem<'_> {
@@ -142,8 +178,14 @@ impl Problem<'_> {
         best
     }
 
-    fn cost(&self, ch: usize, p: &[f64; NP]) -> f64 {
-        self.amplitudes(ch, &self.shapes(p)).1
+    /// Squared weighted norm of channel `ch`'s map.
+    fn norm2(&self, ch: usize) -> f64 {
+        self.rdm.data[ch].iter().zip(&self.w).map(|(d, w)| (d * w).powi(2)).sum()
+    }
+
+    /// Misfit plus the Tikhonov term that decides the directions the map leaves free.
+    fn cost(&self, ch: usize, p: &[f64; NP], norm2: f64) -> f64 {
+        self.amplitudes(ch, &self.shapes(p)).1 + REG * norm2 * p.iter().map(|v| v * v).sum::<f64>()
     }
 }
 
@@ -211,8 +253,12 @@ fn minimise(cost: impl Fn(&[f64; NP]) -> f64, start: [f64; NP], iterations: usiz
     (p, c)
 }
 
-/// Fits the aggregated model of `fiber` bundles to `rdm` (per channel).
+/// Fits the aggregated model of `fiber` bundles to `rdm` (per channel). The map is first
+/// symmetrised in φ ([`Rdm::symmetrised`]: the model is symmetric, and the average halves the
+/// noise), and the errors and the model map refer to that symmetrised map.
 pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
+    let symmetric = rdm.symmetrised();
+    let rdm = &symmetric;
     let nb = rdm.n_theta * rdm.n_phi;
     let w_src = Vec3::new(rdm.theta_i.cos(), 0.0, rdm.theta_i.sin());
     let frame = fiber.prepare(to_local(w_src));
@@ -246,22 +292,34 @@ pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
         .map(|ip| std::array::from_fn(|b| -std::f64::consts::PI + (ip as f64 + (b as f64 + 0.5) / SUB_G as f64) * dp))
         .collect();
     let prob = Problem { rdm, w, f, sub_theta, sub_phi };
-    let starts = [
-        [1.5, 0.0, -1.5, (0.3f64).ln(), (0.6f64).ln(), (0.3f64).ln(), 0.0, 0.0, 0.0, 0.0],
-        [2.0, 0.0, -2.0, (0.15f64).ln(), (0.9f64).ln(), (0.15f64).ln(), -1.5, -1.0, -0.5, -0.2],
-    ];
+    // The canonical point (every parameter mid-range) and one with narrow t/b lobes near the poles,
+    // a wide middle lobe and a spline falling towards the front.
+    let starts = [[0.0; NP], [1.5, 0.0, 1.5, -1.0, 1.0, -1.0, -1.0, -0.6, -0.3, -0.1]];
     let mut outputs = [AggregatedOutputs::from_array([0.0; 15]); 3];
     let mut model: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; nb]);
     let mut rel_l2 = [0.0; 3];
     for ch in 0..3 {
+        let norm2 = prob.norm2(ch);
         let (p, _) = starts
             .iter()
-            .map(|s| minimise(|p| prob.cost(ch, p), *s, 40))
+            .map(|s| minimise(|p| prob.cost(ch, p, norm2), *s, 40))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .expect("two starts");
         let g = prob.shapes(&p);
         let (a, cost) = prob.amplitudes(ch, &g);
-        let (th, be, y) = decode(&p);
+        let (mut th, mut be, mut y) = decode(&p);
+        // Lobes the map does not use get the canonical shape (they contribute nothing, and the
+        // canonical values keep θ_b ≤ θ_m ≤ θ_t).
+        let (th0, be0, y0) = decode(&[0.0; NP]);
+        for x in 0..3 {
+            if a[1 + x] == 0.0 {
+                th[x] = th0[x];
+                be[x] = be0[x];
+            }
+        }
+        if a[1..].iter().all(|&v| v == 0.0) {
+            y = y0;
+        }
         outputs[ch] = AggregatedOutputs {
             u: a[0],
             theta_t: th[0],
@@ -278,8 +336,7 @@ pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
         for b in 0..nb {
             model[ch][b] = a[0] * prob.f[ch][b] + a[1] * g[0][b] + a[2] * g[1][b] + a[3] * g[2][b];
         }
-        let norm: f64 = (0..nb).map(|b| (prob.w[b] * rdm.data[ch][b]).powi(2)).sum();
-        rel_l2[ch] = (cost / norm.max(1e-300)).sqrt();
+        rel_l2[ch] = (cost / norm2.max(1e-300)).sqrt();
     }
     // Regions, channel mean.
     let region = |sel: &dyn Fn(f64, f64) -> bool| -> f64 {

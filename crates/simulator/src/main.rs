@@ -37,7 +37,7 @@ struct BundleArgs {
     /// Incident longitudinal angle θ_i (radians).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     theta_i: f64,
-    #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+    #[arg(long, value_enum, default_value_t = Placement::Clumped)]
     placement: Placement,
     /// Path budget.
     #[arg(long, default_value_t = 1 << 20)]
@@ -168,13 +168,29 @@ enum Command {
         n_phi: usize,
         #[arg(long, default_value_t = 8)]
         realisations: u64,
-        #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+        #[arg(long, value_enum, default_value_t = Placement::Clumped)]
         placement: Placement,
         /// Fits with a larger relative L2 error are dropped.
         #[arg(long, default_value_t = 0.5)]
         max_fit_error: f64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+    /// Refit the held-out validation RDMs of a dataset with the current fitter (no simulation):
+    /// prints the median fit error and the Monte Carlo noise floor, writes a JSON per sample.
+    Refit {
+        /// Folder of `sample-*.safetensors` RDMs (a dataset's `validation-rdm/`).
+        #[arg(long, default_value = "data/dataset/validation-rdm")]
+        rdm_dir: PathBuf,
+        /// The dataset's seed (re-creates each sample's inputs; checked against the file).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Refit at most this many RDMs (in file order).
+        #[arg(long, default_value_t = usize::MAX)]
+        limit: usize,
+        /// JSON output (per-sample errors and the summary).
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Measure direct transmission A_d over N × ρ, refit the seed's formula, plot both.
     Direct {
@@ -287,6 +303,39 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("  {k}: {v:.4}");
             }
             println!("wrote {}_maps.png, _theta.svg, _phi.svg, _fit.json, .safetensors", out.display());
+        }
+        Command::Refit { rdm_dir, seed, limit, json } => {
+            let start = Instant::now();
+            let total = simulator::validation::list_rdms(&rdm_dir)?.len().min(limit);
+            let bar = indicatif::ProgressBar::new(total as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("refit {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let fits = simulator::validation::refit_dir(&rdm_dir, seed, limit, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            let errors: Vec<f64> = fits.iter().flat_map(|f| f.rel_l2).collect();
+            let floors: Vec<f64> = fits.iter().map(|f| f.noise_floor).collect();
+            // The part of each error that noise does not explain: √(max(0, e² − floor²)).
+            let excess: Vec<f64> = fits.iter().flat_map(|f| f.rel_l2.map(|e| (e * e - f.noise_floor * f.noise_floor).max(0.0).sqrt())).collect();
+            let (med, mean) = simulator::validation::median_mean(&errors);
+            let (fmed, _) = simulator::validation::median_mean(&floors);
+            let (xmed, _) = simulator::validation::median_mean(&excess);
+            let secs = start.elapsed().as_secs_f64();
+            println!(
+                "{} RDMs refit in {secs:.1} s: fit error (rel L2) median {med:.4}, mean {mean:.4}; noise floor median {fmed:.4}; \
+                 error beyond noise median {xmed:.4}",
+                fits.len()
+            );
+            if let Some(path) = json {
+                let doc = serde_json::json!({
+                    "rdm_dir": rdm_dir, "seed": seed, "seconds": secs,
+                    "median": med, "mean": mean, "noise_floor_median": fmed, "beyond_noise_median": xmed,
+                    "samples": fits,
+                });
+                write_atomic(&path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+                println!("wrote {}", path.display());
+            }
         }
         Command::Dataset { out, samples, shard_size, shard, rays, max_interactions, n_theta, n_phi, realisations, placement, max_fit_error, seed } => {
             let (i, n) = shard

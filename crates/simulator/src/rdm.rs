@@ -89,6 +89,22 @@ impl Rdm {
         }
         e
     }
+    /// The map averaged with its mirror image φ → −φ. A bundle's expected RDM is symmetric in φ
+    /// (the placement statistics and the light are), so the average estimates the same map with
+    /// half the variance; standard errors are combined accordingly.
+    pub fn symmetrised(&self) -> Rdm {
+        let mut out = self.clone();
+        for it in 0..self.n_theta {
+            for ip in 0..self.n_phi {
+                let (a, b) = (it * self.n_phi + ip, it * self.n_phi + self.n_phi - 1 - ip);
+                for c in 0..3 {
+                    out.data[c][a] = 0.5 * (self.data[c][a] + self.data[c][b]);
+                }
+                out.std_err[a] = 0.5 * (self.std_err[a].powi(2) + self.std_err[b].powi(2)).sqrt();
+            }
+        }
+        out
+    }
     /// Energy-weighted mean relative standard error.
     pub fn noise(&self) -> f64 {
         let (mut se, mut tot) = (0.0, 0.0);

@@ -7,8 +7,18 @@ use bcsdf::sampling::Rng;
 use inference::weights::{LOGIT_LIMIT, LOG_FLOOR, LOG_MAX};
 use inference::{Encoding, OUTPUT_ENCODING};
 
-/// Smallest distance of u from 0 and 1 before the logit (keeps the encoded value finite).
-const U_EPS: f64 = 1e-6;
+/// Smallest distance of u from 0 and 1 before the logit (keeps the encoded value finite). 10⁻³
+/// rather than smaller: dense bundles fit u ≈ 0, and a deep logit tail would make the target
+/// bimodal in encoded space for no visible difference.
+const U_EPS: f64 = 1e-3;
+/// Smallest extended-lobe energy A_t, A_m, A_b as a training target. Lobes the fit switches off
+/// have A = 0, which the log encoding would put at ln(10⁻⁸) ≈ −18 next to typical values near
+/// ln(0.05) ≈ −3: a bimodal target whose least-squares compromise is a geometric mean, i.e. a
+/// network that loses energy. At 10⁻³ the off-lobes sit just below the used ones and cost at most
+/// 0.3% of energy per hit.
+pub const ENERGY_TARGET_FLOOR: f64 = 1e-3;
+/// Indices of A_t, A_m, A_b in the output order.
+const ENERGY_OUTPUTS: std::ops::RangeInclusive<usize> = 7..=9;
 
 /// Physical value → encoded value (the space the network's outputs live in, before standardisation).
 pub fn encode(k: usize, v: f64) -> f64 {
@@ -18,6 +28,7 @@ pub fn encode(k: usize, v: f64) -> f64 {
             (u / (1.0 - u)).ln()
         }
         Encoding::Angle => (v / std::f64::consts::FRAC_PI_2).clamp(-1.0, 1.0),
+        Encoding::Log if ENERGY_OUTPUTS.contains(&k) => v.max(ENERGY_TARGET_FLOOR).ln(),
         Encoding::Log => v.max(LOG_FLOOR).ln(),
     }
 }

@@ -8,30 +8,19 @@
 //! and averaged over 4×4 sub-samples per bin, exactly like `simulator::fit`. The RDM excludes the
 //! direct transmission, so the direct component is left out of the model map (A_d still enters the
 //! repair rule's energy budget, as in the renderer). The error is the relative L2 over the sphere
-//! weighted by bin solid angle, the `rel_l2` of `simulator::fit::fit`.
+//! weighted by bin solid angle against the φ-symmetrised map: the `rel_l2` of `simulator::fit::fit`.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use bcsdf::aggregated::AggregatedOutputs;
 use bcsdf::math::{Vec3, FRAC_PI_2, PI, TAU};
 use bcsdf::{AggregatedBcsdf, FurBcsdf, Rgb};
 use inference::Mlp;
-use safetensors::tensor::Dtype;
-use safetensors::SafeTensors;
-use simulator::dataset::{map_point, sequence, SamplePoint};
+pub use simulator::validation::{list_rdms, median_mean, read_rdm, ValidationRdm};
 use simulator::rdm::Rdm;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Sub-samples per bin and axis (as `simulator::fit`).
 pub const SUB: usize = 4;
-
-/// One validation RDM with the inputs it was simulated from.
-#[derive(Clone, Debug)]
-pub struct ValidationRdm {
-    pub path: PathBuf,
-    pub sample: u64,
-    pub point: SamplePoint,
-    pub rdm: Rdm,
-}
 
 /// Light direction in the bundle frame (axis z), as in `simulator::rdm`.
 pub fn world_light(theta_i: f64) -> Vec3 {
@@ -46,76 +35,6 @@ pub fn world_exit(theta: f64, phi: f64) -> Vec3 {
 /// Bundle frame (axis z) → fiber frame (tangent +x).
 pub fn to_local(d: Vec3) -> Vec3 {
     Vec3::new(d.z, d.x, d.y)
-}
-
-/// Reads an RDM written by `simulator::rdm::write` and re-creates its sample's inputs from the
-/// dataset sequence with `seed`; the `point` recorded in the file must match.
-pub fn read_rdm(path: &Path, seed: u64) -> Result<ValidationRdm> {
-    let name = path.display();
-    let bytes = std::fs::read(path).with_context(|| format!("RDM {name}: cannot read"))?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow::anyhow!("RDM {name}: not a safetensors file ({e})"))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| anyhow::anyhow!("RDM {name}: {e}"))?;
-    let meta = header.metadata().clone().unwrap_or_default();
-    match meta.get("format").map(String::as_str) {
-        Some("furlod-rdm") => {}
-        other => bail!("RDM {name}: metadata `format` is {other:?}, expected `furlod-rdm`"),
-    }
-    if meta.get("version").map(String::as_str) != Some("1") {
-        bail!("RDM {name}: metadata `version` is {:?}, expected `1`", meta.get("version"));
-    }
-    let info: serde_json::Value = serde_json::from_str(meta.get("info").map(String::as_str).unwrap_or(""))
-        .with_context(|| format!("RDM {name}: metadata `info` is missing or not JSON"))?;
-    let sample = info["sample"].as_u64().with_context(|| format!("RDM {name}: `info.sample` is missing"))?;
-    let a_d = info["a_d"].as_f64().with_context(|| format!("RDM {name}: `info.a_d` is missing"))?;
-    let rays = info["rays"].as_u64().unwrap_or(0);
-    let t = st.tensor("rdm").map_err(|_| anyhow::anyhow!("RDM {name}: tensor `rdm` is missing"))?;
-    if t.dtype() != Dtype::F32 || t.shape().len() != 3 || t.shape()[0] != 3 {
-        bail!("RDM {name}: tensor `rdm` is {:?} {:?}, expected F32 [3, n_theta, n_phi]", t.dtype(), t.shape());
-    }
-    let (nt, np) = (t.shape()[1], t.shape()[2]);
-    if nt == 0 || np == 0 {
-        bail!("RDM {name}: tensor `rdm` is empty");
-    }
-    let vals: Vec<f64> =
-        t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
-    if let Some(i) = vals.iter().position(|v| !v.is_finite() || *v < 0.0) {
-        bail!("RDM {name}: value {} at flat index {i} is not a finite non-negative energy", vals[i]);
-    }
-    let nb = nt * np;
-    let data: [Vec<f64>; 3] = std::array::from_fn(|c| vals[c * nb..(c + 1) * nb].to_vec());
-    let std_err = match st.tensor("std_err") {
-        Ok(s) if s.dtype() == Dtype::F32 && s.shape() == [nt, np] => {
-            s.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect()
-        }
-        _ => vec![0.0; nb],
-    };
-    let point = map_point(&sequence(sample, seed));
-    let recorded = info["point"].as_str().with_context(|| format!("RDM {name}: `info.point` is missing"))?;
-    if recorded != format!("{point:?}") {
-        bail!(
-            "RDM {name}: sample {sample} re-created with seed {seed} is {point:?}, but the file records {recorded} \
-             (wrong --rdm-seed?)"
-        );
-    }
-    let rdm = Rdm { n_theta: nt, n_phi: np, data, std_err, a_d, rays, interactions: 0, dropped: 0, theta_i: point.theta_i };
-    Ok(ValidationRdm { path: path.to_path_buf(), sample, point, rdm })
-}
-
-/// The `sample-*.safetensors` files of a directory, sorted (partial files are skipped).
-pub fn list_rdms(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot read RDM directory {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            n.starts_with("sample-") && n.ends_with(".safetensors")
-        })
-        .collect();
-    v.sort();
-    if v.is_empty() {
-        bail!("no sample-*.safetensors RDMs in {}", dir.display());
-    }
-    Ok(v)
 }
 
 /// Bin-averaged map (per channel, row-major [θ][φ] like [`Rdm::data`]) of the aggregated BCSDF with
@@ -164,11 +83,12 @@ pub fn rel_l2(rdm: &Rdm, model: &[Vec<f64>; 3]) -> [f64; 3] {
     })
 }
 
-/// RDM-space error of `outputs` for a validation RDM.
+/// RDM-space error of `outputs` for a validation RDM, against the φ-symmetrised map (the map
+/// `simulator::fit` fits and reports its error against, so network and fit are scored alike).
 pub fn outputs_error(v: &ValidationRdm, outputs: &[AggregatedOutputs; 3]) -> [f64; 3] {
     let p = &v.point;
     let agg = AggregatedBcsdf::new(FurBcsdf::new(p.fiber), p.rho, p.n as f64, v.rdm.a_d);
-    rel_l2(&v.rdm, &model_map(&agg, outputs, p.theta_i, v.rdm.n_theta, v.rdm.n_phi))
+    rel_l2(&v.rdm.symmetrised(), &model_map(&agg, outputs, p.theta_i, v.rdm.n_theta, v.rdm.n_phi))
 }
 
 /// Errors of one validation sample, per channel.
@@ -235,18 +155,6 @@ pub struct RdmReport {
     pub max_fit_error: f64,
 }
 
-/// Median and mean of a list (NaN for an empty one).
-pub fn median_mean(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let m = s.len();
-    let median = if m % 2 == 1 { s[m / 2] } else { 0.5 * (s[m / 2 - 1] + s[m / 2]) };
-    (median, s.iter().sum::<f64>() / m as f64)
-}
-
 impl RdmReport {
     /// (network, fit, fit via BCSDF) values over (sample, channel) pairs, optionally only those
     /// whose fit error is at most `max_fit_error`.
@@ -303,6 +211,8 @@ impl std::fmt::Display for RdmReport {
 mod tests {
     use super::*;
     use bcsdf::FiberParams;
+    use simulator::dataset::{map_point, sequence, SamplePoint};
+    use std::path::PathBuf;
 
     fn truth() -> AggregatedOutputs {
         AggregatedOutputs {

@@ -1,0 +1,45 @@
+//! Prints the cross-section statistics of the renderer's aggregated strands (see
+//! `tests::cross_section`) for built-in scenes and group sizes, as a table and as JSON.
+//!
+//! cargo run --release -p tests --bin cross_section -- [SCENE…] [--k 8,64,512] [--json FILE]
+
+use anyhow::{Context, Result};
+
+fn main() -> Result<()> {
+    let mut scenes = Vec::new();
+    let mut ks = vec![8usize, 64, 512];
+    let mut json = None;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--k" => {
+                let v = args.next().context("--k needs a list such as 8,64,512")?;
+                ks = v.split(',').map(|x| x.trim().parse::<usize>().with_context(|| format!("--k: `{x}` is not a group size"))).collect::<Result<_>>()?;
+            }
+            "--json" => json = Some(args.next().context("--json needs a file name")?),
+            _ => scenes.push(a),
+        }
+    }
+    if scenes.is_empty() {
+        scenes = vec!["furball".into(), "critters".into()];
+    }
+    let mut out = Vec::new();
+    println!("scene      K    groups  ρ q10     ρ median  ρ q90     <0.05   E[(s/R)²]  rings (equal area, inner → outer)");
+    for name in &scenes {
+        let scene = renderer::build(name)?;
+        let assets = tests::cross_section::strands(&scene);
+        for &k in &ks {
+            let c = tests::cross_section::measure(&assets, k);
+            let rings: Vec<String> = c.rings.iter().map(|r| format!("{:.3}", r)).collect();
+            println!(
+                "{name:<10} {k:<4} {:<7} {:<9.2e} {:<9.2e} {:<9.2e} {:<7.3} {:<10.3} {}",
+                c.groups, c.rho_q10, c.rho_median, c.rho_q90, c.below_floor, c.mean_s2, rings.join(" ")
+            );
+            out.push(serde_json::json!({ "scene": name, "stats": c }));
+        }
+    }
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&out)?).with_context(|| format!("cannot write {path}"))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,10 @@
+//! # tests — end-to-end tests and cross-crate measurements
+//!
+//! - `tests/pipeline.rs`: the whole pipeline in miniature (simulate RDMs, fit, train a few steps,
+//!   export, check inference parity, render a small aggregated image);
+//! - `tests/furnace.rs`: the aggregated model in a white furnace;
+//! - [`cross_section`] (and `cargo run --release -p tests --example cross_section`): the
+//!   cross-section statistics of the aggregated strands the renderer's grouping builds, which
+//!   the simulator's bundle placement is chosen to match.
+
+pub mod cross_section;
