@@ -37,6 +37,7 @@ pub struct DatasetSettings {
     pub n_phi: usize,
     pub realisations: u64,
     pub placement: Placement,
+    pub absorption: Absorption,
     pub seed: u64,
     /// Fits with a relative L2 error above this are dropped (counted).
     pub max_fit_error: f64,
@@ -71,17 +72,52 @@ pub fn sequence(k: u64, seed: u64) -> [f64; DIMS] {
     })
 }
 
+/// How the absorption coefficients σ_c,a (every channel) and σ_m,a are drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Absorption {
+    /// Uniform over the domain.
+    #[default]
+    Uniform,
+    /// σ = σ_max·x³ for x uniform: dense near 0, where a many-bounce bundle's albedo changes
+    /// fastest (21.5% of the samples have σ below 1% of its range instead of 1%); the
+    /// low-absorption supplement that teaches the network near-lossless bundles (energy
+    /// conservation in a furnace).
+    Cubic,
+}
+
+impl Absorption {
+    pub fn name(self) -> &'static str {
+        match self {
+            Absorption::Uniform => "uniform",
+            Absorption::Cubic => "cubic",
+        }
+    }
+    fn warp(self, t: f64) -> f64 {
+        match self {
+            Absorption::Uniform => t,
+            Absorption::Cubic => t * t * t,
+        }
+    }
+}
+
+/// Maps a point of the unit cube to the input domain with uniform absorption ([`map_point_with`]).
+pub fn map_point(x: &[f64; DIMS]) -> SamplePoint {
+    map_point_with(x, Absorption::Uniform)
+}
+
 /// Maps a point of the unit cube to the input domain. N is rounded to an integer; ρ is lowered to
 /// what N fibers can fill (two disks cannot fill more than half their bounding disk).
-pub fn map_point(x: &[f64; DIMS]) -> SamplePoint {
+pub fn map_point_with(x: &[f64; DIMS], absorption: Absorption) -> SamplePoint {
     let lerp = |t: f64, (a, b): (f64, f64)| a + t * (b - a);
     let mut v = [0.0; 10];
     for i in 0..10 {
-        v[i] = lerp(x[i], PARAM_SPECS[i].domain);
+        // σ_c,a and σ_m,a (indices 5 and 6) follow the absorption mode.
+        let t = if i == 5 || i == 6 { absorption.warp(x[i]) } else { x[i] };
+        v[i] = lerp(t, PARAM_SPECS[i].domain);
     }
     let ca = PARAM_SPECS[5].domain;
     let mut fiber = FiberParams::from_array(v).expect("domain points are valid");
-    fiber.sigma_ca = Rgb::new(v[5], lerp(x[10], ca), lerp(x[11], ca));
+    fiber.sigma_ca = Rgb::new(v[5], lerp(absorption.warp(x[10]), ca), lerp(absorption.warp(x[11]), ca));
     let n = (N_DOMAIN.0.ln() + x[13] * (N_DOMAIN.1.ln() - N_DOMAIN.0.ln())).exp().round().max(1.0) as usize;
     let mut rho = lerp(x[12], RHO_DOMAIN);
     if n == 2 {
@@ -118,7 +154,7 @@ pub struct SampleResult {
 
 /// Simulates and fits sample `k`.
 pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleError> {
-    let p = map_point(&sequence(k, s.seed));
+    let p = map_point_with(&sequence(k, s.seed), s.absorption);
     let bundles: Vec<Bundle> = (0..s.realisations)
         .map(|r| Bundle::generate(p.n, p.rho, s.placement, s.seed ^ (k * 1_000_003 + r)))
         .collect::<Result<_, _>>()?;
@@ -201,8 +237,9 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
                 stats.dropped += r.dropped;
                 if is_validation(k) {
                     let meta = serde_json::json!({
-                        "sample": k, "fiber": crate::cli::fiber_json(&map_point(&sequence(k, s.seed)).fiber),
-                        "point": format!("{:?}", map_point(&sequence(k, s.seed))), "a_d": r.rdm.a_d, "rays": r.rdm.rays,
+                        "sample": k, "fiber": crate::cli::fiber_json(&map_point_with(&sequence(k, s.seed), s.absorption).fiber),
+                        "point": format!("{:?}", map_point_with(&sequence(k, s.seed), s.absorption)), "a_d": r.rdm.a_d, "rays": r.rdm.rays,
+                        "absorption": s.absorption.name(),
                     });
                     crate::rdm::write(&dir.join("validation-rdm").join(format!("sample-{k:06}.safetensors")), &r.rdm, &meta)?;
                     val.extend(r.pairs);
@@ -241,7 +278,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let s = DatasetSettings {
             samples: 10, shard_size: 10, rays: 3000, max_interactions: 30_000, n_theta: 8, n_phi: 16, realisations: 2,
-            placement: Placement::Uniform, seed: 4, max_fit_error: 10.0, command: "test".into(),
+            placement: Placement::Uniform, absorption: Absorption::Uniform, seed: 4, max_fit_error: 10.0, command: "test".into(),
         };
         let st = run_shard(&dir, 0, &s, &|| {}).unwrap().expect("first run does the shard");
         let (train, val) = shard_paths(&dir, 0);
@@ -264,6 +301,20 @@ mod tests {
             assert!((x as f64).abs() <= h && ((x as f64) - v).abs() < 1e-6, "{v}: {x}");
         }
         assert_eq!(f32_within(5.0, 0.0, 4.0), 4.0);
+    }
+
+    #[test]
+    fn cubic_absorption_concentrates_near_zero() {
+        let range = PARAM_SPECS[5].domain.1;
+        let frac = |a: Absorption| {
+            (0..4000).filter(|&k| map_point_with(&sequence(k, 3), a).fiber.sigma_ca.0[1] < 0.01 * range).count() as f64 / 4000.0
+        };
+        assert!((frac(Absorption::Uniform) - 0.01).abs() < 0.005, "{}", frac(Absorption::Uniform));
+        assert!((frac(Absorption::Cubic) - 0.215).abs() < 0.02, "{}", frac(Absorption::Cubic));
+        // Everything else is the same point.
+        let (u, c) = (map_point_with(&sequence(11, 3), Absorption::Uniform), map_point_with(&sequence(11, 3), Absorption::Cubic));
+        assert_eq!((u.fiber.kappa, u.fiber.eta, u.rho, u.n, u.theta_i), (c.fiber.kappa, c.fiber.eta, c.rho, c.n, c.theta_i));
+        assert!(c.fiber.sigma_ma <= u.fiber.sigma_ma);
     }
 
     #[test]

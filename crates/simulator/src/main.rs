@@ -170,6 +170,9 @@ enum Command {
         realisations: u64,
         #[arg(long, value_enum, default_value_t = Placement::Clumped)]
         placement: Placement,
+        /// How σ_c,a and σ_m,a are drawn (`cubic`: dense near 0, the low-absorption supplement).
+        #[arg(long, value_enum, default_value_t = simulator::dataset::Absorption::Uniform)]
+        absorption: simulator::dataset::Absorption,
         /// Fits with a larger relative L2 error are dropped.
         #[arg(long, default_value_t = 0.5)]
         max_fit_error: f64,
@@ -337,7 +340,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("wrote {}", path.display());
             }
         }
-        Command::Dataset { out, samples, shard_size, shard, rays, max_interactions, n_theta, n_phi, realisations, placement, max_fit_error, seed } => {
+        Command::Dataset { out, samples, shard_size, shard, rays, max_interactions, n_theta, n_phi, realisations, placement, absorption, max_fit_error, seed } => {
             let (i, n) = shard
                 .split_once('/')
                 .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)))
@@ -347,10 +350,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 bail!("--samples, --shard-size, --rays, --realisations must be ≥ 1 and --n-theta, --n-phi ≥ 2");
             }
             let command = format!(
-                "simulator dataset --samples {samples} --shard-size {shard_size} --rays {rays} --max-interactions {max_interactions} --n-theta {n_theta} --n-phi {n_phi} --realisations {realisations} --placement {} --max-fit-error {max_fit_error} --seed {seed}",
-                format!("{placement:?}").to_lowercase()
+                "simulator dataset --samples {samples} --shard-size {shard_size} --rays {rays} --max-interactions {max_interactions} --n-theta {n_theta} --n-phi {n_phi} --realisations {realisations} --placement {} --absorption {} --max-fit-error {max_fit_error} --seed {seed}",
+                format!("{placement:?}").to_lowercase(),
+                absorption.name()
             );
-            let settings = simulator::dataset::DatasetSettings { samples, shard_size, rays, max_interactions, n_theta, n_phi, realisations, placement, seed, max_fit_error, command };
+            let settings = simulator::dataset::DatasetSettings { samples, shard_size, rays, max_interactions, n_theta, n_phi, realisations, placement, absorption, seed, max_fit_error, command };
             let shards: Vec<u64> = (0..samples.div_ceil(shard_size)).filter(|j| j % n == i).collect();
             let todo: Vec<u64> = shards.iter().copied().filter(|&j| {
                 let (a, b) = simulator::dataset::shard_paths(&out, j);

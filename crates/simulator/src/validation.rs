@@ -3,7 +3,7 @@
 //! and refitting them (`simulator refit`), which measures the fitter on real maps without
 //! re-simulating.
 
-use crate::dataset::{map_point, sequence, SamplePoint};
+use crate::dataset::{map_point_with, sequence, Absorption, SamplePoint};
 use crate::rdm::Rdm;
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::Dtype;
@@ -60,7 +60,12 @@ pub fn read_rdm(path: &Path, seed: u64) -> Result<ValidationRdm> {
         }
         _ => vec![0.0; nb],
     };
-    let point = map_point(&sequence(sample, seed));
+    let absorption = match info["absorption"].as_str() {
+        None | Some("uniform") => Absorption::Uniform,
+        Some("cubic") => Absorption::Cubic,
+        Some(other) => bail!("RDM {name}: `info.absorption` is `{other}`, expected `uniform` or `cubic`"),
+    };
+    let point = map_point_with(&sequence(sample, seed), absorption);
     let recorded = info["point"].as_str().with_context(|| format!("RDM {name}: `info.point` is missing"))?;
     if recorded != format!("{point:?}") {
         bail!(
@@ -153,4 +158,43 @@ pub fn refit_dir(dir: &Path, seed: u64, limit: usize, on_done: &(dyn Fn() + Sync
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bundle::Placement;
+    use crate::dataset::{run_shard, DatasetSettings};
+
+    #[test]
+    fn validation_rdms_are_refit_with_their_absorption_mode() {
+        let dir = std::env::temp_dir().join(format!("furlod-refit-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let s = DatasetSettings {
+            samples: 20, shard_size: 20, rays: 3000, max_interactions: 30_000, n_theta: 8, n_phi: 16, realisations: 2,
+            placement: Placement::Clumped, absorption: Absorption::Cubic, seed: 6, max_fit_error: 10.0, command: "test".into(),
+        };
+        run_shard(&dir, 0, &s, &|| {}).unwrap();
+        let rdms = dir.join("validation-rdm");
+        let fits = refit_dir(&rdms, 6, usize::MAX, &|| {}).unwrap();
+        assert_eq!(fits.iter().map(|f| f.sample).collect::<Vec<_>>(), vec![9, 19]);
+        for f in &fits {
+            assert!(f.rel_l2.iter().all(|e| e.is_finite() && *e >= 0.0) && f.noise_floor.is_finite(), "{f:?}");
+        }
+        // The wrong seed re-creates other inputs: refused, naming the file and the cause.
+        let e = refit_dir(&rdms, 7, usize::MAX, &|| {}).unwrap_err().to_string();
+        assert!(e.contains("sample-000009.safetensors") && e.contains("wrong --rdm-seed?"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_noise_floor_of_an_exact_map_is_zero() {
+        let rdm = Rdm {
+            n_theta: 2, n_phi: 4, data: std::array::from_fn(|_| vec![1.0; 8]), std_err: vec![0.0; 8],
+            a_d: 0.0, rays: 1, interactions: 0, dropped: 0, theta_i: 0.0,
+        };
+        assert_eq!(noise_floor(&rdm), 0.0);
+        let noisy = Rdm { std_err: vec![0.1; 8], ..rdm };
+        assert!((noise_floor(&noisy) - 0.1).abs() < 1e-12);
+    }
 }

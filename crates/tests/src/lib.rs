@@ -8,3 +8,4 @@
 //!   the simulator's bundle placement is chosen to match.
 
 pub mod cross_section;
+pub mod energy;

@@ -39,7 +39,10 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     m.insert("batch_size".into(), cfg.batch_size.to_string());
     m.insert("lr".into(), format!("{} cosine to {}", cfg.lr, cfg.lr_min));
     m.insert("optimizer".into(), format!("adam(beta1=0.9, beta2=0.999, eps=1e-8, weight_decay={})", cfg.weight_decay));
-    m.insert("loss".into(), "mse of standardised encoded outputs".into());
+    m.insert(
+        "loss".into(),
+        format!("mse of standardised encoded outputs + {} x decoded-energy term (u, A_t, A_m, A_b; trainer::train)", cfg.energy_weight),
+    );
     m.insert("epochs_run".into(), res.history.len().to_string());
     m.insert("best_epoch".into(), res.best_epoch.to_string());
     m.insert("val_loss".into(), format!("{:.6e}", res.best_val_loss));

@@ -1,5 +1,12 @@
-//! The training loop: Adam on the MSE of standardised encoded outputs, cosine learning-rate decay,
-//! early stopping on the validation loss, best weights kept.
+//! The training loop: Adam on the MSE of standardised encoded outputs plus an energy term, cosine
+//! learning-rate decay, early stopping on the validation loss, best weights kept.
+//!
+//! **Energy term.** u and A_t, A_m, A_b are learned through a logit and logarithms; a least-squares
+//! fit in that space predicts the conditional mean of log A, i.e. a geometric mean, which is
+//! systematically below the arithmetic mean the energy needs (a lossless bundle then renders
+//! dark). So these four outputs are also compared after decoding, in physical units scaled by the
+//! standard deviation of each target: loss = MSE(encoded) + w·mean_k((decode(out_k) − t_k)/σ_k)²
+//! over k ∈ {u, A_t, A_m, A_b}, w = `energy_weight`. The network and the kernel are unchanged.
 
 use crate::encode::{network_inputs, shuffle, split, OutputNorm};
 use crate::model::{Mlp, LEAKY_RELU_SLOPE};
@@ -29,11 +36,13 @@ pub struct TrainConfig {
     pub progress: bool,
     /// L2 penalty added to the gradients by Adam (0: none).
     pub weight_decay: f64,
+    /// Weight of the decoded-energy term (see the module documentation; 0: encoded MSE only).
+    pub energy_weight: f64,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0 }
+        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0, energy_weight: 1.0 }
     }
 }
 
@@ -71,16 +80,89 @@ fn gather(rows: &[usize], x: &[[f32; INPUT_COUNT]], y: &[[f32; OUTPUT_COUNT]]) -
     (xb, yb)
 }
 
-/// MSE of the (non-autodiff) model over `rows`, in standardised encoded space.
-pub fn mse(model: &Mlp, rows: &[usize], x: &[[f32; INPUT_COUNT]], y: &[[f32; OUTPUT_COUNT]], device: &Device) -> f64 {
+/// Outputs with a decoded-energy term: u and A_t, A_m, A_b.
+pub const ENERGY_OUTPUTS: [usize; 4] = [0, 7, 8, 9];
+
+/// The constants of the energy term, as per-column rows (zero outside [`ENERGY_OUTPUTS`]).
+#[derive(Clone, Debug)]
+pub struct EnergyTerm {
+    pub weight: f64,
+    std: [f32; OUTPUT_COUNT],
+    mean: [f32; OUTPUT_COUNT],
+    is_logit: [f32; OUTPUT_COUNT],
+    is_log: [f32; OUTPUT_COUNT],
+    /// 1/σ of the physical target per energy output.
+    inv_scale: [f32; OUTPUT_COUNT],
+}
+
+impl EnergyTerm {
+    pub fn new(weight: f64, norm: &OutputNorm, targets: &[[f32; OUTPUT_COUNT]], rows: &[usize]) -> Self {
+        let mut t = EnergyTerm { weight, std: norm.std, mean: norm.mean, is_logit: [0.0; OUTPUT_COUNT], is_log: [0.0; OUTPUT_COUNT], inv_scale: [0.0; OUTPUT_COUNT] };
+        for k in ENERGY_OUTPUTS {
+            let n = rows.len().max(1) as f64;
+            let m = rows.iter().map(|&r| targets[r][k] as f64).sum::<f64>() / n;
+            let v = rows.iter().map(|&r| (targets[r][k] as f64 - m).powi(2)).sum::<f64>() / n;
+            t.inv_scale[k] = (1.0 / v.sqrt().max(1e-3)) as f32;
+            if k == 0 { t.is_logit[k] = 1.0 } else { t.is_log[k] = 1.0 }
+        }
+        t
+    }
+
+    /// The physical targets of `rows` on the energy columns (zero elsewhere).
+    fn targets(rows: &[usize], targets: &[[f32; OUTPUT_COUNT]]) -> Vec<f32> {
+        rows.iter().flat_map(|&r| std::array::from_fn::<f32, OUTPUT_COUNT, _>(|k| if ENERGY_OUTPUTS.contains(&k) { targets[r][k] } else { 0.0 })).collect()
+    }
+
+    /// Host evaluation of the term for one row (raw standardised outputs, physical targets).
+    fn row(&self, out: &[f32], target: &[f32; OUTPUT_COUNT]) -> f64 {
+        ENERGY_OUTPUTS
+            .iter()
+            .map(|&k| {
+                let enc = out[k] as f64 * self.std[k] as f64 + self.mean[k] as f64;
+                let phys = crate::encode::decode(k, enc);
+                ((phys - target[k] as f64) * self.inv_scale[k] as f64).powi(2)
+            })
+            .sum::<f64>()
+            / ENERGY_OUTPUTS.len() as f64
+    }
+
+    /// The term on a batch of raw outputs, as an autodiff tensor.
+    fn tensor(&self, out: Tensor<2>, target: Tensor<2>, b: usize, device: &Device) -> Tensor<1> {
+        let row = |v: &[f32; OUTPUT_COUNT]| Tensor::<2>::from_data(TensorData::new(v.repeat(b), [b, OUTPUT_COUNT]), device);
+        let enc = out * row(&self.std) + row(&self.mean);
+        let logistic = burn::tensor::activation::sigmoid(enc.clone());
+        let ln_floor = inference::weights::LOG_FLOOR.ln();
+        let ex = enc.clamp(ln_floor, inference::weights::LOG_MAX).exp();
+        let phys = logistic * row(&self.is_logit) + ex * row(&self.is_log);
+        ((phys - target) * row(&self.inv_scale)).square().sum().div_scalar((b * ENERGY_OUTPUTS.len()) as f64)
+    }
+}
+
+/// Validation loss of the (non-autodiff) model over `rows`: MSE in standardised encoded space plus
+/// the energy term.
+pub fn mse(
+    model: &Mlp,
+    rows: &[usize],
+    x: &[[f32; INPUT_COUNT]],
+    y: &[[f32; OUTPUT_COUNT]],
+    energy: Option<(&EnergyTerm, &[[f32; OUTPUT_COUNT]])>,
+    device: &Device,
+) -> f64 {
     let mut sum = 0.0;
+    let mut esum = 0.0;
     for chunk in rows.chunks(4096) {
         let (xb, yb) = gather(chunk, x, y);
         let out = model.forward(Tensor::from_data(TensorData::new(xb, [chunk.len(), INPUT_COUNT]), device));
         let out = out.into_data().try_to_vec::<f32>().expect("f32 tensor");
         sum += out.iter().zip(&yb).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+        if let Some((term, targets)) = energy {
+            for (i, &r) in chunk.iter().enumerate() {
+                esum += term.row(&out[i * OUTPUT_COUNT..(i + 1) * OUTPUT_COUNT], &targets[r]);
+            }
+        }
     }
-    sum / (rows.len() * OUTPUT_COUNT).max(1) as f64
+    let n = rows.len().max(1) as f64;
+    sum / (n * OUTPUT_COUNT as f64) + energy.map_or(0.0, |(t, _)| t.weight * esum / n)
 }
 
 /// Assembles a weights file body from host layers and the normalisation.
@@ -118,11 +200,15 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
     if !(cfg.lr.is_finite() && cfg.lr > 0.0 && cfg.lr_min.is_finite() && cfg.lr_min >= 0.0) {
         bail!("learning rates must be finite and positive");
     }
+    if !(cfg.energy_weight.is_finite() && cfg.energy_weight >= 0.0) {
+        bail!("energy weight {} must be finite and >= 0", cfg.energy_weight);
+    }
     let start = std::time::Instant::now();
     let (train_rows, val_rows) = split(data.len(), cfg.val_fraction, cfg.seed);
     let norm = OutputNorm::fit(&data.targets, &train_rows);
     let x: Vec<[f32; INPUT_COUNT]> = data.inputs.iter().map(network_inputs).collect();
     let y: Vec<[f32; OUTPUT_COUNT]> = data.targets.iter().map(|t| norm.standardise(t)).collect();
+    let energy = (cfg.energy_weight > 0.0).then(|| EnergyTerm::new(cfg.energy_weight, &norm, &data.targets, &train_rows));
 
     let device = Device::flex().autodiff();
     let mut model = Mlp::init(cfg.seed, &device);
@@ -154,7 +240,12 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
             let (xb, yb) = gather(batch, &x, &y);
             let xt = Tensor::<2>::from_data(TensorData::new(xb, [batch.len(), INPUT_COUNT]), &device);
             let yt = Tensor::<2>::from_data(TensorData::new(yb, [batch.len(), OUTPUT_COUNT]), &device);
-            let loss = (model.forward(xt) - yt).square().mean();
+            let out = model.forward(xt);
+            let mut loss = (out.clone() - yt).square().mean();
+            if let Some(term) = &energy {
+                let tt = Tensor::<2>::from_data(TensorData::new(EnergyTerm::targets(batch, &data.targets), [batch.len(), OUTPUT_COUNT]), &device);
+                loss = loss + term.tensor(out, tt, batch.len(), &device).mul_scalar(term.weight);
+            }
             let lv = loss.clone().into_scalar::<f32>() as f64;
             if !lv.is_finite() {
                 bail!("training diverged at epoch {epoch}: loss is {lv}; lower --lr");
@@ -166,7 +257,7 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
         }
         let train_loss = train_sum / order.len() as f64;
         let valid = model.valid();
-        let val_loss = mse(&valid, &val_rows, &x, &y, &Device::flex());
+        let val_loss = mse(&valid, &val_rows, &x, &y, energy.as_ref().map(|t| (t, data.targets.as_slice())), &Device::flex());
         history.push(EpochRecord { epoch, train_loss, val_loss, lr });
         bar.set_message(format!("epoch {epoch} train {train_loss:.3e} val {val_loss:.3e} best {:.3e}", best.0.min(val_loss)));
         if val_loss < best.0 * (1.0 - 1e-4) {
