@@ -298,6 +298,31 @@ mod tests {
     use super::*;
     use bcsdf::dataset::synthetic_shard;
 
+    #[test]
+    fn energy_term_tensor_and_host_agree_and_vanish_at_the_target() {
+        let data = synthetic_shard(64, 3, "energy term test");
+        let rows: Vec<usize> = (0..64).collect();
+        let norm = OutputNorm::fit(&data.targets, &rows);
+        let term = EnergyTerm::new(1.0, &norm, &data.targets, &rows);
+        let device = Device::flex();
+        // Raw outputs that decode to the targets: the term is ~0 (up to the clamps of the decode).
+        let exact: Vec<f32> = rows.iter().flat_map(|&r| norm.standardise(&data.targets[r])).collect();
+        let mut rng = Rng::new(5);
+        let noisy: Vec<f32> = exact.iter().map(|v| v + (rng.uniform() as f32 - 0.5)).collect();
+        for (raw, want_zero) in [(&exact, true), (&noisy, false)] {
+            let host: f64 = rows.iter().map(|&r| term.row(&raw[r * OUTPUT_COUNT..(r + 1) * OUTPUT_COUNT], &data.targets[r])).sum::<f64>() / 64.0;
+            let t = term.tensor(
+                Tensor::<2>::from_data(TensorData::new(raw.clone(), [64, OUTPUT_COUNT]), &device),
+                Tensor::<2>::from_data(TensorData::new(EnergyTerm::targets(&rows, &data.targets), [64, OUTPUT_COUNT]), &device),
+                64,
+                &device,
+            );
+            let tensor = t.into_scalar::<f32>() as f64;
+            assert!((host - tensor).abs() <= 1e-4 * host.max(1e-3), "host {host} vs tensor {tensor}");
+            assert_eq!(host < 1e-4, want_zero, "term {host}");
+        }
+    }
+
     fn tiny() -> TrainConfig {
         TrainConfig { max_epochs: 3, batch_size: 64, progress: false, seed: 9, ..TrainConfig::default() }
     }
