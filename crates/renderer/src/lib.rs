@@ -14,8 +14,10 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop, clippy::collapsible_if)]
 
 pub mod accel;
+pub mod bench;
 pub mod builtins;
 pub mod bvh;
+pub mod cache;
 pub mod geometry;
 pub mod lod;
 pub mod output;
@@ -98,6 +100,16 @@ pub struct Stats {
     /// Fur method and group size K (absent for `reference`).
     pub method: lod::Method,
     pub group_size: Option<u32>,
+    /// `lod`: the level-choice rule, its footprint fraction, and every asset's levels (built or
+    /// not, width, build time, bytes).
+    pub lod_rule: Option<lod::LodRule>,
+    pub lod_fraction: Option<f64>,
+    pub lod_levels: Option<Vec<scene::LevelReport>>,
+    /// How the network was evaluated, and the tables of `cached`.
+    pub inference: lod::InferenceMode,
+    pub inference_tables: usize,
+    pub inference_table_bytes: u64,
+    pub inference_table_build_s: f64,
     /// Strands rendered (aggregated strands for `naive`/`aggregated`) and strands grown.
     pub strands: u64,
     pub source_strands: u64,

@@ -17,6 +17,36 @@
 //! ρ = 0.6, a sprawling one is shrunk to ρ = 0.05 and then covers its members only partly.
 //! Each segment stores ρ = N (r̄_0² + r̄_1²) / (R_0² + R_1²) (clamped to the domain). A group of
 //! one strand is that strand unchanged (N = 1, ρ = 1: rendered with the single fiber).
+//!
+//! **Levels (`--method lod`).** Each fur asset gets the levels K ∈ {1, 8, 64, 512}
+//! ([`LEVEL_GROUP_SIZES`]; level 0 = every strand), all cut from the *same* Morton order, so
+//! the groups nest: the level-l' aggregate that contains strand rank r is r / K_l'
+//! ([`ancestor_rank`]). Each built level has its own BVH. A level's width is the median over
+//! its segments of 2 × max(r0, r1) (its typical strand diameter).
+//!
+//! **Level choice.** A ray carries a cone: spread angle α = 2 tan(fov/2) / height (one pixel at
+//! unit distance) and the path length travelled so far, so its footprint at distance t along
+//! the current ray is w = α · min(path length + t, D), where D is the distance from the camera to
+//! the farthest corner of the fur's bounds (a secondary path is not given a wider cone than a
+//! camera ray gets at the farthest fur; it also bounds which levels can ever be chosen). For each
+//! fur asset the ray meets, w is taken where the ray enters the asset's bounding box (the
+//! smallest footprint along the ray inside it, i.e. the conservative, finer choice), and the
+//! level is the coarsest l with width_l ≤ f · w (f = `--lod-fraction`, default 1.0), else 0.
+//! Rule `bounce` also raises every ray that leaves a scattering vertex (extension and shadow
+//! rays) to at least the level of K = 64.
+//!
+//! **Paths across levels.** The level index never decreases along a path: every ray uses at
+//! least the level of the path's previous fur hit (a path that went coarse stays coarse, so it
+//! never sees the fine strands inside an aggregate it already scattered from). A ray leaving a
+//! strand of level l that is traced at a coarser level l' starts inside (or next to) the level-l'
+//! aggregate containing that strand: hits on that ancestor closer than 4 × its radius are
+//! skipped, just as a ray leaving a strand at its own level skips that strand (the BCSDF
+//! already holds the passage through it).
+//!
+//! **Pruning.** The choice is piecewise constant in w and changes only where f·w crosses a
+//! level width, so evaluating it at those widths, at w = 0 and at w = α·D (with and without the
+//! bounce floor) lists every level a ray can select ([`selectable_levels`]); the others are
+//! aggregated (to learn their width) but get no segments and no BVH.
 
 use crate::geometry::{v3, Segment};
 use bcsdf::aggregated::RHO_DOMAIN;
@@ -33,19 +63,70 @@ pub enum Method {
     Naive,
     /// Aggregated geometry, aggregated BCSDF with the network's outputs at every hit.
     Aggregated,
+    /// The level-of-detail hierarchy (K ∈ [`LEVEL_GROUP_SIZES`]), a level chosen per ray by
+    /// [`LodRule`]; aggregated BCSDF on aggregated levels.
+    Lod,
 }
 
+/// How `lod` chooses a level for a ray (see the module documentation, "Level choice").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LodRule {
+    /// The coarsest level whose strand width is under `fraction` × the ray-cone footprint.
+    Footprint,
+    /// `footprint`, and every ray leaving a scattering vertex uses at least the level of
+    /// K = [`BOUNCE_LEVEL_K`].
+    #[default]
+    Bounce,
+}
+
+/// How the network is evaluated at aggregated hits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InferenceMode {
+    /// One network call (three colour lanes) per hit.
+    #[default]
+    Inline,
+    /// Tables over (ρ, θ_i) per (material, N), built once per scene, interpolated bilinearly
+    /// ([`crate::cache`]).
+    Cached,
+}
+
+/// Strands per aggregate of the LoD levels: level 0 is every strand.
+pub const LEVEL_GROUP_SIZES: [u32; 4] = [1, 8, 64, 512];
+/// The `bounce` rule's floor after the first scattering event: the level of this K.
+pub const BOUNCE_LEVEL_K: u32 = 64;
+/// Default footprint fraction f: a level is fine enough while its width ≤ f × footprint.
+pub const DEFAULT_FRACTION: f64 = 1.0;
+
 /// Level-of-detail options for building a scene.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct LodOptions {
     pub method: Method,
-    /// Strands per aggregate (K); ignored by `reference`.
+    /// Strands per aggregate (K) for `naive`/`aggregated`; ignored by `reference` and `lod`.
     pub group_size: u32,
+    /// `lod`: the level-choice rule and its footprint fraction f.
+    pub rule: LodRule,
+    pub fraction: f64,
+    /// `lod`: image height the footprints are computed for (pixel spread angle =
+    /// 2 tan(fov/2) / height).
+    pub image_height: u32,
+    /// `lod`: also build levels no ray can select (for measuring what pruning saves).
+    pub build_all_levels: bool,
+    pub inference: InferenceMode,
 }
 
 impl Default for LodOptions {
     fn default() -> Self {
-        LodOptions { method: Method::Reference, group_size: 8 }
+        LodOptions {
+            method: Method::Reference,
+            group_size: 8,
+            rule: LodRule::default(),
+            fraction: DEFAULT_FRACTION,
+            image_height: 256,
+            build_all_levels: false,
+            inference: InferenceMode::Inline,
+        }
     }
 }
 
@@ -56,6 +137,10 @@ pub const MAX_GROUP_SIZE: u32 = 1000;
 pub enum LodError {
     #[error("--group-size must be in [1, {MAX_GROUP_SIZE}] (the network's N domain), got {0}")]
     GroupSize(u32),
+    #[error("--lod-fraction must be a finite number > 0, got {0}")]
+    Fraction(f64),
+    #[error("--height must be at least 1")]
+    Height,
     #[error("fur asset {asset}: {segments} segments are not {strands} strands of equal segment count")]
     Ragged { asset: usize, segments: usize, strands: usize },
 }
@@ -64,6 +149,12 @@ impl LodOptions {
     pub fn validate(&self) -> Result<(), LodError> {
         if self.group_size == 0 || self.group_size > MAX_GROUP_SIZE {
             return Err(LodError::GroupSize(self.group_size));
+        }
+        if !(self.fraction > 0.0 && self.fraction.is_finite()) {
+            return Err(LodError::Fraction(self.fraction));
+        }
+        if self.image_height == 0 {
+            return Err(LodError::Height);
         }
         Ok(())
     }
@@ -117,6 +208,70 @@ pub fn group_by_root(roots: &[Vec3], k: usize) -> Vec<Vec<u32>> {
         .collect();
     keyed.sort_unstable();
     keyed.chunks(k).map(|c| c.iter().map(|&(_, i)| i).collect()).collect()
+}
+
+/// The Morton rank of every point (its position in [`group_by_root`]'s order): the groups of
+/// any K are the consecutive runs of K ranks.
+pub fn morton_ranks(roots: &[Vec3]) -> Vec<u32> {
+    let order = group_by_root(roots, 1);
+    let mut rank = vec![0u32; roots.len()];
+    for (r, g) in order.iter().enumerate() {
+        rank[g[0] as usize] = r as u32;
+    }
+    rank
+}
+
+/// Index of the aggregate of size `k` that holds the strand of Morton rank `rank`.
+#[inline]
+pub fn ancestor_rank(rank: u32, k: u32) -> u32 {
+    rank / k.max(1)
+}
+
+/// The coarsest level whose width is at most `fraction` × `footprint` (0 if none), at least
+/// `floor`. `widths` are per level, level 0 first.
+#[inline]
+pub fn choose_level(widths: &[f64], fraction: f64, footprint: f64, floor: usize) -> usize {
+    let limit = fraction * footprint;
+    let mut best = 0;
+    for (l, &w) in widths.iter().enumerate() {
+        if w <= limit {
+            best = l;
+        }
+    }
+    best.max(floor).min(widths.len().saturating_sub(1))
+}
+
+/// Which levels [`choose_level`] can return for footprints in [0, `max_footprint`] and the
+/// path floors a path can reach (`bounce_floor`: the bounce rule's floor, if any). See the
+/// module documentation, "Pruning".
+pub fn selectable_levels(widths: &[f64], fraction: f64, max_footprint: f64, bounce_floor: Option<usize>) -> Vec<bool> {
+    let mut sel = vec![false; widths.len()];
+    if widths.is_empty() {
+        return sel;
+    }
+    let mut footprints = vec![0.0, max_footprint];
+    footprints.extend(widths.iter().map(|w| w / fraction).filter(|w| *w <= max_footprint));
+    let mut chosen: Vec<usize> = footprints.iter().map(|&w| choose_level(widths, fraction, w, 0)).collect();
+    if let Some(b) = bounce_floor {
+        chosen.extend(chosen.clone().into_iter().map(|l| l.max(b).min(widths.len() - 1)));
+    }
+    // A path floor is a level chosen earlier on the path: the max of two selectable levels is
+    // one of them, so the set is closed already.
+    for l in chosen {
+        sel[l] = true;
+    }
+    sel
+}
+
+/// Median of `2 × max(r0, r1)` over `segments` (0 for none).
+pub fn median_width(segments: &[Segment]) -> f64 {
+    let mut d: Vec<f32> = segments.iter().map(|s| 2.0 * s.r0.max(s.r1)).collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    let mid = d.len() / 2;
+    let (_, m, _) = d.select_nth_unstable_by(mid, f32::total_cmp);
+    *m as f64
 }
 
 /// Aggregates `strands` strands of `per` segments each (stored strand after strand in
@@ -267,6 +422,41 @@ mod tests {
         let s = Segment::new(Vec3::ZERO, 0.1, Vec3::X, 0.1);
         let e = aggregate(2, &[s, s, s], 2, 8).unwrap_err();
         assert_eq!(e.to_string(), "fur asset 2: 3 segments are not 2 strands of equal segment count");
-        assert_eq!(LodOptions { method: Method::Naive, group_size: 0 }.validate().unwrap_err(), LodError::GroupSize(0));
+        assert_eq!(LodOptions { method: Method::Naive, group_size: 0, ..Default::default() }.validate().unwrap_err(), LodError::GroupSize(0));
+    }
+
+    #[test]
+    fn level_choice_is_the_coarsest_fine_enough_level_and_monotone() {
+        let widths = [1.0, 4.0, 16.0, 64.0];
+        assert_eq!(choose_level(&widths, 1.0, 0.5, 0), 0);
+        assert_eq!(choose_level(&widths, 1.0, 4.0, 0), 1);
+        assert_eq!(choose_level(&widths, 1.0, 20.0, 0), 2);
+        assert_eq!(choose_level(&widths, 0.5, 20.0, 0), 1);
+        assert_eq!(choose_level(&widths, 1.0, 1e9, 0), 3);
+        assert_eq!(choose_level(&widths, 1.0, 0.5, 2), 2);
+        // Wider footprints and higher floors never choose a finer level.
+        let mut last = 0;
+        for i in 0..200 {
+            let l = choose_level(&widths, 1.0, i as f64 * 0.5, 0);
+            assert!(l >= last);
+            last = l;
+        }
+        assert_eq!(selectable_levels(&widths, 1.0, 5.0, None), vec![true, true, false, false]);
+        assert_eq!(selectable_levels(&widths, 1.0, 5.0, Some(2)), vec![true, true, true, false]);
+        assert_eq!(selectable_levels(&widths, 1.0, 100.0, None), vec![true; 4]);
+    }
+
+    #[test]
+    fn morton_ranks_nest_the_groups_of_every_level() {
+        let mut rng = bcsdf::sampling::Rng::new(5);
+        let pts: Vec<Vec3> = (0..777).map(|_| Vec3::new(rng.uniform(), rng.uniform(), rng.uniform())).collect();
+        let rank = morton_ranks(&pts);
+        for k in [8usize, 64, 512] {
+            for (g, members) in group_by_root(&pts, k).iter().enumerate() {
+                for &m in members {
+                    assert_eq!(ancestor_rank(rank[m as usize], k as u32) as usize, g, "K = {k}");
+                }
+            }
+        }
     }
 }

@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use renderer::accel::BvhKind;
-use renderer::lod::{LodOptions, Method};
+use renderer::lod::{InferenceMode, LodOptions, LodRule, Method};
 use renderer::output::{self, ToneMap};
 use renderer::{render, Scene, Settings, Stats};
 use std::path::PathBuf;
@@ -29,7 +29,10 @@ enum Cmd {
     /// Compare two EXR images: relMSE, MSE, PSNR and a false-colour difference PNG.
     Compare(CompareArgs),
     /// Measure BVH build time, memory and traversal speed on a scene.
-    BenchBvh(BenchArgs),
+    BenchBvh(BvhBenchArgs),
+    /// Run time against error of every method: ground truth (cached), each method at a series
+    /// of spp; writes bench.csv, bench.svg, summary.json, index.html and PNGs.
+    Bench(MethodBenchArgs),
     /// Print a built-in scene's TOML (a documented example of the scene format).
     Show {
         /// Built-in scene name.
@@ -82,6 +85,20 @@ struct RenderArgs {
     /// Strands per aggregated strand (K) for naive and aggregated, 1..=1000.
     #[arg(long, default_value_t = 8)]
     group_size: u32,
+    /// `lod`: level choice per ray (footprint, or footprint plus a K = 64 floor after the
+    /// first bounce).
+    #[arg(long, value_enum, default_value_t = LodRule::default())]
+    lod_rule: LodRule,
+    /// `lod`: a level is fine enough while its strand width ≤ this × the ray footprint.
+    #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION)]
+    lod_fraction: f64,
+    /// `lod`: also build the levels no ray can select (to measure what pruning saves).
+    #[arg(long, hide = true)]
+    lod_build_all: bool,
+    /// Network evaluation at aggregated hits: inline (one call per hit) or cached (tables over
+    /// ρ and θ_i, interpolated).
+    #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]
+    inference: InferenceMode,
     /// Network weights (.safetensors from `trainer export`) for `aggregated` [default: the model
     /// embedded in the `inference` crate].
     #[arg(long)]
@@ -109,7 +126,55 @@ struct CompareArgs {
 }
 
 #[derive(clap::Args, Debug)]
-struct BenchArgs {
+struct MethodBenchArgs {
+    /// Scene (file or built-in).
+    scene: String,
+    /// Image width in pixels.
+    #[arg(long, default_value_t = 128)]
+    width: u32,
+    /// Image height in pixels.
+    #[arg(long, default_value_t = 128)]
+    height: u32,
+    /// Samples per pixel of the method renders, ascending.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+    spp: Vec<u32>,
+    /// Samples per pixel of the ground truth (reference method).
+    #[arg(long, default_value_t = 256)]
+    gt_spp: u32,
+    /// Seed of the ground truth.
+    #[arg(long, default_value_t = 0)]
+    gt_seed: u64,
+    /// Seed of the method renders (must differ from --gt-seed).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Maximum scattering events per path.
+    #[arg(long, default_value_t = 256)]
+    max_depth: u32,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Methods to run, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "reference,naive,aggregated,lod-footprint,lod-bounce")]
+    methods: Vec<renderer::bench::BenchMethod>,
+    /// K of naive and aggregated, 1..=1000.
+    #[arg(long, default_value_t = 8)]
+    group_size: u32,
+    /// Footprint fraction f of the lod methods.
+    #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION)]
+    lod_fraction: f64,
+    /// Network evaluation at aggregated hits.
+    #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]
+    inference: InferenceMode,
+    /// Output folder (the ground truth is cached in its `cache/`) [default: bench/SCENE].
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// No progress bar or per-render lines.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct BvhBenchArgs {
     /// Scene (file or built-in).
     #[arg(default_value = "furball-large")]
     scene: String,
@@ -164,6 +229,7 @@ fn run(cli: Cli) -> Result<i32> {
         Cmd::Render(a) => cmd_render(a),
         Cmd::Compare(a) => cmd_compare(a),
         Cmd::BenchBvh(a) => cmd_bench(a),
+        Cmd::Bench(a) => cmd_method_bench(a),
         Cmd::Show { name } => match renderer::builtins::builtin(&name) {
             Some(t) => {
                 emit(&t)?;
@@ -212,7 +278,15 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     .context("cannot install the Ctrl-C handler")?;
 
     let t_build = Instant::now();
-    let lod = LodOptions { method: a.method, group_size: a.group_size };
+    let lod = LodOptions {
+        method: a.method,
+        group_size: a.group_size,
+        rule: a.lod_rule,
+        fraction: a.lod_fraction,
+        image_height: s.height,
+        build_all_levels: a.lod_build_all,
+        inference: a.inference,
+    };
     lod.validate()?;
     // One model per process: leaking it gives the scene a 'static reference like the default's.
     let model: &'static inference::Mlp = match &a.model {
@@ -220,8 +294,10 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         None => inference::default_model(),
     };
     let mut scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh, lod))?;
-    scene.model = model;
-    let model_info = (a.method == Method::Aggregated).then(|| {
+    if a.model.is_some() {
+        pool.install(|| scene.set_model(model))?;
+    }
+    let model_info = matches!(a.method, Method::Aggregated | Method::Lod).then(|| {
         let m = model.metadata();
         let get = |k: &str| m.get(k).cloned().unwrap_or_default();
         renderer::ModelInfo {
@@ -288,7 +364,14 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         average_bounces_per_path: if c.paths > 0 { c.bounces as f64 / c.paths as f64 } else { 0.0 },
         depth_limited_paths: c.depth_limited_paths,
         method: a.method,
-        group_size: (a.method != Method::Reference).then_some(a.group_size),
+        group_size: matches!(a.method, Method::Naive | Method::Aggregated).then_some(a.group_size),
+        lod_rule: (a.method == Method::Lod).then_some(a.lod_rule),
+        lod_fraction: (a.method == Method::Lod).then_some(a.lod_fraction),
+        lod_levels: (a.method == Method::Lod).then(|| scene.level_report()),
+        inference: a.inference,
+        inference_tables: scene.inference_tables.len(),
+        inference_table_bytes: scene.inference_tables.bytes() as u64,
+        inference_table_build_s: scene.inference_tables.build_s,
         strands: scene.strands,
         source_strands: scene.source_strands,
         lod_build_s: scene.lod_build_s,
@@ -369,7 +452,62 @@ fn cmd_compare(a: CompareArgs) -> Result<i32> {
     Ok(0)
 }
 
-fn cmd_bench(a: BenchArgs) -> Result<i32> {
+fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
+    let threads = pool(a.threads)?.current_num_threads();
+    let name = renderer::load(&a.scene)?.name;
+    let output = a.output.clone().unwrap_or_else(|| PathBuf::from("bench").join(&name));
+    let list = |v: &[u32]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
+    let methods: Vec<&str> = a.methods.iter().map(|m| m.name()).collect();
+    let command = format!(
+        "renderer bench {} --width {} --height {} --spp {} --gt-spp {} --gt-seed {} --seed {} --max-depth {} --threads {threads} --methods {} --group-size {} --lod-fraction {} --inference {} -o {}",
+        a.scene, a.width, a.height, list(&a.spp), a.gt_spp, a.gt_seed, a.seed, a.max_depth, methods.join(","), a.group_size, a.lod_fraction,
+        match a.inference { InferenceMode::Inline => "inline", InferenceMode::Cached => "cached" },
+        output.display()
+    );
+    let cfg = renderer::bench::BenchConfig {
+        scene: a.scene.clone(),
+        width: a.width,
+        height: a.height,
+        spp: a.spp.clone(),
+        gt_spp: a.gt_spp,
+        gt_seed: a.gt_seed,
+        seed: a.seed,
+        max_depth: a.max_depth,
+        threads,
+        group_size: a.group_size,
+        fraction: a.lod_fraction,
+        inference: a.inference,
+        methods: a.methods.clone(),
+        output: output.clone(),
+        command,
+    };
+    cfg.validate()?;
+    let loaded = renderer::load(&a.scene)?;
+    let cached = renderer::bench::ground_truth_path(&cfg, &loaded.name, &loaded.spec).exists();
+    let pb = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(renderer::bench::total_tiles(&cfg, !cached)) };
+    pb.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} tiles, ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let quiet = a.quiet;
+    let s = renderer::bench::run(&cfg, &|| pb.inc(1), &|line: &str| {
+        if !quiet {
+            pb.println(line);
+        }
+    })?;
+    pb.finish_and_clear();
+    if !a.quiet {
+        for m in &s.methods {
+            eprintln!("{:<13} equal quality: {}; equal time: {}", m.method.name(), m.equal_quality_text, m.equal_time_text);
+        }
+        eprintln!("wrote {}/{{bench.csv,bench.svg,summary.json,index.html}}", output.display());
+        eprintln!("reproduce: {}", cfg.command);
+    }
+    Ok(0)
+}
+
+fn cmd_bench(a: BvhBenchArgs) -> Result<i32> {
     let loaded = renderer::load(&a.scene)?;
     let pool = pool(a.threads)?;
     let threads = pool.current_num_threads();

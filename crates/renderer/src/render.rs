@@ -14,10 +14,10 @@
 //!   throughput)` and divides the survivors' throughput by the survival probability (unbiased).
 
 use crate::geometry::Ray;
-use crate::scene::{HitKind, Light, Material, Scene, Skip};
+use crate::scene::{ConeState, HitKind, Light, Material, Scene, Skip};
 use bcsdf::math::{PI, TAU};
 use bcsdf::sampling::Rng;
-use crate::lod::Method;
+use crate::lod::{InferenceMode, Method};
 use bcsdf::aggregated::{direct_transmission, AggregatedFrame};
 use bcsdf::{FurFrame, Rgb, Vec3};
 use serde::Serialize;
@@ -64,6 +64,10 @@ pub struct Counters {
     /// their ranges (or non-finite ones replaced), and energies scaled down to keep the total ≤ 1.
     pub repaired_range_hits: u64,
     pub repaired_energy_hits: u64,
+    /// `--inference cached`: hits shaded from the tables (also counted in `network_calls`).
+    pub table_lookups: u64,
+    /// Fur hits per LoD level (index = level; everything is level 0 without `lod`).
+    pub level_hits: [u64; 4],
 }
 
 impl Counters {
@@ -79,6 +83,10 @@ impl Counters {
         self.inference_errors += o.inference_errors;
         self.repaired_range_hits += o.repaired_range_hits;
         self.repaired_energy_hits += o.repaired_energy_hits;
+        self.table_lookups += o.table_lookups;
+        for l in 0..4 {
+            self.level_hits[l] += o.level_hits[l];
+        }
     }
     pub fn rays(&self) -> u64 {
         self.camera_rays + self.extension_rays + self.shadow_rays
@@ -194,6 +202,25 @@ impl Bsdf<'_> {
     }
 }
 
+/// Switches for measuring what the skips save (`README`, "Skips"); read once per process from
+/// the environment, all off by default.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MeasureSwitches {
+    /// `FURLOD_NETWORK_AT_N1=1`: call the network also on aggregated-method strands with N = 1.
+    pub network_at_n1: bool,
+    /// `FURLOD_SHADOW_CLOSEST=1`: shadow rays find the closest hit and build its hit record
+    /// (what shading work on shadow rays would start with) instead of an any-hit query.
+    pub shadow_closest: bool,
+}
+
+pub fn measure_switches() -> MeasureSwitches {
+    static S: std::sync::OnceLock<MeasureSwitches> = std::sync::OnceLock::new();
+    *S.get_or_init(|| {
+        let on = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
+        MeasureSwitches { network_at_n1: on("FURLOD_NETWORK_AT_N1"), shadow_closest: on("FURLOD_SHADOW_CLOSEST") }
+    })
+}
+
 /// Radiance along a camera ray. Returns (radiance, bounces, depth limited).
 pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &mut Counters) -> Rgb {
     let mut l = Rgb::ZERO;
@@ -205,10 +232,14 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
     let nl = scene.lights.len();
     let eps = 1e-9 * scene.scale;
     let mut bounces = 0u32;
+    let switches = measure_switches();
+    let network = matches!(scene.lod.method, Method::Aggregated | Method::Lod);
+    // The `lod` level choice's path state (unused by the other methods).
+    let mut cone = ConeState::default();
     c.paths += 1;
     c.camera_rays += 1;
     loop {
-        let hit = scene.intersect(&ray, &skip);
+        let hit = scene.intersect_cone(&ray, &skip, cone);
         let Some(hit) = hit else {
             if let Some(env) = &scene.environment {
                 let le = env.radiance(ray.d);
@@ -237,6 +268,15 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             break;
         }
         bounces += 1;
+        // Rays leaving this vertex: the path so far, at least this hit's level (levels never
+        // decrease along a path) and, for the bounce rule, at least its floor.
+        let out_cone = ConeState {
+            path_len: cone.path_len + hit.t,
+            floor: cone.floor.max(hit.level).max(scene.lod_bounce_floor.unwrap_or(0)),
+        };
+        if let HitKind::Fiber { .. } = hit.kind {
+            c.level_hits[(hit.level as usize).min(3)] += 1;
+        }
         let wo = -ray.d;
         let bsdf = match &scene.materials[hit.material as usize] {
             Material::Lambert(a) => Bsdf::Lambert { albedo: *a, n: if hit.n.dot(wo) < 0.0 { -hit.n } else { hit.n } },
@@ -244,18 +284,29 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                 let (y, z) = hit.n.orthonormal_basis();
                 let wo_local = Bsdf::local(hit.n, y, z, wo);
                 let (n_fibers, rho) = match hit.kind {
-                    HitKind::Fiber { strand, .. } if scene.lod.method == Method::Aggregated => scene.aggregate_of(strand, hit.prim),
+                    HitKind::Fiber { strand, .. } if network => scene.aggregate_of(strand, hit.prim),
                     _ => (1, 1.0),
                 };
-                let outputs = if n_fibers > 1 {
+                // N = 1 is the single fiber: no network call (unless measuring that skip).
+                let outputs = if n_fibers > 1 || (network && switches.network_at_n1 && matches!(hit.kind, HitKind::Fiber { .. })) {
                     // θ_i of the conditioning direction (the network input), one lane per channel.
                     let theta = wo_local.x.clamp(-1.0, 1.0).asin();
                     let theta = if theta.is_finite() { theta } else { 0.0 };
-                    match scene.model.predict_rgb(f.params(), rho, n_fibers as f64, theta) {
-                        Ok(o) => Some(o),
-                        Err(_) => {
-                            c.inference_errors += 1;
-                            None
+                    let cached = if scene.lod.inference == InferenceMode::Cached {
+                        scene.inference_tables.lookup(hit.material, n_fibers, rho, theta)
+                    } else {
+                        None
+                    };
+                    if cached.is_some() {
+                        c.table_lookups += 1;
+                        cached
+                    } else {
+                        match scene.model.predict_rgb(f.params(), rho, n_fibers as f64, theta) {
+                            Ok(o) => Some(o),
+                            Err(_) => {
+                                c.inference_errors += 1;
+                                None
+                            }
                         }
                     }
                 } else {
@@ -276,9 +327,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             }
         };
         let (origin_for, spawn_skip) = match hit.kind {
-            HitKind::Fiber { strand, radius } => {
-                (None, Skip { prim: hit.prim, strand, strand_t: 4.0 * radius as f64 })
-            }
+            HitKind::Fiber { .. } => (None, scene.fiber_skip(&hit)),
             _ => {
                 let n = if let Bsdf::Lambert { n, .. } = &bsdf { *n } else { hit.n };
                 (Some(n), Skip { prim: hit.prim, ..Skip::NONE })
@@ -323,7 +372,12 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                     c.shadow_rays += 1;
                     let sray = Ray::new(origin(wi), wi);
                     let tmax = if dist.is_finite() { dist * (1.0 - 1e-9) } else { f64::INFINITY };
-                    if !scene.occluded(&sray, tmax, &spawn_skip) {
+                    let blocked = if switches.shadow_closest {
+                        scene.intersect_cone(&sray, &spawn_skip, out_cone).is_some_and(|h| h.t < tmax && !matches!(h.kind, HitKind::Light(_)))
+                    } else {
+                        scene.occluded_cone(&sray, tmax, &spawn_skip, out_cone)
+                    };
+                    if !blocked {
                         let lpdf = p_sel * pdf;
                         let w = if delta { 1.0 } else { power_heuristic(lpdf, bpdf) };
                         l += beta * f * le * (w / lpdf);
@@ -352,6 +406,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         }
         ray = Ray::new(origin(wi), wi);
         skip = spawn_skip;
+        cone = out_cone;
         c.extension_rays += 1;
     }
     c.bounces += bounces as u64;
@@ -481,10 +536,7 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
             for _ in c * chunk..((c + 1) * chunk).min(n) {
                 let ray = scene.camera.ray(rng.uniform(), rng.uniform(), 1.0);
                 if let Some(h) = scene.intersect(&ray, &Skip::NONE) {
-                    let skip = match h.kind {
-                        HitKind::Fiber { strand, radius } => Skip { prim: h.prim, strand, strand_t: 4.0 * radius as f64 },
-                        _ => Skip { prim: h.prim, ..Skip::NONE },
-                    };
+                    let skip = scene.fiber_skip(&h);
                     out.push((h.p, skip));
                 }
             }

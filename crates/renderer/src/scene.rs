@@ -3,7 +3,7 @@
 use crate::accel::{Accel, BvhKind};
 use crate::bvh::BuildRef;
 use crate::geometry::{v3, Plane, Ray, Segment, Sphere, Triangle};
-use crate::lod::{LodError, LodOptions, Method};
+use crate::lod::{LodError, LodOptions, LodRule, Method};
 use crate::spec::{EnvSpec, SceneSpec};
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, FurBcsdf, Rgb, Vec3};
@@ -99,6 +99,8 @@ pub struct Hit {
     pub h: f64,
     /// Primitive id (BVH id space, or `PLANE_BASE + i` for infinite planes).
     pub prim: u32,
+    /// `lod`: the level of the fur hit (0 otherwise).
+    pub level: u8,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -118,6 +120,12 @@ pub const NO_PRIM: u32 = u32::MAX;
 #[derive(Clone, Copy, Debug)]
 pub struct Skip {
     pub prim: u32,
+    /// `lod` fiber origins: the asset, level and Morton rank of the strand left, so a ray traced
+    /// at a coarser level skips the aggregate holding that strand (see [`crate::lod`], "Paths
+    /// across levels"); `asset` is `NO_PRIM` otherwise.
+    pub asset: u32,
+    pub level: u8,
+    pub rank: u32,
     /// For fiber origins: hits on the same strand closer than `strand_t` are ignored (they are the
     /// fiber itself at a joint of two segments; the far-field BCSDF already accounts for the
     /// passage through the fiber).
@@ -126,7 +134,76 @@ pub struct Skip {
 }
 
 impl Skip {
-    pub const NONE: Skip = Skip { prim: NO_PRIM, strand: NO_PRIM, strand_t: 0.0 };
+    pub const NONE: Skip = Skip { prim: NO_PRIM, asset: NO_PRIM, level: 0, rank: 0, strand: NO_PRIM, strand_t: 0.0 };
+}
+
+/// One level of a fur asset's LoD hierarchy ([`crate::lod`]).
+#[derive(Debug)]
+pub struct LodLevel {
+    /// Strands per aggregate (1: the strands themselves).
+    pub k: u32,
+    /// Whether a ray can select it (else it has no segments and no BVH).
+    pub built: bool,
+    /// Median strand diameter (2 max(r0, r1)) of its segments.
+    pub width: f64,
+    /// Its global segment and strand ranges (empty when not built).
+    pub first_segment: u32,
+    pub segments: u32,
+    pub first_strand: u32,
+    pub strands: u32,
+    /// Strands it would have (also when not built).
+    pub aggregated_strands: u32,
+    pub bvh: Option<Accel>,
+    /// Seconds grouping + aggregating (0 for level 0) and building its BVH.
+    pub aggregate_s: f64,
+    pub bvh_build_s: f64,
+}
+
+impl LodLevel {
+    /// Segments (32 B) + strand ids (4 B) + ρ (4 B) per segment, N (4 B) per strand, BVH.
+    pub fn bytes(&self) -> usize {
+        self.segments as usize * (std::mem::size_of::<Segment>() + 8) + self.strands as usize * 4 + self.bvh.as_ref().map_or(0, |b| b.bytes())
+    }
+}
+
+/// One row of [`Scene::level_report`].
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct LevelReport {
+    pub asset: u32,
+    pub level: u32,
+    pub k: u32,
+    pub built: bool,
+    /// Median strand diameter of the level (scene units).
+    pub width: f64,
+    /// Strands of the level (also when not built); segments stored (0 when not built).
+    pub strands: u32,
+    pub segments: u32,
+    pub aggregate_s: f64,
+    pub bvh_build_s: f64,
+    /// Segments, strand ids, ρ, N and BVH of the level.
+    pub bytes: u64,
+}
+
+/// The levels of one fur asset.
+#[derive(Debug)]
+pub struct AssetLevels {
+    pub levels: Vec<LodLevel>,
+    /// `levels[l].width`, for the level choice.
+    pub widths: Vec<f64>,
+    /// Morton rank of each level-0 strand (asset-local index).
+    pub rank: Vec<u32>,
+    /// Bounds of its built levels.
+    pub lo: Vec3,
+    pub hi: Vec3,
+}
+
+/// The part of a path's state the `lod` level choice reads.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ConeState {
+    /// Distance travelled from the camera to the current ray's origin.
+    pub path_len: f64,
+    /// Lowest level the ray may use (never decreases along a path).
+    pub floor: u8,
 }
 
 #[derive(Debug)]
@@ -165,6 +242,14 @@ pub struct Scene {
     pub strand_n: Vec<u32>,
     /// Seconds spent grouping and building aggregated strands.
     pub lod_build_s: f64,
+    /// `lod`: the levels per fur asset (empty otherwise), the pixel spread angle α, the cap D
+    /// of the path length in the footprint, and the bounce rule's floor level.
+    pub lod_assets: Vec<AssetLevels>,
+    pub lod_spread: f64,
+    pub lod_max_distance: f64,
+    pub lod_bounce_floor: Option<u8>,
+    /// Inference tables for `--inference cached` (empty for inline).
+    pub inference_tables: crate::cache::Tables,
     /// The network that `aggregated` evaluates (the embedded default unless replaced, e.g. by
     /// `renderer render --model`).
     pub model: &'static inference::Mlp,
@@ -187,6 +272,8 @@ pub enum BuildError {
     NoLight,
     #[error(transparent)]
     Lod(#[from] LodError),
+    #[error("cannot tabulate the network: {0}")]
+    Inference(#[from] inference::InferenceError),
 }
 
 /// A surface fur can grow on.
@@ -414,6 +501,8 @@ impl Scene {
         let mut seg_strand: Vec<u32> = Vec::new();
         let mut fur = Vec::new();
         let mut strands: u64 = 0;
+        // Every asset's grown strands (segments, strand count, material), aggregated below.
+        let mut grown: Vec<(Vec<Segment>, usize, u32)> = Vec::new();
         for (i, fs) in spec.fur.iter().enumerate() {
             let surf = match named.iter().find(|(n, _)| *n == fs.on) {
                 None => {
@@ -428,8 +517,6 @@ impl Scene {
                 Some((_, Some(s))) => s,
             };
             let material = push_fur_material(&mut materials, fs.material);
-            let first_segment = segments.len() as u32;
-            let first_strand = strands as u32;
             // Generate strands in parallel chunks, deterministically (one stream per strand).
             let chunk = 4096usize;
             let count = fs.count as usize;
@@ -449,15 +536,10 @@ impl Scene {
                     .collect()
             };
             let asset: Vec<Segment> = chunks.into_iter().flatten().collect();
-            let n = add_asset(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, fs.count as usize, first_strand, aggregate.then_some(lod.group_size), fur.len(), &mut lod_build_s)?;
-            source_strands += fs.count as u64;
-            strands += n as u64;
-            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: segments.len() as u32 - first_segment, material });
+            grown.push((asset, fs.count as usize, material));
         }
         for b in &spec.block {
             let material = push_fur_material(&mut materials, b.material);
-            let first_segment = segments.len() as u32;
-            let first_strand = strands as u32;
             let axis = vec(b.axis).normalized();
             let (e1, e2) = axis.orthonormal_basis();
             let center = vec(b.center);
@@ -474,8 +556,43 @@ impl Scene {
                     asset.push(Segment::new(p0, b.radius, p1, b.radius));
                 }
             }
-            let n = add_asset(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, b.count as usize, first_strand, aggregate.then_some(lod.group_size), fur.len(), &mut lod_build_s)?;
-            source_strands += b.count as u64;
+            grown.push((asset, b.count as usize, material));
+        }
+        let cam = &spec.camera;
+        let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
+        let lod_spread = 2.0 * camera.tan_half / lod.image_height.max(1) as f64;
+        // D: the farthest corner of the grown fur's bounds from the camera.
+        let mut lod_max_distance: f64 = 0.0;
+        for (asset, _, _) in &grown {
+            let (mut lo, mut hi) = (Vec3::splat_f(f64::INFINITY), Vec3::splat_f(f64::NEG_INFINITY));
+            for g in asset {
+                let (a, b) = g.bounds();
+                lo = lo.min(v3(a));
+                hi = hi.max(v3(b));
+            }
+            if lo.is_finite() && hi.is_finite() {
+                for c in 0..8 {
+                    let corner = Vec3::new(if c & 1 == 0 { lo.x } else { hi.x }, if c & 2 == 0 { lo.y } else { hi.y }, if c & 4 == 0 { lo.z } else { hi.z });
+                    lod_max_distance = lod_max_distance.max((corner - camera.from).length());
+                }
+            }
+        }
+        let bounce_k_level = crate::lod::LEVEL_GROUP_SIZES.iter().position(|&k| k == crate::lod::BOUNCE_LEVEL_K).unwrap_or(0);
+        let lod_bounce_floor = (lod.method == Method::Lod && lod.rule == LodRule::Bounce).then_some(bounce_k_level as u8);
+        let mut lod_assets: Vec<AssetLevels> = Vec::new();
+        for (index, (asset, count, material)) in grown.into_iter().enumerate() {
+            let first_segment = segments.len() as u32;
+            let first_strand = strands as u32;
+            let n = if lod.method == Method::Lod {
+                let levels = add_asset_levels(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, count, first_strand, index, &lod, lod_spread * lod_max_distance, lod_bounce_floor.map(|l| l as usize))?;
+                let n = levels.levels.iter().map(|l| l.strands).sum();
+                lod_build_s += levels.levels.iter().map(|l| l.aggregate_s).sum::<f64>();
+                lod_assets.push(levels);
+                n
+            } else {
+                add_asset(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, count, first_strand, aggregate.then_some(lod.group_size), index, &mut lod_build_s)?
+            };
+            source_strands += count as u64;
             strands += n as u64;
             fur.push(FurAsset { first_segment, first_strand, strands: n, segments: segments.len() as u32 - first_segment, material });
         }
@@ -513,15 +630,8 @@ impl Scene {
         let nseg = segments.len();
         let ntri = triangles.len();
         let refs: Vec<BuildRef> = {
-            use rayon::prelude::*;
-            let mut refs: Vec<BuildRef> = segments
-                .par_iter()
-                .enumerate()
-                .map(|(i, s)| {
-                    let (min, max) = s.bounds();
-                    BuildRef { min, max, id: i as u32 }
-                })
-                .collect();
+            // `lod` levels have BVHs of their own; the scene's BVH then holds the surfaces only.
+            let mut refs: Vec<BuildRef> = if lod.method == Method::Lod { Vec::new() } else { segment_refs(&segments, 0..nseg) };
             refs.extend(triangles.iter().enumerate().map(|(i, t)| {
                 let (min, max) = t.bounds();
                 BuildRef { min, max, id: (nseg + i) as u32 }
@@ -539,27 +649,35 @@ impl Scene {
             hi = hi.max(v3(r.max));
         }
         let mut bvh = Accel::build(refs, kind);
-        // Store the segments in leaf order (and renumber them), so a traversal reads neighbouring
-        // segments from neighbouring memory instead of chasing ids across the whole array.
-        let (segments, seg_strand, seg_rho) = {
-            let mut new_seg = Vec::with_capacity(nseg);
-            let mut new_strand = Vec::with_capacity(nseg);
-            let mut new_rho = Vec::with_capacity(seg_rho.len());
-            for p in bvh.prims_mut().iter_mut() {
-                if (*p as usize) < nseg {
-                    new_seg.push(segments[*p as usize]);
-                    new_strand.push(seg_strand[*p as usize]);
-                    if !seg_rho.is_empty() {
-                        new_rho.push(seg_rho[*p as usize]);
-                    }
-                    *p = (new_seg.len() - 1) as u32;
+        let mut segments = segments;
+        let mut seg_strand = seg_strand;
+        let mut seg_rho = seg_rho;
+        if lod.method != Method::Lod {
+            reorder_in_leaf_order(&mut bvh, 0..nseg, &mut segments, &mut seg_strand, &mut seg_rho);
+        }
+        for a in lod_assets.iter_mut() {
+            let (mut alo, mut ahi) = (Vec3::splat_f(f64::INFINITY), Vec3::splat_f(f64::NEG_INFINITY));
+            for lev in a.levels.iter_mut().filter(|l| l.built) {
+                let tl = Instant::now();
+                let range = lev.first_segment as usize..(lev.first_segment + lev.segments) as usize;
+                let refs = segment_refs(&segments, range.clone());
+                for r in &refs {
+                    alo = alo.min(v3(r.min));
+                    ahi = ahi.max(v3(r.max));
                 }
+                let mut b = Accel::build(refs, kind);
+                reorder_in_leaf_order(&mut b, range, &mut segments, &mut seg_strand, &mut seg_rho);
+                lev.bvh = Some(b);
+                lev.bvh_build_s = tl.elapsed().as_secs_f64();
             }
-            (new_seg, new_strand, new_rho)
-        };
+            lo = lo.min(alo);
+            hi = hi.max(ahi);
+            // Padded like the BVH boxes (f32 bounds of f64 geometry).
+            let pad = |v: Vec3| Vec3::splat_f(1e-6 * (1.0 + v.abs().max_component()));
+            a.lo = alo - pad(alo);
+            a.hi = ahi + pad(ahi);
+        }
         let bvh_build_s = t0.elapsed().as_secs_f64();
-        let cam = &spec.camera;
-        let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
         let centre = if lo.is_finite() && hi.is_finite() { (lo + hi) * 0.5 } else { vec(cam.to) };
         let light_prob = light_selection(&lights, environment.as_ref(), centre);
         let mut light_cdf = Vec::with_capacity(light_prob.len());
@@ -573,7 +691,7 @@ impl Scene {
         if lo.is_finite() && hi.is_finite() {
             scale = scale.max(lo.abs().max_component()).max(hi.abs().max_component());
         }
-        Ok(Scene {
+        let mut scene = Scene {
             name: name.to_string(),
             camera,
             segments,
@@ -599,8 +717,53 @@ impl Scene {
             seg_rho,
             strand_n,
             lod_build_s,
+            lod_assets,
+            lod_spread,
+            lod_max_distance,
+            lod_bounce_floor,
+            inference_tables: crate::cache::Tables::default(),
             model: inference::default_model(),
-        })
+        };
+        scene.set_model(inference::default_model())?;
+        Ok(scene)
+    }
+
+    /// Sets the network the aggregated BCSDF reads and, for `--inference cached`, tabulates it
+    /// for every (material, N > 1) of the scene's strands ([`crate::cache`]).
+    pub fn set_model(&mut self, model: &'static inference::Mlp) -> Result<(), inference::InferenceError> {
+        self.model = model;
+        self.inference_tables = crate::cache::Tables::default();
+        if self.lod.inference == crate::lod::InferenceMode::Cached && matches!(self.lod.method, Method::Aggregated | Method::Lod) {
+            let pairs: Vec<(u32, u32)> = self
+                .fur
+                .iter()
+                .flat_map(|a| (a.first_strand..a.first_strand + a.strands).filter_map(|s| self.strand_n.get(s as usize).map(|&n| (a.material, n))))
+                .collect();
+            self.inference_tables = crate::cache::Tables::build(model, &self.materials, pairs)?;
+        }
+        Ok(())
+    }
+
+    /// Per asset and level: what was built and what it cost (the `lod` statistics).
+    pub fn level_report(&self) -> Vec<LevelReport> {
+        let mut out = Vec::new();
+        for (ai, a) in self.lod_assets.iter().enumerate() {
+            for (l, lev) in a.levels.iter().enumerate() {
+                out.push(LevelReport {
+                    asset: ai as u32,
+                    level: l as u32,
+                    k: lev.k,
+                    built: lev.built,
+                    width: lev.width,
+                    strands: lev.aggregated_strands,
+                    segments: lev.segments,
+                    aggregate_s: lev.aggregate_s,
+                    bvh_build_s: lev.bvh_build_s,
+                    bytes: lev.bytes() as u64,
+                });
+            }
+        }
+        out
     }
 
     /// Bytes of strand geometry plus the BVH.
@@ -611,6 +774,7 @@ impl Scene {
             + self.bvh.bytes()
             + self.seg_rho.len() * 4
             + self.strand_n.len() * 4
+            + self.lod_assets.iter().flat_map(|a| &a.levels).filter_map(|l| l.bvh.as_ref()).map(|b| b.bytes()).sum::<usize>()
     }
 
     /// Fibers N of a strand and the density ρ of a segment (1, 1 for single fibers).
@@ -631,6 +795,13 @@ impl Scene {
     /// Tests primitive `id` (BVH id space).
     #[inline]
     pub fn test_prim(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip) -> Option<f64> {
+        self.test_prim_skipping(id, ray, tmax, skip, NO_PRIM)
+    }
+
+    /// [`Self::test_prim`], also ignoring hits on strand `ancestor` closer than 4 × the radius of
+    /// the segment hit (the coarser aggregate a `lod` ray starts in).
+    #[inline]
+    fn test_prim_skipping(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip, ancestor: u32) -> Option<f64> {
         if id == skip.prim {
             return None;
         }
@@ -639,7 +810,11 @@ impl Scene {
         if id < nseg {
             let seg = &self.segments[id as usize];
             let h = seg.intersect(ray, 0.0, tmax)?;
-            if self.seg_strand[id as usize] == skip.strand && h.t < skip.strand_t {
+            let strand = self.seg_strand[id as usize];
+            if strand == skip.strand && h.t < skip.strand_t {
+                return None;
+            }
+            if strand == ancestor && h.t < 4.0 * seg.max_radius() {
                 return None;
             }
             Some(h.t)
@@ -650,10 +825,87 @@ impl Scene {
         }
     }
 
-    /// Closest hit with geometry or an emitting sphere.
+    /// The level a ray with cone state `cone` uses for `asset` when it enters the asset's
+    /// bounds at distance `t` (see [`crate::lod`], "Level choice").
+    #[inline]
+    pub fn level_for(&self, asset: &AssetLevels, cone: ConeState, t: f64) -> usize {
+        let footprint = self.lod_spread * (cone.path_len + t.max(0.0)).min(self.lod_max_distance);
+        crate::lod::choose_level(&asset.widths, self.lod.fraction, footprint, cone.floor as usize)
+    }
+
+    /// The strand `skip` must ignore when the asset `a` is traced at `level`: the aggregate that
+    /// holds the strand the ray leaves, if that is at a finer level.
+    #[inline]
+    fn ancestor_to_skip(&self, a: usize, level: usize, skip: &Skip) -> u32 {
+        if skip.asset != a as u32 || level <= skip.level as usize {
+            return NO_PRIM;
+        }
+        let lev = &self.lod_assets[a].levels[level];
+        lev.first_strand + crate::lod::ancestor_rank(skip.rank, lev.k)
+    }
+
+    /// The [`Skip`] for rays leaving the fiber of `hit`.
+    pub fn fiber_skip(&self, hit: &Hit) -> Skip {
+        let HitKind::Fiber { strand, radius } = hit.kind else {
+            return Skip { prim: hit.prim, ..Skip::NONE };
+        };
+        let mut skip = Skip { prim: hit.prim, strand, strand_t: 4.0 * radius as f64, ..Skip::NONE };
+        if !self.lod_assets.is_empty() {
+            let ai = self.fur.partition_point(|a| a.first_strand <= strand).saturating_sub(1);
+            let a = &self.lod_assets[ai];
+            if let Some((l, lev)) = a.levels.iter().enumerate().find(|(_, l)| l.built && strand >= l.first_strand && strand < l.first_strand + l.strands) {
+                let local = strand - lev.first_strand;
+                skip.asset = ai as u32;
+                skip.level = l as u8;
+                skip.rank = if l == 0 { a.rank[local as usize] } else { local * lev.k };
+            }
+        }
+        skip
+    }
+
+    /// Closest hit with geometry or an emitting sphere (a camera ray's level choice for `lod`).
     pub fn intersect(&self, ray: &Ray, skip: &Skip) -> Option<Hit> {
+        self.intersect_cone(ray, skip, ConeState::default())
+    }
+
+    /// Box entry and exit distances (None when the ray misses the box).
+    #[inline]
+    fn slab(ray: &Ray, lo: Vec3, hi: Vec3) -> Option<(f64, f64)> {
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (o, d, l, h) in [(ray.o.x, ray.d.x, lo.x, hi.x), (ray.o.y, ray.d.y, lo.y, hi.y), (ray.o.z, ray.d.z, lo.z, hi.z)] {
+            if d == 0.0 {
+                if o < l || o > h {
+                    return None;
+                }
+                continue;
+            }
+            let inv = 1.0 / d;
+            let (a, b) = ((l - o) * inv, (h - o) * inv);
+            let (a, b) = if a < b { (a, b) } else { (b, a) };
+            t0 = t0.max(a);
+            t1 = t1.min(b);
+        }
+        (t0 <= t1 && t1 >= 0.0).then_some((t0, t1))
+    }
+
+    /// [`Self::intersect`] for a ray with cone state `cone` (the level choice of `lod`).
+    pub fn intersect_cone(&self, ray: &Ray, skip: &Skip, cone: ConeState) -> Option<Hit> {
         let mut tmax = f64::INFINITY;
         let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip));
+        let mut best_level = 0u8;
+        for (ai, a) in self.lod_assets.iter().enumerate() {
+            let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
+            if t0 >= tmax {
+                continue;
+            }
+            let l = self.level_for(a, cone, t0);
+            let Some(b) = &a.levels[l].bvh else { continue };
+            let ancestor = self.ancestor_to_skip(ai, l, skip);
+            if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim_skipping(id, ray, tm, skip, ancestor)) {
+                best = Some(id);
+                best_level = l as u8;
+            }
+        }
         for (i, (pl, _)) in self.planes.iter().enumerate() {
             let id = PLANE_BASE + i as u32;
             if id == skip.prim {
@@ -677,14 +929,14 @@ impl Scene {
         let p = ray.at(t);
         if let Some(li) = light_hit {
             let Light::Sphere { sphere, .. } = &self.lights[li as usize] else { unreachable!() };
-            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, h: 0.0, prim: NO_PRIM });
+            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, h: 0.0, prim: NO_PRIM, level: 0 });
         }
         let id = best?;
         let nseg = self.segments.len() as u32;
         let ntri = self.triangles.len() as u32;
         if id >= PLANE_BASE {
             let (pl, m) = &self.planes[(id - PLANE_BASE) as usize];
-            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, h: 0.0, prim: id });
+            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, h: 0.0, prim: id, level: 0 });
         }
         if id < nseg {
             let seg = &self.segments[id as usize];
@@ -700,25 +952,46 @@ impl Scene {
                 material: self.fur_material(self.seg_strand[id as usize]),
                 h,
                 prim: id,
+                level: best_level,
             });
         }
         if id < nseg + ntri {
             let i = (id - nseg) as usize;
-            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], h: 0.0, prim: id });
+            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], h: 0.0, prim: id, level: 0 });
         }
         let i = (id - nseg - ntri) as usize;
         let s = &self.spheres[i];
-        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], h: 0.0, prim: id })
+        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], h: 0.0, prim: id, level: 0 })
     }
 
     /// Whether anything blocks the ray before `tmax` (emitting spheres do not block).
     pub fn occluded(&self, ray: &Ray, tmax: f64, skip: &Skip) -> bool {
+        self.occluded_cone(ray, tmax, skip, ConeState::default())
+    }
+
+    /// [`Self::occluded`] for a ray with cone state `cone` (the level choice of `lod`).
+    pub fn occluded_cone(&self, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState) -> bool {
         for (i, (pl, _)) in self.planes.iter().enumerate() {
             if PLANE_BASE + i as u32 != skip.prim && pl.intersect(ray, 0.0, tmax).is_some() {
                 return true;
             }
         }
-        self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some())
+        if self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
+            return true;
+        }
+        for (ai, a) in self.lod_assets.iter().enumerate() {
+            let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
+            if t0 >= tmax {
+                continue;
+            }
+            let l = self.level_for(a, cone, t0);
+            let Some(b) = &a.levels[l].bvh else { continue };
+            let ancestor = self.ancestor_to_skip(ai, l, skip);
+            if b.any(ray, tmax, |id| self.test_prim_skipping(id, ray, tmax, skip, ancestor).is_some()) {
+                return true;
+            }
+        }
+        false
     }
 }
 
@@ -797,6 +1070,116 @@ fn add_asset(
             *lod_s += t.elapsed().as_secs_f64();
             Ok(n as u32)
         }
+    }
+}
+
+/// Appends one fur asset's LoD levels ([`crate::lod`]): level 0 is the strands as grown, the
+/// others their aggregates; levels no ray can select (footprints up to `max_footprint`) get no
+/// segments. Level BVHs are built by the caller.
+#[allow(clippy::too_many_arguments)]
+fn add_asset_levels(
+    segments: &mut Vec<Segment>,
+    seg_strand: &mut Vec<u32>,
+    seg_rho: &mut Vec<f32>,
+    strand_n: &mut Vec<u32>,
+    asset: Vec<Segment>,
+    count: usize,
+    first_strand: u32,
+    index: usize,
+    lod: &LodOptions,
+    max_footprint: f64,
+    bounce_floor: Option<usize>,
+) -> Result<AssetLevels, BuildError> {
+    let mut levels = Vec::new();
+    let mut parts: Vec<(Vec<Segment>, Vec<f32>, Vec<u32>)> = Vec::new();
+    let per = if count > 0 { asset.len() / count } else { 0 };
+    let roots: Vec<Vec3> = (0..count).map(|s| v3(asset[s * per].p0)).collect();
+    let rank = crate::lod::morton_ranks(&roots);
+    for &k in &crate::lod::LEVEL_GROUP_SIZES {
+        let t = Instant::now();
+        let (segs, rho, n) = if k == 1 {
+            (asset.clone(), vec![1.0; asset.len()], vec![1; count])
+        } else {
+            let a = crate::lod::aggregate(index, &asset, count, k as usize)?;
+            (a.segments, a.seg_rho, a.strand_n)
+        };
+        levels.push(LodLevel {
+            k,
+            built: false,
+            width: crate::lod::median_width(&segs),
+            first_segment: 0,
+            segments: 0,
+            first_strand: 0,
+            strands: 0,
+            aggregated_strands: n.len() as u32,
+            bvh: None,
+            aggregate_s: if k == 1 { 0.0 } else { t.elapsed().as_secs_f64() },
+            bvh_build_s: 0.0,
+        });
+        parts.push((segs, rho, n));
+    }
+    drop(asset);
+    let widths: Vec<f64> = levels.iter().map(|l| l.width).collect();
+    let selectable = crate::lod::selectable_levels(&widths, lod.fraction, max_footprint, bounce_floor);
+    let mut next_strand = first_strand;
+    for ((lev, (segs, rho, n)), sel) in levels.iter_mut().zip(parts).zip(selectable) {
+        if !(sel || lod.build_all_levels) || n.is_empty() {
+            continue;
+        }
+        let per = segs.len() / n.len();
+        lev.built = true;
+        lev.first_segment = segments.len() as u32;
+        lev.segments = segs.len() as u32;
+        lev.first_strand = next_strand;
+        lev.strands = n.len() as u32;
+        for (j, g) in segs.into_iter().enumerate() {
+            segments.push(g);
+            seg_strand.push(next_strand + (j / per) as u32);
+        }
+        seg_rho.extend(rho);
+        strand_n.extend(n);
+        next_strand += lev.strands;
+    }
+    Ok(AssetLevels { levels, widths, rank, lo: Vec3::ZERO, hi: Vec3::ZERO })
+}
+
+/// BVH build references of `segments[range]` (ids = indices).
+fn segment_refs(segments: &[Segment], range: std::ops::Range<usize>) -> Vec<BuildRef> {
+    use rayon::prelude::*;
+    segments[range.clone()]
+        .par_iter()
+        .zip(range.into_par_iter())
+        .map(|(s, i)| {
+            let (min, max) = s.bounds();
+            BuildRef { min, max, id: i as u32 }
+        })
+        .collect()
+}
+
+/// Stores `segments[range]` (and their strand ids and ρ) in the leaf order of `bvh` and
+/// renumbers its ids, so a traversal reads neighbouring segments from neighbouring memory
+/// instead of chasing ids across the whole array.
+fn reorder_in_leaf_order(bvh: &mut Accel, range: std::ops::Range<usize>, segments: &mut [Segment], seg_strand: &mut [u32], seg_rho: &mut [f32]) {
+    let mut new_seg = Vec::with_capacity(range.len());
+    let mut new_strand = Vec::with_capacity(range.len());
+    let mut new_rho = Vec::with_capacity(range.len());
+    let has_rho = !seg_rho.is_empty();
+    for p in bvh.prims_mut().iter_mut() {
+        let i = *p as usize;
+        if range.contains(&i) {
+            new_seg.push(segments[i]);
+            new_strand.push(seg_strand[i]);
+            if has_rho {
+                new_rho.push(seg_rho[i]);
+            }
+            *p = (range.start + new_seg.len() - 1) as u32;
+        }
+    }
+    debug_assert_eq!(new_seg.len(), range.len());
+    segments[range.clone()].copy_from_slice(&new_seg);
+    seg_strand[range.clone()].copy_from_slice(&new_strand);
+    if has_rho {
+        seg_rho[range].copy_from_slice(&new_rho);
     }
 }
 

@@ -9,7 +9,7 @@ use std::sync::atomic::AtomicBool;
 fn build(name: &str, method: Method, k: u32) -> Scene {
     let src = renderer::builtins::builtin(name).unwrap();
     let spec = renderer::parse(&src, name).unwrap();
-    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), LodOptions { method, group_size: k }).unwrap()
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), LodOptions { method, group_size: k, ..Default::default() }).unwrap()
 }
 
 fn run(scene: &Scene, s: &Settings, threads: usize) -> Image {
@@ -42,7 +42,7 @@ fn aggregated_scenes_account_for_every_strand() {
 fn bad_group_sizes_are_named_errors() {
     let src = renderer::builtins::builtin("furball").unwrap();
     let spec = renderer::parse(&src, "furball").unwrap();
-    let e = Scene::build_lod(&spec, "f", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Naive, group_size: 0 })
+    let e = Scene::build_lod(&spec, "f", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Naive, group_size: 0, ..Default::default() })
         .unwrap_err();
     assert_eq!(e.to_string(), "--group-size must be in [1, 1000] (the network's N domain), got 0");
 }

@@ -1,0 +1,594 @@
+//! `renderer bench`: run time against error of every method (issue 6, MODEL.md §5–6).
+//!
+//! A converged ground truth is rendered once with `reference` (cached on disk, keyed by scene
+//! name, a hash of the scene description, resolution, spp, seed and max depth), then each
+//! method at a series of spp with a different seed (so its noise is independent of the ground
+//! truth's). Every render is timed (render only; scene builds are reported apart) and compared
+//! with the ground truth by relMSE (ε = 10⁻², [`crate::output::metrics`]). Outputs in the
+//! output folder: `bench.csv`, `bench.svg` (log-log relMSE against seconds), `summary.json`,
+//! `index.html` and PNGs of every method at its highest spp with false-colour difference images.
+//!
+//! **Speed-ups against `reference`.** The target error is the reference's relMSE at its highest
+//! spp, reached at time t_ref. *Equal quality*: the time a method needs to reach the target,
+//! interpolated linearly in (log t, log relMSE) between its two measurements around it
+//! (extrapolated with relMSE ∝ 1/t below its lowest spp); speed-up = t_ref / t. A method that
+//! never gets below the target is "not reached", and its converged error floor (bias) is
+//! estimated by a least-squares fit relMSE = b + v / spp over its points. *Equal time*: its
+//! relMSE at t_ref (interpolated the same way, clamped to its last point) against the
+//! reference's; ratio = relMSE_ref / relMSE_method (> 1: the method is better at equal time).
+
+use crate::lod::{InferenceMode, LodOptions, LodRule, Method};
+use crate::output;
+use crate::render::{render, Image, Settings};
+use crate::scene::{LevelReport, Scene};
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+/// A method as the bench runs it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BenchMethod {
+    Reference,
+    Naive,
+    Aggregated,
+    /// `lod` with the footprint rule.
+    LodFootprint,
+    /// `lod` with the footprint + bounce rule.
+    LodBounce,
+}
+
+impl BenchMethod {
+    pub fn name(self) -> &'static str {
+        match self {
+            BenchMethod::Reference => "reference",
+            BenchMethod::Naive => "naive",
+            BenchMethod::Aggregated => "aggregated",
+            BenchMethod::LodFootprint => "lod-footprint",
+            BenchMethod::LodBounce => "lod-bounce",
+        }
+    }
+    fn colour(self) -> &'static str {
+        match self {
+            BenchMethod::Reference => "#222222",
+            BenchMethod::Naive => "#d62728",
+            BenchMethod::Aggregated => "#1f77b4",
+            BenchMethod::LodFootprint => "#ff7f0e",
+            BenchMethod::LodBounce => "#2ca02c",
+        }
+    }
+    fn lod(self, c: &BenchConfig) -> LodOptions {
+        let (method, rule) = match self {
+            BenchMethod::Reference => (Method::Reference, LodRule::default()),
+            BenchMethod::Naive => (Method::Naive, LodRule::default()),
+            BenchMethod::Aggregated => (Method::Aggregated, LodRule::default()),
+            BenchMethod::LodFootprint => (Method::Lod, LodRule::Footprint),
+            BenchMethod::LodBounce => (Method::Lod, LodRule::Bounce),
+        };
+        LodOptions {
+            method,
+            group_size: c.group_size,
+            rule,
+            fraction: c.fraction,
+            image_height: c.height,
+            build_all_levels: false,
+            inference: c.inference,
+        }
+    }
+}
+
+/// Default methods, in the order they run.
+pub const DEFAULT_METHODS: [BenchMethod; 5] =
+    [BenchMethod::Reference, BenchMethod::Naive, BenchMethod::Aggregated, BenchMethod::LodFootprint, BenchMethod::LodBounce];
+
+/// Everything a bench run depends on.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchConfig {
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    /// The spp series each method is rendered at (ascending, distinct).
+    pub spp: Vec<u32>,
+    pub gt_spp: u32,
+    pub gt_seed: u64,
+    /// Seed of the method renders (must differ from `gt_seed`).
+    pub seed: u64,
+    pub max_depth: u32,
+    pub threads: usize,
+    pub group_size: u32,
+    pub fraction: f64,
+    pub inference: InferenceMode,
+    pub methods: Vec<BenchMethod>,
+    pub output: PathBuf,
+    /// The command line that reproduces the run (for the report).
+    pub command: String,
+}
+
+impl BenchConfig {
+    /// Checks the settings; the messages name the flags.
+    pub fn validate(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 || self.width > 32768 || self.height > 32768 {
+            bail!("--width and --height must be in [1, 32768], got {}x{}", self.width, self.height);
+        }
+        if self.spp.is_empty() || self.spp.contains(&0) {
+            bail!("--spp must be a comma-separated list of integers >= 1");
+        }
+        if self.spp.windows(2).any(|w| w[0] >= w[1]) {
+            bail!("--spp must be strictly increasing, got {:?}", self.spp);
+        }
+        if self.gt_spp == 0 {
+            bail!("--gt-spp must be at least 1");
+        }
+        if self.seed == self.gt_seed {
+            bail!("--seed and --gt-seed must differ (the ground truth's noise would be correlated with the methods'), both are {}", self.seed);
+        }
+        if self.methods.is_empty() {
+            bail!("--methods must name at least one method");
+        }
+        if self.max_depth == 0 {
+            bail!("--max-depth must be at least 1");
+        }
+        self.methods[0].lod(self).validate()?;
+        Ok(())
+    }
+}
+
+/// One render of one method.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub method: BenchMethod,
+    pub spp: u32,
+    /// Render seconds (scene build excluded).
+    pub seconds: f64,
+    pub rel_mse: f64,
+    pub mse: f64,
+    pub bounces_per_path: f64,
+    pub strands: u64,
+    pub segments: u64,
+    pub network_calls: u64,
+    /// Fur hits per LoD level.
+    pub level_hits: [u64; 4],
+}
+
+/// When a method reaches the target error.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Reach {
+    /// Interpolated between two measurements.
+    Reached { seconds: f64 },
+    /// Already below the target at its lowest spp: extrapolated with relMSE ∝ 1/t.
+    Extrapolated { seconds: f64 },
+    NotReached,
+}
+
+/// Per-method results.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodSummary {
+    pub method: BenchMethod,
+    pub build_s: f64,
+    pub strands: u64,
+    pub source_strands: u64,
+    pub segments: u64,
+    pub geometry_bytes: u64,
+    /// `lod` methods: every asset's levels (built or not, width, build time, bytes).
+    pub levels: Option<Vec<LevelReport>>,
+    /// Least-squares relMSE = b + v/spp: b, the converged error floor estimate.
+    pub bias_floor: f64,
+    pub equal_quality: Reach,
+    /// t_ref / time to reach the target (None when not reached).
+    pub equal_quality_speedup: Option<f64>,
+    /// relMSE at the reference's highest-spp time, and relMSE_ref / that.
+    pub rel_mse_at_reference_time: f64,
+    pub equal_time_ratio: f64,
+    /// Human-readable versions of the two speed-ups.
+    pub equal_quality_text: String,
+    pub equal_time_text: String,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GroundTruth {
+    pub path: PathBuf,
+    /// Whether it was read from the cache (no render).
+    pub cached: bool,
+    /// Render seconds when rendered in this run.
+    pub render_s: Option<f64>,
+    pub spp: u32,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub config: BenchConfig,
+    pub ground_truth: GroundTruth,
+    /// The reference's relMSE at its highest spp and that render's seconds.
+    pub target_rel_mse: Option<f64>,
+    pub target_seconds: Option<f64>,
+    pub default_lod_rule: LodRule,
+    pub model: crate::ModelInfo,
+    pub diff_scale: f64,
+    pub rows: Vec<Row>,
+    pub methods: Vec<MethodSummary>,
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The cache file of the ground truth for `c` and the scene description `spec`.
+pub fn ground_truth_path(c: &BenchConfig, name: &str, spec: &crate::SceneSpec) -> PathBuf {
+    let hash = fnv1a(format!("{spec:?}").as_bytes());
+    let safe: String = name.chars().map(|ch| if ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' { ch } else { '_' }).collect();
+    c.output.join("cache").join(format!(
+        "gt-{safe}-{hash:016x}-{}x{}-spp{}-seed{}-depth{}.exr",
+        c.width, c.height, c.gt_spp, c.gt_seed, c.max_depth
+    ))
+}
+
+/// Tiles a bench run renders (for a progress bar); `with_ground_truth` adds the ground truth.
+pub fn total_tiles(c: &BenchConfig, with_ground_truth: bool) -> u64 {
+    let per = c.width.div_ceil(16) as u64 * c.height.div_ceil(16) as u64;
+    per * (c.methods.len() as u64 * c.spp.len() as u64 + with_ground_truth as u64)
+}
+
+/// Points (seconds, relMSE) interpolated linearly in log-log at `x` (a time) between `a` and `b`.
+fn loglog(a: (f64, f64), b: (f64, f64), x: f64) -> f64 {
+    let (la, lb) = (a.0.ln(), b.0.ln());
+    if (lb - la).abs() < 1e-300 {
+        return a.1;
+    }
+    let f = (x.ln() - la) / (lb - la);
+    (a.1.ln() + f * (b.1.ln() - a.1.ln())).exp()
+}
+
+/// The time at which the curve `points` (seconds, relMSE; in spp order) first reaches `target`.
+pub fn time_to_reach(points: &[(f64, f64)], target: f64) -> Reach {
+    let Some(i) = points.iter().position(|p| p.1 <= target) else { return Reach::NotReached };
+    if i == 0 {
+        let (t0, e0) = points[0];
+        return Reach::Extrapolated { seconds: t0 * e0 / target };
+    }
+    let (a, b) = (points[i - 1], points[i]);
+    // Invert the log-log line through a and b at relMSE = target.
+    let (la, lb) = (a.1.ln(), b.1.ln());
+    let f = if (lb - la).abs() > 1e-300 { (target.ln() - la) / (lb - la) } else { 1.0 };
+    Reach::Reached { seconds: (a.0.ln() + f * (b.0.ln() - a.0.ln())).exp() }
+}
+
+/// relMSE of the curve at time `t` (log-log interpolation; relMSE ∝ 1/t before its first point,
+/// its last value after its last point). The flag says whether `t` was outside the points.
+pub fn error_at(points: &[(f64, f64)], t: f64) -> (f64, bool) {
+    let Some(first) = points.first() else { return (f64::NAN, true) };
+    if t <= first.0 {
+        return (first.1 * first.0 / t, t < first.0);
+    }
+    for w in points.windows(2) {
+        if t <= w[1].0 {
+            return (loglog(w[0], w[1], t), false);
+        }
+    }
+    (points[points.len() - 1].1, true)
+}
+
+/// Least-squares fit relMSE = b + v / spp; returns b ≥ 0.
+pub fn bias_floor(spp_err: &[(u32, f64)]) -> f64 {
+    let n = spp_err.len() as f64;
+    if spp_err.len() < 2 {
+        return spp_err.first().map_or(0.0, |p| p.1);
+    }
+    let xs: Vec<f64> = spp_err.iter().map(|p| 1.0 / p.0 as f64).collect();
+    let mx = xs.iter().sum::<f64>() / n;
+    let my = spp_err.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxx: f64 = xs.iter().map(|x| (x - mx) * (x - mx)).sum();
+    let sxy: f64 = xs.iter().zip(spp_err).map(|(x, p)| (x - mx) * (p.1 - my)).sum();
+    let v = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    (my - v * mx).max(0.0)
+}
+
+fn render_on(pool: &rayon::ThreadPool, scene: &Scene, s: &Settings, tick: &(dyn Fn() + Sync)) -> Image {
+    pool.install(|| render(scene, s, &AtomicBool::new(false), tick))
+}
+
+fn percentile(v: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
+}
+
+/// Runs the bench (see the module documentation). `tick` is called after every rendered tile.
+pub fn run(c: &BenchConfig, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Result<Summary> {
+    c.validate()?;
+    let loaded = crate::load(&c.scene)?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(c.threads.max(1)).build().context("cannot start the thread pool")?;
+    std::fs::create_dir_all(&c.output).with_context(|| format!("cannot create folder {}", c.output.display()))?;
+    let settings = |spp: u32, seed: u64| Settings { width: c.width, height: c.height, spp, max_depth: c.max_depth, seed, tile: 16 };
+
+    // Ground truth: read from the cache or render and cache it.
+    let gt_path = ground_truth_path(c, &loaded.name, &loaded.spec);
+    let (gt, ground_truth) = if gt_path.exists() {
+        let (w, h, px) = output::read_exr(&gt_path)?;
+        if (w, h) != (c.width, c.height) {
+            bail!("cached ground truth {} is {w}x{h}, expected {}x{}", gt_path.display(), c.width, c.height);
+        }
+        log(&format!("ground truth: cached {}", gt_path.display()));
+        (px, GroundTruth { path: gt_path, cached: true, render_s: None, spp: c.gt_spp, seed: c.gt_seed })
+    } else {
+        let lod = BenchMethod::Reference.lod(c);
+        let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), lod))?;
+        let img = render_on(&pool, &scene, &settings(c.gt_spp, c.gt_seed), tick);
+        output::write_exr(&gt_path, img.width, img.height, &img.pixels)?;
+        log(&format!("ground truth: {} spp in {:.1} s, cached as {}", c.gt_spp, img.render_s, gt_path.display()));
+        (img.pixels, GroundTruth { path: gt_path, cached: false, render_s: Some(img.render_s), spp: c.gt_spp, seed: c.gt_seed })
+    };
+    output::write_png(&c.output.join("ground-truth.png"), c.width, c.height, &gt, 0.0, output::ToneMap::Aces)?;
+
+    let mut rows = Vec::new();
+    let mut builds = Vec::new();
+    let mut finals: Vec<(BenchMethod, Vec<bcsdf::Rgb>)> = Vec::new();
+    for &m in &c.methods {
+        let t = Instant::now();
+        let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), m.lod(c)))?;
+        let build_s = t.elapsed().as_secs_f64();
+        let levels = (m.lod(c).method == Method::Lod).then(|| scene.level_report());
+        builds.push((m, build_s, scene.strands, scene.source_strands, scene.segments.len() as u64, scene.geometry_bytes() as u64, levels));
+        for &spp in &c.spp {
+            let img = render_on(&pool, &scene, &settings(spp, c.seed), tick);
+            let met = output::metrics(&img.pixels, &gt);
+            let k = img.counters;
+            let row = Row {
+                method: m,
+                spp,
+                seconds: img.render_s,
+                rel_mse: met.rel_mse,
+                mse: met.mse,
+                bounces_per_path: if k.paths > 0 { k.bounces as f64 / k.paths as f64 } else { 0.0 },
+                strands: scene.strands,
+                segments: scene.segments.len() as u64,
+                network_calls: k.network_calls,
+                level_hits: k.level_hits,
+            };
+            log(&format!("{:<13} {:>4} spp: {:>7.2} s, relMSE {:.4e}, {:.2} bounces/path", m.name(), spp, row.seconds, row.rel_mse, row.bounces_per_path));
+            rows.push(row);
+            if spp == *c.spp.last().unwrap_or(&spp) {
+                finals.push((m, img.pixels));
+            }
+        }
+    }
+
+    // Images at the highest spp and their difference images on one common scale.
+    let maps: Vec<Vec<f64>> = finals.iter().map(|(_, px)| output::rel_error_map(px, &gt)).collect();
+    let pooled: Vec<f64> = maps.iter().flatten().copied().collect();
+    let diff_scale = {
+        let p = percentile(&pooled, 0.99);
+        if p > 0.0 { p } else { 1e-6 }
+    };
+    for ((m, px), map) in finals.iter().zip(&maps) {
+        output::write_png(&c.output.join(format!("{}.png", m.name())), c.width, c.height, px, 0.0, output::ToneMap::Aces)?;
+        output::write_error_png(&c.output.join(format!("{}-diff.png", m.name())), c.width, c.height, map, diff_scale)?;
+    }
+
+    // Speed-ups.
+    let curve = |m: BenchMethod| -> Vec<(f64, f64)> { rows.iter().filter(|r| r.method == m).map(|r| (r.seconds, r.rel_mse)).collect() };
+    let reference = curve(BenchMethod::Reference);
+    let target = reference.last().copied();
+    let mut methods = Vec::new();
+    for (m, build_s, strands, source_strands, segments, geometry_bytes, levels) in builds {
+        let pts = curve(m);
+        let spp_err: Vec<(u32, f64)> = rows.iter().filter(|r| r.method == m).map(|r| (r.spp, r.rel_mse)).collect();
+        let floor = bias_floor(&spp_err);
+        let (reach, speedup, at_ref, ratio, eq_text, et_text) = match target {
+            Some((t_ref, e_ref)) => {
+                let reach = time_to_reach(&pts, e_ref);
+                let speedup = match reach {
+                    Reach::Reached { seconds } | Reach::Extrapolated { seconds } => Some(t_ref / seconds),
+                    Reach::NotReached => None,
+                };
+                let eq_text = match (reach, speedup) {
+                    (Reach::Reached { seconds }, Some(s)) => format!("{s:.2}× ({seconds:.2} s)"),
+                    (Reach::Extrapolated { seconds }, Some(s)) => format!("{s:.2}× ({seconds:.2} s, extrapolated below its lowest spp)"),
+                    _ if floor > e_ref => format!("not reached (error floor ≈ {floor:.3e} > {e_ref:.3e})"),
+                    _ => "not reached within the measured spp".to_string(),
+                };
+                let (e_at, outside) = error_at(&pts, t_ref);
+                let ratio = e_ref / e_at;
+                let et_text = format!("{ratio:.2}× lower relMSE{}", if outside { " (outside its measured times)" } else { "" });
+                (reach, speedup, e_at, ratio, eq_text, et_text)
+            }
+            None => (Reach::NotReached, None, f64::NAN, f64::NAN, "no reference in the run".into(), "no reference in the run".into()),
+        };
+        methods.push(MethodSummary {
+            method: m,
+            build_s,
+            strands,
+            source_strands,
+            segments,
+            geometry_bytes,
+            levels,
+            bias_floor: floor,
+            equal_quality: reach,
+            equal_quality_speedup: speedup,
+            rel_mse_at_reference_time: at_ref,
+            equal_time_ratio: ratio,
+            equal_quality_text: eq_text,
+            equal_time_text: et_text,
+        });
+    }
+    let meta = inference::default_model().metadata();
+    let get = |k: &str| meta.get(k).cloned().unwrap_or_default();
+    let summary = Summary {
+        config: c.clone(),
+        ground_truth,
+        target_rel_mse: target.map(|t| t.1),
+        target_seconds: target.map(|t| t.0),
+        default_lod_rule: LodRule::default(),
+        model: crate::ModelInfo { path: "embedded".into(), training_data_source: get("training_data_source"), placeholder: get("note").contains("PLACEHOLDER") },
+        diff_scale,
+        rows,
+        methods,
+    };
+    write_outputs(&summary)?;
+    Ok(summary)
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    output::write_atomic(path, |tmp| std::fs::write(tmp, text).with_context(|| format!("cannot write {}", path.display())))
+}
+
+fn write_outputs(s: &Summary) -> Result<()> {
+    let out = &s.config.output;
+    let mut csv = String::from("method,spp,seconds,rel_mse,mse,bounces_per_path,strands,segments,network_calls\n");
+    for r in &s.rows {
+        let _ = writeln!(csv, "{},{},{:.6},{:.6e},{:.6e},{:.4},{},{},{}", r.method.name(), r.spp, r.seconds, r.rel_mse, r.mse, r.bounces_per_path, r.strands, r.segments, r.network_calls);
+    }
+    write_text(&out.join("bench.csv"), &csv)?;
+    write_text(&out.join("bench.svg"), &plot_svg(s))?;
+    // serde_json writes non-finite numbers (no reference in the run) as null.
+    let v = serde_json::to_value(s)?;
+    write_text(&out.join("summary.json"), &(serde_json::to_string_pretty(&v)? + "\n"))?;
+    write_text(&out.join("index.html"), &html(s))?;
+    Ok(())
+}
+
+/// The log-log chart of relMSE against seconds, one polyline per method.
+fn plot_svg(s: &Summary) -> String {
+    let (w, h, ml, mr, mt, mb) = (720.0, 460.0, 80.0, 170.0, 40.0, 55.0);
+    let pts: Vec<(f64, f64)> = s.rows.iter().filter(|r| r.seconds > 0.0 && r.rel_mse > 0.0).map(|r| (r.seconds.log10(), r.rel_mse.log10())).collect();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for p in &pts {
+        x0 = x0.min(p.0);
+        x1 = x1.max(p.0);
+        y0 = y0.min(p.1);
+        y1 = y1.max(p.1);
+    }
+    if !(x0.is_finite() && y0.is_finite()) {
+        (x0, x1, y0, y1) = (-1.0, 1.0, -3.0, 0.0);
+    }
+    let (x0, x1, y0, y1) = (x0.floor(), x1.ceil().max(x0.floor() + 1.0), y0.floor(), y1.ceil().max(y0.floor() + 1.0));
+    let px = |x: f64| ml + (x - x0) / (x1 - x0) * (w - ml - mr);
+    let py = |y: f64| h - mb - (y - y0) / (y1 - y0) * (h - mt - mb);
+    let mut o = String::new();
+    let _ = writeln!(o, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">"#);
+    let _ = writeln!(o, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
+    let _ = writeln!(o, r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}: relMSE against render time ({}×{}, {} threads)</text>"#, (w - mr + ml) / 2.0, esc(&s.config.scene), s.config.width, s.config.height, s.config.threads);
+    for d in (x0 as i32)..=(x1 as i32) {
+        let x = px(d as f64);
+        let _ = writeln!(o, r##"<line x1="{x:.1}" y1="{mt}" x2="{x:.1}" y2="{}" stroke="#ddd"/><text x="{x:.1}" y="{}" text-anchor="middle">{}</text>"##, h - mb, h - mb + 16.0, tick(d));
+    }
+    for d in (y0 as i32)..=(y1 as i32) {
+        let y = py(d as f64);
+        let _ = writeln!(o, r##"<line x1="{ml}" y1="{y:.1}" x2="{}" y2="{y:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##, w - mr, ml - 6.0, y + 4.0, tick(d));
+    }
+    let _ = writeln!(o, r#"<line x1="{ml}" y1="{}" x2="{}" y2="{}" stroke="black"/><line x1="{ml}" y1="{mt}" x2="{ml}" y2="{}" stroke="black"/>"#, h - mb, w - mr, h - mb, h - mb);
+    let _ = writeln!(o, r#"<text x="{}" y="{}" text-anchor="middle">render time (s)</text>"#, (w - mr + ml) / 2.0, h - 12.0);
+    let _ = writeln!(o, r#"<text x="18" y="{}" text-anchor="middle" transform="rotate(-90 18 {})">relMSE vs ground truth</text>"#, (h - mb + mt) / 2.0, (h - mb + mt) / 2.0);
+    if let Some(t) = s.target_rel_mse.filter(|t| *t > 0.0) {
+        let y = py(t.log10());
+        if (mt..=h - mb).contains(&y) {
+            let _ = writeln!(o, r##"<line x1="{ml}" y1="{y:.1}" x2="{}" y2="{y:.1}" stroke="#888" stroke-dasharray="5,4"/><text x="{}" y="{:.1}" fill="#666">reference at {} spp</text>"##, w - mr, ml + 4.0, y - 4.0, s.config.spp.last().copied().unwrap_or(0));
+        }
+    }
+    for (i, m) in s.config.methods.iter().enumerate() {
+        let p: Vec<String> = s.rows.iter().filter(|r| r.method == *m && r.seconds > 0.0 && r.rel_mse > 0.0).map(|r| format!("{:.1},{:.1}", px(r.seconds.log10()), py(r.rel_mse.log10()))).collect();
+        let _ = writeln!(o, r#"<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>"#, m.colour(), p.join(" "));
+        for q in &p {
+            let (a, b) = q.split_once(',').unwrap_or(("0", "0"));
+            let _ = writeln!(o, r#"<circle cx="{a}" cy="{b}" r="3" fill="{}"/>"#, m.colour());
+        }
+        let ly = mt + 10.0 + 20.0 * i as f64;
+        let _ = writeln!(o, r#"<line x1="{}" y1="{ly}" x2="{}" y2="{ly}" stroke="{}" stroke-width="2"/><text x="{}" y="{}">{}</text>"#, w - mr + 12.0, w - mr + 36.0, m.colour(), w - mr + 42.0, ly + 4.0, m.name());
+    }
+    o += "</svg>\n";
+    o
+}
+
+fn tick(decade: i32) -> String {
+    if (-2..=3).contains(&decade) { format!("{}", 10f64.powi(decade)) } else { format!("1e{decade}") }
+}
+
+fn esc(t: &str) -> String {
+    t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+fn html(s: &Summary) -> String {
+    let c = &s.config;
+    let mut o = String::new();
+    let _ = writeln!(o, "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>bench: {}</title>", esc(&c.scene));
+    o += "<style>body{font-family:sans-serif;margin:2em;max-width:1200px} table{border-collapse:collapse} td,th{border:1px solid #ccc;padding:3px 8px;text-align:right} th{background:#f3f3f3} figure{display:inline-block;margin:4px;text-align:center} figcaption{font-size:12px} img{image-rendering:pixelated;width:256px} code{background:#f3f3f3;padding:2px}</style></head><body>\n";
+    let _ = writeln!(o, "<h1>renderer bench: {}</h1>", esc(&c.scene));
+    let _ = writeln!(o, "<p>Reproduce: <code>{}</code></p>", esc(&c.command));
+    let _ = writeln!(
+        o,
+        "<p>{}×{}, spp {:?}, max depth {}, {} threads, seed {} (ground truth: reference, {} spp, seed {}, {}). Network: embedded model (<code>training_data_source = {}</code>{}). relMSE = mean (a−b)²/(b²+10⁻²). Times are render seconds (scene builds apart).</p>",
+        c.width, c.height, c.spp, c.max_depth, c.threads, c.seed, s.ground_truth.spp, s.ground_truth.seed,
+        if s.ground_truth.cached { "read from the cache".to_string() } else { format!("rendered in {:.1} s", s.ground_truth.render_s.unwrap_or(0.0)) },
+        esc(&s.model.training_data_source), if s.model.placeholder { ", a placeholder" } else { "" }
+    );
+    if let (Some(t), Some(e)) = (s.target_seconds, s.target_rel_mse) {
+        let _ = writeln!(o, "<p>Target: the reference's relMSE at {} spp, {e:.4e}, reached in {t:.2} s. The default <code>--lod-rule</code> is <b>{:?}</b>.</p>", c.spp.last().copied().unwrap_or(0), s.default_lod_rule);
+    }
+    o += "<h2>Speed-ups against reference</h2>\n<table><tr><th>method</th><th>strands</th><th>segments</th><th>build s</th><th>bounces/path</th><th>relMSE at top spp</th><th>error floor</th><th>equal quality</th><th>equal time (at the reference's top-spp time)</th></tr>\n";
+    for m in &s.methods {
+        let last = s.rows.iter().filter(|r| r.method == m.method).next_back();
+        let _ = writeln!(
+            o,
+            "<tr><td style=\"text-align:left\">{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.2}</td><td>{:.4e}</td><td>{:.3e}</td><td style=\"text-align:left\">{}</td><td style=\"text-align:left\">{}</td></tr>",
+            m.method.name(), m.strands, m.segments, m.build_s, last.map_or(0.0, |r| r.bounces_per_path), last.map_or(f64::NAN, |r| r.rel_mse), m.bias_floor, esc(&m.equal_quality_text), esc(&m.equal_time_text)
+        );
+    }
+    o += "</table>\n<h2>relMSE against time</h2>\n<p><img src=\"bench.svg\" style=\"width:720px;image-rendering:auto\" alt=\"log-log plot\"></p>\n";
+    let _ = writeln!(o, "<h2>Images at {} spp and their errors</h2>\n<p>Difference images: per-pixel relative squared error against the ground truth, black = 0 to white = {:.3e} (the 99th percentile over all methods; colour bar along the bottom).</p>", c.spp.last().copied().unwrap_or(0), s.diff_scale);
+    o += "<div><figure><img src=\"ground-truth.png\"><figcaption>ground truth</figcaption></figure>";
+    for m in &c.methods {
+        let _ = write!(o, "<figure><img src=\"{0}.png\"><figcaption>{0}</figcaption></figure>", m.name());
+    }
+    o += "</div>\n<div><figure style=\"width:256px\"></figure>";
+    for m in &c.methods {
+        let _ = write!(o, "<figure><img src=\"{0}-diff.png\"><figcaption>{0}: difference</figcaption></figure>", m.name());
+    }
+    o += "</div>\n<h2>Every render</h2>\n<p>Also in <a href=\"bench.csv\">bench.csv</a>; everything in <a href=\"summary.json\">summary.json</a>.</p>\n<table><tr><th>method</th><th>spp</th><th>seconds</th><th>relMSE</th><th>bounces/path</th><th>network calls</th><th>fur hits per level 0/1/2/3</th></tr>\n";
+    for r in &s.rows {
+        let _ = writeln!(o, "<tr><td style=\"text-align:left\">{}</td><td>{}</td><td>{:.3}</td><td>{:.4e}</td><td>{:.3}</td><td>{}</td><td>{:?}</td></tr>", r.method.name(), r.spp, r.seconds, r.rel_mse, r.bounces_per_path, r.network_calls, r.level_hits);
+    }
+    o += "</table>\n";
+    for m in s.methods.iter().filter(|m| m.levels.is_some()) {
+        let _ = writeln!(o, "<h2>{}: levels</h2>\n<table><tr><th>asset</th><th>level</th><th>K</th><th>built</th><th>median width</th><th>strands</th><th>segments</th><th>aggregate s</th><th>BVH s</th><th>bytes</th></tr>", m.method.name());
+        for l in m.levels.iter().flatten() {
+            let _ = writeln!(o, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.3e}</td><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{}</td></tr>", l.asset, l.level, l.k, l.built, l.width, l.strands, l.segments, l.aggregate_s, l.bvh_build_s, l.bytes);
+        }
+        o += "</table>\n";
+    }
+    o += "</body></html>\n";
+    o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reach_interpolates_in_log_log_and_says_not_reached() {
+        let pts = [(1.0, 0.1), (2.0, 0.05), (4.0, 0.025)];
+        assert_eq!(time_to_reach(&pts, 0.2), Reach::Extrapolated { seconds: 0.5 });
+        match time_to_reach(&pts, 0.035355339) {
+            Reach::Reached { seconds } => assert!((seconds - 2f64.powf(1.5)).abs() < 1e-6, "{seconds}"),
+            r => panic!("{r:?}"),
+        }
+        assert_eq!(time_to_reach(&pts, 0.01), Reach::NotReached);
+        let (e, outside) = error_at(&pts, 2f64.powf(1.5));
+        assert!((e - 0.035355339).abs() < 1e-6 && !outside);
+        assert_eq!(error_at(&pts, 8.0), (0.025, true));
+        // e = 0.01 + 0.1 / spp: the fit recovers the floor.
+        let spp_err: Vec<(u32, f64)> = [1u32, 2, 4, 8, 16].iter().map(|&s| (s, 0.01 + 0.1 / s as f64)).collect();
+        assert!((bias_floor(&spp_err) - 0.01).abs() < 1e-12);
+    }
+}
