@@ -72,11 +72,13 @@ pub enum Method {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LodRule {
-    /// The coarsest level whose strand width is under `fraction` × the ray-cone footprint.
+    /// The coarsest level whose strand width is under `fraction` × the ray-cone footprint (the
+    /// default: on `furball` it has no measurable bias, `bounce` has relMSE ≈ 0.04 at equal
+    /// speed; README, "bench").
+    #[default]
     Footprint,
     /// `footprint`, and every ray leaving a scattering vertex uses at least the level of
     /// K = [`BOUNCE_LEVEL_K`].
-    #[default]
     Bounce,
 }
 

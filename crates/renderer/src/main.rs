@@ -90,7 +90,7 @@ struct RenderArgs {
     #[arg(long, value_enum, default_value_t = LodRule::default())]
     lod_rule: LodRule,
     /// `lod`: a level is fine enough while its strand width ≤ this × the ray footprint.
-    #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION)]
+    #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION, allow_hyphen_values = true)]
     lod_fraction: f64,
     /// `lod`: also build the levels no ray can select (to measure what pruning saves).
     #[arg(long, hide = true)]
@@ -160,7 +160,7 @@ struct MethodBenchArgs {
     #[arg(long, default_value_t = 8)]
     group_size: u32,
     /// Footprint fraction f of the lod methods.
-    #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION)]
+    #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION, allow_hyphen_values = true)]
     lod_fraction: f64,
     /// Network evaluation at aggregated hits.
     #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]

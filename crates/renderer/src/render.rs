@@ -68,6 +68,9 @@ pub struct Counters {
     pub table_lookups: u64,
     /// Fur hits per LoD level (index = level; everything is level 0 without `lod`).
     pub level_hits: [u64; 4],
+    /// Fur hits at a finer level than an earlier fur hit of the same path (the transition rule
+    /// forbids it: always 0, checked by the tests).
+    pub level_decreases: u64,
 }
 
 impl Counters {
@@ -84,6 +87,7 @@ impl Counters {
         self.repaired_range_hits += o.repaired_range_hits;
         self.repaired_energy_hits += o.repaired_energy_hits;
         self.table_lookups += o.table_lookups;
+        self.level_decreases += o.level_decreases;
         for l in 0..4 {
             self.level_hits[l] += o.level_hits[l];
         }
@@ -236,6 +240,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
     let network = matches!(scene.lod.method, Method::Aggregated | Method::Lod);
     // The `lod` level choice's path state (unused by the other methods).
     let mut cone = ConeState::default();
+    let mut coarsest_hit = 0u8;
     c.paths += 1;
     c.camera_rays += 1;
     loop {
@@ -276,6 +281,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         };
         if let HitKind::Fiber { .. } = hit.kind {
             c.level_hits[(hit.level as usize).min(3)] += 1;
+            c.level_decreases += (hit.level < coarsest_hit) as u64;
+            coarsest_hit = coarsest_hit.max(hit.level);
         }
         let wo = -ray.d;
         let bsdf = match &scene.materials[hit.material as usize] {

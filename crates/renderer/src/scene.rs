@@ -656,26 +656,23 @@ impl Scene {
             reorder_in_leaf_order(&mut bvh, 0..nseg, &mut segments, &mut seg_strand, &mut seg_rho);
         }
         for a in lod_assets.iter_mut() {
-            let (mut alo, mut ahi) = (Vec3::splat_f(f64::INFINITY), Vec3::splat_f(f64::NEG_INFINITY));
-            for lev in a.levels.iter_mut().filter(|l| l.built) {
+            for (l, lev) in a.levels.iter_mut().enumerate().filter(|(_, l)| l.built) {
                 let tl = Instant::now();
                 let range = lev.first_segment as usize..(lev.first_segment + lev.segments) as usize;
                 let refs = segment_refs(&segments, range.clone());
-                for r in &refs {
-                    alo = alo.min(v3(r.min));
-                    ahi = ahi.max(v3(r.max));
+                // The scene's bounds (light selection centre, ray epsilons) from the strands
+                // themselves, so they do not depend on which levels are built.
+                if l == 0 {
+                    for r in &refs {
+                        lo = lo.min(v3(r.min));
+                        hi = hi.max(v3(r.max));
+                    }
                 }
                 let mut b = Accel::build(refs, kind);
                 reorder_in_leaf_order(&mut b, range, &mut segments, &mut seg_strand, &mut seg_rho);
                 lev.bvh = Some(b);
                 lev.bvh_build_s = tl.elapsed().as_secs_f64();
             }
-            lo = lo.min(alo);
-            hi = hi.max(ahi);
-            // Padded like the BVH boxes (f32 bounds of f64 geometry).
-            let pad = |v: Vec3| Vec3::splat_f(1e-6 * (1.0 + v.abs().max_component()));
-            a.lo = alo - pad(alo);
-            a.hi = ahi + pad(ahi);
         }
         let bvh_build_s = t0.elapsed().as_secs_f64();
         let centre = if lo.is_finite() && hi.is_finite() { (lo + hi) * 0.5 } else { vec(cam.to) };
@@ -1120,6 +1117,17 @@ fn add_asset_levels(
     }
     drop(asset);
     let widths: Vec<f64> = levels.iter().map(|l| l.width).collect();
+    // The asset's box over every level, built or not (the level choice reads where a ray enters
+    // it, which must not depend on pruning), padded like the BVH boxes (f32 bounds of f64
+    // geometry).
+    let (mut lo, mut hi) = (Vec3::splat_f(f64::INFINITY), Vec3::splat_f(f64::NEG_INFINITY));
+    for g in parts.iter().flat_map(|p| &p.0) {
+        let (a, b) = g.bounds();
+        lo = lo.min(v3(a));
+        hi = hi.max(v3(b));
+    }
+    let pad = |v: Vec3| Vec3::splat_f(1e-6 * (1.0 + v.abs().max_component()));
+    let (lo, hi) = (lo - pad(lo), hi + pad(hi));
     let selectable = crate::lod::selectable_levels(&widths, lod.fraction, max_footprint, bounce_floor);
     let mut next_strand = first_strand;
     for ((lev, (segs, rho, n)), sel) in levels.iter_mut().zip(parts).zip(selectable) {
@@ -1140,7 +1148,7 @@ fn add_asset_levels(
         strand_n.extend(n);
         next_strand += lev.strands;
     }
-    Ok(AssetLevels { levels, widths, rank, lo: Vec3::ZERO, hi: Vec3::ZERO })
+    Ok(AssetLevels { levels, widths, rank, lo, hi })
 }
 
 /// BVH build references of `segments[range]` (ids = indices).

@@ -1,7 +1,7 @@
 //! Aggregated geometry and the `naive` / `aggregated` methods (issue 6, first part).
 
 use renderer::accel::BvhKind;
-use renderer::lod::{LodOptions, Method};
+use renderer::lod::{InferenceMode, LodOptions, LodRule, Method, LEVEL_GROUP_SIZES};
 use renderer::render::{render, Image, Settings};
 use renderer::scene::Scene;
 use std::sync::atomic::AtomicBool;
@@ -151,4 +151,95 @@ fn cli_methods_and_named_errors() {
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(String::from_utf8_lossy(&out.stderr).trim(), "error: --group-size must be in [1, 1000] (the network's N domain), got 5000");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn build_opts(name: &str, lod: LodOptions) -> Scene {
+    let src = renderer::builtins::builtin(name).unwrap();
+    let spec = renderer::parse(&src, name).unwrap();
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), lod).unwrap()
+}
+
+fn lod(rule: LodRule, height: u32, build_all: bool) -> LodOptions {
+    LodOptions { method: Method::Lod, rule, image_height: height, build_all_levels: build_all, ..Default::default() }
+}
+
+#[test]
+fn every_level_of_the_hierarchy_covers_every_strand() {
+    let scene = build_opts("critters", lod(LodRule::Bounce, 32, true));
+    assert_eq!(scene.lod_assets.len(), scene.fur.len());
+    for (a, asset) in scene.lod_assets.iter().zip(&scene.fur) {
+        let grown = a.rank.len() as u64;
+        // The Morton ranks are a permutation of the strands.
+        let mut r = a.rank.clone();
+        r.sort_unstable();
+        assert!(r.iter().enumerate().all(|(i, &x)| i as u32 == x));
+        for (lev, &k) in a.levels.iter().zip(&LEVEL_GROUP_SIZES) {
+            assert!(lev.built, "build_all_levels builds K = {k}");
+            assert_eq!(lev.k, k);
+            assert_eq!(lev.strands as u64, grown.div_ceil(k as u64));
+            let n: u64 = (lev.first_strand..lev.first_strand + lev.strands).map(|s| scene.strand_n[s as usize] as u64).sum();
+            assert_eq!(n, grown, "K = {k}: every grown strand is in exactly one aggregate");
+            assert!(lev.first_strand >= asset.first_strand && lev.first_strand + lev.strands <= asset.first_strand + asset.strands);
+        }
+        // Coarser levels are wider.
+        assert!(a.widths.windows(2).all(|w| w[0] < w[1]), "{:?}", a.widths);
+    }
+    assert_eq!(scene.seg_rho.len(), scene.segments.len());
+}
+
+#[test]
+fn unselectable_levels_are_not_built_and_pruning_does_not_change_the_image() {
+    // At 32 pixels the footprint rule can select only level 0 on furball; the bounce rule adds K = 64.
+    let s = Settings { width: 32, height: 32, spp: 2, max_depth: 32, seed: 5, tile: 8 };
+    for rule in [LodRule::Footprint, LodRule::Bounce] {
+        let pruned = build_opts("furball", lod(rule, 32, false));
+        let all = build_opts("furball", lod(rule, 32, true));
+        let built: Vec<bool> = pruned.lod_assets[0].levels.iter().map(|l| l.built).collect();
+        let report = pruned.level_report();
+        assert_eq!(report.iter().map(|l| l.built).collect::<Vec<_>>(), built);
+        assert!(report.iter().all(|l| l.built == (l.segments > 0)));
+        match rule {
+            LodRule::Footprint => assert_eq!(built, [true, false, false, false]),
+            LodRule::Bounce => assert_eq!(built, [true, false, true, false]),
+        }
+        let a = run(&pruned, &s, 2);
+        let b = run(&all, &s, 2);
+        assert_eq!(a.pixels, b.pixels, "{rule:?}");
+        assert_eq!(a.counters.level_hits, b.counters.level_hits);
+    }
+}
+
+#[test]
+fn lod_paths_never_go_finer_and_renders_are_deterministic_across_threads() {
+    // At 24 pixels camera rays choose level 0 or 1, later rays level 2 or 3.
+    let opts = lod(LodRule::Bounce, 24, false);
+    let scene = build_opts("critters", opts);
+    let s = Settings { width: 24, height: 24, spp: 2, max_depth: 64, seed: 3, tile: 8 };
+    let a = run(&scene, &s, 1);
+    let b = run(&scene, &Settings { tile: 5, ..s.clone() }, 2);
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters, b.counters);
+    assert_eq!(a.counters.level_decreases, 0);
+    assert_eq!(a.counters.invalid_samples, 0);
+    assert_eq!(a.counters.inference_errors, 0);
+    assert!(a.counters.level_hits.iter().filter(|&&h| h > 0).count() >= 2, "{:?}", a.counters.level_hits);
+    assert!(a.counters.network_calls > 0);
+    for p in &a.pixels {
+        assert!(p.is_finite() && p.0.iter().all(|&c| c >= 0.0), "{p:?}");
+    }
+}
+
+#[test]
+fn cached_inference_is_close_to_inline() {
+    let inline = build_opts("furball", LodOptions { method: Method::Aggregated, group_size: 8, ..Default::default() });
+    let cached = build_opts("furball", LodOptions { method: Method::Aggregated, group_size: 8, inference: InferenceMode::Cached, ..Default::default() });
+    assert!(inline.inference_tables.is_empty());
+    assert!(!cached.inference_tables.is_empty());
+    let s = Settings { width: 24, height: 24, spp: 4, max_depth: 64, seed: 2, tile: 8 };
+    let a = run(&inline, &s, 2);
+    let b = run(&cached, &s, 2);
+    assert_eq!(a.counters.table_lookups, 0);
+    assert!(b.counters.table_lookups > 0 && b.counters.table_lookups == b.counters.network_calls, "{:?}", b.counters);
+    let m = renderer::output::metrics(&b.pixels, &a.pixels);
+    assert!(m.rel_mse.is_finite() && m.rel_mse < 0.05, "{m:?}");
 }

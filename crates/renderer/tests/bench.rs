@@ -1,0 +1,96 @@
+//! `renderer bench`: outputs, the ground-truth cache and flag errors.
+
+use std::path::Path;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_renderer"))
+}
+
+/// A tiny bench (12 × 10, spp 1,2 unless `extra` names `--spp`).
+fn bench(dir: &Path, extra: &[&str]) -> std::process::Output {
+    let mut c = bin();
+    c.args(["bench", "furball", "--width", "12", "--height", "10", "--gt-spp", "4", "--max-depth", "16", "--threads", "2", "-q", "-o"]).arg(dir).args(extra);
+    if !extra.contains(&"--spp") {
+        c.args(["--spp", "1,2"]);
+    }
+    c.output().unwrap()
+}
+
+#[test]
+fn bench_writes_every_row_and_reuses_the_ground_truth() {
+    let dir = std::env::temp_dir().join(format!("furlod-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = bench(&dir, &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("bench.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next().unwrap(), "method,spp,seconds,rel_mse,mse,bounces_per_path,strands,segments,network_calls");
+    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(str::to_string).collect()).collect();
+    let methods = ["reference", "naive", "aggregated", "lod-footprint", "lod-bounce"];
+    assert_eq!(rows.len(), methods.len() * 2);
+    for m in methods {
+        for spp in ["1", "2"] {
+            let r = rows.iter().find(|r| r[0] == m && r[1] == spp).unwrap_or_else(|| panic!("no row {m} {spp}"));
+            let rel: f64 = r[3].parse().unwrap();
+            let secs: f64 = r[2].parse().unwrap();
+            let bounces: f64 = r[5].parse().unwrap();
+            assert!(rel.is_finite() && rel >= 0.0, "{r:?}");
+            assert!(secs.is_finite() && secs >= 0.0 && bounces.is_finite() && bounces >= 0.0, "{r:?}");
+            assert!(r[6].parse::<u64>().unwrap() > 0);
+        }
+    }
+    for f in ["bench.svg", "index.html", "ground-truth.png", "reference.png", "lod-bounce-diff.png"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let svg = std::fs::read_to_string(dir.join("bench.svg")).unwrap();
+    assert_eq!(svg.matches("<polyline").count(), methods.len());
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["ground_truth"]["cached"], false);
+    assert_eq!(summary["methods"].as_array().unwrap().len(), methods.len());
+    let levels = summary["methods"][4]["levels"].as_array().unwrap();
+    assert_eq!(levels.len(), 4);
+    assert!(levels.iter().all(|l| l["bytes"].as_u64().is_some() && l["built"].is_boolean()));
+    assert!(summary["config"]["command"].as_str().unwrap().starts_with("renderer bench furball --width 12 --height 10 --spp 1,2 --gt-spp 4"));
+    // Second run: the ground truth comes from the cache, untouched.
+    let gt = std::path::PathBuf::from(summary["ground_truth"]["path"].as_str().unwrap());
+    let before = std::fs::metadata(&gt).unwrap().modified().unwrap();
+    let out = bench(&dir, &["--methods", "reference"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["ground_truth"]["cached"], true);
+    assert_eq!(std::fs::metadata(&gt).unwrap().modified().unwrap(), before);
+    // The same reference render against the same ground truth gives the same error.
+    let csv2 = std::fs::read_to_string(dir.join("bench.csv")).unwrap();
+    let rel = |csv: &str| csv.lines().find(|l| l.starts_with("reference,2,")).unwrap().split(',').nth(3).unwrap().to_string();
+    assert_eq!(rel(&csv), rel(&csv2));
+    // No temporary files are left.
+    let tmp = std::fs::read_dir(&dir).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".tmp")).count();
+    assert_eq!(tmp, 0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_bench_flags_are_named_errors() {
+    let dir = std::env::temp_dir().join(format!("furlod-bench-bad-{}", std::process::id()));
+    let cases: [(&[&str], &str); 5] = [
+        (&["--spp", "4,2"], "error: --spp must be strictly increasing, got [4, 2]\n"),
+        (&["--spp", "0,2"], "error: --spp must be a comma-separated list of integers >= 1\n"),
+        (&["--seed", "0"], "error: --seed and --gt-seed must differ (the ground truth's noise would be correlated with the methods'), both are 0\n"),
+        (&["--lod-fraction", "0"], "error: --lod-fraction must be a finite number > 0, got 0\n"),
+        (&["--group-size", "0"], "error: --group-size must be in [1, 1000] (the network's N domain), got 0\n"),
+    ];
+    for (flags, msg) in cases {
+        let out = bench(&dir, flags);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}");
+        assert_eq!(String::from_utf8_lossy(&out.stderr), msg, "{flags:?}");
+    }
+    let out = bench(&dir, &["--methods", "fast"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid value 'fast' for '--methods"), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = bin().args(["render", "furball", "--method", "lod", "--lod-fraction", "-1", "-q"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&out.stderr), "error: --lod-fraction must be a finite number > 0, got -1\n");
+    assert!(!dir.join("bench.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
