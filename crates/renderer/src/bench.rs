@@ -538,7 +538,7 @@ fn html(s: &Summary) -> String {
     }
     o += "<h2>Speed-ups against reference</h2>\n<table><tr><th>method</th><th>strands</th><th>segments</th><th>build s</th><th>bounces/path</th><th>relMSE at top spp</th><th>error floor</th><th>equal quality</th><th>equal time (at the reference's top-spp time)</th></tr>\n";
     for m in &s.methods {
-        let last = s.rows.iter().filter(|r| r.method == m.method).next_back();
+        let last = s.rows.iter().rfind(|r| r.method == m.method);
         let _ = writeln!(
             o,
             "<tr><td style=\"text-align:left\">{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.2}</td><td>{:.4e}</td><td>{:.3e}</td><td style=\"text-align:left\">{}</td><td style=\"text-align:left\">{}</td></tr>",

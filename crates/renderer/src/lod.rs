@@ -43,10 +43,13 @@
 //! skipped, just as a ray leaving a strand at its own level skips that strand (the BCSDF
 //! already holds the passage through it).
 //!
-//! **Pruning.** The choice is piecewise constant in w and changes only where f·w crosses a
-//! level width, so evaluating it at those widths, at w = 0 and at w = α·D (with and without the
-//! bounce floor) lists every level a ray can select ([`selectable_levels`]); the others are
-//! aggregated (to learn their width) but get no segments and no BVH.
+//! **Pruning.** A path reaches an asset only after travelling at least the camera's distance d
+//! to the asset's box (a path is never shorter than the straight line), so its footprints
+//! there lie in [α·min(d, D), α·D]. The choice is piecewise constant in w and changes only
+//! where f·w crosses a level width, so evaluating it at those widths inside the interval and at
+//! both ends (with and without the bounce floor) lists every level a ray can select
+//! ([`selectable_levels`]); the others are aggregated (to learn their width) but get no
+//! segments and no BVH. With thin fur far from the camera this drops level 0 itself.
 
 use crate::geometry::{v3, Segment};
 use bcsdf::aggregated::RHO_DOMAIN;
@@ -243,16 +246,17 @@ pub fn choose_level(widths: &[f64], fraction: f64, footprint: f64, floor: usize)
     best.max(floor).min(widths.len().saturating_sub(1))
 }
 
-/// Which levels [`choose_level`] can return for footprints in [0, `max_footprint`] and the
-/// path floors a path can reach (`bounce_floor`: the bounce rule's floor, if any). See the
+/// Which levels [`choose_level`] can return for footprints in `[min, max]` = `footprints` and
+/// the path floors a path can reach (`bounce_floor`: the bounce rule's floor, if any). See the
 /// module documentation, "Pruning".
-pub fn selectable_levels(widths: &[f64], fraction: f64, max_footprint: f64, bounce_floor: Option<usize>) -> Vec<bool> {
+pub fn selectable_levels(widths: &[f64], fraction: f64, footprints: (f64, f64), bounce_floor: Option<usize>) -> Vec<bool> {
     let mut sel = vec![false; widths.len()];
     if widths.is_empty() {
         return sel;
     }
-    let mut footprints = vec![0.0, max_footprint];
-    footprints.extend(widths.iter().map(|w| w / fraction).filter(|w| *w <= max_footprint));
+    let (min, max) = footprints;
+    let mut footprints = vec![min, max];
+    footprints.extend(widths.iter().map(|w| w / fraction).filter(|w| (min..=max).contains(w)));
     let mut chosen: Vec<usize> = footprints.iter().map(|&w| choose_level(widths, fraction, w, 0)).collect();
     if let Some(b) = bounce_floor {
         chosen.extend(chosen.clone().into_iter().map(|l| l.max(b).min(widths.len() - 1)));
@@ -443,9 +447,11 @@ mod tests {
             assert!(l >= last);
             last = l;
         }
-        assert_eq!(selectable_levels(&widths, 1.0, 5.0, None), vec![true, true, false, false]);
-        assert_eq!(selectable_levels(&widths, 1.0, 5.0, Some(2)), vec![true, true, true, false]);
-        assert_eq!(selectable_levels(&widths, 1.0, 100.0, None), vec![true; 4]);
+        assert_eq!(selectable_levels(&widths, 1.0, (0.0, 5.0), None), vec![true, true, false, false]);
+        assert_eq!(selectable_levels(&widths, 1.0, (0.0, 5.0), Some(2)), vec![true, true, true, false]);
+        assert_eq!(selectable_levels(&widths, 1.0, (0.0, 100.0), None), vec![true; 4]);
+        assert_eq!(selectable_levels(&widths, 1.0, (5.0, 17.0), None), vec![false, true, true, false]);
+        assert_eq!(selectable_levels(&widths, 1.0, (5.0, 17.0), Some(3)), vec![false, true, true, true]);
     }
 
     #[test]

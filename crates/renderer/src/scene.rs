@@ -563,6 +563,9 @@ impl Scene {
         let lod_spread = 2.0 * camera.tan_half / lod.image_height.max(1) as f64;
         // D: the farthest corner of the grown fur's bounds from the camera.
         let mut lod_max_distance: f64 = 0.0;
+        // The grown strands' bounds: for `lod` the scene's bounds (light selection centre, ray
+        // epsilons) come from these, so they do not depend on which levels are built.
+        let (mut grown_lo, mut grown_hi) = (Vec3::splat_f(f64::INFINITY), Vec3::splat_f(f64::NEG_INFINITY));
         for (asset, _, _) in &grown {
             let (mut lo, mut hi) = (Vec3::splat_f(f64::INFINITY), Vec3::splat_f(f64::NEG_INFINITY));
             for g in asset {
@@ -570,6 +573,8 @@ impl Scene {
                 lo = lo.min(v3(a));
                 hi = hi.max(v3(b));
             }
+            grown_lo = grown_lo.min(lo);
+            grown_hi = grown_hi.max(hi);
             if lo.is_finite() && hi.is_finite() {
                 for c in 0..8 {
                     let corner = Vec3::new(if c & 1 == 0 { lo.x } else { hi.x }, if c & 2 == 0 { lo.y } else { hi.y }, if c & 4 == 0 { lo.z } else { hi.z });
@@ -584,7 +589,8 @@ impl Scene {
             let first_segment = segments.len() as u32;
             let first_strand = strands as u32;
             let n = if lod.method == Method::Lod {
-                let levels = add_asset_levels(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, count, first_strand, index, &lod, lod_spread * lod_max_distance, lod_bounce_floor.map(|l| l as usize))?;
+                let reach = (camera.from, lod_spread, lod_max_distance);
+                let levels = add_asset_levels(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, count, first_strand, index, &lod, reach, lod_bounce_floor.map(|l| l as usize))?;
                 let n = levels.levels.iter().map(|l| l.strands).sum();
                 lod_build_s += levels.levels.iter().map(|l| l.aggregate_s).sum::<f64>();
                 lod_assets.push(levels);
@@ -649,25 +655,18 @@ impl Scene {
             hi = hi.max(v3(r.max));
         }
         let mut bvh = Accel::build(refs, kind);
-        let mut segments = segments;
-        let mut seg_strand = seg_strand;
-        let mut seg_rho = seg_rho;
         if lod.method != Method::Lod {
             reorder_in_leaf_order(&mut bvh, 0..nseg, &mut segments, &mut seg_strand, &mut seg_rho);
         }
+        if !lod_assets.is_empty() {
+            lo = lo.min(grown_lo);
+            hi = hi.max(grown_hi);
+        }
         for a in lod_assets.iter_mut() {
-            for (l, lev) in a.levels.iter_mut().enumerate().filter(|(_, l)| l.built) {
+            for lev in a.levels.iter_mut().filter(|l| l.built) {
                 let tl = Instant::now();
                 let range = lev.first_segment as usize..(lev.first_segment + lev.segments) as usize;
                 let refs = segment_refs(&segments, range.clone());
-                // The scene's bounds (light selection centre, ray epsilons) from the strands
-                // themselves, so they do not depend on which levels are built.
-                if l == 0 {
-                    for r in &refs {
-                        lo = lo.min(v3(r.min));
-                        hi = hi.max(v3(r.max));
-                    }
-                }
                 let mut b = Accel::build(refs, kind);
                 reorder_in_leaf_order(&mut b, range, &mut segments, &mut seg_strand, &mut seg_rho);
                 lev.bvh = Some(b);
@@ -1071,8 +1070,11 @@ fn add_asset(
 }
 
 /// Appends one fur asset's LoD levels ([`crate::lod`]): level 0 is the strands as grown, the
-/// others their aggregates; levels no ray can select (footprints up to `max_footprint`) get no
-/// segments. Level BVHs are built by the caller.
+/// others their aggregates; levels no ray can select get no segments. `reach` = (camera
+/// position, spread angle α, footprint cap distance D): a ray meets the asset's box after a
+/// path of at least the camera's distance d to the box (a path is never shorter than the
+/// straight line), so its footprints lie in [α·min(d, D), α·D]. Level BVHs are built by the
+/// caller.
 #[allow(clippy::too_many_arguments)]
 fn add_asset_levels(
     segments: &mut Vec<Segment>,
@@ -1084,12 +1086,12 @@ fn add_asset_levels(
     first_strand: u32,
     index: usize,
     lod: &LodOptions,
-    max_footprint: f64,
+    reach: (Vec3, f64, f64),
     bounce_floor: Option<usize>,
 ) -> Result<AssetLevels, BuildError> {
     let mut levels = Vec::new();
     let mut parts: Vec<(Vec<Segment>, Vec<f32>, Vec<u32>)> = Vec::new();
-    let per = if count > 0 { asset.len() / count } else { 0 };
+    let per = asset.len().checked_div(count).unwrap_or(0);
     let roots: Vec<Vec3> = (0..count).map(|s| v3(asset[s * per].p0)).collect();
     let rank = crate::lod::morton_ranks(&roots);
     for &k in &crate::lod::LEVEL_GROUP_SIZES {
@@ -1128,7 +1130,10 @@ fn add_asset_levels(
     }
     let pad = |v: Vec3| Vec3::splat_f(1e-6 * (1.0 + v.abs().max_component()));
     let (lo, hi) = (lo - pad(lo), hi + pad(hi));
-    let selectable = crate::lod::selectable_levels(&widths, lod.fraction, max_footprint, bounce_floor);
+    let (eye, spread, cap) = reach;
+    let nearest = eye.max(lo).min(hi);
+    let footprints = (spread * (nearest - eye).length().min(cap), spread * cap);
+    let selectable = crate::lod::selectable_levels(&widths, lod.fraction, footprints, bounce_floor);
     let mut next_strand = first_strand;
     for ((lev, (segs, rho, n)), sel) in levels.iter_mut().zip(parts).zip(selectable) {
         if !(sel || lod.build_all_levels) || n.is_empty() {

@@ -207,6 +207,15 @@ fn unselectable_levels_are_not_built_and_pruning_does_not_change_the_image() {
         assert_eq!(a.pixels, b.pixels, "{rule:?}");
         assert_eq!(a.counters.level_hits, b.counters.level_hits);
     }
+    // At 8 pixels no ray's footprint is under the K = 8 width: level 0 itself is not built.
+    let s = Settings { width: 8, height: 8, spp: 4, max_depth: 32, seed: 5, tile: 8 };
+    let pruned = build_opts("furball", lod(LodRule::Footprint, 8, false));
+    let all = build_opts("furball", lod(LodRule::Footprint, 8, true));
+    assert!(!pruned.lod_assets[0].levels[0].built);
+    assert!(pruned.segments.len() < all.segments.len() / 4);
+    let (a, b) = (run(&pruned, &s, 2), run(&all, &s, 2));
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters.level_hits[0], 0);
 }
 
 #[test]
