@@ -21,8 +21,9 @@
 //! **Levels (`--method lod`).** Each fur asset gets the levels K ∈ {1, 8, 64, 512}
 //! ([`LEVEL_GROUP_SIZES`]; level 0 = every strand), all cut from the *same* Morton order, so
 //! the groups nest: the level-l' aggregate that contains strand rank r is r / K_l'
-//! ([`ancestor_rank`]). Each built level has its own BVH. A level's width is the median over
-//! its segments of 2 × max(r0, r1) (its typical strand diameter).
+//! ([`ancestor_rank`]). Each built level has its own BVH, except that an asset with a single
+//! built level puts it in the scene's BVH (one traversal per ray, nothing to choose). A level's
+//! width is the median over its segments of 2 × max(r0, r1) (its typical strand diameter).
 //!
 //! **Level choice.** A ray carries a cone: spread angle α = 2 tan(fov/2) / height (one pixel at
 //! unit distance) and the path length travelled so far, so its footprint at distance t along

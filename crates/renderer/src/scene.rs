@@ -180,8 +180,11 @@ pub struct LevelReport {
     pub segments: u32,
     pub aggregate_s: f64,
     pub bvh_build_s: f64,
-    /// Segments, strand ids, ρ, N and BVH of the level.
+    /// Segments, strand ids, ρ, N and BVH of the level (its share of the scene's BVH is not
+    /// counted when it is the asset's only built level).
     pub bytes: u64,
+    /// Whether its segments are in the scene's BVH (the asset's only built level).
+    pub in_scene_bvh: bool,
 }
 
 /// The levels of one fur asset.
@@ -192,9 +195,12 @@ pub struct AssetLevels {
     pub widths: Vec<f64>,
     /// Morton rank of each level-0 strand (asset-local index).
     pub rank: Vec<u32>,
-    /// Bounds of its built levels.
+    /// Bounds of all its levels (built or not).
     pub lo: Vec3,
     pub hi: Vec3,
+    /// The only built level, when just one is: its segments then live in the scene's BVH (one
+    /// traversal per ray instead of one per asset; nothing to choose).
+    pub single_level: Option<u8>,
 }
 
 /// The part of a path's state the `lod` level choice reads.
@@ -637,7 +643,16 @@ impl Scene {
         let ntri = triangles.len();
         let refs: Vec<BuildRef> = {
             // `lod` levels have BVHs of their own; the scene's BVH then holds the surfaces only.
-            let mut refs: Vec<BuildRef> = if lod.method == Method::Lod { Vec::new() } else { segment_refs(&segments, 0..nseg) };
+            let mut refs: Vec<BuildRef> = if lod.method == Method::Lod {
+                // Assets with a single built level join the scene's BVH.
+                lod_assets
+                    .iter()
+                    .filter_map(|a| a.single_level.map(|l| &a.levels[l as usize]))
+                    .flat_map(|lev| segment_refs(&segments, lev.first_segment as usize..(lev.first_segment + lev.segments) as usize))
+                    .collect()
+            } else {
+                segment_refs(&segments, 0..nseg)
+            };
             refs.extend(triangles.iter().enumerate().map(|(i, t)| {
                 let (min, max) = t.bounds();
                 BuildRef { min, max, id: (nseg + i) as u32 }
@@ -658,11 +673,14 @@ impl Scene {
         if lod.method != Method::Lod {
             reorder_in_leaf_order(&mut bvh, 0..nseg, &mut segments, &mut seg_strand, &mut seg_rho);
         }
+        for lev in lod_assets.iter().filter_map(|a| a.single_level.map(|l| &a.levels[l as usize])) {
+            reorder_in_leaf_order(&mut bvh, lev.first_segment as usize..(lev.first_segment + lev.segments) as usize, &mut segments, &mut seg_strand, &mut seg_rho);
+        }
         if !lod_assets.is_empty() {
             lo = lo.min(grown_lo);
             hi = hi.max(grown_hi);
         }
-        for a in lod_assets.iter_mut() {
+        for a in lod_assets.iter_mut().filter(|a| a.single_level.is_none()) {
             for lev in a.levels.iter_mut().filter(|l| l.built) {
                 let tl = Instant::now();
                 let range = lev.first_segment as usize..(lev.first_segment + lev.segments) as usize;
@@ -756,6 +774,7 @@ impl Scene {
                     aggregate_s: lev.aggregate_s,
                     bvh_build_s: lev.bvh_build_s,
                     bytes: lev.bytes() as u64,
+                    in_scene_bvh: a.single_level == Some(l as u8),
                 });
             }
         }
@@ -889,7 +908,14 @@ impl Scene {
         let mut tmax = f64::INFINITY;
         let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip));
         let mut best_level = 0u8;
-        for (ai, a) in self.lod_assets.iter().enumerate() {
+        if let Some(id) = best {
+            // A fur hit in the scene's BVH belongs to an asset with one built level.
+            if !self.lod_assets.is_empty() && (id as usize) < self.segments.len() {
+                let ai = self.fur.partition_point(|a| a.first_strand <= self.seg_strand[id as usize]).saturating_sub(1);
+                best_level = self.lod_assets[ai].single_level.unwrap_or(0);
+            }
+        }
+        for (ai, a) in self.lod_assets.iter().enumerate().filter(|(_, a)| a.single_level.is_none()) {
             let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
             if t0 >= tmax {
                 continue;
@@ -975,7 +1001,7 @@ impl Scene {
         if self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
             return true;
         }
-        for (ai, a) in self.lod_assets.iter().enumerate() {
+        for (ai, a) in self.lod_assets.iter().enumerate().filter(|(_, a)| a.single_level.is_none()) {
             let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
             if t0 >= tmax {
                 continue;
@@ -1153,7 +1179,9 @@ fn add_asset_levels(
         strand_n.extend(n);
         next_strand += lev.strands;
     }
-    Ok(AssetLevels { levels, widths, rank, lo, hi })
+    let built: Vec<usize> = levels.iter().enumerate().filter(|(_, l)| l.built).map(|(i, _)| i).collect();
+    let single_level = (built.len() == 1).then(|| built[0] as u8);
+    Ok(AssetLevels { levels, widths, rank, lo, hi, single_level })
 }
 
 /// BVH build references of `segments[range]` (ids = indices).

@@ -252,3 +252,80 @@ fn cached_inference_is_close_to_inline() {
     let m = renderer::output::metrics(&b.pixels, &a.pixels);
     assert!(m.rel_mse.is_finite() && m.rel_mse < 0.05, "{m:?}");
 }
+
+/// Prints the largest difference between the cached tables and inline inference over random
+/// (ρ, θ_i), per output, for the `red-fox` fiber (README, "Cached inference").
+/// `cargo test -p renderer --release --test lod cache_probe -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn cache_probe() {
+    use bcsdf::aggregated::{OUTPUT_NAMES, RHO_DOMAIN};
+    let model = inference::default_model();
+    let fiber = bcsdf::FiberParams::preset("red-fox").unwrap();
+    let mats = vec![renderer::scene::Material::Fur(Box::new(bcsdf::FurBcsdf::new(fiber)))];
+    for n in [8u32, 64, 512] {
+        let t = renderer::cache::Tables::build(model, &mats, [(0, n)]).unwrap();
+        let mut worst = [0f64; 15];
+        let mut rng = bcsdf::sampling::Rng::new(11);
+        let samples = 20_000;
+        for _ in 0..samples {
+            let rho = (RHO_DOMAIN.0.ln() + (RHO_DOMAIN.1.ln() - RHO_DOMAIN.0.ln()) * rng.uniform()).exp();
+            let theta = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let exact = model.predict_rgb(&fiber, rho, n as f64, theta).unwrap();
+            let got = t.lookup(0, n, rho, theta).unwrap();
+            for c in 0..3 {
+                for (k, (a, b)) in exact[c].to_array().iter().zip(got[c].to_array()).enumerate() {
+                    worst[k] = worst[k].max((a - b).abs());
+                }
+            }
+        }
+        // At ρ = 0.05 (a table node, where furball's aggregates sit) only θ_i is interpolated.
+        let mut worst_floor = 0f64;
+        for _ in 0..samples {
+            let theta = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let exact = model.predict_rgb(&fiber, RHO_DOMAIN.0, n as f64, theta).unwrap();
+            let got = t.lookup(0, n, RHO_DOMAIN.0, theta).unwrap();
+            for c in 0..3 {
+                for (a, b) in exact[c].to_array().iter().zip(got[c].to_array()) {
+                    worst_floor = worst_floor.max((a - b).abs());
+                }
+            }
+        }
+        let list: Vec<String> = OUTPUT_NAMES.iter().zip(worst).map(|(n, w)| format!("{n} {w:.2e}")).collect();
+        eprintln!("N = {n}: {} bytes, max |cached − inline| over {samples} random (ρ, θ_i): {}; at ρ = 0.05: {worst_floor:.2e}", t.bytes(), list.join(", "));
+    }
+}
+
+/// Prints the cost of one fiber vertex (prepare, one NEE evaluation, one sample) of the
+/// `red-fox` fiber with its medulla (κ = 0.86), with κ = 10⁻⁴ and with κ = 0, where the BCSDF
+/// skips the medulla lobes (README, "Skips").
+/// `cargo test -p renderer --release --test lod medulla_probe -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn medulla_probe() {
+    let base = bcsdf::FiberParams::preset("red-fox").unwrap();
+    let n = 200_000;
+    for kappa in [0.86, 1e-4, 0.0] {
+        let f = bcsdf::FurBcsdf::new(bcsdf::FiberParams { kappa, ..base });
+        let mut rng = bcsdf::sampling::Rng::new(1);
+        let mut sink = 0.0;
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            let z = 1.0 - 2.0 * rng.uniform();
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let p = std::f64::consts::TAU * rng.uniform();
+            let wo = bcsdf::Vec3::new(z, r * p.cos(), r * p.sin());
+            let z = 1.0 - 2.0 * rng.uniform();
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let wi = bcsdf::Vec3::new(z, r * p.sin(), r * p.cos());
+            let fr = f.prepare(wo);
+            let (e, pdf) = fr.eval_pdf(wi);
+            sink += e.mean() + pdf;
+            if let Some(s) = fr.sample(rng.uniform4()) {
+                sink += s.pdf;
+            }
+        }
+        let us = t.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("κ = {kappa}: {us:.2} µs per vertex (prepare + eval_pdf + sample), has_medulla = {} ({sink:.1})", bcsdf::FiberParams { kappa, ..base }.has_medulla());
+    }
+}
