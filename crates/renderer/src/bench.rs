@@ -13,7 +13,8 @@
 //! interpolated linearly in (log t, log relMSE) between its two measurements around it
 //! (extrapolated with relMSE ∝ 1/t below its lowest spp); speed-up = t_ref / t. A method that
 //! never gets below the target is "not reached", and its converged error floor (bias) is
-//! estimated by a least-squares fit relMSE = b + v / spp over its points. *Equal time*: its
+//! estimated by a least-squares fit relMSE = b + v / spp over its points (weighted by
+//! 1/relMSE², i.e. relative residuals). *Equal time*: its
 //! relMSE at t_ref (interpolated the same way, clamped to its last point) against the
 //! reference's; ratio = relMSE_ref / relMSE_method (> 1: the method is better at equal time).
 
@@ -75,6 +76,7 @@ impl BenchMethod {
             fraction: c.fraction,
             image_height: c.height,
             build_all_levels: false,
+            bounce_k: c.bounce_k,
             inference: c.inference,
         }
     }
@@ -100,6 +102,8 @@ pub struct BenchConfig {
     pub threads: usize,
     pub group_size: u32,
     pub fraction: f64,
+    /// K of the `lod-bounce` floor level.
+    pub bounce_k: u32,
     pub inference: InferenceMode,
     pub methods: Vec<BenchMethod>,
     pub output: PathBuf,
@@ -277,17 +281,18 @@ pub fn error_at(points: &[(f64, f64)], t: f64) -> (f64, bool) {
     (points[points.len() - 1].1, true)
 }
 
-/// Least-squares fit relMSE = b + v / spp; returns b ≥ 0.
+/// Least-squares fit relMSE = b + v / spp, each point weighted by 1/relMSE² (relative
+/// residuals, so the noisy low-spp points do not dominate); returns b ≥ 0.
 pub fn bias_floor(spp_err: &[(u32, f64)]) -> f64 {
-    let n = spp_err.len() as f64;
-    if spp_err.len() < 2 {
-        return spp_err.first().map_or(0.0, |p| p.1);
+    let pts: Vec<(f64, f64, f64)> = spp_err.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|p| (1.0 / p.0 as f64, p.1, 1.0 / (p.1 * p.1))).collect();
+    if pts.len() < 2 {
+        return spp_err.first().map_or(0.0, |p| p.1.max(0.0));
     }
-    let xs: Vec<f64> = spp_err.iter().map(|p| 1.0 / p.0 as f64).collect();
-    let mx = xs.iter().sum::<f64>() / n;
-    let my = spp_err.iter().map(|p| p.1).sum::<f64>() / n;
-    let sxx: f64 = xs.iter().map(|x| (x - mx) * (x - mx)).sum();
-    let sxy: f64 = xs.iter().zip(spp_err).map(|(x, p)| (x - mx) * (p.1 - my)).sum();
+    let sw: f64 = pts.iter().map(|p| p.2).sum();
+    let mx = pts.iter().map(|p| p.2 * p.0).sum::<f64>() / sw;
+    let my = pts.iter().map(|p| p.2 * p.1).sum::<f64>() / sw;
+    let sxx: f64 = pts.iter().map(|p| p.2 * (p.0 - mx) * (p.0 - mx)).sum();
+    let sxy: f64 = pts.iter().map(|p| p.2 * (p.0 - mx) * (p.1 - my)).sum();
     let v = if sxx > 0.0 { sxy / sxx } else { 0.0 };
     (my - v * mx).max(0.0)
 }
@@ -534,7 +539,7 @@ fn html(s: &Summary) -> String {
         esc(&s.model.training_data_source), if s.model.placeholder { ", a placeholder" } else { "" }
     );
     if let (Some(t), Some(e)) = (s.target_seconds, s.target_rel_mse) {
-        let _ = writeln!(o, "<p>Target: the reference's relMSE at {} spp, {e:.4e}, reached in {t:.2} s. The default <code>--lod-rule</code> is <b>{:?}</b>.</p>", c.spp.last().copied().unwrap_or(0), s.default_lod_rule);
+        let _ = writeln!(o, "<p>Target: the reference's relMSE at {} spp, {e:.4e}, reached in {t:.2} s. The default <code>--lod-rule</code> is <b>{}</b>.</p>", c.spp.last().copied().unwrap_or(0), format!("{:?}", s.default_lod_rule).to_lowercase());
     }
     o += "<h2>Speed-ups against reference</h2>\n<table><tr><th>method</th><th>strands</th><th>segments</th><th>build s</th><th>bounces/path</th><th>relMSE at top spp</th><th>error floor</th><th>equal quality</th><th>equal time (at the reference's top-spp time)</th></tr>\n";
     for m in &s.methods {

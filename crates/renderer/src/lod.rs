@@ -34,7 +34,7 @@
 //! smallest footprint along the ray inside it, i.e. the conservative, finer choice), and the
 //! level is the coarsest l with width_l ≤ f · w (f = `--lod-fraction`, default 1.0), else 0.
 //! Rule `bounce` also raises every ray that leaves a scattering vertex (extension and shadow
-//! rays) to at least the level of K = 64.
+//! rays) to at least the level of K = 64 (`--lod-bounce-k`).
 //!
 //! **Paths across levels.** The level index never decreases along a path: every ray uses at
 //! least the level of the path's previous fur hit (a path that went coarse stays coarse, so it
@@ -82,7 +82,7 @@ pub enum LodRule {
     #[default]
     Footprint,
     /// `footprint`, and every ray leaving a scattering vertex uses at least the level of
-    /// K = [`BOUNCE_LEVEL_K`].
+    /// K = `bounce_k` (default [`BOUNCE_LEVEL_K`]).
     Bounce,
 }
 
@@ -100,7 +100,7 @@ pub enum InferenceMode {
 
 /// Strands per aggregate of the LoD levels: level 0 is every strand.
 pub const LEVEL_GROUP_SIZES: [u32; 4] = [1, 8, 64, 512];
-/// The `bounce` rule's floor after the first scattering event: the level of this K.
+/// The `bounce` rule's default floor after the first scattering event: the level of this K.
 pub const BOUNCE_LEVEL_K: u32 = 64;
 /// Default footprint fraction f: a level is fine enough while its width ≤ f × footprint.
 pub const DEFAULT_FRACTION: f64 = 1.0;
@@ -119,6 +119,8 @@ pub struct LodOptions {
     pub image_height: u32,
     /// `lod`: also build levels no ray can select (for measuring what pruning saves).
     pub build_all_levels: bool,
+    /// `lod`, rule `bounce`: K of the floor level after the first scattering event.
+    pub bounce_k: u32,
     pub inference: InferenceMode,
 }
 
@@ -131,6 +133,7 @@ impl Default for LodOptions {
             fraction: DEFAULT_FRACTION,
             image_height: 256,
             build_all_levels: false,
+            bounce_k: BOUNCE_LEVEL_K,
             inference: InferenceMode::Inline,
         }
     }
@@ -147,6 +150,8 @@ pub enum LodError {
     Fraction(f64),
     #[error("--height must be at least 1")]
     Height,
+    #[error("--lod-bounce-k must be one of the aggregated levels 8, 64, 512, got {0}")]
+    BounceK(u32),
     #[error("fur asset {asset}: {segments} segments are not {strands} strands of equal segment count")]
     Ragged { asset: usize, segments: usize, strands: usize },
 }
@@ -161,6 +166,9 @@ impl LodOptions {
         }
         if self.image_height == 0 {
             return Err(LodError::Height);
+        }
+        if !LEVEL_GROUP_SIZES[1..].contains(&self.bounce_k) {
+            return Err(LodError::BounceK(self.bounce_k));
         }
         Ok(())
     }

@@ -92,6 +92,9 @@ struct RenderArgs {
     /// `lod`: a level is fine enough while its strand width ≤ this × the ray footprint.
     #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION, allow_hyphen_values = true)]
     lod_fraction: f64,
+    /// `lod`, rule bounce: K of the floor level after the first bounce (8, 64 or 512).
+    #[arg(long, default_value_t = renderer::lod::BOUNCE_LEVEL_K)]
+    lod_bounce_k: u32,
     /// `lod`: also build the levels no ray can select (to measure what pruning saves).
     #[arg(long, hide = true)]
     lod_build_all: bool,
@@ -162,6 +165,9 @@ struct MethodBenchArgs {
     /// Footprint fraction f of the lod methods.
     #[arg(long, default_value_t = renderer::lod::DEFAULT_FRACTION, allow_hyphen_values = true)]
     lod_fraction: f64,
+    /// K of the lod-bounce floor level after the first bounce (8, 64 or 512).
+    #[arg(long, default_value_t = renderer::lod::BOUNCE_LEVEL_K)]
+    lod_bounce_k: u32,
     /// Network evaluation at aggregated hits.
     #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]
     inference: InferenceMode,
@@ -285,6 +291,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         fraction: a.lod_fraction,
         image_height: s.height,
         build_all_levels: a.lod_build_all,
+        bounce_k: a.lod_bounce_k,
         inference: a.inference,
     };
     lod.validate()?;
@@ -459,8 +466,8 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
     let list = |v: &[u32]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
     let methods: Vec<&str> = a.methods.iter().map(|m| m.name()).collect();
     let command = format!(
-        "renderer bench {} --width {} --height {} --spp {} --gt-spp {} --gt-seed {} --seed {} --max-depth {} --threads {threads} --methods {} --group-size {} --lod-fraction {} --inference {} -o {}",
-        a.scene, a.width, a.height, list(&a.spp), a.gt_spp, a.gt_seed, a.seed, a.max_depth, methods.join(","), a.group_size, a.lod_fraction,
+        "renderer bench {} --width {} --height {} --spp {} --gt-spp {} --gt-seed {} --seed {} --max-depth {} --threads {threads} --methods {} --group-size {} --lod-fraction {} --lod-bounce-k {} --inference {} -o {}",
+        a.scene, a.width, a.height, list(&a.spp), a.gt_spp, a.gt_seed, a.seed, a.max_depth, methods.join(","), a.group_size, a.lod_fraction, a.lod_bounce_k,
         match a.inference { InferenceMode::Inline => "inline", InferenceMode::Cached => "cached" },
         output.display()
     );
@@ -476,6 +483,7 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
         threads,
         group_size: a.group_size,
         fraction: a.lod_fraction,
+        bounce_k: a.lod_bounce_k,
         inference: a.inference,
         methods: a.methods.clone(),
         output: output.clone(),

@@ -588,7 +588,7 @@ impl Scene {
                 }
             }
         }
-        let bounce_k_level = crate::lod::LEVEL_GROUP_SIZES.iter().position(|&k| k == crate::lod::BOUNCE_LEVEL_K).unwrap_or(0);
+        let bounce_k_level = crate::lod::LEVEL_GROUP_SIZES.iter().position(|&k| k == lod.bounce_k).unwrap_or(0);
         let lod_bounce_floor = (lod.method == Method::Lod && lod.rule == LodRule::Bounce).then_some(bounce_k_level as u8);
         let mut lod_assets: Vec<AssetLevels> = Vec::new();
         for (index, (asset, count, material)) in grown.into_iter().enumerate() {
