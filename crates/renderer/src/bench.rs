@@ -197,7 +197,7 @@ pub struct GroundTruth {
     pub path: PathBuf,
     /// Whether it was read from the cache (no render).
     pub cached: bool,
-    /// Render seconds when rendered in this run.
+    /// Its render seconds (when rendered in this run, or recorded next to the cached file).
     pub render_s: Option<f64>,
     pub spp: u32,
     pub seed: u64,
@@ -320,17 +320,22 @@ pub fn run(c: &BenchConfig, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Res
 
     // Ground truth: read from the cache or render and cache it.
     let gt_path = ground_truth_path(c, &loaded.name, &loaded.spec);
+    // Its render time sits next to it, so a cached run can still report it.
+    let gt_time_path = gt_path.with_extension("render_s.txt");
     let (gt, ground_truth) = if gt_path.exists() {
         let (w, h, px) = output::read_exr(&gt_path)?;
         if (w, h) != (c.width, c.height) {
             bail!("cached ground truth {} is {w}x{h}, expected {}x{}", gt_path.display(), c.width, c.height);
         }
+        let render_s = std::fs::read_to_string(&gt_time_path).ok().and_then(|t| t.trim().parse::<f64>().ok()).filter(|t| t.is_finite());
         log(&format!("ground truth: cached {}", gt_path.display()));
-        (px, GroundTruth { path: gt_path, cached: true, render_s: None, spp: c.gt_spp, seed: c.gt_seed })
+        (px, GroundTruth { path: gt_path, cached: true, render_s, spp: c.gt_spp, seed: c.gt_seed })
     } else {
         let lod = BenchMethod::Reference.lod(c);
         let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), lod))?;
         let img = render_on(&pool, &scene, &settings(c.gt_spp, c.gt_seed), tick);
+        // The time first: a cache entry is complete once its EXR exists.
+        write_text(&gt_time_path, &format!("{}\n", img.render_s))?;
         output::write_exr(&gt_path, img.width, img.height, &img.pixels)?;
         log(&format!("ground truth: {} spp in {:.1} s, cached as {}", c.gt_spp, img.render_s, gt_path.display()));
         (img.pixels, GroundTruth { path: gt_path, cached: false, render_s: Some(img.render_s), spp: c.gt_spp, seed: c.gt_seed })
@@ -535,7 +540,11 @@ fn html(s: &Summary) -> String {
         o,
         "<p>{}×{}, spp {:?}, max depth {}, {} threads, seed {} (ground truth: reference, {} spp, seed {}, {}). Network: embedded model (<code>training_data_source = {}</code>{}). relMSE = mean (a−b)²/(b²+10⁻²). Times are render seconds (scene builds apart).</p>",
         c.width, c.height, c.spp, c.max_depth, c.threads, c.seed, s.ground_truth.spp, s.ground_truth.seed,
-        if s.ground_truth.cached { "read from the cache".to_string() } else { format!("rendered in {:.1} s", s.ground_truth.render_s.unwrap_or(0.0)) },
+        match (s.ground_truth.cached, s.ground_truth.render_s) {
+            (false, Some(t)) => format!("rendered in {t:.1} s"),
+            (true, Some(t)) => format!("read from the cache; it rendered in {t:.1} s"),
+            _ => "read from the cache".to_string(),
+        },
         esc(&s.model.training_data_source), if s.model.placeholder { ", a placeholder" } else { "" }
     );
     if let (Some(t), Some(e)) = (s.target_seconds, s.target_rel_mse) {

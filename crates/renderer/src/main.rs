@@ -500,8 +500,14 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
     );
     let quiet = a.quiet;
     let s = renderer::bench::run(&cfg, &|| pb.inc(1), &|line: &str| {
+        // A bar drawn to a terminal prints above itself; a hidden one (stderr not a terminal)
+        // would swallow the line.
         if !quiet {
-            pb.println(line);
+            if pb.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                pb.println(line);
+            }
         }
     })?;
     pb.finish_and_clear();

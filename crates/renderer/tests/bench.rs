@@ -59,6 +59,7 @@ fn bench_writes_every_row_and_reuses_the_ground_truth() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["ground_truth"]["cached"], true);
+    assert!(summary["ground_truth"]["render_s"].as_f64().unwrap() >= 0.0);
     assert_eq!(std::fs::metadata(&gt).unwrap().modified().unwrap(), before);
     // The same reference render against the same ground truth gives the same error.
     let csv2 = std::fs::read_to_string(dir.join("bench.csv")).unwrap();
