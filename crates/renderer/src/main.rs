@@ -333,6 +333,17 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
             scene.bvh_build_s
         );
     }
+    if !a.quiet && a.method == Method::Lod {
+        let levels: Vec<String> = scene
+            .level_report()
+            .iter()
+            .map(|l| {
+                let state = if l.built { format!("{} segments", l.segments) } else { "not selectable, not built".to_string() };
+                format!("asset {} K = {} (width {:.3} mm): {state}", l.asset, l.k, l.width * 1e3)
+            })
+            .collect();
+        eprintln!("LoD levels ({:?} rule, f = {}): {}", a.lod_rule, a.lod_fraction, levels.join("; "));
+    }
     let tiles = s.width.div_ceil(s.tile) as u64 * s.height.div_ceil(s.tile) as u64;
     let pb = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(tiles) };
     pb.set_style(
