@@ -201,6 +201,11 @@ pub struct AssetLevels {
     /// The only built level, when just one is: its segments then live in the scene's BVH (one
     /// traversal per ray instead of one per asset; nothing to choose).
     pub single_level: Option<u8>,
+    /// The built level that stands in for each level: itself when built, else the next coarser
+    /// built one (else the coarsest built). Rays only choose built levels (pruning), but a ray
+    /// that does not start from the camera's path (e.g. `bench-bvh`'s secondary rays) or a
+    /// footprint rounded just below its bound must still see the fur.
+    pub built_for: Vec<u8>,
 }
 
 /// The part of a path's state the `lod` level choice reads.
@@ -845,7 +850,8 @@ impl Scene {
     #[inline]
     pub fn level_for(&self, asset: &AssetLevels, cone: ConeState, t: f64) -> usize {
         let footprint = self.lod_spread * (cone.path_len + t.max(0.0)).min(self.lod_max_distance);
-        crate::lod::choose_level(&asset.widths, self.lod.fraction, footprint, cone.floor as usize)
+        let l = crate::lod::choose_level(&asset.widths, self.lod.fraction, footprint, cone.floor as usize);
+        asset.built_for[l] as usize
     }
 
     /// The strand `skip` must ignore when the asset `a` is traced at `level`: the aggregate that
@@ -1181,7 +1187,9 @@ fn add_asset_levels(
     }
     let built: Vec<usize> = levels.iter().enumerate().filter(|(_, l)| l.built).map(|(i, _)| i).collect();
     let single_level = (built.len() == 1).then(|| built[0] as u8);
-    Ok(AssetLevels { levels, widths, rank, lo, hi, single_level })
+    let coarsest_built = built.last().copied().unwrap_or(0);
+    let built_for = (0..levels.len()).map(|l| built.iter().copied().find(|&b| b >= l).unwrap_or(coarsest_built) as u8).collect();
+    Ok(AssetLevels { levels, widths, rank, lo, hi, single_level, built_for })
 }
 
 /// BVH build references of `segments[range]` (ids = indices).

@@ -216,6 +216,24 @@ fn unselectable_levels_are_not_built_and_pruning_does_not_change_the_image() {
     let (a, b) = (run(&pruned, &s, 2), run(&all, &s, 2));
     assert_eq!(a.pixels, b.pixels);
     assert_eq!(a.counters.level_hits[0], 0);
+    // A ray that would choose a pruned level (no camera path: footprint 0) still meets the fur,
+    // at a built level.
+    let bounce = build_opts("furball", lod(LodRule::Bounce, 32, false));
+    let levels = &bounce.lod_assets[0];
+    assert_eq!(levels.built_for, vec![0, 2, 2, 2]);
+    let cone = renderer::scene::ConeState { path_len: 0.0, floor: 1 };
+    let mut rng = bcsdf::sampling::Rng::new(8);
+    let mut fiber_hits = 0;
+    for _ in 0..2000 {
+        let ray = bounce.camera.ray(rng.uniform(), rng.uniform(), 1.0);
+        if let Some(hit) = bounce.intersect_cone(&ray, &renderer::scene::Skip::NONE, cone) {
+            if matches!(hit.kind, renderer::scene::HitKind::Fiber { .. }) {
+                assert_eq!(hit.level, 2, "{hit:?}");
+                fiber_hits += 1;
+            }
+        }
+    }
+    assert!(fiber_hits > 100, "{fiber_hits}");
 }
 
 #[test]
