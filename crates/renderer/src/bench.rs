@@ -132,6 +132,9 @@ impl BenchConfig {
         if self.methods.is_empty() {
             bail!("--methods must name at least one method");
         }
+        if let Some(m) = self.methods.iter().enumerate().find(|(i, m)| self.methods[..*i].contains(m)).map(|(_, m)| m) {
+            bail!("--methods names `{}` twice", m.name());
+        }
         if self.max_depth == 0 {
             bail!("--max-depth must be at least 1");
         }

@@ -1126,14 +1126,17 @@ fn add_asset_levels(
     let per = asset.len().checked_div(count).unwrap_or(0);
     let roots: Vec<Vec3> = (0..count).map(|s| v3(asset[s * per].p0)).collect();
     let rank = crate::lod::morton_ranks(&roots);
-    for &k in &crate::lod::LEVEL_GROUP_SIZES {
+    // Coarse levels first (they read the strands), then level 0 takes the strands themselves
+    // (no copy of the largest level).
+    let mut coarse = Vec::new();
+    for &k in &crate::lod::LEVEL_GROUP_SIZES[1..] {
         let t = Instant::now();
-        let (segs, rho, n) = if k == 1 {
-            (asset.clone(), vec![1.0; asset.len()], vec![1; count])
-        } else {
-            let a = crate::lod::aggregate(index, &asset, count, k as usize)?;
-            (a.segments, a.seg_rho, a.strand_n)
-        };
+        let a = crate::lod::aggregate(index, &asset, count, k as usize)?;
+        coarse.push((k, t.elapsed().as_secs_f64(), (a.segments, a.seg_rho, a.strand_n)));
+    }
+    let level0 = (vec![1.0; asset.len()], vec![1; count]);
+    let all = std::iter::once((1, 0.0, (asset, level0.0, level0.1))).chain(coarse);
+    for (k, aggregate_s, (segs, rho, n)) in all {
         levels.push(LodLevel {
             k,
             built: false,
@@ -1144,12 +1147,11 @@ fn add_asset_levels(
             strands: 0,
             aggregated_strands: n.len() as u32,
             bvh: None,
-            aggregate_s: if k == 1 { 0.0 } else { t.elapsed().as_secs_f64() },
+            aggregate_s,
             bvh_build_s: 0.0,
         });
         parts.push((segs, rho, n));
     }
-    drop(asset);
     let widths: Vec<f64> = levels.iter().map(|l| l.width).collect();
     // The asset's box over every level, built or not (the level choice reads where a ray enters
     // it, which must not depend on pruning), padded like the BVH boxes (f32 bounds of f64

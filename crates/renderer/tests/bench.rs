@@ -74,7 +74,8 @@ fn bench_writes_every_row_and_reuses_the_ground_truth() {
 #[test]
 fn bad_bench_flags_are_named_errors() {
     let dir = std::env::temp_dir().join(format!("furlod-bench-bad-{}", std::process::id()));
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 7] = [
+        (&["--methods", "naive,reference,naive"], "error: --methods names `naive` twice\n"),
         (&["--lod-bounce-k", "1"], "error: --lod-bounce-k must be one of the aggregated levels 8, 64, 512, got 1\n"),
         (&["--spp", "4,2"], "error: --spp must be strictly increasing, got [4, 2]\n"),
         (&["--spp", "0,2"], "error: --spp must be a comma-separated list of integers >= 1\n"),

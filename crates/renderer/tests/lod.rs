@@ -226,11 +226,10 @@ fn unselectable_levels_are_not_built_and_pruning_does_not_change_the_image() {
     let mut fiber_hits = 0;
     for _ in 0..2000 {
         let ray = bounce.camera.ray(rng.uniform(), rng.uniform(), 1.0);
-        if let Some(hit) = bounce.intersect_cone(&ray, &renderer::scene::Skip::NONE, cone) {
-            if matches!(hit.kind, renderer::scene::HitKind::Fiber { .. }) {
-                assert_eq!(hit.level, 2, "{hit:?}");
-                fiber_hits += 1;
-            }
+        let hit = bounce.intersect_cone(&ray, &renderer::scene::Skip::NONE, cone);
+        if let Some(hit) = hit.filter(|h| matches!(h.kind, renderer::scene::HitKind::Fiber { .. })) {
+            assert_eq!(hit.level, 2, "{hit:?}");
+            fiber_hits += 1;
         }
     }
     assert!(fiber_hits > 100, "{fiber_hits}");
