@@ -14,9 +14,9 @@
 //! (extrapolated with relMSE ∝ 1/t below its lowest spp); speed-up = t_ref / t. A method that
 //! never gets below the target is "not reached", and its converged error floor (bias) is
 //! estimated by a least-squares fit relMSE = b + v / spp over its points (weighted by
-//! 1/relMSE², i.e. relative residuals). *Equal time*: its
-//! relMSE at t_ref (interpolated the same way, clamped to its last point) against the
-//! reference's; ratio = relMSE_ref / relMSE_method (> 1: the method is better at equal time).
+//! 1/relMSE², i.e. relative residuals). *Equal time*: its relMSE at t_ref (interpolated the
+//! same way, clamped to its last point) against the reference's; ratio = relMSE_ref /
+//! relMSE_method (> 1: the method is better at equal time).
 
 use crate::lod::{InferenceMode, LodOptions, LodRule, Method};
 use crate::output;
