@@ -1,7 +1,7 @@
 //! Aggregated geometry and the `naive` / `aggregated` methods (issue 6, first part).
 
 use renderer::accel::BvhKind;
-use renderer::lod::{LodOptions, Method};
+use renderer::lod::{InferenceMode, LodOptions, LodRule, Method, LEVEL_GROUP_SIZES};
 use renderer::render::{render, Image, Settings};
 use renderer::scene::Scene;
 use std::sync::atomic::AtomicBool;
@@ -9,7 +9,7 @@ use std::sync::atomic::AtomicBool;
 fn build(name: &str, method: Method, k: u32) -> Scene {
     let src = renderer::builtins::builtin(name).unwrap();
     let spec = renderer::parse(&src, name).unwrap();
-    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), LodOptions { method, group_size: k }).unwrap()
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), LodOptions { method, group_size: k, ..Default::default() }).unwrap()
 }
 
 fn run(scene: &Scene, s: &Settings, threads: usize) -> Image {
@@ -42,7 +42,7 @@ fn aggregated_scenes_account_for_every_strand() {
 fn bad_group_sizes_are_named_errors() {
     let src = renderer::builtins::builtin("furball").unwrap();
     let spec = renderer::parse(&src, "furball").unwrap();
-    let e = Scene::build_lod(&spec, "f", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Naive, group_size: 0 })
+    let e = Scene::build_lod(&spec, "f", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Naive, group_size: 0, ..Default::default() })
         .unwrap_err();
     assert_eq!(e.to_string(), "--group-size must be in [1, 1000] (the network's N domain), got 0");
 }
@@ -151,4 +151,198 @@ fn cli_methods_and_named_errors() {
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(String::from_utf8_lossy(&out.stderr).trim(), "error: --group-size must be in [1, 1000] (the network's N domain), got 5000");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn build_opts(name: &str, lod: LodOptions) -> Scene {
+    let src = renderer::builtins::builtin(name).unwrap();
+    let spec = renderer::parse(&src, name).unwrap();
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), lod).unwrap()
+}
+
+fn lod(rule: LodRule, height: u32, build_all: bool) -> LodOptions {
+    LodOptions { method: Method::Lod, rule, image_height: height, build_all_levels: build_all, ..Default::default() }
+}
+
+#[test]
+fn every_level_of_the_hierarchy_covers_every_strand() {
+    let scene = build_opts("critters", lod(LodRule::Bounce, 32, true));
+    assert_eq!(scene.lod_assets.len(), scene.fur.len());
+    for (a, asset) in scene.lod_assets.iter().zip(&scene.fur) {
+        let grown = a.rank.len() as u64;
+        // The Morton ranks are a permutation of the strands.
+        let mut r = a.rank.clone();
+        r.sort_unstable();
+        assert!(r.iter().enumerate().all(|(i, &x)| i as u32 == x));
+        for (lev, &k) in a.levels.iter().zip(&LEVEL_GROUP_SIZES) {
+            assert!(lev.built, "build_all_levels builds K = {k}");
+            assert_eq!(lev.k, k);
+            assert_eq!(lev.strands as u64, grown.div_ceil(k as u64));
+            let n: u64 = (lev.first_strand..lev.first_strand + lev.strands).map(|s| scene.strand_n[s as usize] as u64).sum();
+            assert_eq!(n, grown, "K = {k}: every grown strand is in exactly one aggregate");
+            assert!(lev.first_strand >= asset.first_strand && lev.first_strand + lev.strands <= asset.first_strand + asset.strands);
+        }
+        // Coarser levels are wider.
+        assert!(a.widths.windows(2).all(|w| w[0] < w[1]), "{:?}", a.widths);
+    }
+    assert_eq!(scene.seg_rho.len(), scene.segments.len());
+}
+
+#[test]
+fn unselectable_levels_are_not_built_and_pruning_does_not_change_the_image() {
+    // At 32 pixels the footprint rule can select only level 0 on furball; the bounce rule adds K = 64.
+    let s = Settings { width: 32, height: 32, spp: 2, max_depth: 32, seed: 5, tile: 8 };
+    for rule in [LodRule::Footprint, LodRule::Bounce] {
+        let pruned = build_opts("furball", lod(rule, 32, false));
+        let all = build_opts("furball", lod(rule, 32, true));
+        let built: Vec<bool> = pruned.lod_assets[0].levels.iter().map(|l| l.built).collect();
+        let report = pruned.level_report();
+        assert_eq!(report.iter().map(|l| l.built).collect::<Vec<_>>(), built);
+        assert!(report.iter().all(|l| l.built == (l.segments > 0)));
+        match rule {
+            LodRule::Footprint => assert_eq!(built, [true, false, false, false]),
+            LodRule::Bounce => assert_eq!(built, [true, false, true, false]),
+        }
+        let a = run(&pruned, &s, 2);
+        let b = run(&all, &s, 2);
+        assert_eq!(a.pixels, b.pixels, "{rule:?}");
+        assert_eq!(a.counters.level_hits, b.counters.level_hits);
+    }
+    // At 8 pixels no ray's footprint is under the K = 8 width: level 0 itself is not built.
+    let s = Settings { width: 8, height: 8, spp: 4, max_depth: 32, seed: 5, tile: 8 };
+    let pruned = build_opts("furball", lod(LodRule::Footprint, 8, false));
+    let all = build_opts("furball", lod(LodRule::Footprint, 8, true));
+    assert!(!pruned.lod_assets[0].levels[0].built);
+    assert!(pruned.segments.len() < all.segments.len() / 4);
+    let (a, b) = (run(&pruned, &s, 2), run(&all, &s, 2));
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters.level_hits[0], 0);
+    // A ray that would choose a pruned level (no camera path: footprint 0) still meets the fur,
+    // at a built level.
+    let bounce = build_opts("furball", lod(LodRule::Bounce, 32, false));
+    let levels = &bounce.lod_assets[0];
+    assert_eq!(levels.built_for, vec![0, 2, 2, 2]);
+    let cone = renderer::scene::ConeState { path_len: 0.0, floor: 1 };
+    let mut rng = bcsdf::sampling::Rng::new(8);
+    let mut fiber_hits = 0;
+    for _ in 0..2000 {
+        let ray = bounce.camera.ray(rng.uniform(), rng.uniform(), 1.0);
+        let hit = bounce.intersect_cone(&ray, &renderer::scene::Skip::NONE, cone);
+        if let Some(hit) = hit.filter(|h| matches!(h.kind, renderer::scene::HitKind::Fiber { .. })) {
+            assert_eq!(hit.level, 2, "{hit:?}");
+            fiber_hits += 1;
+        }
+    }
+    assert!(fiber_hits > 100, "{fiber_hits}");
+}
+
+#[test]
+fn lod_paths_never_go_finer_and_renders_are_deterministic_across_threads() {
+    // At 24 pixels camera rays choose level 0 or 1, later rays level 2 or 3.
+    let opts = lod(LodRule::Bounce, 24, false);
+    let scene = build_opts("critters", opts);
+    let s = Settings { width: 24, height: 24, spp: 2, max_depth: 64, seed: 3, tile: 8 };
+    let a = run(&scene, &s, 1);
+    let b = run(&scene, &Settings { tile: 5, ..s.clone() }, 2);
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters, b.counters);
+    assert_eq!(a.counters.level_decreases, 0);
+    assert_eq!(a.counters.invalid_samples, 0);
+    assert_eq!(a.counters.inference_errors, 0);
+    assert!(a.counters.level_hits.iter().filter(|&&h| h > 0).count() >= 2, "{:?}", a.counters.level_hits);
+    assert!(a.counters.network_calls > 0);
+    for p in &a.pixels {
+        assert!(p.is_finite() && p.0.iter().all(|&c| c >= 0.0), "{p:?}");
+    }
+}
+
+#[test]
+fn cached_inference_is_close_to_inline() {
+    let inline = build_opts("furball", LodOptions { method: Method::Aggregated, group_size: 8, ..Default::default() });
+    let cached = build_opts("furball", LodOptions { method: Method::Aggregated, group_size: 8, inference: InferenceMode::Cached, ..Default::default() });
+    assert!(inline.inference_tables.is_empty());
+    assert!(!cached.inference_tables.is_empty());
+    let s = Settings { width: 24, height: 24, spp: 4, max_depth: 64, seed: 2, tile: 8 };
+    let a = run(&inline, &s, 2);
+    let b = run(&cached, &s, 2);
+    assert_eq!(a.counters.table_lookups, 0);
+    assert!(b.counters.table_lookups > 0 && b.counters.table_lookups == b.counters.network_calls, "{:?}", b.counters);
+    let m = renderer::output::metrics(&b.pixels, &a.pixels);
+    assert!(m.rel_mse.is_finite() && m.rel_mse < 0.05, "{m:?}");
+}
+
+/// Prints the largest difference between the cached tables and inline inference over random
+/// (ρ, θ_i), per output, for the `red-fox` fiber (README, "Cached inference").
+/// `cargo test -p renderer --release --test lod cache_probe -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn cache_probe() {
+    use bcsdf::aggregated::{OUTPUT_NAMES, RHO_DOMAIN};
+    let model = inference::default_model();
+    let fiber = bcsdf::FiberParams::preset("red-fox").unwrap();
+    let mats = vec![renderer::scene::Material::Fur(Box::new(bcsdf::FurBcsdf::new(fiber)))];
+    for n in [8u32, 64, 512] {
+        let t = renderer::cache::Tables::build(model, &mats, [(0, n)]).unwrap();
+        let mut worst = [0f64; 15];
+        let mut rng = bcsdf::sampling::Rng::new(11);
+        let samples = 20_000;
+        for _ in 0..samples {
+            let rho = (RHO_DOMAIN.0.ln() + (RHO_DOMAIN.1.ln() - RHO_DOMAIN.0.ln()) * rng.uniform()).exp();
+            let theta = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let exact = model.predict_rgb(&fiber, rho, n as f64, theta).unwrap();
+            let got = t.lookup(0, n, rho, theta).unwrap();
+            for c in 0..3 {
+                for (k, (a, b)) in exact[c].to_array().iter().zip(got[c].to_array()).enumerate() {
+                    worst[k] = worst[k].max((a - b).abs());
+                }
+            }
+        }
+        // At ρ = 0.05 (a table node, where furball's aggregates sit) only θ_i is interpolated.
+        let mut worst_floor = 0f64;
+        for _ in 0..samples {
+            let theta = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let exact = model.predict_rgb(&fiber, RHO_DOMAIN.0, n as f64, theta).unwrap();
+            let got = t.lookup(0, n, RHO_DOMAIN.0, theta).unwrap();
+            for c in 0..3 {
+                for (a, b) in exact[c].to_array().iter().zip(got[c].to_array()) {
+                    worst_floor = worst_floor.max((a - b).abs());
+                }
+            }
+        }
+        let list: Vec<String> = OUTPUT_NAMES.iter().zip(worst).map(|(n, w)| format!("{n} {w:.2e}")).collect();
+        eprintln!("N = {n}: {} bytes, max |cached − inline| over {samples} random (ρ, θ_i): {}; at ρ = 0.05: {worst_floor:.2e}", t.bytes(), list.join(", "));
+    }
+}
+
+/// Prints the cost of one fiber vertex (prepare, one NEE evaluation, one sample) of the
+/// `red-fox` fiber with its medulla (κ = 0.86), with κ = 10⁻⁴ and with κ = 0, where the BCSDF
+/// skips the medulla lobes (README, "Skips").
+/// `cargo test -p renderer --release --test lod medulla_probe -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn medulla_probe() {
+    let base = bcsdf::FiberParams::preset("red-fox").unwrap();
+    let n = 200_000;
+    for kappa in [0.86, 1e-4, 0.0] {
+        let f = bcsdf::FurBcsdf::new(bcsdf::FiberParams { kappa, ..base });
+        let mut rng = bcsdf::sampling::Rng::new(1);
+        let mut sink = 0.0;
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            let z = 1.0 - 2.0 * rng.uniform();
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let p = std::f64::consts::TAU * rng.uniform();
+            let wo = bcsdf::Vec3::new(z, r * p.cos(), r * p.sin());
+            let z = 1.0 - 2.0 * rng.uniform();
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let wi = bcsdf::Vec3::new(z, r * p.sin(), r * p.cos());
+            let fr = f.prepare(wo);
+            let (e, pdf) = fr.eval_pdf(wi);
+            sink += e.mean() + pdf;
+            if let Some(s) = fr.sample(rng.uniform4()) {
+                sink += s.pdf;
+            }
+        }
+        let us = t.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("κ = {kappa}: {us:.2} µs per vertex (prepare + eval_pdf + sample), has_medulla = {} ({sink:.1})", bcsdf::FiberParams { kappa, ..base }.has_medulla());
+    }
 }
