@@ -5,28 +5,41 @@
 //! Units: metres. The furball is hamster sized (a 4 cm radius body with 2.5 cm fur).
 
 /// Names accepted by [`builtin`].
-pub const BUILTIN_NAMES: [&str; 10] = [
+pub const BUILTIN_NAMES: [&str; 12] = [
     "furball",
     "furball-large",
+    "furball-dense",
     "pelt",
     "pelt-large",
     "block",
     "block-large",
     "critters",
     "critters-large",
+    "critters-dense",
     "furnace",
     "lambert",
 ];
 
 /// The TOML text of a built-in scene, or `None`.
 pub fn builtin(name: &str) -> Option<String> {
-    let (base, large) = match name.strip_suffix("-large") {
-        Some(b) => (b, true),
-        None => (name, false),
+    let (base, large, dense) = if let Some(b) = name.strip_suffix("-large") {
+        (b, true, false)
+    } else if let Some(b) = name.strip_suffix("-dense").filter(|b| *b == "furball" || *b == "critters") {
+        (b, false, true)
+    } else {
+        (name, false, false)
     };
-    // Large variants: `k`× the strands at 1/√k the radius (same projected coverage).
+    // Large variants: `k`× the strands at 1/√k the radius (same projected coverage). Dense
+    // variants: 10× the strands at the same radius (10× the coverage: the thick pelts aggregation
+    // is meant for, where paths scatter many times).
     let scale = |count: u32, radius: f64, k: u32| -> (u32, f64) {
-        if large { (count * k, radius / (k as f64).sqrt()) } else { (count, radius) }
+        if large {
+            (count * k, radius / (k as f64).sqrt())
+        } else if dense {
+            (count * 10, radius)
+        } else {
+            (count, radius)
+        }
     };
     let text = match base {
         "furball" => {
@@ -78,8 +91,10 @@ droop = 0.6
 wave_amplitude = 0.002
 wave_frequency = 1.5
 seed = 7
-preset = "red-fox"
-"#
+preset = "{preset}"
+"#,
+                // The dense furball is light-coloured, like the paper's hamsters: many bounces.
+                preset = if dense { "light" } else { "red-fox" }
             )
         }
         "pelt" => {

@@ -220,6 +220,17 @@ fn every_builtin_parses_and_small_ones_build() {
             assert!(segs >= 2_000_000, "{name}: {segs} segments");
         }
     }
+    // Dense variants: 10× the strands of the base scene at the same fiber radius.
+    for base in ["furball", "critters"] {
+        let strands = |n: &str| -> (u64, Vec<f64>) {
+            let l = renderer::load(n).unwrap();
+            (l.spec.fur.iter().map(|f| f.count as u64).sum(), l.spec.fur.iter().map(|f| f.radius).collect())
+        };
+        let ((a, ra), (b, rb)) = (strands(base), strands(&format!("{base}-dense")));
+        // Per-critter counts are rounded from the ball's area: allow that rounding (≤ 5 per asset).
+        assert!(b.abs_diff(10 * a) <= 5 * ra.len() as u64, "{base}-dense: {b} strands vs 10 × {a}");
+        assert_eq!(rb, ra, "{base}-dense");
+    }
 }
 
 #[test]
