@@ -62,9 +62,75 @@ pub const fn input_domain() -> [(f64, f64); INPUT_COUNT] {
     d
 }
 
-/// Which inputs the network sees on a log scale (only N).
-pub const INPUT_LOG_SCALE: [bool; INPUT_COUNT] =
-    [false, false, false, false, false, false, false, false, false, false, false, true, false];
+/// The scale on which the network sees one input: the value and its domain bounds are mapped by
+/// [`InputScale::apply`] first, then affinely onto [−1, 1] ([`normalise_inputs`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputScale {
+    /// `x` itself.
+    Linear,
+    /// `ln x` (domain minimum must be > 0).
+    Log,
+    /// `x^(1/3)` (domain minimum must be ≥ 0). For the absorption coefficients: a many-bounce
+    /// bundle's albedo changes most within the first percent of the absorption range, which a
+    /// linear scale squeezes into a sliver of [−1, 1]; the cube root spreads it (σ = σ_max·10⁻²
+    /// sits at 21 % of the range instead of 1 %) while, unlike a log, keeping σ = 0 finite.
+    CubeRoot,
+}
+
+impl InputScale {
+    /// All scales, in the order of their [`code`](Self::code).
+    pub const ALL: [InputScale; 3] = [InputScale::Linear, InputScale::Log, InputScale::CubeRoot];
+
+    /// The value stored in a weights file's `norm.input_scale` tensor.
+    pub fn code(self) -> f32 {
+        match self {
+            InputScale::Linear => 0.0,
+            InputScale::Log => 1.0,
+            InputScale::CubeRoot => 2.0,
+        }
+    }
+
+    /// The scale of a stored code; `None` for anything but exactly 0, 1 or 2.
+    pub fn from_code(c: f32) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.code() == c)
+    }
+
+    /// Lower-case name (`linear`, `log`, `cube_root`), as written in model metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            InputScale::Linear => "linear",
+            InputScale::Log => "log",
+            InputScale::CubeRoot => "cube_root",
+        }
+    }
+
+    /// The scaled coordinate of a value inside the domain.
+    pub fn apply(self, v: f64) -> f64 {
+        match self {
+            InputScale::Linear => v,
+            InputScale::Log => v.ln(),
+            InputScale::CubeRoot => v.cbrt(),
+        }
+    }
+
+    /// Inverse of [`apply`](Self::apply).
+    pub fn invert(self, s: f64) -> f64 {
+        match self {
+            InputScale::Linear => s,
+            InputScale::Log => s.exp(),
+            InputScale::CubeRoot => s * s * s,
+        }
+    }
+}
+
+/// The scale of each network input, in [`INPUT_NAMES`] order: cube root for the cortex and medulla
+/// absorption σ_c,a, σ_m,a and the medulla scattering σ_m,s, log for the fibre count N, linear for
+/// the rest. σ_m,s is included because it was measured to help (crates/trainer/README.md: with it
+/// the validation RDM error fell, without it the lossless per-hit energy at N = 512 stayed below 1).
+pub const INPUT_SCALE: [InputScale; INPUT_COUNT] = {
+    use InputScale::*;
+    [Linear, Linear, Linear, Linear, Linear, CubeRoot, CubeRoot, CubeRoot, Linear, Linear, Linear, Log, Linear]
+};
 
 /// Relative slack allowed when checking that an input lies in its domain (f32 rounding of the bounds).
 const DOMAIN_SLACK: f64 = 1e-6;
@@ -367,28 +433,38 @@ fn read_f32(path: &Path, st: &SafeTensors<'_>, name: &'static str, cols: Option<
     Ok(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
 }
 
-/// Inputs mapped to [−1, 1] over the domain (N on a log scale); values outside are clamped first.
+/// Inputs mapped to [−1, 1] over the domain, each on its [`INPUT_SCALE`]; values outside the
+/// domain are clamped first. This is the f64 reference of the kernel's normalisation.
 pub fn normalise_inputs(x: &[f64; INPUT_COUNT]) -> [f64; INPUT_COUNT] {
+    normalise_inputs_with(x, &INPUT_SCALE)
+}
+
+/// [`normalise_inputs`] with given scales (e.g. those a weights file records, which may differ from
+/// this build's [`INPUT_SCALE`]).
+pub fn normalise_inputs_with(x: &[f64; INPUT_COUNT], scale: &[InputScale; INPUT_COUNT]) -> [f64; INPUT_COUNT] {
     let d = input_domain();
     let mut z = [0.0; INPUT_COUNT];
     for k in 0..INPUT_COUNT {
         let (lo, hi) = d[k];
-        let v = x[k].clamp(lo, hi);
-        let (v, lo, hi) = if INPUT_LOG_SCALE[k] { (v.ln(), lo.ln(), hi.ln()) } else { (v, lo, hi) };
+        let s = scale[k];
+        let (v, lo, hi) = (s.apply(x[k].clamp(lo, hi)), s.apply(lo), s.apply(hi));
         z[k] = 2.0 * (v - lo) / (hi - lo) - 1.0;
     }
     z
 }
 
-/// Draws one input vector uniformly over the domain (N log-uniformly).
+/// Draws one input vector uniformly in each input's scaled coordinate ([`INPUT_SCALE`]): N
+/// log-uniformly, σ_c,a, σ_m,a and σ_m,s as σ_max·u³, the rest uniformly. Uniform in the space the network
+/// sees, so tests and the parity check cover the low-absorption end as densely as the rest.
 pub fn sample_input(rng: &mut Rng) -> [f64; INPUT_COUNT] {
     let d = input_domain();
     let mut x = [0.0; INPUT_COUNT];
     for k in 0..INPUT_COUNT {
         let (lo, hi) = d[k];
+        let s = INPUT_SCALE[k];
         let u = rng.uniform();
-        x[k] = if INPUT_LOG_SCALE[k] { (lo.ln() + u * (hi.ln() - lo.ln())).exp() } else { lo + u * (hi - lo) };
-        x[k] = x[k].clamp(lo, hi);
+        let (slo, shi) = (s.apply(lo), s.apply(hi));
+        x[k] = s.invert(slo + u * (shi - slo)).clamp(lo, hi);
     }
     x
 }
@@ -403,7 +479,13 @@ fn sigmoid(t: f64) -> f64 {
 /// carries no physical meaning; it exists so the trainer and kernel can be built and tested before
 /// the real dataset exists.
 pub fn synthetic_outputs(x: &[f64; INPUT_COUNT]) -> AggregatedOutputs {
-    let z = normalise_inputs(x);
+    // Its own fixed coordinates (linear, N on a log scale), not the network's INPUT_SCALE, so the
+    // `synthetic-v1` function stays the same whatever scale the network is given.
+    const SYNTHETIC_SCALE: [InputScale; INPUT_COUNT] = {
+        use InputScale::*;
+        [Linear, Linear, Linear, Linear, Linear, Linear, Linear, Linear, Linear, Linear, Linear, Log, Linear]
+    };
+    let z = normalise_inputs_with(x, &SYNTHETIC_SCALE);
     let (kappa, eta, alpha, beta_m, beta_n, sca, sma, sms, g, l, rho, n, ti) =
         (z[0], z[1], z[2], z[3], z[4], z[5], z[6], z[7], z[8], z[9], z[10], z[11], z[12]);
     let theta_i = x[12];
@@ -504,6 +586,49 @@ mod tests {
             check_outputs(&o).unwrap();
             assert!(o[7] + o[8] + o[9] < 1.0);
         }
+    }
+
+    #[test]
+    fn input_scales_map_the_domain_onto_the_unit_interval() {
+        let d = input_domain();
+        let lo = normalise_inputs(&d.map(|p| p.0));
+        let hi = normalise_inputs(&d.map(|p| p.1));
+        for k in 0..INPUT_COUNT {
+            assert!((lo[k] + 1.0).abs() < 1e-12 && (hi[k] - 1.0).abs() < 1e-12, "{}: {} {}", INPUT_NAMES[k], lo[k], hi[k]);
+        }
+        // The absorption inputs' first percent gets a fifth of the range (cube root), not 1 %.
+        let mut x = d.map(|p| p.0);
+        for k in [5, 6] {
+            assert_eq!(INPUT_SCALE[k], InputScale::CubeRoot);
+            x[k] = 0.01 * d[k].1;
+        }
+        let z = normalise_inputs(&x);
+        for k in [5, 6] {
+            assert!((z[k] - (2.0 * 0.01f64.cbrt() - 1.0)).abs() < 1e-12, "{}: {}", INPUT_NAMES[k], z[k]);
+        }
+        for s in InputScale::ALL {
+            assert_eq!(InputScale::from_code(s.code()), Some(s));
+            for v in [0.5, 1.0, 3.7] {
+                assert!((s.invert(s.apply(v)) - v).abs() < 1e-12, "{s:?} {v}");
+            }
+        }
+        assert_eq!(InputScale::from_code(3.0), None);
+        assert_eq!(InputScale::from_code(0.5), None);
+        assert_eq!(InputScale::from_code(f32::NAN), None);
+        // Sampling is uniform in the scaled coordinate: about 21.5 % of the draws of σ_c,a fall
+        // below σ_max/100 (cbrt 0.01), and every draw stays inside the domain.
+        let mut rng = Rng::new(5);
+        let n = 20_000;
+        let mut below = 0;
+        for _ in 0..n {
+            let x = sample_input(&mut rng);
+            for k in 0..INPUT_COUNT {
+                assert!(x[k] >= d[k].0 && x[k] <= d[k].1, "{}: {}", INPUT_NAMES[k], x[k]);
+            }
+            below += usize::from(x[5] < 0.01 * d[5].1);
+        }
+        let frac = below as f64 / n as f64;
+        assert!((frac - 0.01f64.cbrt()).abs() < 0.02, "fraction below 1 % of σ_max: {frac}");
     }
 
     #[test]

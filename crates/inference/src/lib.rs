@@ -36,7 +36,7 @@ use bcsdf::FiberParams;
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
 use thiserror::Error;
-pub use weights::{Encoding, Weights, WeightsError, HIDDEN, OUTPUT_ENCODING};
+pub use weights::{Encoding, InputScale, Weights, WeightsError, HIDDEN, OUTPUT_ENCODING};
 
 /// Multiply-adds of one inference: 13·50 + 50·50 + 50·15.
 pub const MULTIPLY_ADDS: usize = INPUT_COUNT * HIDDEN + HIDDEN * HIDDEN + HIDDEN * OUTPUT_COUNT;
@@ -76,8 +76,8 @@ pub struct Mlp {
     b3: [f32; OP],
     in_min: [f32; INPUT_COUNT],
     in_max: [f32; INPUT_COUNT],
-    in_log: [bool; INPUT_COUNT],
-    /// z = x' · in_scale + in_offset with x' = x or ln x.
+    in_kind: [InputScale; INPUT_COUNT],
+    /// z = x' · in_scale + in_offset with x' = x, ln x or ∛x per `in_kind`.
     in_scale: [f32; INPUT_COUNT],
     in_offset: [f32; INPUT_COUNT],
     /// Output de-standardisation and per-output decode constants, padded to [`OP`].
@@ -281,7 +281,7 @@ impl Mlp {
             b3: [0.0; OP],
             in_min: w.input_min,
             in_max: w.input_max,
-            in_log: w.input_log,
+            in_kind: w.input_scale,
             in_scale: [0.0; INPUT_COUNT],
             in_offset: [0.0; INPUT_COUNT],
             out_std: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_std[k] } else { 0.0 }),
@@ -301,11 +301,9 @@ impl Mlp {
         m.b2[..HIDDEN].copy_from_slice(&w.l2_bias);
         m.b3[..OUTPUT_COUNT].copy_from_slice(&w.l3_bias);
         for k in 0..INPUT_COUNT {
-            let (mut lo, mut hi) = (w.input_min[k] as f64, w.input_max[k] as f64);
-            if w.input_log[k] {
-                lo = lo.ln();
-                hi = hi.ln();
-            }
+            // In f64, as the trainer's reference (`normalise_inputs`) does, then rounded once.
+            let kind = w.input_scale[k];
+            let (lo, hi) = (kind.apply(w.input_min[k] as f64), kind.apply(w.input_max[k] as f64));
             let s = 2.0 / (hi - lo);
             m.in_scale[k] = s as f32;
             m.in_offset[k] = (-1.0 - lo * s) as f32;
@@ -362,10 +360,14 @@ impl Mlp {
             // max/min (not clamp): NaN becomes the lower bound, ±inf the bounds.
             v[k] = x[k].max(self.in_min[k]).min(self.in_max[k]);
         }
+        // Scalar, once per inference (13 values): negligible next to the 3 900 multiply-adds.
+        // Clamped first, so ln sees a positive and cbrt a non-negative value (checked at load).
         for k in 0..INPUT_COUNT {
-            if self.in_log[k] {
-                v[k] = v[k].ln();
-            }
+            v[k] = match self.in_kind[k] {
+                InputScale::Linear => v[k],
+                InputScale::Log => v[k].ln(),
+                InputScale::CubeRoot => v[k].cbrt(),
+            };
         }
         let mut z = [0f32; INPUT_COUNT];
         for k in 0..INPUT_COUNT {

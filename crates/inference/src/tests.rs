@@ -1,6 +1,6 @@
 use super::*;
 use bcsdf::aggregated::OUTPUT_NAMES;
-use bcsdf::dataset::{check_outputs, input_domain, normalise_inputs, sample_input, INPUT_LOG_SCALE};
+use bcsdf::dataset::{check_outputs, input_domain, normalise_inputs, sample_input, INPUT_SCALE};
 use bcsdf::sampling::Rng;
 
 /// Random weights with the build's domain, deterministic.
@@ -17,7 +17,7 @@ fn random_weights(seed: u64) -> Weights {
         l3_bias: v(OUTPUT_COUNT, 0.1),
         input_min: d.map(|p| p.0 as f32),
         input_max: d.map(|p| p.1 as f32),
-        input_log: INPUT_LOG_SCALE,
+        input_scale: INPUT_SCALE,
         output_mean: std::array::from_fn(|k| if k >= 4 { -2.0 } else { 0.1 }),
         output_std: [1.5; OUTPUT_COUNT],
         leaky_relu_slope: 0.01,
@@ -189,7 +189,7 @@ fn weights_round_trip_and_errors_name_the_problem() {
     let r = Weights::from_bytes(&bytes).unwrap();
     assert_eq!(r.l2_weight, w.l2_weight);
     assert_eq!(r.output_std, w.output_std);
-    assert_eq!(r.input_log, w.input_log);
+    assert_eq!(r.input_scale, w.input_scale);
     assert_eq!(r.metadata["note"], "test");
     assert_eq!(r.metadata["format"], weights::FORMAT_NAME);
 
@@ -239,9 +239,50 @@ fn weights_round_trip_and_errors_name_the_problem() {
     );
     assert_eq!(
         edit("", None, &|m| {
-            m.insert("version".into(), "2".into());
+            m.insert("version".into(), "3".into());
         }),
-        "weights file: metadata `version` is `2`, expected `1`"
+        "weights file: metadata `version` is `3`, expected `2`"
+    );
+    // A version-1 file (boolean `norm.input_log`) is refused with what to do about it, before its
+    // tensor set is looked at.
+    let scale_bytes = st.tensor("norm.input_scale").unwrap().data().to_vec();
+    assert_eq!(
+        edit("norm.input_scale", Some(("norm.input_log", safetensors::Dtype::F32, vec![13], scale_bytes)), &|m| {
+            m.insert("version".into(), "1".into());
+        }),
+        "weights file: format version 1 is no longer supported (this build reads version 2, whose `norm.input_scale` \
+         replaces `norm.input_log`); retrain the model or re-export it with the current trainer"
+    );
+    let scales = |k: usize, v: f32| {
+        let mut c: Vec<f32> = w.input_scale.iter().map(|s| s.code()).collect();
+        c[k] = v;
+        let b: Vec<u8> = c.iter().flat_map(|x| x.to_le_bytes()).collect();
+        edit("norm.input_scale", Some(("norm.input_scale", safetensors::Dtype::F32, vec![13], b)), &none)
+    };
+    assert_eq!(
+        scales(7, 3.0),
+        "weights file: input `sigma_ms`: norm.input_scale is 3, expected 0 (linear), 1 (log) or 2 (cube root)"
+    );
+    assert_eq!(
+        scales(0, 0.5),
+        "weights file: input `kappa`: norm.input_scale is 0.5, expected 0 (linear), 1 (log) or 2 (cube root)"
+    );
+    // κ's domain starts at 0: fine on a cube-root scale, not on a log scale.
+    let mut cube = w.clone();
+    cube.input_scale[0] = InputScale::CubeRoot;
+    assert_eq!(Weights::from_bytes(&cube.to_bytes(&BTreeMap::new()).unwrap()).unwrap().input_scale, cube.input_scale);
+    let mut log0 = w.clone();
+    log0.input_scale[0] = InputScale::Log;
+    assert_eq!(
+        log0.to_bytes(&BTreeMap::new()).unwrap_err().to_string(),
+        "weights file: input `kappa` is on a log scale but norm.input_min is 0 (must be > 0)"
+    );
+    let mut neg = w.clone();
+    neg.input_scale[2] = InputScale::CubeRoot;
+    neg.input_min[2] = -0.1;
+    assert_eq!(
+        neg.to_bytes(&BTreeMap::new()).unwrap_err().to_string(),
+        "weights file: input `alpha` is on a cube-root scale but norm.input_min is -0.1 (must be ≥ 0)"
     );
     assert_eq!(
         edit("", None, &|m| {
@@ -300,4 +341,30 @@ fn vector_exp_and_decoding_match_the_scalar_reference() {
             }
         }
     }
+}
+
+#[test]
+fn kernel_normalisation_matches_the_reference_on_every_scale() {
+    // Dense in the low-absorption end, where the cube root is steepest (and σ = 0 exactly).
+    let m = Mlp::from_weights(&random_weights(31));
+    let d = input_domain();
+    let mut rng = Rng::new(4);
+    let mut worst = 0f64;
+    for i in 0..5000 {
+        let mut x = sample_input(&mut rng);
+        let t = i as f64 / 4999.0;
+        for k in [5, 6, 7] {
+            x[k] = d[k].1 * t.powi(6);
+        }
+        let xf = x.map(|v| v as f32);
+        let zk = m.normalise(&xf);
+        let zr = normalise_inputs(&xf.map(|v| v as f64));
+        for k in 0..INPUT_COUNT {
+            assert!(zk[k].is_finite() && zk[k].abs() <= 1.0 + 1e-6, "{}: {}", INPUT_NAMES[k], zk[k]);
+            worst = worst.max((zk[k] as f64 - zr[k]).abs());
+        }
+    }
+    assert!(worst < 1e-6, "kernel vs f64 normalisation: {worst}");
+    let zero = m.normalise(&d.map(|p| p.0 as f32));
+    assert!(zero.iter().all(|&z| (z + 1.0).abs() < 1e-6), "{zero:?}");
 }

@@ -1,6 +1,6 @@
 //! The weights file: what the trainer writes and the kernel loads.
 //!
-//! # Layout (`furlod-aggregated-mlp`, version 1)
+//! # Layout (`furlod-aggregated-mlp`, version 2)
 //!
 //! A safetensors file with these F32 tensors (row-major, little endian):
 //!
@@ -14,18 +14,18 @@
 //! | `l3.bias`           | `[15]`     |                                                                  |
 //! | `norm.input_min`    | `[13]`     | domain lower bounds (physical units); inputs are clamped to them |
 //! | `norm.input_max`    | `[13]`     | domain upper bounds                                              |
-//! | `norm.input_log`    | `[13]`     | 1 where the input is seen on a log scale (N), else 0            |
+//! | `norm.input_scale`  | `[13]`     | the input's scale: 0 linear, 1 log (N), 2 cube root (σ_c,a, σ_m,a) |
 //! | `norm.output_mean`  | `[15]`     | mean of each encoded target over the training split             |
 //! | `norm.output_std`   | `[15]`     | its standard deviation (> 0)                                     |
 //!
-//! Forward pass: `x ← clamp(x, min, max)`, `x ← ln x` where `input_log`, `z = 2 (x − min') / (max' − min') − 1`
-//! (primes: after the log), `h1 = leaky(z W1 + b1)`, `h2 = leaky(h1 W2 + b2)`, `r = h2 W3 + b3`,
+//! Forward pass: `x ← clamp(x, min, max)`, then per `input_scale` `x ← x`, `ln x` or `∛x`,
+//! `z = 2 (x − min') / (max' − min') − 1` (primes: the bounds on the same scale), `h1 = leaky(z W1 + b1)`, `h2 = leaky(h1 W2 + b2)`, `r = h2 W3 + b3`,
 //! encoded `t = r · std + mean`, decoded per [`OUTPUT_ENCODING`]:
 //! `logit` → `u = σ(clamp(t, ±15))`; `angle` → `θ = clamp(t, ±1) · π/2`; `log` → `exp(clamp(t, ln 1e-8, 4))`.
 //! Every decoded value is therefore finite and valid by construction (u ∈ (0, 1), |θ| ≤ π/2,
 //! β/A/y > 0).
 //!
-//! Metadata (string map): `format` = `furlod-aggregated-mlp`, `version` = `1`, `architecture`
+//! Metadata (string map): `format` = `furlod-aggregated-mlp`, `version` = `2`, `architecture`
 //! = `13-50-50-15`, `activation` = `leaky_relu`, `leaky_relu_slope` (decimal), `input_names`,
 //! `output_names`, `output_encoding` (JSON arrays, must equal this build's), `weight_layout` =
 //! `d_in,d_out`, and provenance written by the trainer (`domain`, `training_data_hash`,
@@ -35,6 +35,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use bcsdf::aggregated::{INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT, OUTPUT_NAMES};
+pub use bcsdf::dataset::InputScale;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use thiserror::Error;
@@ -43,8 +44,11 @@ use thiserror::Error;
 pub const HIDDEN: usize = 50;
 /// `format` metadata value.
 pub const FORMAT_NAME: &str = "furlod-aggregated-mlp";
-/// `version` metadata value this code reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// `version` metadata value this code reads and writes. Version 1 had a boolean `norm.input_log`
+/// tensor instead of `norm.input_scale`; it is refused, not converted, because a network trained on
+/// linear absorption inputs would be fed cube-rooted ones if the trainer's current scales were
+/// assumed ([`WeightsError::UnsupportedVersion`]).
+pub const FORMAT_VERSION: u32 = 2;
 /// `architecture` metadata value.
 pub const ARCHITECTURE: &str = "13-50-50-15";
 /// `weight_layout` metadata value.
@@ -94,7 +98,7 @@ pub const TENSORS: [(&str, &[usize]); 11] = [
     ("l3.bias", &[OUTPUT_COUNT]),
     ("norm.input_min", &[INPUT_COUNT]),
     ("norm.input_max", &[INPUT_COUNT]),
-    ("norm.input_log", &[INPUT_COUNT]),
+    ("norm.input_scale", &[INPUT_COUNT]),
     ("norm.output_mean", &[OUTPUT_COUNT]),
     ("norm.output_std", &[OUTPUT_COUNT]),
 ];
@@ -120,6 +124,11 @@ pub enum WeightsError {
     NotFinite { name: &'static str, index: usize, value: f32 },
     #[error("weights file: {0}")]
     Invalid(String),
+    #[error(
+        "weights file: format version {0} is no longer supported (this build reads version {FORMAT_VERSION}, \
+         whose `norm.input_scale` replaces `norm.input_log`); retrain the model or re-export it with the current trainer"
+    )]
+    UnsupportedVersion(String),
     #[error("weights file: cannot serialise: {0}")]
     Serialise(String),
 }
@@ -136,7 +145,8 @@ pub struct Weights {
     pub l3_bias: Vec<f32>,
     pub input_min: [f32; INPUT_COUNT],
     pub input_max: [f32; INPUT_COUNT],
-    pub input_log: [bool; INPUT_COUNT],
+    /// The scale each input is seen on.
+    pub input_scale: [InputScale; INPUT_COUNT],
     pub output_mean: [f32; OUTPUT_COUNT],
     pub output_std: [f32; OUTPUT_COUNT],
     pub leaky_relu_slope: f32,
@@ -146,6 +156,20 @@ pub struct Weights {
 
 fn json(v: &[&str]) -> String {
     serde_json::to_string(v).unwrap_or_default()
+}
+
+/// Decodes `norm.input_scale`, refusing any code but 0, 1 or 2 with the input's name.
+fn input_scales(codes: &[f32; INPUT_COUNT]) -> Result<[InputScale; INPUT_COUNT], WeightsError> {
+    let mut out = [InputScale::Linear; INPUT_COUNT];
+    for k in 0..INPUT_COUNT {
+        out[k] = InputScale::from_code(codes[k]).ok_or_else(|| {
+            WeightsError::Invalid(format!(
+                "input `{}`: norm.input_scale is {}, expected 0 (linear), 1 (log) or 2 (cube root)",
+                INPUT_NAMES[k], codes[k]
+            ))
+        })?;
+    }
+    Ok(out)
 }
 
 fn encoding_names() -> Vec<&'static str> {
@@ -168,6 +192,9 @@ impl Weights {
             Ok(())
         };
         expect("format", FORMAT_NAME)?;
+        if get("version")? == "1" {
+            return Err(WeightsError::UnsupportedVersion("1".into()));
+        }
         expect("version", &FORMAT_VERSION.to_string())?;
         expect("architecture", ARCHITECTURE)?;
         expect("activation", "leaky_relu")?;
@@ -222,7 +249,7 @@ impl Weights {
             l3_bias: take("l3.bias"),
             input_min: arr13(take("norm.input_min")),
             input_max: arr13(take("norm.input_max")),
-            input_log: arr13(take("norm.input_log")).map(|v| v != 0.0),
+            input_scale: input_scales(&arr13(take("norm.input_scale")))?,
             output_mean: arr15(take("norm.output_mean")),
             output_std: arr15(take("norm.output_std")),
             leaky_relu_slope: slope,
@@ -232,7 +259,8 @@ impl Weights {
         Ok(w)
     }
 
-    /// Checks the normalisation values (bounds ordered, log inputs positive, std > 0).
+    /// Checks the normalisation values (bounds ordered, log inputs positive, cube-root inputs
+    /// non-negative, std > 0).
     fn check_values(&self) -> Result<(), WeightsError> {
         for k in 0..INPUT_COUNT {
             let (lo, hi) = (self.input_min[k], self.input_max[k]);
@@ -242,11 +270,20 @@ impl Weights {
                     INPUT_NAMES[k]
                 )));
             }
-            if self.input_log[k] && lo <= 0.0 {
-                return Err(WeightsError::Invalid(format!(
-                    "input `{}` is on a log scale but norm.input_min is {lo} (must be > 0)",
-                    INPUT_NAMES[k]
-                )));
+            match self.input_scale[k] {
+                InputScale::Log if lo <= 0.0 => {
+                    return Err(WeightsError::Invalid(format!(
+                        "input `{}` is on a log scale but norm.input_min is {lo} (must be > 0)",
+                        INPUT_NAMES[k]
+                    )));
+                }
+                InputScale::CubeRoot if lo < 0.0 => {
+                    return Err(WeightsError::Invalid(format!(
+                        "input `{}` is on a cube-root scale but norm.input_min is {lo} (must be ≥ 0)",
+                        INPUT_NAMES[k]
+                    )));
+                }
+                _ => {}
             }
         }
         for k in 0..OUTPUT_COUNT {
@@ -280,7 +317,7 @@ impl Weights {
                 return Err(WeightsError::Serialise(format!("`{name}` holds a non-finite value")));
             }
         }
-        let log: Vec<f32> = self.input_log.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect();
+        let scale: Vec<f32> = self.input_scale.iter().map(|s| s.code()).collect();
         let raw: Vec<Vec<u8>> = [
             &self.l1_weight[..],
             &self.l1_bias,
@@ -290,7 +327,7 @@ impl Weights {
             &self.l3_bias,
             &self.input_min,
             &self.input_max,
-            &log,
+            &scale,
             &self.output_mean,
             &self.output_std,
         ]

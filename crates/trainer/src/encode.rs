@@ -2,7 +2,7 @@
 //! preparation of a dataset into normalised network tensors.
 
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
-use bcsdf::dataset::{normalise_inputs, Shard};
+use bcsdf::dataset::{normalise_inputs, normalise_inputs_with, InputScale, Shard};
 use bcsdf::sampling::Rng;
 use inference::weights::{LOGIT_LIMIT, LOG_FLOOR, LOG_MAX};
 use inference::{Encoding, OUTPUT_ENCODING};
@@ -81,6 +81,12 @@ impl OutputNorm {
 /// Normalised inputs as the network sees them (f64 normalisation, rounded to f32).
 pub fn network_inputs(x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
     normalise_inputs(&x.map(|v| v as f64)).map(|v| v as f32)
+}
+
+/// [`network_inputs`] on given input scales: burn's side of the parity check uses the scales the
+/// weights file records, as the kernel does, so a model trained by another build is compared fairly.
+pub fn network_inputs_with(x: &[f32; INPUT_COUNT], scale: &[InputScale; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
+    normalise_inputs_with(&x.map(|v| v as f64), scale).map(|v| v as f32)
 }
 
 /// A deterministic train/validation split: a seeded permutation, the last `val_fraction` held out.

@@ -14,7 +14,7 @@ pub mod rdm_eval;
 pub mod train;
 
 use anyhow::{Context, Result};
-use bcsdf::dataset::{input_domain, write_atomic, Shard};
+use bcsdf::dataset::{input_domain, write_atomic, Shard, INPUT_SCALE};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use train::{TrainConfig, TrainResult};
@@ -29,7 +29,9 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     let mut m = BTreeMap::new();
     let domain: Vec<[f64; 2]> = input_domain().iter().map(|&(a, b)| [a, b]).collect();
     m.insert("domain".into(), serde_json::to_string(&domain).unwrap_or_default());
-    m.insert("input_log_scale".into(), "[\"n_fibers\"]".into());
+    // Informational (the kernel reads the `norm.input_scale` tensor): each input's scale by name.
+    let scales: Vec<&str> = INPUT_SCALE.iter().map(|s| s.name()).collect();
+    m.insert("input_scale".into(), serde_json::to_string(&scales).unwrap_or_default());
     m.insert("training_data_hash".into(), encode::data_hash(data));
     m.insert("training_data_source".into(), data.info.source.clone());
     m.insert("training_data_rows".into(), data.len().to_string());

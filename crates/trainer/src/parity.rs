@@ -1,6 +1,6 @@
 //! burn's forward pass against the inference kernel on the same weights.
 
-use crate::encode::{network_inputs, OutputNorm};
+use crate::encode::{network_inputs_with, OutputNorm};
 use crate::model::Mlp as BurnMlp;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT, OUTPUT_NAMES};
 use bcsdf::dataset::{input_domain, sample_input};
@@ -54,7 +54,7 @@ impl std::fmt::Display for ParityReport {
 }
 
 /// The test inputs: every corner of the domain box (2^13 = 8192) and the domain centre, then
-/// uniform random points (N log-uniform) up to `count` in total.
+/// random points (`sample_input`: uniform on each input's scale) up to `count` in total.
 pub fn inputs(count: usize, seed: u64) -> Vec<[f32; INPUT_COUNT]> {
     let d = input_domain();
     let mut v = Vec::with_capacity(count);
@@ -89,7 +89,7 @@ pub fn run(weights: &Weights, kernel: &Mlp, xs: &[[f32; INPUT_COUNT]]) -> Parity
     };
     let (mut sum_abs, mut sum_rel) = (0.0, 0.0);
     for chunk in xs.chunks(8192) {
-        let flat: Vec<f32> = chunk.iter().flat_map(network_inputs).collect();
+        let flat: Vec<f32> = chunk.iter().flat_map(|x| network_inputs_with(x, &weights.input_scale)).collect();
         let out = model.forward(Tensor::from_data(TensorData::new(flat, [chunk.len(), INPUT_COUNT]), &device));
         let out = out.into_data().try_to_vec::<f32>().expect("f32 tensor");
         for (x, raw) in chunk.iter().zip(out.chunks_exact(OUTPUT_COUNT)) {

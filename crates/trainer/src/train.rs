@@ -12,7 +12,7 @@ use crate::encode::{network_inputs, shuffle, split, OutputNorm};
 use crate::model::{Mlp, LEAKY_RELU_SLOPE};
 use anyhow::{bail, Result};
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
-use bcsdf::dataset::{input_domain, Shard, INPUT_LOG_SCALE};
+use bcsdf::dataset::{input_domain, Shard, INPUT_SCALE};
 use bcsdf::sampling::Rng;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -178,7 +178,7 @@ pub fn weights_from(layers: [Vec<f32>; 6], norm: &OutputNorm) -> Weights {
         l3_bias,
         input_min: d.map(|p| p.0 as f32),
         input_max: d.map(|p| p.1 as f32),
-        input_log: INPUT_LOG_SCALE,
+        input_scale: INPUT_SCALE,
         output_mean: norm.mean,
         output_std: norm.std,
         leaky_relu_slope: LEAKY_RELU_SLOPE as f32,
