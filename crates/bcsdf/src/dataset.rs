@@ -125,8 +125,8 @@ impl InputScale {
 
 /// The scale of each network input, in [`INPUT_NAMES`] order: cube root for the cortex and medulla
 /// absorption σ_c,a, σ_m,a and the medulla scattering σ_m,s, log for the fibre count N, linear for
-/// the rest. σ_m,s is included because it was measured to help (crates/trainer/README.md: with it
-/// the validation RDM error fell, without it the lossless per-hit energy at N = 512 stayed below 1).
+/// the rest. σ_m,s is included because it was measured to help: without it a lossless fibre's
+/// per-hit energy at N = 512 still fell to 0.90 (crates/trainer/README.md, default model).
 pub const INPUT_SCALE: [InputScale; INPUT_COUNT] = {
     use InputScale::*;
     [Linear, Linear, Linear, Linear, Linear, CubeRoot, CubeRoot, CubeRoot, Linear, Linear, Linear, Log, Linear]
