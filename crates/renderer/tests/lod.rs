@@ -63,31 +63,7 @@ fn aggregated_method_renders_finite_deterministic_images() {
     assert_eq!(a.counters, b.counters);
 }
 
-/// Lossless fibers on a white ball in a white sky, rendered as aggregates of 8 with the network:
-/// an exact model gives 1. The measured mean is printed; the test asserts no energy gain.
-#[test]
-fn aggregated_furnace() {
-    let scene = build("furnace", Method::Aggregated, 8);
-    let s = Settings { width: 32, height: 32, spp: 8, max_depth: 256, seed: 1, tile: 16 };
-    let img = run(&scene, &s, 2);
-    assert_eq!(img.counters.invalid_samples, 0);
-    let mean = renderer::mean_radiance(&img);
-    let var: f64 = img.variance.iter().sum::<f64>() / (img.variance.len() as f64).powi(2);
-    let sigma = var.sqrt();
-    eprintln!(
-        "aggregated furnace (K = 8): mean {mean:?} ± {sigma:.4}, {:.1} bounces/path, {:?}",
-        img.counters.bounces as f64 / img.counters.paths as f64,
-        img.counters
-    );
-    // Energy may be lost but never gained: the repair rule caps every hit's total at 1, so a
-    // mean above 1 beyond the noise is a bug. The target of 1 ± 2 % (issue 6) needs a network that
-    // conserves energy for lossless fibers; the model trained on the simulator dataset gives 0.66
-    // (measured with this test, 2026-12-13), the synthetic placeholder gave 1.003.
-    for c in mean {
-        assert!(c.is_finite() && c > 0.0, "aggregated furnace: {mean:?}");
-        assert!(c <= 1.0 + 4.0 * sigma + 0.005, "aggregated furnace gains energy: {mean:?} ± {sigma}");
-    }
-}
+// The aggregated white furnace (1 ± 2%) is an end-to-end test: crates/tests/tests/furnace.rs.
 
 /// Diagnostics (run with `--ignored --nocapture`): the network's energies for the built-in
 /// presets against the single fiber's albedo.

@@ -19,6 +19,9 @@ pub struct HitEnergy {
     pub theta: f64,
     pub energy: [f64; 3],
     pub exact: [f64; 3],
+    /// The network's own total before the repair rule (which caps it at 1): shows an overshoot
+    /// the repaired values hide.
+    pub raw: [f64; 3],
 }
 
 /// Evaluates `model` for `fiber` over the grid.
@@ -33,7 +36,9 @@ pub fn grid(model: &Mlp, fiber: &FiberParams) -> anyhow::Result<Vec<HitEnergy>> 
                 let a_d = direct_transmission(n, rho);
                 let energy = AggregatedFrame::with_threshold(&f, a_d, wo, &o, SKIP_ENERGY).albedo().0;
                 let exact = AggregatedFrame::with_threshold(&f, a_d, wo, &o, 0.0).albedo().0;
-                v.push(HitEnergy { n, rho, theta, energy, exact });
+                let single = f.prepare(wo).albedo().0;
+                let raw = std::array::from_fn(|c| o[c].u * single[c] + o[c].a_t + o[c].a_m + o[c].a_b + a_d);
+                v.push(HitEnergy { n, rho, theta, energy, exact, raw });
             }
         }
     }

@@ -57,7 +57,7 @@ fn simulate_fit_train_export_parity_render() {
     // 4. Render a small aggregated image with the trained model.
     let src = renderer::builtins::builtin("furball").unwrap();
     let spec = renderer::parse(&src, "furball").unwrap();
-    let mut scene = Scene::build_lod(&spec, "furball", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Aggregated, group_size: 8 }).unwrap();
+    let mut scene = Scene::build_lod(&spec, "furball", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Aggregated, group_size: 8, ..LodOptions::default() }).unwrap();
     scene.model = Box::leak(kernel);
     let img = render(&scene, &Settings { width: 16, height: 16, spp: 2, max_depth: 32, seed: 1, tile: 8 }, &AtomicBool::new(false), &|| {});
     assert_eq!(img.counters.invalid_samples, 0);

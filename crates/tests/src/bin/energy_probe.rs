@@ -24,7 +24,9 @@ fn main() -> Result<()> {
     let v = tests::energy::grid(model, &fiber)?;
     let (mean, min, max) = tests::energy::summary(&v, 1);
     let drop = v.iter().flat_map(|h| (0..3).map(move |c| h.exact[c] - h.energy[c])).fold(0.0f64, f64::max);
-    println!("{preset}, model {}: per-hit energy (green) over {} points: mean {mean:.4}, min {min:.4}, max {max:.4}; threshold drops at most {drop:.2e}", model_path.as_deref().unwrap_or("embedded"), v.len());
+    let raw_max = v.iter().map(|h| h.raw[1]).fold(f64::NEG_INFINITY, f64::max);
+    let raw_mean = v.iter().map(|h| h.raw[1]).sum::<f64>() / v.len() as f64;
+    println!("{preset}, model {}: per-hit energy (green) over {} points: mean {mean:.4}, min {min:.4}, max {max:.4}; threshold drops at most {drop:.2e}; before repair: mean {raw_mean:.4}, max {raw_max:.4}", model_path.as_deref().unwrap_or("embedded"), v.len());
     for n in tests::energy::GRID_N {
         let sub: Vec<_> = v.iter().filter(|h| h.n == n).copied().collect();
         let (m, lo, hi) = tests::energy::summary(&sub, 1);
