@@ -339,6 +339,20 @@ impl<'a> AggregatedFrame<'a> {
 }
 
 impl AggregatedFrame<'_> {
+    /// The frame without its direct-transport component: what a renderer scatters with after it
+    /// has let a fraction A_d of the hits pass straight through as null collisions (A_d's lobe is
+    /// a 0.05 rad blur of the straight-through direction; treated as exact). The other components
+    /// keep the outputs repaired against the real A_d; their sum is the albedo minus A_d.
+    pub fn without_direct(mut self) -> Self {
+        self.a_d = 0.0;
+        self.select[10] = 0.0;
+        let total: f64 = self.select.iter().sum();
+        if total > 0.0 {
+            self.select.iter_mut().for_each(|s| *s /= total);
+        }
+        self
+    }
+
     /// What the repair rule changed in this frame's outputs.
     pub fn repairs(&self) -> Repairs {
         self.repairs

@@ -156,3 +156,26 @@ fn edge_directions_are_finite() {
         }
     }
 }
+
+#[test]
+fn without_direct_removes_exactly_the_direct_energy() {
+    let mut rng = Rng::new(27);
+    for (name, agg, out) in cases() {
+        let wo = random_dir(&mut rng);
+        let full = agg.prepare(wo, &out);
+        let part = agg.prepare(wo, &out).without_direct();
+        for c in 0..3 {
+            assert!((full.albedo().0[c] - agg.a_d() - part.albedo().0[c]).abs() < 1e-12, "{name}");
+        }
+        let est = sphere_integral(120, 240, rng.next_u64(), Rgb::ZERO, |wi| part.eval(wi));
+        let total_pdf = sphere_integral(120, 240, rng.next_u64(), 0.0, |wi| part.pdf(wi));
+        assert!((total_pdf - 1.0).abs() < 0.01, "{name}: ∫pdf = {total_pdf}");
+        for c in 0..3 {
+            assert!((est.0[c] - part.albedo().0[c]).abs() < 0.01 * part.albedo().0[c], "{name} ch {c}");
+        }
+        for _ in 0..500 {
+            let s = part.sample(rng.uniform4()).expect("scatters");
+            assert!((part.pdf(s.wi) - s.pdf).abs() <= 1e-4 * s.pdf, "{name}");
+        }
+    }
+}

@@ -71,6 +71,9 @@ pub struct Counters {
     /// Fur hits at a finer level than an earlier fur hit of the same path (the transition rule
     /// forbids it: always 0, checked by the tests).
     pub level_decreases: u64,
+    /// `aggregated` / `lod`: hits on aggregated strands that passed straight through (direct
+    /// transport, a null collision: no shading, no bounce).
+    pub pass_throughs: u64,
 }
 
 impl Counters {
@@ -88,6 +91,7 @@ impl Counters {
         self.repaired_energy_hits += o.repaired_energy_hits;
         self.table_lookups += o.table_lookups;
         self.level_decreases += o.level_decreases;
+        self.pass_throughs += o.pass_throughs;
         for l in 0..4 {
             self.level_hits[l] += o.level_hits[l];
         }
@@ -284,6 +288,29 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             c.level_decreases += (hit.level < coarsest_hit) as u64;
             coarsest_hit = coarsest_hit.max(hit.level);
         }
+        // Direct transport of an aggregated strand (A_d: light that crosses the bundle without
+        // meeting a fiber) is a null collision: with probability A_d the path goes straight on,
+        // unshaded and without a bounce; otherwise it scatters with the other components,
+        // weighted 1/(1 − A_d). Shadow rays see the same A_d as transmittance (`transmittance`),
+        // so light through semi-transparent aggregates is found by next-event estimation instead
+        // of by chance.
+        let mut scatter_scale = 1.0;
+        if let (true, HitKind::Fiber { strand, .. }) = (network, hit.kind) {
+            let (n_fibers, rho) = scene.aggregate_of(strand, hit.prim);
+            if n_fibers > 1 {
+                let a_d = direct_transmission(n_fibers as f64, rho);
+                if rng.uniform() < a_d {
+                    bounces -= 1;
+                    c.pass_throughs += 1;
+                    c.extension_rays += 1;
+                    cone = ConeState { path_len: cone.path_len + hit.t, floor: cone.floor.max(hit.level) };
+                    skip = scene.fiber_skip(&hit);
+                    ray = Ray::new(hit.p, ray.d);
+                    continue;
+                }
+                scatter_scale = 1.0 / (1.0 - a_d);
+            }
+        }
         let wo = -ray.d;
         let bsdf = match &scene.materials[hit.material as usize] {
             Material::Lambert(a) => Bsdf::Lambert { albedo: *a, n: if hit.n.dot(wo) < 0.0 { -hit.n } else { hit.n } },
@@ -323,7 +350,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                     Some(o) => {
                         c.network_calls += 1;
                         // Borrows the material's fiber model: no per-hit copy.
-                        let frame = AggregatedFrame::new(f, direct_transmission(n_fibers as f64, rho), wo_local, &o);
+                        // Repaired against the real A_d; the direct part was decided above.
+                        let frame = AggregatedFrame::new(f, direct_transmission(n_fibers as f64, rho), wo_local, &o).without_direct();
                         let r = frame.repairs();
                         c.repaired_range_hits += (r.clamped + r.non_finite > 0) as u64;
                         c.repaired_energy_hits += (r.energy_scaled > 0) as u64;
@@ -346,6 +374,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                 None => hit.p,
             }
         };
+
+        beta = beta * scatter_scale;
 
         // Next-event estimation.
         let ul = rng.uniform() * scene.light_cdf[nl - 1];
@@ -379,15 +409,20 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                     c.shadow_rays += 1;
                     let sray = Ray::new(origin(wi), wi);
                     let tmax = if dist.is_finite() { dist * (1.0 - 1e-9) } else { f64::INFINITY };
-                    let blocked = if switches.shadow_closest {
-                        scene.intersect_cone(&sray, &spawn_skip, out_cone).is_some_and(|h| h.t < tmax && !matches!(h.kind, HitKind::Light(_)))
+                    let visible = if network {
+                        transmittance(scene, &sray, tmax, &spawn_skip, out_cone)
+                    } else if switches.shadow_closest {
+                        let blocked = scene.intersect_cone(&sray, &spawn_skip, out_cone).is_some_and(|h| h.t < tmax && !matches!(h.kind, HitKind::Light(_)));
+                        if blocked { 0.0 } else { 1.0 }
+                    } else if scene.occluded_cone(&sray, tmax, &spawn_skip, out_cone) {
+                        0.0
                     } else {
-                        scene.occluded_cone(&sray, tmax, &spawn_skip, out_cone)
+                        1.0
                     };
-                    if !blocked {
+                    if visible > 0.0 {
                         let lpdf = p_sel * pdf;
                         let w = if delta { 1.0 } else { power_heuristic(lpdf, bpdf) };
-                        l += beta * f * le * (w / lpdf);
+                        l += beta * f * le * (visible * w / lpdf);
                     }
                 }
             }
@@ -418,6 +453,34 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
     }
     c.bounces += bounces as u64;
     l
+}
+
+/// Fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit, else the product of
+/// A_d(N, ρ) over the aggregated strands crossed (their direct transport; see `trace`). Closest-hit
+/// steps instead of one any-hit query, so only the methods with aggregated strands use it; below
+/// 10⁻⁶ the ray counts as blocked (a bias below 10⁻⁶ of the light's contribution).
+fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState) -> f64 {
+    let (mut tr, mut travelled) = (1.0, 0.0);
+    let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
+    loop {
+        let Some(h) = scene.intersect_cone(&r, &sk, cn) else { return tr };
+        if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
+            return tr;
+        }
+        let HitKind::Fiber { strand, .. } = h.kind else { return 0.0 };
+        let (n, rho) = scene.aggregate_of(strand, h.prim);
+        if n <= 1 {
+            return 0.0;
+        }
+        tr *= direct_transmission(n as f64, rho);
+        if tr < 1e-6 {
+            return 0.0;
+        }
+        travelled += h.t;
+        cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
+        sk = scene.fiber_skip(&h);
+        r = Ray::new(h.p, r.d);
+    }
 }
 
 struct TileOut {

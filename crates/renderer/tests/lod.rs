@@ -56,6 +56,8 @@ fn aggregated_method_renders_finite_deterministic_images() {
     assert_eq!(a.counters.invalid_samples, 0);
     assert_eq!(a.counters.inference_errors, 0);
     assert!(a.counters.network_calls > 0, "{:?}", a.counters);
+    // Direct transport is taken as null collisions: some hits on aggregates pass straight through.
+    assert!(a.counters.pass_throughs > 0, "{:?}", a.counters);
     for p in &a.pixels {
         assert!(p.is_finite() && p.0.iter().all(|&c| c >= 0.0), "{p:?}");
     }
