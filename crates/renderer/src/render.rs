@@ -410,7 +410,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                     let sray = Ray::new(origin(wi), wi);
                     let tmax = if dist.is_finite() { dist * (1.0 - 1e-9) } else { f64::INFINITY };
                     let visible = if network {
-                        transmittance(scene, &sray, tmax, &spawn_skip, out_cone)
+                        transmittance(scene, &sray, tmax, &spawn_skip, out_cone, rng)
                     } else if switches.shadow_closest {
                         let blocked = scene.intersect_cone(&sray, &spawn_skip, out_cone).is_some_and(|h| h.t < tmax && !matches!(h.kind, HitKind::Light(_)));
                         if blocked { 0.0 } else { 1.0 }
@@ -457,9 +457,11 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
 
 /// Fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit, else the product of
 /// A_d(N, ρ) over the aggregated strands crossed (their direct transport; see `trace`). Closest-hit
-/// steps instead of one any-hit query, so only the methods with aggregated strands use it; below
-/// 10⁻⁶ the ray counts as blocked (a bias below 10⁻⁶ of the light's contribution).
-fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState) -> f64 {
+/// steps instead of one any-hit query, so only the methods with aggregated strands use it. Once
+/// the product falls below [`TRANSMITTANCE_ROULETTE`] each further crossing plays Russian
+/// roulette (survive with probability ½, weight × 2): unbiased, and a shadow ray through dense fur
+/// stops after a few crossings instead of walking through all of them.
+fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
     let (mut tr, mut travelled) = (1.0, 0.0);
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
     loop {
@@ -473,8 +475,11 @@ fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeSta
             return 0.0;
         }
         tr *= direct_transmission(n as f64, rho);
-        if tr < 1e-6 {
-            return 0.0;
+        if tr < TRANSMITTANCE_ROULETTE {
+            if rng.uniform() < 0.5 {
+                return 0.0;
+            }
+            tr *= 2.0;
         }
         travelled += h.t;
         cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
@@ -482,6 +487,9 @@ fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeSta
         r = Ray::new(h.p, r.d);
     }
 }
+
+/// Shadow-ray transmittance below which crossings play Russian roulette (see `transmittance`).
+const TRANSMITTANCE_ROULETTE: f64 = 0.1;
 
 struct TileOut {
     x0: u32,
