@@ -294,22 +294,26 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         // weighted 1/(1 − A_d). Shadow rays see the same A_d as transmittance (`transmittance`),
         // so light through semi-transparent aggregates is found by next-event estimation instead
         // of by chance.
-        let mut scatter_scale = 1.0;
-        if let (true, HitKind::Fiber { strand, .. }) = (network, hit.kind) {
-            let (n_fibers, rho) = scene.aggregate_of(strand, hit.prim);
-            if n_fibers > 1 {
-                let a_d = direct_transmission(n_fibers as f64, rho);
-                if rng.uniform() < a_d {
-                    bounces -= 1;
-                    c.pass_throughs += 1;
-                    c.extension_rays += 1;
-                    cone = ConeState { path_len: cone.path_len + hit.t, floor: cone.floor.max(hit.level) };
-                    skip = scene.fiber_skip(&hit);
-                    ray = Ray::new(hit.p, ray.d);
-                    continue;
-                }
-                scatter_scale = 1.0 / (1.0 - a_d);
+        // (N, ρ, A_d) of the hit strand; N = 1 for single fibers and the other methods.
+        let (n_fibers, rho, a_d) = match hit.kind {
+            HitKind::Fiber { strand, .. } if network => {
+                let (n, rho) = scene.aggregate_of(strand, hit.prim);
+                (n, rho, if n > 1 { direct_transmission(n as f64, rho) } else { 0.0 })
             }
+            _ => (1, 1.0, 0.0),
+        };
+        let mut scatter_scale = 1.0;
+        if n_fibers > 1 {
+            if rng.uniform() < a_d {
+                bounces -= 1;
+                c.pass_throughs += 1;
+                c.extension_rays += 1;
+                cone = ConeState { path_len: cone.path_len + hit.t, floor: cone.floor.max(hit.level) };
+                skip = scene.fiber_skip(&hit);
+                ray = Ray::new(hit.p, ray.d);
+                continue;
+            }
+            scatter_scale = 1.0 / (1.0 - a_d);
         }
         let wo = -ray.d;
         let bsdf = match &scene.materials[hit.material as usize] {
@@ -317,10 +321,6 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             Material::Fur(f) => {
                 let (y, z) = hit.n.orthonormal_basis();
                 let wo_local = Bsdf::local(hit.n, y, z, wo);
-                let (n_fibers, rho) = match hit.kind {
-                    HitKind::Fiber { strand, .. } if network => scene.aggregate_of(strand, hit.prim),
-                    _ => (1, 1.0),
-                };
                 // N = 1 is the single fiber: no network call (unless measuring that skip).
                 let outputs = if n_fibers > 1 || (network && switches.network_at_n1 && matches!(hit.kind, HitKind::Fiber { .. })) {
                     // θ_i of the conditioning direction (the network input), one lane per channel.
@@ -351,7 +351,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
                         c.network_calls += 1;
                         // Borrows the material's fiber model: no per-hit copy.
                         // Repaired against the real A_d; the direct part was decided above.
-                        let frame = AggregatedFrame::new(f, direct_transmission(n_fibers as f64, rho), wo_local, &o).without_direct();
+                        let frame = AggregatedFrame::new(f, a_d, wo_local, &o).without_direct();
                         let r = frame.repairs();
                         c.repaired_range_hits += (r.clamped + r.non_finite > 0) as u64;
                         c.repaired_energy_hits += (r.energy_scaled > 0) as u64;
