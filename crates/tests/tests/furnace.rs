@@ -8,7 +8,7 @@
 use bcsdf::aggregated::SKIP_ENERGY;
 use bcsdf::FiberParams;
 use renderer::accel::BvhKind;
-use renderer::lod::{LodOptions, Method};
+use renderer::lod::{LodOptions, LodRule, Method};
 use renderer::render::{render, Settings};
 use renderer::scene::Scene;
 use std::sync::atomic::AtomicBool;
@@ -36,18 +36,28 @@ fn lossless_hits_conserve_energy() {
     assert!(mean >= 0.98 && min >= 0.95, "lossless per-hit energy: mean {mean:.4}, min {min:.4}");
 }
 
+/// Lossless fur on a white ball under a white sky renders 1 with aggregates of 8 and 64 strands
+/// and with the `lod` bounce rule (paths that move from single fibers to K = 64 aggregates).
 #[test]
 fn aggregated_furnace_renders_one() {
     let src = renderer::builtins::builtin("furnace").unwrap();
     let spec = renderer::parse(&src, "furnace").unwrap();
-    let scene = Scene::build_lod(&spec, "furnace", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Aggregated, group_size: 8, ..LodOptions::default() }).unwrap();
-    let s = Settings { width: 32, height: 32, spp: 8, max_depth: 256, seed: 1, tile: 16 };
-    let img = render(&scene, &s, &AtomicBool::new(false), &|| {});
-    assert_eq!(img.counters.invalid_samples, 0);
-    let mean = renderer::mean_radiance(&img);
-    let sigma = (img.variance.iter().sum::<f64>() / (img.variance.len() as f64).powi(2)).sqrt();
-    eprintln!("aggregated furnace (K = 8): mean {mean:?} ± {sigma:.4}");
-    for c in mean {
-        assert!((c - 1.0).abs() <= 0.02 + 3.0 * sigma, "aggregated furnace: {mean:?} ± {sigma:.4}");
+    let cases = [
+        ("aggregated K = 8", LodOptions { method: Method::Aggregated, group_size: 8, ..LodOptions::default() }),
+        ("aggregated K = 64", LodOptions { method: Method::Aggregated, group_size: 64, ..LodOptions::default() }),
+        ("lod, bounce rule", LodOptions { method: Method::Lod, rule: LodRule::Bounce, image_height: 32, ..LodOptions::default() }),
+    ];
+    for (name, lod) in cases {
+        let scene = Scene::build_lod(&spec, "furnace", std::path::Path::new("."), BvhKind::default(), lod).unwrap();
+        let s = Settings { width: 32, height: 32, spp: 8, max_depth: 256, seed: 1, tile: 16 };
+        let img = render(&scene, &s, &AtomicBool::new(false), &|| {});
+        assert_eq!(img.counters.invalid_samples, 0);
+        assert!(img.counters.pass_throughs > 0, "{name}: {:?}", img.counters);
+        let mean = renderer::mean_radiance(&img);
+        let sigma = (img.variance.iter().sum::<f64>() / (img.variance.len() as f64).powi(2)).sqrt();
+        eprintln!("furnace, {name}: mean {mean:?} ± {sigma:.4}");
+        for c in mean {
+            assert!((c - 1.0).abs() <= 0.02 + 3.0 * sigma, "furnace, {name}: {mean:?} ± {sigma:.4}");
+        }
     }
 }
