@@ -140,7 +140,9 @@ pub fn refit_dir(dir: &Path, seed: u64, limit: usize, on_done: &(dyn Fn() + Sync
     use rayon::prelude::*;
     let mut files = list_rdms(dir)?;
     files.truncate(limit);
-    files
+    // Every file is refit before the results are combined, so an error names the first bad
+    // file in file order whatever the scheduling.
+    let results: Vec<Result<Refit>> = files
         .par_iter()
         .map(|path| {
             let v = read_rdm(path, seed)?;
@@ -157,7 +159,8 @@ pub fn refit_dir(dir: &Path, seed: u64, limit: usize, on_done: &(dyn Fn() + Sync
                 seconds: start.elapsed().as_secs_f64(),
             })
         })
-        .collect()
+        .collect();
+    results.into_iter().collect()
 }
 
 #[cfg(test)]

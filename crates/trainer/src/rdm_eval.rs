@@ -134,14 +134,16 @@ pub fn evaluate_dir(model: &Mlp, dir: &Path, seed: u64, max_fit_error: f64) -> R
         indicatif::ProgressStyle::with_template("RDMs {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let samples = files
+    // All files first, then the first error in file order (not whichever thread failed first).
+    let results: Vec<Result<SampleError>> = files
         .par_iter()
         .map(|p| {
             let r = read_rdm(p, seed).and_then(|v| evaluate_one(model, &v));
             bar.inc(1);
             r
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect();
+    let samples = results.into_iter().collect::<Result<Vec<_>>>()?;
     bar.finish_and_clear();
     Ok(RdmReport { samples, max_fit_error })
 }
