@@ -1057,6 +1057,14 @@ pub fn light_selection(lights: &[Light], env: Option<&Environment>, centre: Vec3
     w.iter().map(|x| 0.8 * x / total + 0.2 * uniform).collect()
 }
 
+/// Appends `strands` strands of equal segment count, stored one after the other, numbering them
+/// from `first_strand`.
+fn append_strands(segments: &mut Vec<Segment>, seg_strand: &mut Vec<u32>, segs: Vec<Segment>, strands: usize, first_strand: u32) {
+    let per = segs.len() / strands.max(1);
+    seg_strand.extend((0..segs.len()).map(|j| first_strand + (j / per.max(1)) as u32));
+    segments.extend(segs);
+}
+
 /// Appends one fur asset's strands (`count` strands stored one after the other): as they are, or
 /// aggregated into groups of `group` ([`crate::lod::aggregate`]). Returns the strands appended.
 #[allow(clippy::too_many_arguments)]
@@ -1077,22 +1085,14 @@ fn add_asset(
     }
     match group {
         None => {
-            let per = asset.len() / count;
-            for (j, s) in asset.into_iter().enumerate() {
-                segments.push(s);
-                seg_strand.push(first_strand + (j / per) as u32);
-            }
+            append_strands(segments, seg_strand, asset, count, first_strand);
             Ok(count as u32)
         }
         Some(k) => {
             let t = Instant::now();
             let a = crate::lod::aggregate(index, &asset, count, k as usize)?;
             let n = a.strand_n.len();
-            let per = a.segments.len() / n.max(1);
-            for (j, s) in a.segments.into_iter().enumerate() {
-                segments.push(s);
-                seg_strand.push(first_strand + (j / per) as u32);
-            }
+            append_strands(segments, seg_strand, a.segments, n, first_strand);
             seg_rho.extend(a.seg_rho);
             strand_n.extend(a.strand_n);
             *lod_s += t.elapsed().as_secs_f64();
@@ -1173,16 +1173,12 @@ fn add_asset_levels(
         if !(sel || lod.build_all_levels) || n.is_empty() {
             continue;
         }
-        let per = segs.len() / n.len();
         lev.built = true;
         lev.first_segment = segments.len() as u32;
         lev.segments = segs.len() as u32;
         lev.first_strand = next_strand;
         lev.strands = n.len() as u32;
-        for (j, g) in segs.into_iter().enumerate() {
-            segments.push(g);
-            seg_strand.push(next_strand + (j / per) as u32);
-        }
+        append_strands(segments, seg_strand, segs, n.len(), next_strand);
         seg_rho.extend(rho);
         strand_n.extend(n);
         next_strand += lev.strands;

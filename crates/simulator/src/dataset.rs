@@ -236,9 +236,10 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
             Ok(r) => {
                 stats.dropped += r.dropped;
                 if is_validation(k) {
+                    let point = map_point_with(&sequence(k, s.seed), s.absorption);
                     let meta = serde_json::json!({
-                        "sample": k, "fiber": crate::cli::fiber_json(&map_point_with(&sequence(k, s.seed), s.absorption).fiber),
-                        "point": format!("{:?}", map_point_with(&sequence(k, s.seed), s.absorption)), "a_d": r.rdm.a_d, "rays": r.rdm.rays,
+                        "sample": k, "fiber": crate::cli::fiber_json(&point.fiber),
+                        "point": format!("{point:?}"), "a_d": r.rdm.a_d, "rays": r.rdm.rays,
                         "absorption": s.absorption.name(),
                     });
                     crate::rdm::write(&dir.join("validation-rdm").join(format!("sample-{k:06}.safetensors")), &r.rdm, &meta)?;
