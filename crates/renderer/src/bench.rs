@@ -17,20 +17,31 @@
 //! 1/relMSE², i.e. relative residuals). *Equal time*: its relMSE at t_ref (interpolated the
 //! same way, clamped to its last point) against the reference's; ratio = relMSE_ref /
 //! relMSE_method (> 1: the method is better at equal time).
+//!
+//! **Interruption and resume.** Every finished method render is kept in `cache/` (its row as
+//! JSON, then its image as EXR, each written to a temporary name and renamed; a render counts
+//! as done once its EXR exists), keyed by everything that changes its pixels or its time: the
+//! scene description, resolution, seed, max depth, thread count, LoD settings, inference mode,
+//! the embedded model's metadata and the crate version. Ctrl-C (the caller's `cancel` flag)
+//! stops the render in flight, which is discarded; running the same command again renders only
+//! what is missing, and the rows it reuses say `"resumed": true` in `summary.json` (their seconds
+//! are those of the run that rendered them). `--fresh` ignores every cached render, the ground
+//! truth included, and overwrites them. The key does not cover the code itself: after changing
+//! the renderer, use `--fresh`.
 
 use crate::lod::{InferenceMode, LodOptions, LodRule, Method};
 use crate::output;
 use crate::render::{render, Image, Settings};
 use crate::scene::{LevelReport, Scene};
 use anyhow::{bail, Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 /// A method as the bench runs it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BenchMethod {
     Reference,
@@ -107,6 +118,8 @@ pub struct BenchConfig {
     pub inference: InferenceMode,
     pub methods: Vec<BenchMethod>,
     pub output: PathBuf,
+    /// Re-render everything, ignoring (and overwriting) the cached renders.
+    pub fresh: bool,
     /// The command line that reproduces the run (for the report).
     pub command: String,
 }
@@ -144,7 +157,7 @@ impl BenchConfig {
 }
 
 /// One render of one method.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Row {
     pub method: BenchMethod,
     pub spp: u32,
@@ -158,6 +171,9 @@ pub struct Row {
     pub network_calls: u64,
     /// Fur hits per LoD level.
     pub level_hits: [u64; 4],
+    /// Read from the cache of an earlier, interrupted or identical run (not rendered now).
+    #[serde(default)]
+    pub resumed: bool,
 }
 
 /// When a method reaches the target error.
@@ -239,10 +255,68 @@ pub fn ground_truth_path(c: &BenchConfig, name: &str, spec: &crate::SceneSpec) -
     ))
 }
 
-/// Tiles a bench run renders (for a progress bar); `with_ground_truth` adds the ground truth.
-pub fn total_tiles(c: &BenchConfig, with_ground_truth: bool) -> u64 {
+/// The cache files (row JSON, image EXR) of one method render for `c` and scene `spec`.
+pub fn render_cache_paths(c: &BenchConfig, name: &str, spec: &crate::SceneSpec, m: BenchMethod, spp: u32) -> (PathBuf, PathBuf) {
+    let meta = inference::default_model().metadata();
+    let key = format!(
+        "{spec:?}|{}x{}|seed {}|depth {}|threads {}|group {}|fraction {}|bounce {}|{:?}|{meta:?}|{}",
+        c.width,
+        c.height,
+        c.seed,
+        c.max_depth,
+        c.threads,
+        c.group_size,
+        c.fraction,
+        c.bounce_k,
+        c.inference,
+        env!("CARGO_PKG_VERSION")
+    );
+    let safe: String = name.chars().map(|ch| if ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' { ch } else { '_' }).collect();
+    let stem = format!("run-{safe}-{:016x}-{}-spp{spp}", fnv1a(key.as_bytes()), m.name());
+    let dir = c.output.join("cache");
+    (dir.join(format!("{stem}.json")), dir.join(format!("{stem}.exr")))
+}
+
+/// A cached method render, if complete (its EXR exists) and readable.
+fn cached_render(c: &BenchConfig, json: &Path, exr: &Path, need_pixels: bool) -> Result<Option<(Row, Option<Vec<bcsdf::Rgb>>)>> {
+    if c.fresh || !exr.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(json).with_context(|| format!("cached render {} has no readable row {}", exr.display(), json.display()))?;
+    let mut row: Row = serde_json::from_str(&text).with_context(|| format!("cached row {} is malformed (delete it or use --fresh)", json.display()))?;
+    row.resumed = true;
+    let px = if need_pixels {
+        let (w, h, px) = output::read_exr(exr)?;
+        if (w, h) != (c.width, c.height) {
+            bail!("cached render {} is {w}x{h}, expected {}x{}", exr.display(), c.width, c.height);
+        }
+        Some(px)
+    } else {
+        None
+    };
+    Ok(Some((row, px)))
+}
+
+/// The error an interrupted bench returns (its renders so far are cached).
+pub fn interrupted_message(c: &BenchConfig, done: usize) -> String {
+    format!(
+        "interrupted: {done} of {} method renders are done and cached in {}; run the same command again to resume",
+        c.methods.len() * c.spp.len(),
+        c.output.join("cache").display()
+    )
+}
+
+/// Tiles a bench run will render (for a progress bar): the renders not found in the cache.
+pub fn total_tiles(c: &BenchConfig, name: &str, spec: &crate::SceneSpec) -> u64 {
     let per = c.width.div_ceil(16) as u64 * c.height.div_ceil(16) as u64;
-    per * (c.methods.len() as u64 * c.spp.len() as u64 + with_ground_truth as u64)
+    let gt = (c.fresh || !ground_truth_path(c, name, spec).exists()) as u64;
+    let mut renders = 0u64;
+    for &m in &c.methods {
+        for &spp in &c.spp {
+            renders += (c.fresh || !render_cache_paths(c, name, spec, m, spp).1.exists()) as u64;
+        }
+    }
+    per * (renders + gt)
 }
 
 /// Points (seconds, relMSE) interpolated linearly in log-log at `x` (a time) between `a` and `b`.
@@ -300,8 +374,8 @@ pub fn bias_floor(spp_err: &[(u32, f64)]) -> f64 {
     (my - v * mx).max(0.0)
 }
 
-fn render_on(pool: &rayon::ThreadPool, scene: &Scene, s: &Settings, tick: &(dyn Fn() + Sync)) -> Image {
-    pool.install(|| render(scene, s, &AtomicBool::new(false), tick))
+fn render_on(pool: &rayon::ThreadPool, scene: &Scene, s: &Settings, cancel: &AtomicBool, tick: &(dyn Fn() + Sync)) -> Image {
+    pool.install(|| render(scene, s, cancel, tick))
 }
 
 fn percentile(v: &[f64], q: f64) -> f64 {
@@ -313,8 +387,9 @@ fn percentile(v: &[f64], q: f64) -> f64 {
     v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
 }
 
-/// Runs the bench (see the module documentation). `tick` is called after every rendered tile.
-pub fn run(c: &BenchConfig, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Result<Summary> {
+/// Runs the bench (see the module documentation). `tick` is called after every rendered tile;
+/// `cancel` stops it (the error says how many renders are cached for the next run).
+pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Result<Summary> {
     c.validate()?;
     let loaded = crate::load(&c.scene)?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(c.threads.max(1)).build().context("cannot start the thread pool")?;
@@ -325,7 +400,7 @@ pub fn run(c: &BenchConfig, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Res
     let gt_path = ground_truth_path(c, &loaded.name, &loaded.spec);
     // Its render time sits next to it, so a cached run can still report it.
     let gt_time_path = gt_path.with_extension("render_s.txt");
-    let (gt, ground_truth) = if gt_path.exists() {
+    let (gt, ground_truth) = if gt_path.exists() && !c.fresh {
         let (w, h, px) = output::read_exr(&gt_path)?;
         if (w, h) != (c.width, c.height) {
             bail!("cached ground truth {} is {w}x{h}, expected {}x{}", gt_path.display(), c.width, c.height);
@@ -336,18 +411,25 @@ pub fn run(c: &BenchConfig, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Res
     } else {
         let lod = BenchMethod::Reference.lod(c);
         let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), lod))?;
-        let img = render_on(&pool, &scene, &settings(c.gt_spp, c.gt_seed), tick);
+        let img = render_on(&pool, &scene, &settings(c.gt_spp, c.gt_seed), cancel, tick);
+        if img.interrupted {
+            bail!("interrupted while rendering the ground truth (nothing cached yet); run the same command again to start over");
+        }
         // The time first: a cache entry is complete once its EXR exists.
         write_text(&gt_time_path, &format!("{}\n", img.render_s))?;
         output::write_exr(&gt_path, img.width, img.height, &img.pixels)?;
         log(&format!("ground truth: {} spp in {:.1} s, cached as {}", c.gt_spp, img.render_s, gt_path.display()));
-        (img.pixels, GroundTruth { path: gt_path, cached: false, render_s: Some(img.render_s), spp: c.gt_spp, seed: c.gt_seed })
+        // Compared as stored (f32), so a run gives the same errors whether its ground truth was
+        // rendered now or read from the cache.
+        let stored: Vec<bcsdf::Rgb> = img.pixels.iter().map(|p| bcsdf::Rgb(p.0.map(|v| v as f32 as f64))).collect();
+        (stored, GroundTruth { path: gt_path, cached: false, render_s: Some(img.render_s), spp: c.gt_spp, seed: c.gt_seed })
     };
     output::write_png(&c.output.join("ground-truth.png"), c.width, c.height, &gt, 0.0, output::ToneMap::Aces)?;
 
     let mut rows = Vec::new();
     let mut builds = Vec::new();
     let mut finals: Vec<(BenchMethod, Vec<bcsdf::Rgb>)> = Vec::new();
+    let top_spp = *c.spp.last().expect("validated: --spp is not empty");
     for &m in &c.methods {
         let t = Instant::now();
         let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), m.lod(c)))?;
@@ -355,25 +437,47 @@ pub fn run(c: &BenchConfig, tick: &(dyn Fn() + Sync), log: &dyn Fn(&str)) -> Res
         let levels = (m.lod(c).method == Method::Lod).then(|| scene.level_report());
         builds.push((m, build_s, scene.strands, scene.source_strands, scene.segments.len() as u64, scene.geometry_bytes() as u64, levels));
         for &spp in &c.spp {
-            let img = render_on(&pool, &scene, &settings(spp, c.seed), tick);
-            let met = output::metrics(&img.pixels, &gt);
-            let k = img.counters;
-            let row = Row {
-                method: m,
-                spp,
-                seconds: img.render_s,
-                rel_mse: met.rel_mse,
-                mse: met.mse,
-                bounces_per_path: if k.paths > 0 { k.bounces as f64 / k.paths as f64 } else { 0.0 },
-                strands: scene.strands,
-                segments: scene.segments.len() as u64,
-                network_calls: k.network_calls,
-                level_hits: k.level_hits,
+            let (json, exr) = render_cache_paths(c, &loaded.name, &loaded.spec, m, spp);
+            let (row, pixels) = match cached_render(c, &json, &exr, spp == top_spp)? {
+                Some(hit) => hit,
+                None => {
+                    let img = render_on(&pool, &scene, &settings(spp, c.seed), cancel, tick);
+                    if img.interrupted {
+                        bail!("{}", interrupted_message(c, rows.len()));
+                    }
+                    let met = output::metrics(&img.pixels, &gt);
+                    let k = img.counters;
+                    let row = Row {
+                        method: m,
+                        spp,
+                        seconds: img.render_s,
+                        rel_mse: met.rel_mse,
+                        mse: met.mse,
+                        bounces_per_path: if k.paths > 0 { k.bounces as f64 / k.paths as f64 } else { 0.0 },
+                        strands: scene.strands,
+                        segments: scene.segments.len() as u64,
+                        network_calls: k.network_calls,
+                        level_hits: k.level_hits,
+                        resumed: false,
+                    };
+                    // The row first: a cache entry is complete once its EXR exists.
+                    write_text(&json, &(serde_json::to_string(&row)? + "\n"))?;
+                    output::write_exr(&exr, img.width, img.height, &img.pixels)?;
+                    (row, Some(img.pixels))
+                }
             };
-            log(&format!("{:<13} {:>4} spp: {:>7.2} s, relMSE {:.4e}, {:.2} bounces/path", m.name(), spp, row.seconds, row.rel_mse, row.bounces_per_path));
+            log(&format!(
+                "{:<13} {:>4} spp: {:>7.2} s, relMSE {:.4e}, {:.2} bounces/path{}",
+                m.name(),
+                spp,
+                row.seconds,
+                row.rel_mse,
+                row.bounces_per_path,
+                if row.resumed { " (cached)" } else { "" }
+            ));
             rows.push(row);
-            if spp == *c.spp.last().unwrap_or(&spp) {
-                finals.push((m, img.pixels));
+            if let (true, Some(px)) = (spp == top_spp, pixels) {
+                finals.push((m, px));
             }
         }
     }
@@ -469,7 +573,48 @@ fn write_outputs(s: &Summary) -> Result<()> {
     let v = serde_json::to_value(s)?;
     write_text(&out.join("summary.json"), &(serde_json::to_string_pretty(&v)? + "\n"))?;
     write_text(&out.join("index.html"), &html(s))?;
+    write_text(&out.join("table.md"), &markdown_table(s))?;
     Ok(())
+}
+
+/// The per-method table as Markdown (what the READMEs and notes quote), with the command.
+pub fn markdown_table(s: &Summary) -> String {
+    let mut o = String::new();
+    let target = match (s.target_rel_mse, s.target_seconds) {
+        (Some(e), Some(t)) => format!("target relMSE {e:.4} = reference at its top spp in {t:.2} s"),
+        _ => "no reference in the run".to_string(),
+    };
+    let _ = writeln!(o, "**{}** (`{}`; {target}):\n", s.config.scene, s.config.command);
+    let top = s.config.spp.last().copied().unwrap_or(0);
+    let prev = s.config.spp.iter().rev().nth(1).copied().unwrap_or(top);
+    let _ = writeln!(
+        o,
+        "| method | strands | segments | build s | s @ {prev} / {top} spp | relMSE @ {prev} / {top} spp | bounces/path | error floor | equal quality | equal time |"
+    );
+    o += "|---|---|---|---|---|---|---|---|---|---|\n";
+    for m in &s.methods {
+        let at = |spp: u32| s.rows.iter().find(|r| r.method == m.method && r.spp == spp);
+        let (a, b) = (at(prev), at(top));
+        let secs = |r: Option<&Row>| r.map_or("–".into(), |r| format!("{:.2}", r.seconds));
+        let err = |r: Option<&Row>| r.map_or("–".into(), |r| format!("{:.4}", r.rel_mse));
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {:.2} | {} / {} | {} / {} | {:.2} | {:.4} | {} | {} |",
+            m.method.name(),
+            m.strands,
+            m.segments,
+            m.build_s,
+            secs(a),
+            secs(b),
+            err(a),
+            err(b),
+            b.map_or(0.0, |r| r.bounces_per_path),
+            m.bias_floor,
+            m.equal_quality_text,
+            m.equal_time_text
+        );
+    }
+    o
 }
 
 /// The log-log chart of relMSE against seconds, one polyline per method.

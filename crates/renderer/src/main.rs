@@ -177,6 +177,10 @@ struct MethodBenchArgs {
     /// No progress bar or per-render lines.
     #[arg(short, long)]
     quiet: bool,
+    /// Re-render everything, the ground truth included, ignoring the renders cached by an
+    /// earlier (e.g. interrupted) run of the same command.
+    #[arg(long)]
+    fresh: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -498,19 +502,27 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
         inference: a.inference,
         methods: a.methods.clone(),
         output: output.clone(),
+        fresh: a.fresh,
         command,
     };
     cfg.validate()?;
     let loaded = renderer::load(&a.scene)?;
-    let cached = renderer::bench::ground_truth_path(&cfg, &loaded.name, &loaded.spec).exists();
-    let pb = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(renderer::bench::total_tiles(&cfg, !cached)) };
+    let pb = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(renderer::bench::total_tiles(&cfg, &loaded.name, &loaded.spec)) };
     pb.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} tiles, ETA {eta}")
             .expect("valid template")
             .progress_chars("=> "),
     );
     let quiet = a.quiet;
-    let s = renderer::bench::run(&cfg, &|| pb.inc(1), &|line: &str| {
+    ctrlc::set_handler(|| {
+        if CANCEL.swap(true, Ordering::SeqCst) {
+            eprintln!("\ninterrupted twice: exiting (the renders finished so far are cached)");
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupt: stopping after the tiles in flight (Ctrl-C again to abort)");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    let s = renderer::bench::run(&cfg, &CANCEL, &|| pb.inc(1), &|line: &str| {
         // A bar drawn to a terminal prints above itself; a hidden one (stderr not a terminal)
         // would swallow the line.
         if !quiet {

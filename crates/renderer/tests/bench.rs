@@ -40,6 +40,9 @@ fn bench_writes_every_row_and_reuses_the_ground_truth() {
             assert!(r[6].parse::<u64>().unwrap() > 0);
         }
     }
+    let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    assert_eq!(table.lines().filter(|l| l.starts_with("| ")).count(), 1 + methods.len(), "{table}");
+    assert!(table.contains("| lod-bounce | "), "{table}");
     for f in ["bench.svg", "index.html", "ground-truth.png", "reference.png", "lod-bounce-diff.png"] {
         assert!(dir.join(f).exists(), "{f}");
     }
@@ -96,4 +99,68 @@ fn bad_bench_flags_are_named_errors() {
     assert_eq!(String::from_utf8_lossy(&out.stderr), "error: --lod-fraction must be a finite number > 0, got -1\n");
     assert!(!dir.join("bench.csv").exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An interrupted bench keeps its finished renders, says so, and the next run resumes: it
+/// renders only what is missing, reuses the rest bit for bit, and `--fresh` re-renders all.
+#[test]
+fn interrupted_bench_resumes_from_its_cached_renders() {
+    use renderer::bench::{run, BenchConfig, BenchMethod};
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    let dir = std::env::temp_dir().join(format!("furlod-bench-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = BenchConfig {
+        scene: "furball".into(),
+        width: 16,
+        height: 16,
+        spp: vec![1, 2],
+        gt_spp: 2,
+        gt_seed: 0,
+        seed: 1,
+        max_depth: 8,
+        threads: 1,
+        group_size: 8,
+        fraction: 1.0,
+        bounce_k: 64,
+        inference: renderer::lod::InferenceMode::Inline,
+        methods: vec![BenchMethod::Reference, BenchMethod::Naive],
+        output: dir.clone(),
+        fresh: false,
+        command: "test".into(),
+    };
+    // 16 × 16 in 16-pixel tiles: one tile per render. Cancel once the ground truth and the
+    // first two method renders are done: the third render is stopped before its tile.
+    let tiles = AtomicU64::new(0);
+    let cancel = AtomicBool::new(false);
+    let tick = || {
+        if tiles.fetch_add(1, Ordering::SeqCst) + 1 == 3 {
+            cancel.store(true, Ordering::SeqCst);
+        }
+    };
+    let err = run(&cfg, &cancel, &tick, &|_| {}).unwrap_err().to_string();
+    assert_eq!(err, format!("interrupted: 2 of 4 method renders are done and cached in {}; run the same command again to resume", dir.join("cache").display()));
+    assert!(!dir.join("bench.csv").exists(), "an interrupted run writes no report");
+    let loaded = renderer::load("furball").unwrap();
+    assert_eq!(renderer::bench::total_tiles(&cfg, &loaded.name, &loaded.spec), 2, "two renders left");
+
+    let tiles_after = AtomicU64::new(0);
+    let s = run(&cfg, &AtomicBool::new(false), &|| { tiles_after.fetch_add(1, Ordering::SeqCst); }, &|_| {}).unwrap();
+    assert_eq!(tiles_after.load(Ordering::SeqCst), 2, "only the missing renders are rendered");
+    assert!(s.ground_truth.cached);
+    let resumed: Vec<(BenchMethod, u32, bool)> = s.rows.iter().map(|r| (r.method, r.spp, r.resumed)).collect();
+    assert_eq!(resumed, [(BenchMethod::Reference, 1, true), (BenchMethod::Reference, 2, true), (BenchMethod::Naive, 1, false), (BenchMethod::Naive, 2, false)]);
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["rows"][0]["resumed"], true);
+
+    // A fresh run renders everything again; renders are deterministic, so the errors agree (to
+    // the JSON round trip of the cached rows).
+    let all = AtomicU64::new(0);
+    let fresh = BenchConfig { fresh: true, ..cfg.clone() };
+    let f = run(&fresh, &AtomicBool::new(false), &|| { all.fetch_add(1, Ordering::SeqCst); }, &|_| {}).unwrap();
+    assert_eq!(all.load(Ordering::SeqCst), 5);
+    assert!(!f.ground_truth.cached && f.rows.iter().all(|r| !r.resumed));
+    for (a, b) in s.rows.iter().zip(&f.rows) {
+        assert!((a.rel_mse - b.rel_mse).abs() <= 1e-12 * b.rel_mse, "{:?} {}: {} vs {}", a.method, a.spp, a.rel_mse, b.rel_mse);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }
