@@ -39,10 +39,26 @@
 //! **Paths across levels.** The level index never decreases along a path: every ray uses at
 //! least the level of the path's previous fur hit (a path that went coarse stays coarse, so it
 //! never sees the fine strands inside an aggregate it already scattered from). A ray leaving a
-//! strand of level l that is traced at a coarser level l' starts inside (or next to) the level-l'
-//! aggregate containing that strand: hits on that ancestor closer than 4 × its radius are
-//! skipped, just as a ray leaving a strand at its own level skips that strand (the BCSDF
-//! already holds the passage through it).
+//! strand of level l that is traced at a coarser level l' starts inside the level-l' aggregate
+//! containing that strand (and often inside overlapping neighbours): it leaves them through
+//! partial crossings (next paragraph). An earlier rule skipped the containing aggregate outright
+//! and counted the neighbours as full crossings; the partial crossings lowered `lod-bounce`'s
+//! error floor on `furball` from 0.019 to 0.008 (measured with `--spp 8,32`).
+//!
+//! **Rays that start inside an aggregate.** Aggregates overlap (their covering radii are
+//! larger than their share of the fur's volume), and a `lod` ray leaving a fine strand starts
+//! inside the coarser aggregates around it, so rays meet aggregates from inside: the hit is where
+//! they leave. Such a ray crosses only part of the bundle: with ℓ its distance from the origin to
+//! the exit and ℓ̄ = (π/2) R / max(cos θ, 0.1) the mean chord of a full crossing (π R / 2 across a
+//! circle of radius R, lengthened by the inclination θ between ray and cross-section), it makes
+//! the fraction c = min(ℓ/ℓ̄, 1) of a crossing and passes straight through with probability A_d^c
+//! (Beer–Lambert in the homogenised bundle: a full crossing c = 1 gives A_d, a ray starting at
+//! the wall c → 0 passes). Otherwise it scatters there with the aggregated BCSDF weighted
+//! 1/(1 − A_d), as at an entry: the scattered energy is taken proportional to the interaction
+//! probability, (1 − A_d^c)/(1 − A_d) of a full crossing's; in a lossless furnace the expected
+//! throughput stays 1. Shadow rays multiply A_d^c. Before this rule an exit counted as a full
+//! crossing, a semi-opaque shell around every fine strand: on the `block` scene `lod-bounce` had
+//! an error floor of 0.164 (now 0.043) against `aggregated`'s 0.025.
 //!
 //! **Pruning.** A path reaches an asset only after travelling at least the camera's distance d
 //! to the asset's box (a path is never shorter than the straight line), so its footprints
@@ -279,6 +295,20 @@ pub fn selectable_levels(widths: &[f64], fraction: f64, footprints: (f64, f64), 
 }
 
 /// Median of `2 × max(r0, r1)` over `segments` (0 for none).
+/// The fraction of a full crossing made by a ray that started inside an aggregated strand of
+/// radius `radius` and leaves it after `t`, with `along` = cos of the angle between the ray and
+/// the strand's axis (see the module documentation).
+pub fn exit_crossing(t: f64, radius: f64, along: f64) -> f64 {
+    // NaN `along` (a degenerate tangent) takes the shortest chord: f64::max ignores NaN.
+    let across = (1.0 - along * along).max(0.0).sqrt().max(0.1);
+    let chord = 0.5 * std::f64::consts::PI * radius / across;
+    if chord > 0.0 && chord.is_finite() && t.is_finite() {
+        (t.max(0.0) / chord).min(1.0)
+    } else {
+        1.0
+    }
+}
+
 pub fn median_width(segments: &[Segment]) -> f64 {
     let mut d: Vec<f32> = segments.iter().map(|s| 2.0 * s.r0.max(s.r1)).collect();
     if d.is_empty() {
@@ -430,6 +460,28 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn exit_crossings_are_fractions_of_the_mean_chord() {
+        use std::f64::consts::PI;
+        // Across the strand (along = 0) the mean chord is π R / 2.
+        let r = 2e-3;
+        assert_eq!(exit_crossing(0.0, r, 0.0), 0.0);
+        assert!((exit_crossing(0.25 * PI * r, r, 0.0) - 0.5).abs() < 1e-12);
+        assert_eq!(exit_crossing(10.0 * r, r, 0.0), 1.0);
+        // Inclined rays have longer chords, down to 10 × at grazing and along the axis.
+        let inclined = exit_crossing(0.25 * PI * r, r, 0.8);
+        assert!((inclined - 0.5 * 0.6).abs() < 1e-12, "{inclined}");
+        for along in [1.0, -1.0, 1.0 + 1e-12] {
+            assert!((exit_crossing(0.25 * PI * r, r, along) - 0.05).abs() < 1e-9, "{along}");
+        }
+        // Degenerate inputs count as a full crossing, never NaN.
+        for (t, radius, along) in [(f64::NAN, r, 0.0), (f64::INFINITY, r, 0.0), (1e-3, 0.0, 0.0), (1e-3, f64::NAN, 0.0), (-1.0, r, 0.0), (1e-3, r, f64::NAN)] {
+            let c = exit_crossing(t, radius, along);
+            assert!((0.0..=1.0).contains(&c), "({t}, {radius}, {along}) -> {c}");
+        }
+        assert_eq!(exit_crossing(-1.0, r, 0.0), 0.0);
     }
 
     #[test]

@@ -101,6 +101,11 @@ pub struct Hit {
     pub prim: u32,
     /// `lod`: the level of the fur hit (0 otherwise).
     pub level: u8,
+    /// Aggregated strands: the fraction of a full crossing the ray makes through the strand from
+    /// here — 1 when it enters, ℓ/ℓ̄ ∈ [0, 1] when it started inside and leaves through this hit
+    /// (ℓ = the distance from its origin, ℓ̄ = the mean chord of a crossing at its inclination;
+    /// see [`crate::lod`], "Rays that start inside an aggregate"). 1 for everything else.
+    pub crossing: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -120,12 +125,6 @@ pub const NO_PRIM: u32 = u32::MAX;
 #[derive(Clone, Copy, Debug)]
 pub struct Skip {
     pub prim: u32,
-    /// `lod` fiber origins: the asset, level and Morton rank of the strand left, so a ray traced
-    /// at a coarser level skips the aggregate holding that strand (see [`crate::lod`], "Paths
-    /// across levels"); `asset` is `NO_PRIM` otherwise.
-    pub asset: u32,
-    pub level: u8,
-    pub rank: u32,
     /// For fiber origins: hits on the same strand closer than `strand_t` are ignored (they are the
     /// fiber itself at a joint of two segments; the far-field BCSDF already accounts for the
     /// passage through the fiber).
@@ -134,7 +133,7 @@ pub struct Skip {
 }
 
 impl Skip {
-    pub const NONE: Skip = Skip { prim: NO_PRIM, asset: NO_PRIM, level: 0, rank: 0, strand: NO_PRIM, strand_t: 0.0 };
+    pub const NONE: Skip = Skip { prim: NO_PRIM, strand: NO_PRIM, strand_t: 0.0 };
 }
 
 /// One level of a fur asset's LoD hierarchy ([`crate::lod`]).
@@ -815,13 +814,6 @@ impl Scene {
     /// Tests primitive `id` (BVH id space).
     #[inline]
     pub fn test_prim(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip) -> Option<f64> {
-        self.test_prim_skipping(id, ray, tmax, skip, NO_PRIM)
-    }
-
-    /// [`Self::test_prim`], also ignoring hits on strand `ancestor` closer than 4 × the radius of
-    /// the segment hit (the coarser aggregate a `lod` ray starts in).
-    #[inline]
-    fn test_prim_skipping(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip, ancestor: u32) -> Option<f64> {
         if id == skip.prim {
             return None;
         }
@@ -832,9 +824,6 @@ impl Scene {
             let h = seg.intersect(ray, 0.0, tmax)?;
             let strand = self.seg_strand[id as usize];
             if strand == skip.strand && h.t < skip.strand_t {
-                return None;
-            }
-            if strand == ancestor && h.t < 4.0 * seg.max_radius() {
                 return None;
             }
             Some(h.t)
@@ -854,34 +843,12 @@ impl Scene {
         asset.built_for[l] as usize
     }
 
-    /// The strand `skip` must ignore when the asset `a` is traced at `level`: the aggregate that
-    /// holds the strand the ray leaves, if that is at a finer level.
-    #[inline]
-    fn ancestor_to_skip(&self, a: usize, level: usize, skip: &Skip) -> u32 {
-        if skip.asset != a as u32 || level <= skip.level as usize {
-            return NO_PRIM;
-        }
-        let lev = &self.lod_assets[a].levels[level];
-        lev.first_strand + crate::lod::ancestor_rank(skip.rank, lev.k)
-    }
-
     /// The [`Skip`] for rays leaving the fiber of `hit`.
     pub fn fiber_skip(&self, hit: &Hit) -> Skip {
         let HitKind::Fiber { strand, radius } = hit.kind else {
             return Skip { prim: hit.prim, ..Skip::NONE };
         };
-        let mut skip = Skip { prim: hit.prim, strand, strand_t: 4.0 * radius as f64, ..Skip::NONE };
-        if !self.lod_assets.is_empty() {
-            let ai = self.fur.partition_point(|a| a.first_strand <= strand).saturating_sub(1);
-            let a = &self.lod_assets[ai];
-            if let Some((l, lev)) = a.levels.iter().enumerate().find(|(_, l)| l.built && strand >= l.first_strand && strand < l.first_strand + l.strands) {
-                let local = strand - lev.first_strand;
-                skip.asset = ai as u32;
-                skip.level = l as u8;
-                skip.rank = if l == 0 { a.rank[local as usize] } else { local * lev.k };
-            }
-        }
-        skip
+        Skip { prim: hit.prim, strand, strand_t: 4.0 * radius as f64 }
     }
 
     /// Closest hit with geometry or an emitting sphere (a camera ray's level choice for `lod`).
@@ -921,15 +888,14 @@ impl Scene {
                 best_level = self.lod_assets[ai].single_level.unwrap_or(0);
             }
         }
-        for (ai, a) in self.lod_assets.iter().enumerate().filter(|(_, a)| a.single_level.is_none()) {
+        for a in self.lod_assets.iter().filter(|a| a.single_level.is_none()) {
             let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
             if t0 >= tmax {
                 continue;
             }
             let l = self.level_for(a, cone, t0);
             let Some(b) = &a.levels[l].bvh else { continue };
-            let ancestor = self.ancestor_to_skip(ai, l, skip);
-            if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim_skipping(id, ray, tm, skip, ancestor)) {
+            if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip)) {
                 best = Some(id);
                 best_level = l as u8;
             }
@@ -957,14 +923,14 @@ impl Scene {
         let p = ray.at(t);
         if let Some(li) = light_hit {
             let Light::Sphere { sphere, .. } = &self.lights[li as usize] else { unreachable!() };
-            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, h: 0.0, prim: NO_PRIM, level: 0 });
+            return Some(Hit { t, p, n: (p - sphere.center).normalized(), kind: HitKind::Light(li), material: 0, h: 0.0, prim: NO_PRIM, level: 0, crossing: 1.0 });
         }
         let id = best?;
         let nseg = self.segments.len() as u32;
         let ntri = self.triangles.len() as u32;
         if id >= PLANE_BASE {
             let (pl, m) = &self.planes[(id - PLANE_BASE) as usize];
-            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, h: 0.0, prim: id, level: 0 });
+            return Some(Hit { t, p, n: pl.normal, kind: HitKind::Surface, material: *m, h: 0.0, prim: id, level: 0, crossing: 1.0 });
         }
         if id < nseg {
             let seg = &self.segments[id as usize];
@@ -972,6 +938,14 @@ impl Scene {
             let fh = seg.intersect(ray, 0.0, f64::INFINITY).filter(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
             let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
             let h = fh.map_or(0.0, |h| h.h);
+            let strand = self.seg_strand[id as usize];
+            let crossing = match fh {
+                Some(f) if f.normal.dot(ray.d) > 0.0 && self.strand_n.get(strand as usize).is_some_and(|&n| n > 1) => {
+                    let radius = seg.r0 as f64 + (seg.r1 as f64 - seg.r0 as f64) * f.v.clamp(0.0, 1.0);
+                    crate::lod::exit_crossing(t, radius, ray.d.dot(f.tangent))
+                }
+                _ => 1.0,
+            };
             return Some(Hit {
                 t,
                 p,
@@ -981,15 +955,16 @@ impl Scene {
                 h,
                 prim: id,
                 level: best_level,
+                crossing,
             });
         }
         if id < nseg + ntri {
             let i = (id - nseg) as usize;
-            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], h: 0.0, prim: id, level: 0 });
+            return Some(Hit { t, p, n: self.triangles[i].normal(), kind: HitKind::Surface, material: self.tri_material[i], h: 0.0, prim: id, level: 0, crossing: 1.0 });
         }
         let i = (id - nseg - ntri) as usize;
         let s = &self.spheres[i];
-        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], h: 0.0, prim: id, level: 0 })
+        Some(Hit { t, p, n: (p - s.center).normalized(), kind: HitKind::Surface, material: self.sphere_material[i], h: 0.0, prim: id, level: 0, crossing: 1.0 })
     }
 
     /// Whether anything blocks the ray before `tmax` (emitting spheres do not block).
@@ -1007,15 +982,14 @@ impl Scene {
         if self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
             return true;
         }
-        for (ai, a) in self.lod_assets.iter().enumerate().filter(|(_, a)| a.single_level.is_none()) {
+        for a in self.lod_assets.iter().filter(|a| a.single_level.is_none()) {
             let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
             if t0 >= tmax {
                 continue;
             }
             let l = self.level_for(a, cone, t0);
             let Some(b) = &a.levels[l].bvh else { continue };
-            let ancestor = self.ancestor_to_skip(ai, l, skip);
-            if b.any(ray, tmax, |id| self.test_prim_skipping(id, ray, tmax, skip, ancestor).is_some()) {
+            if b.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
                 return true;
             }
         }

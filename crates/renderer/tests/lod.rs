@@ -324,3 +324,44 @@ fn medulla_probe() {
         eprintln!("κ = {kappa}: {us:.2} µs per vertex (prepare + eval_pdf + sample), has_medulla = {} ({sink:.1})", bcsdf::FiberParams { kappa, ..base }.has_medulla());
     }
 }
+
+/// A ray meeting an aggregated strand from outside makes a full crossing; one that starts on its
+/// axis and leaves makes part of one (the partial-crossing rule of `renderer::lod`).
+#[test]
+fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
+    use renderer::geometry::Ray;
+    use renderer::scene::{HitKind, Skip};
+    // Eight strands: one aggregate at K = 8, nothing overlapping it.
+    let src = renderer::builtins::builtin("furball").unwrap().replace("count = 3000", "count = 8");
+    let spec = renderer::parse(&src, "one-aggregate").unwrap();
+    let lod = |method| LodOptions { method, group_size: 8, ..Default::default() };
+    let s = Scene::build_lod(&spec, "one-aggregate", std::path::Path::new("."), BvhKind::default(), lod(Method::Aggregated)).unwrap();
+    assert_eq!(s.strands, 1);
+    let id = s.segments.len() / 2;
+    let seg = s.segments[id];
+    let v = |p: [f32; 3]| bcsdf::Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    let (p0, p1) = (v(seg.p0), v(seg.p1));
+    let mid = (p0 + p1) * 0.5;
+    let axis = (p1 - p0).normalized();
+    let side = axis.orthonormal_basis().0;
+    let radius = 0.5 * (seg.r0 + seg.r1) as f64;
+    let chord = 0.5 * std::f64::consts::PI * radius;
+    // From outside, aimed at the axis: an entering hit, a full crossing.
+    let h = s.intersect(&Ray::new(mid + side * (3.0 * radius), -side), &Skip::NONE).unwrap();
+    assert!(matches!(h.kind, HitKind::Fiber { .. }) && h.prim == id as u32, "{h:?}");
+    assert_eq!(h.crossing, 1.0);
+    // From the axis outward: it leaves after about one radius, 2/π of the mean chord.
+    let h = s.intersect(&Ray::new(mid, side), &Skip::NONE).unwrap();
+    assert!(h.prim == id as u32, "{h:?}");
+    assert!((h.t - radius).abs() < 0.05 * radius, "t = {} for R = {radius}", h.t);
+    assert!((h.crossing - h.t / chord).abs() < 1e-6 && h.crossing > 0.5 && h.crossing < 0.7, "{}", h.crossing);
+    // The eight strands themselves (reference): single fibers are never crossed partially, even
+    // by rays that start inside one.
+    let r = Scene::build_lod(&spec, "one-aggregate", std::path::Path::new("."), BvhKind::default(), lod(Method::Reference)).unwrap();
+    for g in &r.segments {
+        let c = (v(g.p0) + v(g.p1)) * 0.5;
+        let out = (v(g.p1) - v(g.p0)).normalized().orthonormal_basis().0;
+        let h = r.intersect(&Ray::new(c, out), &Skip::NONE).unwrap();
+        assert_eq!(h.crossing, 1.0);
+    }
+}
