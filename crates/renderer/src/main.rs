@@ -211,6 +211,19 @@ fn emit(text: &str) -> Result<()> {
 
 static CANCEL: AtomicBool = AtomicBool::new(false);
 
+/// First Ctrl-C: sets `CANCEL` and says what happens next (`first`); a second one exits with
+/// status 130 saying `second`.
+fn on_ctrl_c(first: &'static str, second: &'static str) -> Result<()> {
+    ctrlc::set_handler(move || {
+        if CANCEL.swap(true, Ordering::SeqCst) {
+            eprintln!("\ninterrupted twice: {second}");
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupt: {first} (Ctrl-C again to abort)");
+    })
+    .context("cannot install the Ctrl-C handler")
+}
+
 fn main() {
     let cli = Cli::parse();
     let code = match run(cli) {
@@ -278,14 +291,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     let stem = a.output.clone().unwrap_or_else(|| PathBuf::from(&loaded.name));
     let pool = pool(a.threads)?;
     let threads = pool.current_num_threads();
-    ctrlc::set_handler(|| {
-        if CANCEL.swap(true, Ordering::SeqCst) {
-            eprintln!("\ninterrupted twice: exiting without writing");
-            std::process::exit(130);
-        }
-        eprintln!("\ninterrupt: finishing the tiles in flight, then writing the partial image (Ctrl-C again to abort)");
-    })
-    .context("cannot install the Ctrl-C handler")?;
+    on_ctrl_c("finishing the tiles in flight, then writing the partial image", "exiting without writing")?;
 
     let t_build = Instant::now();
     let lod = LodOptions {
@@ -514,14 +520,7 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
             .progress_chars("=> "),
     );
     let quiet = a.quiet;
-    ctrlc::set_handler(|| {
-        if CANCEL.swap(true, Ordering::SeqCst) {
-            eprintln!("\ninterrupted twice: exiting (the renders finished so far are cached)");
-            std::process::exit(130);
-        }
-        eprintln!("\ninterrupt: stopping after the tiles in flight (Ctrl-C again to abort)");
-    })
-    .context("cannot install the Ctrl-C handler")?;
+    on_ctrl_c("stopping after the tiles in flight", "exiting (the renders finished so far are cached)")?;
     let s = renderer::bench::run(&cfg, &CANCEL, &|| pb.inc(1), &|line: &str| {
         // A bar drawn to a terminal prints above itself; a hidden one (stderr not a terminal)
         // would swallow the line.
