@@ -377,7 +377,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
             }
         };
 
-        beta = beta * scatter_scale;
+        beta *= scatter_scale;
 
         // Next-event estimation.
         let ul = rng.uniform() * scene.light_cdf[nl - 1];

@@ -338,7 +338,7 @@ preset = "lossless"
         let Some(h) = scene.intersect(&ray, &renderer::scene::Skip::NONE) else { continue };
         let renderer::scene::HitKind::Fiber { strand, radius } = h.kind else { continue };
         assert!((-1.0..=1.0).contains(&h.h));
-        let skip = renderer::scene::Skip { prim: h.prim, strand, strand_t: 4.0 * radius as f64, ..renderer::scene::Skip::NONE };
+        let skip = renderer::scene::Skip { prim: h.prim, strand, strand_t: 4.0 * radius as f64 };
         for _ in 0..8 {
             let z = 1.0 - 2.0 * rng.uniform();
             let r = (1.0 - z * z).max(0.0).sqrt();
