@@ -11,10 +11,12 @@
 //! **Speed-ups against `reference`.** The target error is the reference's relMSE at its highest
 //! spp, reached at time t_ref. *Equal quality*: the time a method needs to reach the target,
 //! interpolated linearly in (log t, log relMSE) between its two measurements around it
-//! (extrapolated with relMSE ∝ 1/t below its lowest spp); speed-up = t_ref / t. A method that
-//! never gets below the target is "not reached", and its converged error floor (bias) is
-//! estimated by a least-squares fit relMSE = b + v / spp over its points (weighted by
-//! 1/relMSE², i.e. relative residuals). *Equal time*: its relMSE at t_ref (interpolated the
+//! (extrapolated with relMSE ∝ 1/t below its lowest spp); speed-up = t_ref / t. Every method's
+//! converged error floor (bias) b is estimated by a least-squares fit relMSE = b + v / spp over
+//! its points (weighted by 1/relMSE², i.e. relative residuals). A method that does not get below
+//! the target within its spp is "projected" when b is below the target: the fit meets the
+//! target at spp* = v / (target − b), timed at its highest-spp seconds per spp (marked ≈ in the
+//! report, an estimate from the fit, not a measurement); otherwise it is "not reached". *Equal time*: its relMSE at t_ref (interpolated the
 //! same way, clamped to its last point) against the reference's; ratio = relMSE_ref /
 //! relMSE_method (> 1: the method is better at equal time).
 //!
@@ -184,6 +186,9 @@ pub enum Reach {
     Reached { seconds: f64 },
     /// Already below the target at its lowest spp: extrapolated with relMSE ∝ 1/t.
     Extrapolated { seconds: f64 },
+    /// Not reached within its spp, but its fitted floor is below the target: where the fit
+    /// b + v/spp meets the target, timed at its measured seconds per spp ([`projected_reach`]).
+    Projected { seconds: f64, spp: f64 },
     NotReached,
 }
 
@@ -361,9 +366,14 @@ pub fn error_at(points: &[(f64, f64)], t: f64) -> (f64, bool) {
 /// Least-squares fit relMSE = b + v / spp, each point weighted by 1/relMSE² (relative
 /// residuals, so the noisy low-spp points do not dominate); returns b ≥ 0.
 pub fn bias_floor(spp_err: &[(u32, f64)]) -> f64 {
+    floor_fit(spp_err).0
+}
+
+/// The fit of [`bias_floor`]: (b, v), b ≥ 0 (v = 0 when there are fewer than two points).
+pub fn floor_fit(spp_err: &[(u32, f64)]) -> (f64, f64) {
     let pts: Vec<(f64, f64, f64)> = spp_err.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|p| (1.0 / p.0 as f64, p.1, 1.0 / (p.1 * p.1))).collect();
     if pts.len() < 2 {
-        return spp_err.first().map_or(0.0, |p| p.1.max(0.0));
+        return (spp_err.first().map_or(0.0, |p| p.1.max(0.0)), 0.0);
     }
     let sw: f64 = pts.iter().map(|p| p.2).sum();
     let mx = pts.iter().map(|p| p.2 * p.0).sum::<f64>() / sw;
@@ -371,7 +381,22 @@ pub fn bias_floor(spp_err: &[(u32, f64)]) -> f64 {
     let sxx: f64 = pts.iter().map(|p| p.2 * (p.0 - mx) * (p.0 - mx)).sum();
     let sxy: f64 = pts.iter().map(|p| p.2 * (p.0 - mx) * (p.1 - my)).sum();
     let v = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-    (my - v * mx).max(0.0)
+    ((my - v * mx).max(0.0), v)
+}
+
+/// For a method that does not reach `target` within its measured spp but whose fitted floor b
+/// is below it: the spp at which the fit b + v/spp meets the target and the time that takes at
+/// its measured seconds per spp (from its highest spp). None when the fit cannot get there
+/// (including a floor within 0.1 % of the target).
+pub fn projected_reach(spp_err: &[(u32, f64)], last: (u32, f64), target: f64) -> Option<(f64, f64)> {
+    let (b, v) = floor_fit(spp_err);
+    // A floor within 0.1 % of the target projects to an arbitrarily large spp: not meaningful.
+    if !(b < 0.999 * target && v > 0.0 && last.0 > 0 && last.1 > 0.0 && target.is_finite()) {
+        return None;
+    }
+    let spp = v / (target - b);
+    let seconds = last.1 * spp / last.0 as f64;
+    (spp.is_finite() && seconds.is_finite()).then_some((spp, seconds))
 }
 
 fn render_on(pool: &rayon::ThreadPool, scene: &Scene, s: &Settings, cancel: &AtomicBool, tick: &(dyn Fn() + Sync)) -> Image {
@@ -505,14 +530,22 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
         let floor = bias_floor(&spp_err);
         let (reach, speedup, at_ref, ratio, eq_text, et_text) = match target {
             Some((t_ref, e_ref)) => {
-                let reach = time_to_reach(&pts, e_ref);
+                let last = rows.iter().filter(|r| r.method == m).last().map(|r| (r.spp, r.seconds));
+                let reach = match (time_to_reach(&pts, e_ref), last) {
+                    (Reach::NotReached, Some(last)) => match projected_reach(&spp_err, last, e_ref) {
+                        Some((spp, seconds)) => Reach::Projected { seconds, spp },
+                        None => Reach::NotReached,
+                    },
+                    (r, _) => r,
+                };
                 let speedup = match reach {
-                    Reach::Reached { seconds } | Reach::Extrapolated { seconds } => Some(t_ref / seconds),
+                    Reach::Reached { seconds } | Reach::Extrapolated { seconds } | Reach::Projected { seconds, .. } => Some(t_ref / seconds),
                     Reach::NotReached => None,
                 };
                 let eq_text = match (reach, speedup) {
                     (Reach::Reached { seconds }, Some(s)) => format!("{s:.2}× ({seconds:.2} s)"),
                     (Reach::Extrapolated { seconds }, Some(s)) => format!("{s:.2}× ({seconds:.2} s, extrapolated below its lowest spp)"),
+                    (Reach::Projected { seconds, spp }, Some(s)) => format!("≈ {s:.2}× ({seconds:.2} s at ≈ {spp:.0} spp, projected from its error floor fit)"),
                     _ if floor > e_ref => format!("not reached (error floor ≈ {floor:.3e} > {e_ref:.3e})"),
                     _ => "not reached within the measured spp".to_string(),
                 };
@@ -752,5 +785,14 @@ mod tests {
         // e = 0.01 + 0.1 / spp: the fit recovers the floor.
         let spp_err: Vec<(u32, f64)> = [1u32, 2, 4, 8, 16].iter().map(|&s| (s, 0.01 + 0.1 / s as f64)).collect();
         assert!((bias_floor(&spp_err) - 0.01).abs() < 1e-12);
+        // The same curve meets 0.015 at 20 spp: at 0.5 s per spp (8 s at 16 spp) that is 10 s.
+        let (spp, seconds) = projected_reach(&spp_err, (16, 8.0), 0.015).unwrap();
+        assert!((spp - 20.0).abs() < 1e-9 && (seconds - 10.0).abs() < 1e-9, "{spp} {seconds}");
+        // A target at or below the floor, a flat curve or bad inputs: no projection.
+        assert_eq!(projected_reach(&spp_err, (16, 8.0), 0.01), None);
+        assert_eq!(projected_reach(&spp_err, (16, 8.0), 0.005), None);
+        assert_eq!(projected_reach(&[(1, 0.02), (2, 0.02)], (2, 1.0), 0.03), None);
+        assert_eq!(projected_reach(&spp_err, (16, 8.0), f64::NAN), None);
+        assert_eq!(projected_reach(&[], (16, 8.0), 0.015), None);
     }
 }
