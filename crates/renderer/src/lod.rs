@@ -18,18 +18,6 @@
 //! Each segment stores ρ = N (r̄_0² + r̄_1²) / (R_0² + R_1²) (clamped to the domain). A group of
 //! one strand is that strand unchanged (N = 1, ρ = 1: rendered with the single fiber).
 //!
-//! **Shared radius (K ≥ 64).** Covering radii overlap: in dense fur a point lies inside many
-//! aggregates (total aggregate volume ≈ fiber volume / ρ, about 10× the fur's on
-//! `furball-dense`), and rays pay for the overlap in traversal and partial crossings. Aggregates
-//! of K ≥ [`SHARE_RADIUS_MIN_K`] (the bounce rule's level, seen after a bounce) therefore take at
-//! most the radius of their share of the fur around them: R_k ← max(min(R_k, r̄_k √(N/ρ_local)),
-//! r̄_k √(N/0.6)), ρ_local the fiber volume fraction of the whole asset inside the ball of radius
-//! R_k around the centroid ([`LocalDensity`]). On `furball-dense` this made `lod-bounce` 2.3×
-//! faster per sample at the same error floor (0.0111 → 0.0118; `critters-dense` 1.7×, 0.0050 →
-//! 0.0082). K = 8 keeps covering radii: its aggregates are seen by camera rays, and with shared
-//! radii their silhouettes thin out (members stick out; `aggregated` floor 0.0157 → 0.0516 on
-//! `furball-dense`). On sparse fur the ρ = 0.05 clamp is the smaller radius and nothing changes.
-//!
 //! **Levels (`--method lod`).** Each fur asset gets the levels K ∈ {1, 8, 64, 512}
 //! ([`LEVEL_GROUP_SIZES`]; level 0 = every strand), all cut from the *same* Morton order, so
 //! the groups nest: the level-l' aggregate that contains strand rank r is r / K_l'
@@ -311,84 +299,13 @@ pub fn selectable_levels(widths: &[f64], fraction: f64, footprints: (f64, f64), 
 /// radius `radius` and leaves it after `t`, with `along` = cos of the angle between the ray and
 /// the strand's axis (see the module documentation).
 pub fn exit_crossing(t: f64, radius: f64, along: f64) -> f64 {
-    // NaN `along` (a degenerate tangent) takes the longest chord, as along the axis (f64::max
-    // ignores NaN).
+    // NaN `along` (a degenerate tangent) takes the shortest chord: f64::max ignores NaN.
     let across = (1.0 - along * along).max(0.0).sqrt().max(0.1);
     let chord = 0.5 * std::f64::consts::PI * radius / across;
     if chord > 0.0 && chord.is_finite() && t.is_finite() {
         (t.max(0.0) / chord).min(1.0)
     } else {
         1.0
-    }
-}
-
-/// Aggregates of at least this many strands take the radius of their share of the fur around
-/// them, not their covering radius (see the module documentation, "Shared radius").
-pub const SHARE_RADIUS_MIN_K: usize = 64;
-
-fn arr(v: Vec3) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-/// The fiber volume fraction of one fur asset around a point: segment volumes π r̄² L binned by
-/// their midpoints on a uniform grid (64 cells along the longest side).
-#[derive(Debug)]
-pub struct LocalDensity {
-    cell: f64,
-    lo: Vec3,
-    dims: [usize; 3],
-    cells: Vec<Vec<(Vec3, f64)>>,
-}
-
-impl LocalDensity {
-    pub fn new(segments: &[Segment]) -> Self {
-        let mut lo = Vec3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
-        let mut hi = -lo;
-        for g in segments {
-            let m = (v3(g.p0) + v3(g.p1)) * 0.5;
-            lo = lo.min(m);
-            hi = hi.max(m);
-        }
-        if segments.is_empty() {
-            return Self { cell: 1.0, lo: Vec3::ZERO, dims: [1, 1, 1], cells: vec![Vec::new()] };
-        }
-        let ext = hi - lo;
-        let cell = (ext.max_component() / 64.0).max(1e-12);
-        let dims = arr(ext).map(|e| ((e / cell).floor() as usize + 1).min(65));
-        let mut cells = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
-        for g in segments {
-            let m = (v3(g.p0) + v3(g.p1)) * 0.5;
-            let r = 0.5 * (g.r0 + g.r1) as f64;
-            let vol = std::f64::consts::PI * r * r * (v3(g.p1) - v3(g.p0)).length();
-            let (pm, pl) = (arr(m), arr(lo));
-            let idx: [usize; 3] = std::array::from_fn(|i| (((pm[i] - pl[i]) / cell) as usize).min(dims[i] - 1));
-            cells[(idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]].push((m, vol));
-        }
-        Self { cell, lo, dims, cells }
-    }
-
-    /// Fiber volume inside the ball of radius `h` around `c` over the ball's volume (0 for a
-    /// degenerate ball).
-    pub fn at(&self, c: Vec3, h: f64) -> f64 {
-        if !(h > 0.0 && h.is_finite() && c.is_finite()) {
-            return 0.0;
-        }
-        let (pc, pl) = (arr(c), arr(self.lo));
-        let range = |i: usize, d: f64| (((pc[i] + d - pl[i]) / self.cell).floor().max(0.0) as usize).min(self.dims[i] - 1);
-        let (lo, hi): ([usize; 3], [usize; 3]) = (std::array::from_fn(|i| range(i, -h)), std::array::from_fn(|i| range(i, h)));
-        let mut sum = 0.0;
-        for z in lo[2]..=hi[2] {
-            for y in lo[1]..=hi[1] {
-                for x in lo[0]..=hi[0] {
-                    for (m, v) in &self.cells[(z * self.dims[1] + y) * self.dims[0] + x] {
-                        if (*m - c).length_squared() <= h * h {
-                            sum += v;
-                        }
-                    }
-                }
-            }
-        }
-        sum / (4.0 / 3.0 * std::f64::consts::PI * h * h * h)
     }
 }
 
@@ -424,7 +341,6 @@ pub fn aggregate(asset: usize, segments: &[Segment], strands: usize, k: usize) -
             (v3(g.p1), g.r1 as f64)
         }
     };
-    let density = (k >= SHARE_RADIUS_MIN_K).then(|| LocalDensity::new(segments));
     let built: Vec<(Vec<Segment>, Vec<f32>, u32)> = {
         use rayon::prelude::*;
         groups
@@ -453,14 +369,7 @@ pub fn aggregate(asset: usize, segments: &[Segment], strands: usize, k: usize) -
                         let (p, r) = vert(s as usize, k);
                         cover = cover.max((p - c).length() + r);
                     }
-                    let mut big_r = cover.clamp(rbar * rmin_f, rbar * rmax_f);
-                    if let Some(d) = &density {
-                        // The group's share of the fur around it: N fibers at the local density.
-                        let local = d.at(c, big_r);
-                        if local > 0.0 {
-                            big_r = big_r.min(rbar * (nf / local).sqrt()).max(rbar * rmin_f);
-                        }
-                    }
+                    let big_r = cover.clamp(rbar * rmin_f, rbar * rmax_f);
                     verts.push((c, big_r, rbar));
                 }
                 let mut segs = Vec::with_capacity(per);
@@ -573,36 +482,6 @@ mod tests {
             assert!((0.0..=1.0).contains(&c), "({t}, {radius}, {along}) -> {c}");
         }
         assert_eq!(exit_crossing(-1.0, r, 0.0), 0.0);
-    }
-
-    #[test]
-    fn local_density_measures_the_fiber_volume_fraction() {
-        // Parallel fibers along x on a square lattice: volume fraction π r² / s².
-        let (r, spacing, n) = (1e-4, 1e-3, 40);
-        let mut segs = Vec::new();
-        for i in 0..n {
-            for j in 0..n {
-                let (y, z) = (i as f64 * spacing, j as f64 * spacing);
-                for k in 0..80 {
-                    let x = k as f64 * 0.5 * spacing;
-                    segs.push(Segment::new(Vec3::new(x, y, z), r, Vec3::new(x + 0.5 * spacing, y, z), r));
-                }
-            }
-        }
-        let d = LocalDensity::new(&segs);
-        let want = std::f64::consts::PI * r * r / (spacing * spacing);
-        let centre = Vec3::new(20.0 * spacing, 19.5 * spacing, 19.5 * spacing);
-        for h in [4.0 * spacing, 8.0 * spacing] {
-            let got = d.at(centre, h);
-            assert!((got / want - 1.0).abs() < 0.1, "h = {h}: {got} vs {want}");
-        }
-        // Outside the fur, degenerate balls and an empty asset: 0, never NaN.
-        assert_eq!(d.at(Vec3::new(1.0, 1.0, 1.0), spacing), 0.0);
-        for h in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert_eq!(d.at(centre, h), 0.0);
-        }
-        assert_eq!(d.at(Vec3::new(f64::NAN, 0.0, 0.0), spacing), 0.0);
-        assert_eq!(LocalDensity::new(&[]).at(centre, spacing), 0.0);
     }
 
     #[test]
