@@ -299,7 +299,8 @@ pub fn selectable_levels(widths: &[f64], fraction: f64, footprints: (f64, f64), 
 /// radius `radius` and leaves it after `t`, with `along` = cos of the angle between the ray and
 /// the strand's axis (see the module documentation).
 pub fn exit_crossing(t: f64, radius: f64, along: f64) -> f64 {
-    // NaN `along` (a degenerate tangent) takes the shortest chord: f64::max ignores NaN.
+    // NaN `along` (a degenerate tangent) takes the longest chord, as along the axis (f64::max
+    // ignores NaN).
     let across = (1.0 - along * along).max(0.0).sqrt().max(0.1);
     let chord = 0.5 * std::f64::consts::PI * radius / across;
     if chord > 0.0 && chord.is_finite() && t.is_finite() {
