@@ -310,6 +310,12 @@ pub fn exit_crossing(t: f64, radius: f64, along: f64) -> f64 {
     }
 }
 
+/// The probability of passing straight through a crossing that makes the fraction `crossing`
+/// of a full one, A_d^c (A_d itself for a full crossing); used by paths and shadow rays alike.
+pub fn crossing_transmission(a_d: f64, crossing: f64) -> f64 {
+    if crossing < 1.0 { a_d.powf(crossing) } else { a_d }
+}
+
 pub fn median_width(segments: &[Segment]) -> f64 {
     let mut d: Vec<f32> = segments.iter().map(|s| 2.0 * s.r0.max(s.r1)).collect();
     if d.is_empty() {
@@ -483,6 +489,11 @@ mod tests {
             assert!((0.0..=1.0).contains(&c), "({t}, {radius}, {along}) -> {c}");
         }
         assert_eq!(exit_crossing(-1.0, r, 0.0), 0.0);
+        // A_d^c: a full crossing gives A_d, none passes, and c in between interpolates.
+        assert_eq!(crossing_transmission(0.3, 1.0), 0.3);
+        assert_eq!(crossing_transmission(0.3, 0.0), 1.0);
+        assert!((crossing_transmission(0.25, 0.5) - 0.5).abs() < 1e-15);
+        assert_eq!(crossing_transmission(0.0, 0.5), 0.0);
     }
 
     #[test]

@@ -305,7 +305,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, max_depth: u32, c: &
         let mut scatter_scale = 1.0;
         if n_fibers > 1 {
             // A ray leaving a bundle it started in crosses only part of it (`crate::lod`).
-            let pass = if hit.crossing < 1.0 { a_d.powf(hit.crossing) } else { a_d };
+            let pass = crate::lod::crossing_transmission(a_d, hit.crossing);
             if rng.uniform() < pass {
                 bounces -= 1;
                 c.pass_throughs += 1;
@@ -476,8 +476,7 @@ fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeSta
         if n <= 1 {
             return 0.0;
         }
-        let a_d = direct_transmission(n as f64, rho);
-        tr *= if h.crossing < 1.0 { a_d.powf(h.crossing) } else { a_d };
+        tr *= crate::lod::crossing_transmission(direct_transmission(n as f64, rho), h.crossing);
         if tr < TRANSMITTANCE_ROULETTE {
             if rng.uniform() < 0.5 {
                 return 0.0;
