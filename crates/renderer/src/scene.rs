@@ -437,8 +437,6 @@ impl Scene {
     pub fn build_lod(spec: &SceneSpec, name: &str, base_dir: &Path, kind: BvhKind, lod: LodOptions) -> Result<Scene, BuildError> {
         lod.validate()?;
         let aggregate = lod.method != Method::Reference;
-        let mut seg_rho: Vec<f32> = Vec::new();
-        let mut strand_n: Vec<u32> = Vec::new();
         let mut source_strands: u64 = 0;
         let mut lod_build_s = 0.0;
         let mut materials: Vec<Material> = Vec::new();
@@ -507,8 +505,7 @@ impl Scene {
         }
 
         // Fur.
-        let mut segments: Vec<Segment> = Vec::new();
-        let mut seg_strand: Vec<u32> = Vec::new();
+        let mut out = StrandBuffers::default();
         let mut fur = Vec::new();
         let mut strands: u64 = 0;
         // Every asset's grown strands (segments, strand count, material), aggregated below.
@@ -596,22 +593,23 @@ impl Scene {
         let lod_bounce_floor = (lod.method == Method::Lod && lod.rule == LodRule::Bounce).then_some(bounce_k_level as u8);
         let mut lod_assets: Vec<AssetLevels> = Vec::new();
         for (index, (asset, count, material)) in grown.into_iter().enumerate() {
-            let first_segment = segments.len() as u32;
+            let first_segment = out.segments.len() as u32;
             let first_strand = strands as u32;
             let n = if lod.method == Method::Lod {
                 let reach = (camera.from, lod_spread, lod_max_distance);
-                let levels = add_asset_levels(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, count, first_strand, index, &lod, reach, lod_bounce_floor.map(|l| l as usize))?;
+                let levels = add_asset_levels(&mut out, asset, count, first_strand, index, &lod, reach, lod_bounce_floor.map(|l| l as usize))?;
                 let n = levels.levels.iter().map(|l| l.strands).sum();
                 lod_build_s += levels.levels.iter().map(|l| l.aggregate_s).sum::<f64>();
                 lod_assets.push(levels);
                 n
             } else {
-                add_asset(&mut segments, &mut seg_strand, &mut seg_rho, &mut strand_n, asset, count, first_strand, aggregate.then_some(lod.group_size), index, &mut lod_build_s)?
+                add_asset(&mut out, asset, count, first_strand, aggregate.then_some(lod.group_size), index, &mut lod_build_s)?
             };
             source_strands += count as u64;
             strands += n as u64;
-            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: segments.len() as u32 - first_segment, material });
+            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: out.segments.len() as u32 - first_segment, material });
         }
+        let StrandBuffers { mut segments, mut seg_strand, mut seg_rho, strand_n } = out;
 
         let total = segments.len() as u64 + triangles.len() as u64 + spheres.len() as u64;
         if total >= PLANE_BASE as u64 || strands >= NO_PRIM as u64 {
@@ -1031,22 +1029,37 @@ pub fn light_selection(lights: &[Light], env: Option<&Environment>, centre: Vec3
     w.iter().map(|x| 0.8 * x / total + 0.2 * uniform).collect()
 }
 
-/// Appends `strands` strands of equal segment count, stored one after the other, numbering them
-/// from `first_strand`.
-fn append_strands(segments: &mut Vec<Segment>, seg_strand: &mut Vec<u32>, segs: Vec<Segment>, strands: usize, first_strand: u32) {
-    let per = segs.len() / strands.max(1);
-    seg_strand.extend((0..segs.len()).map(|j| first_strand + (j / per.max(1)) as u32));
-    segments.extend(segs);
+/// The scene's fur segments as they are built: the segments, each one's strand, and for
+/// aggregated strands each segment's ρ and each strand's N (empty when nothing is aggregated).
+#[derive(Default)]
+struct StrandBuffers {
+    segments: Vec<Segment>,
+    seg_strand: Vec<u32>,
+    seg_rho: Vec<f32>,
+    strand_n: Vec<u32>,
+}
+
+impl StrandBuffers {
+    /// Appends `strands` strands of equal segment count, stored one after the other, numbering
+    /// them from `first_strand`.
+    fn append(&mut self, segs: Vec<Segment>, strands: usize, first_strand: u32) {
+        let per = segs.len() / strands.max(1);
+        self.seg_strand.extend((0..segs.len()).map(|j| first_strand + (j / per.max(1)) as u32));
+        self.segments.extend(segs);
+    }
+
+    /// [`Self::append`] for aggregated strands: with their per-segment ρ and per-strand N.
+    fn append_aggregated(&mut self, segs: Vec<Segment>, rho: Vec<f32>, n: Vec<u32>, first_strand: u32) {
+        self.append(segs, n.len(), first_strand);
+        self.seg_rho.extend(rho);
+        self.strand_n.extend(n);
+    }
 }
 
 /// Appends one fur asset's strands (`count` strands stored one after the other): as they are, or
 /// aggregated into groups of `group` ([`crate::lod::aggregate`]). Returns the strands appended.
-#[allow(clippy::too_many_arguments)]
 fn add_asset(
-    segments: &mut Vec<Segment>,
-    seg_strand: &mut Vec<u32>,
-    seg_rho: &mut Vec<f32>,
-    strand_n: &mut Vec<u32>,
+    out: &mut StrandBuffers,
     asset: Vec<Segment>,
     count: usize,
     first_strand: u32,
@@ -1059,16 +1072,14 @@ fn add_asset(
     }
     match group {
         None => {
-            append_strands(segments, seg_strand, asset, count, first_strand);
+            out.append(asset, count, first_strand);
             Ok(count as u32)
         }
         Some(k) => {
             let t = Instant::now();
             let a = crate::lod::aggregate(index, &asset, count, k as usize)?;
             let n = a.strand_n.len();
-            append_strands(segments, seg_strand, a.segments, n, first_strand);
-            seg_rho.extend(a.seg_rho);
-            strand_n.extend(a.strand_n);
+            out.append_aggregated(a.segments, a.seg_rho, a.strand_n, first_strand);
             *lod_s += t.elapsed().as_secs_f64();
             Ok(n as u32)
         }
@@ -1083,10 +1094,7 @@ fn add_asset(
 /// caller.
 #[allow(clippy::too_many_arguments)]
 fn add_asset_levels(
-    segments: &mut Vec<Segment>,
-    seg_strand: &mut Vec<u32>,
-    seg_rho: &mut Vec<f32>,
-    strand_n: &mut Vec<u32>,
+    out: &mut StrandBuffers,
     asset: Vec<Segment>,
     count: usize,
     first_strand: u32,
@@ -1148,13 +1156,11 @@ fn add_asset_levels(
             continue;
         }
         lev.built = true;
-        lev.first_segment = segments.len() as u32;
+        lev.first_segment = out.segments.len() as u32;
         lev.segments = segs.len() as u32;
         lev.first_strand = next_strand;
         lev.strands = n.len() as u32;
-        append_strands(segments, seg_strand, segs, n.len(), next_strand);
-        seg_rho.extend(rho);
-        strand_n.extend(n);
+        out.append_aggregated(segs, rho, n, next_strand);
         next_strand += lev.strands;
     }
     let built: Vec<usize> = levels.iter().enumerate().filter(|(_, l)| l.built).map(|(i, _)| i).collect();
