@@ -841,6 +841,18 @@ impl Scene {
         asset.built_for[l] as usize
     }
 
+    /// The level of `asset` a ray with cone state `cone` traverses and that level's BVH, when
+    /// the ray enters the asset's box before `tmax` and the level has a BVH.
+    #[inline]
+    fn level_bvh<'a>(&self, asset: &'a AssetLevels, ray: &Ray, cone: ConeState, tmax: f64) -> Option<(usize, &'a Accel)> {
+        let (t0, _) = Self::slab(ray, asset.lo, asset.hi)?;
+        if t0 >= tmax {
+            return None;
+        }
+        let l = self.level_for(asset, cone, t0);
+        asset.levels[l].bvh.as_ref().map(|b| (l, b))
+    }
+
     /// The [`Skip`] for rays leaving the fiber of `hit`.
     pub fn fiber_skip(&self, hit: &Hit) -> Skip {
         let HitKind::Fiber { strand, radius } = hit.kind else {
@@ -887,12 +899,7 @@ impl Scene {
             }
         }
         for a in self.lod_assets.iter().filter(|a| a.single_level.is_none()) {
-            let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
-            if t0 >= tmax {
-                continue;
-            }
-            let l = self.level_for(a, cone, t0);
-            let Some(b) = &a.levels[l].bvh else { continue };
+            let Some((l, b)) = self.level_bvh(a, ray, cone, tmax) else { continue };
             if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip)) {
                 best = Some(id);
                 best_level = l as u8;
@@ -981,12 +988,7 @@ impl Scene {
             return true;
         }
         for a in self.lod_assets.iter().filter(|a| a.single_level.is_none()) {
-            let Some((t0, _)) = Self::slab(ray, a.lo, a.hi) else { continue };
-            if t0 >= tmax {
-                continue;
-            }
-            let l = self.level_for(a, cone, t0);
-            let Some(b) = &a.levels[l].bvh else { continue };
+            let Some((_, b)) = self.level_bvh(a, ray, cone, tmax) else { continue };
             if b.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
                 return true;
             }
