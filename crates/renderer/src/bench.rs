@@ -250,10 +250,15 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// `name` with every character other than ASCII letters, digits, `-` and `_` replaced by `_`.
+fn file_safe(name: &str) -> String {
+    name.chars().map(|ch| if ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' { ch } else { '_' }).collect()
+}
+
 /// The cache file of the ground truth for `c` and the scene description `spec`.
 pub fn ground_truth_path(c: &BenchConfig, name: &str, spec: &crate::SceneSpec) -> PathBuf {
     let hash = fnv1a(format!("{spec:?}").as_bytes());
-    let safe: String = name.chars().map(|ch| if ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' { ch } else { '_' }).collect();
+    let safe = file_safe(name);
     c.output.join("cache").join(format!(
         "gt-{safe}-{hash:016x}-{}x{}-spp{}-seed{}-depth{}.exr",
         c.width, c.height, c.gt_spp, c.gt_seed, c.max_depth
@@ -276,7 +281,7 @@ pub fn render_cache_paths(c: &BenchConfig, name: &str, spec: &crate::SceneSpec, 
         c.inference,
         env!("CARGO_PKG_VERSION")
     );
-    let safe: String = name.chars().map(|ch| if ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' { ch } else { '_' }).collect();
+    let safe = file_safe(name);
     let stem = format!("run-{safe}-{:016x}-{}-spp{spp}", fnv1a(key.as_bytes()), m.name());
     let dir = c.output.join("cache");
     (dir.join(format!("{stem}.json")), dir.join(format!("{stem}.exr")))
