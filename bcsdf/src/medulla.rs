@@ -1,0 +1,524 @@
+//! Medulla scattering profiles: Monte Carlo tables that give the scattered lobes TT^s and TRT^s
+//! their shapes.
+//!
+//! The tables come from a 3D random walk in a unit-radius infinite cylinder filled with a
+//! non-absorbing medium (scattering coefficient σ in units of the cylinder radius, Henyey–Greenstein
+//! anisotropy g), conditioned on at least one scattering event (`simulator medulla` makes them).
+//! Three quantities are tabulated:
+//!
+//! - **azimuthal profile** `cn[σ][h][g][φ]`: probability of the exit azimuth bin, for light entering
+//!   perpendicular to the axis at offset h ≥ 0 (mirrored for h < 0). φ uses the fiber convention
+//!   (0 = back toward the source, ±π = straight through), measured from the entering ray.
+//! - **longitudinal profiles** `cm_back[σ][g][θ][s]`, `cm_fwd[…]`: probability of the exit sin θ bin
+//!   for light entering at longitudinal angle θ ≥ 0 (uniform offset), split by whether it leaves
+//!   backward (|φ| < π/2) or forward; each is normalised on its own.
+//! - **mean path** `path[σ][h][g]`: mean path length after the first scattering event (radii).
+//!
+//! Lookups interpolate multilinearly between grid cells. Because a convex combination of normalised
+//! distributions is normalised, sampling picks one corner with its interpolation weight and samples
+//! that corner's histogram, which draws exactly from the interpolated density.
+//!
+//! The tables are `ndarray` arrays with the grid's shapes (the histogram axis last), always in
+//! standard (row-major) layout: the lookups on the BCSDF's hot path read a corner's histogram from
+//! the contiguous buffer at an offset computed once per corner.
+
+use crate::math::{PI, TAU};
+use crate::sampling::{ONE_MINUS_EPSILON, choose};
+use ndarray::{Array, Array3, Array4, ArrayBase, Axis, Data, Dimension, IntoDimension};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::HashMap;
+use std::sync::OnceLock;
+use thiserror::Error;
+
+/// Format identifier stored in the file's metadata.
+pub const FORMAT: &str = "furlod-medulla-profiles";
+/// Bumped whenever the layout or the meaning of a table changes.
+pub const VERSION: u32 = 1;
+
+/// The embedded tables (`data/medulla_profiles.safetensors`).
+pub static EMBEDDED_BYTES: &[u8] = include_bytes!("../../data/medulla_profiles.safetensors");
+
+/// Errors reading a profile file.
+#[derive(Debug, Error)]
+pub enum ProfileError {
+    #[error("medulla profile file is not valid safetensors: {0}")]
+    Format(String),
+    #[error("medulla profile file has no metadata entry `{0}`")]
+    MissingMetadata(&'static str),
+    #[error("medulla profile file: {0}")]
+    Invalid(String),
+}
+
+/// Grid resolution and ranges.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProfileGrid {
+    /// Optical radii σ_j = exp(j · ln(1 + σ_max) / (n_sigma − 1)) − 1.
+    pub n_sigma: usize,
+    pub sigma_max: f64,
+    /// Offsets h_j = j / (n_h − 1).
+    pub n_h: usize,
+    /// Anisotropies g_j = j · g_max / (n_g − 1).
+    pub n_g: usize,
+    pub g_max: f64,
+    /// Entry angles θ_j = j · theta_max / (n_theta_in − 1).
+    pub n_theta_in: usize,
+    pub theta_max: f64,
+    /// Exit azimuth bins over [−π, π).
+    pub n_phi: usize,
+    /// Exit sin θ bins over [−1, 1).
+    pub n_theta_out: usize,
+}
+
+impl ProfileGrid {
+    /// The resolution shipped in `data/`.
+    pub const DEFAULT: Self = Self {
+        n_sigma: 14,
+        sigma_max: 32.0,
+        n_h: 12,
+        n_g: 8,
+        g_max: 0.95,
+        n_theta_in: 10,
+        theta_max: 85.0 * PI / 180.0,
+        n_phi: 96,
+        n_theta_out: 32,
+    };
+
+    pub fn sigma(&self, j: usize) -> f64 {
+        ((j as f64) * (1.0 + self.sigma_max).ln() / (self.n_sigma - 1) as f64).exp() - 1.0
+    }
+    pub fn h(&self, j: usize) -> f64 {
+        j as f64 / (self.n_h - 1) as f64
+    }
+    pub fn g(&self, j: usize) -> f64 {
+        j as f64 * self.g_max / (self.n_g - 1) as f64
+    }
+    pub fn theta_in(&self, j: usize) -> f64 {
+        j as f64 * self.theta_max / (self.n_theta_in - 1) as f64
+    }
+    /// Shape of the azimuthal table: [σ, h, g, φ].
+    pub fn cn_shape(&self) -> (usize, usize, usize, usize) {
+        (self.n_sigma, self.n_h, self.n_g, self.n_phi)
+    }
+    /// Shape of each longitudinal table: [σ, g, θ_in, sin θ_out].
+    pub fn cm_shape(&self) -> (usize, usize, usize, usize) {
+        (self.n_sigma, self.n_g, self.n_theta_in, self.n_theta_out)
+    }
+    /// Shape of the mean-path table: [σ, h, g].
+    pub fn path_shape(&self) -> (usize, usize, usize) {
+        (self.n_sigma, self.n_h, self.n_g)
+    }
+
+    fn sigma_coord(&self, sigma: f64) -> f64 {
+        (sigma.max(0.0)).ln_1p() / (1.0 + self.sigma_max).ln() * (self.n_sigma - 1) as f64
+    }
+    fn to_json(self) -> String {
+        format!(
+            "{{\"n_sigma\":{},\"sigma_max\":{},\"n_h\":{},\"n_g\":{},\"g_max\":{},\"n_theta_in\":{},\"theta_max\":{},\"n_phi\":{},\"n_theta_out\":{}}}",
+            self.n_sigma,
+            self.sigma_max,
+            self.n_h,
+            self.n_g,
+            self.g_max,
+            self.n_theta_in,
+            self.theta_max,
+            self.n_phi,
+            self.n_theta_out
+        )
+    }
+    fn from_json(s: &str) -> Result<Self, ProfileError> {
+        let v: serde_json::Value =
+            serde_json::from_str(s).map_err(|e| ProfileError::Invalid(format!("grid metadata: {e}")))?;
+        let get = |k: &str| {
+            v.get(k).and_then(|x| x.as_f64()).ok_or_else(|| ProfileError::Invalid(format!("grid metadata lacks `{k}`")))
+        };
+        let count = |k: &str| -> Result<usize, ProfileError> {
+            let x = get(k)?;
+            if x < 2.0 || x > 4096.0 || x.fract() != 0.0 {
+                return Err(ProfileError::Invalid(format!("grid `{k}` = {x} is not a count in [2, 4096]")));
+            }
+            Ok(x as usize)
+        };
+        Ok(Self {
+            n_sigma: count("n_sigma")?,
+            sigma_max: get("sigma_max")?,
+            n_h: count("n_h")?,
+            n_g: count("n_g")?,
+            g_max: get("g_max")?,
+            n_theta_in: count("n_theta_in")?,
+            theta_max: get("theta_max")?,
+            n_phi: count("n_phi")?,
+            n_theta_out: count("n_theta_out")?,
+        })
+    }
+}
+
+/// Linear interpolation position on a uniform grid: lower index, upper index, upper weight.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lerp {
+    pub i0: usize,
+    pub i1: usize,
+    pub t: f64,
+}
+
+impl Lerp {
+    /// Position `x` (in grid units) on a grid of `n` nodes; outside the grid the end node is used.
+    pub fn at(x: f64, n: usize) -> Self {
+        let x = x.clamp(0.0, (n - 1) as f64);
+        let i0 = (x.floor() as usize).min(n - 2);
+        Self { i0, i1: i0 + 1, t: x - i0 as f64 }
+    }
+    fn pairs(self) -> [(usize, f64); 2] {
+        [(self.i0, 1.0 - self.t), (self.i1, self.t)]
+    }
+}
+
+/// Interpolation position in (σ, g), shared by all offsets of one conditioning direction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SigmaG {
+    s: Lerp,
+    g: Lerp,
+}
+
+/// Interpolation weights of one azimuthal lookup: 8 cells (offsets of their histograms in the
+/// table's row-major buffer, also valid in its cumulative table) with their weights.
+#[derive(Clone, Copy, Debug)]
+pub struct AzimuthalCorners {
+    cells: [usize; 8],
+    weights: [f64; 8],
+}
+
+/// Interpolation weights of the longitudinal profiles for one (σ, g, θ_in): 8 cells (histogram
+/// offsets as in [`AzimuthalCorners`], valid in the backward and forward tables alike) with their
+/// weights.
+#[derive(Clone, Copy, Debug)]
+pub struct LongitudinalCorners {
+    cells: [usize; 8],
+    weights: [f64; 8],
+    /// Whether the entry angle was negative (profiles are mirrored in sin θ).
+    mirrored: bool,
+}
+
+/// The tables, ready for lookups and sampling. Read-only once built (the cumulative tables are
+/// derived from them), and in standard layout with the grid's shapes.
+#[derive(Clone, Debug)]
+pub struct MedullaProfiles {
+    grid: ProfileGrid,
+    cn: Array4<f32>,
+    cm_back: Array4<f32>,
+    cm_fwd: Array4<f32>,
+    path: Array3<f32>,
+    /// Provenance metadata from the file (command, seed, paths per cell, time).
+    pub metadata: HashMap<String, String>,
+    cn_cdf: Array4<f32>,
+    cm_back_cdf: Array4<f32>,
+    cm_fwd_cdf: Array4<f32>,
+}
+
+/// The table's elements in row-major order. Every table is built in standard layout
+/// ([`MedullaProfiles::from_tables`]), so this cannot fail.
+fn flat<D: Dimension>(table: &Array<f32, D>) -> &[f32] {
+    table.as_slice().expect("medulla tables are in standard layout")
+}
+
+/// Offset in [`flat`]'s buffer of the histogram at `cell` (the indices of every axis but the
+/// last).
+fn row_offset<S: Data, D: Dimension>(table: &ArrayBase<S, D>, cell: &[usize]) -> usize {
+    debug_assert_eq!(cell.len() + 1, table.ndim());
+    cell.iter().zip(table.strides()).map(|(&i, &s)| i * s as usize).sum()
+}
+
+/// The same table in standard layout (a copy only if it is not already).
+fn standard<D: Dimension>(table: Array<f32, D>) -> Array<f32, D> {
+    if table.is_standard_layout() { table } else { table.as_standard_layout().into_owned() }
+}
+
+/// Cumulative sums along the last (histogram) axis, accumulated in f64.
+fn cdf_of<D: Dimension>(hist: &Array<f32, D>) -> Array<f32, D> {
+    let mut out = hist.clone();
+    let last = Axis(hist.ndim() - 1);
+    for mut row in out.lanes_mut(last) {
+        let mut acc = 0.0f64;
+        for y in row.iter_mut() {
+            acc += *y as f64;
+            *y = acc as f32;
+        }
+    }
+    out
+}
+
+/// Inverts a cumulative histogram row with `u` in [0, 1): returns the bin and the remapped uniform.
+fn invert_cdf(cdf: &[f32], u: f64) -> (usize, f64) {
+    let total = *cdf.last().unwrap_or(&1.0) as f64;
+    let target = (u * total) as f32;
+    let bin = cdf.partition_point(|&c| c <= target).min(cdf.len() - 1);
+    let lo = if bin == 0 { 0.0 } else { cdf[bin - 1] as f64 };
+    let width = cdf[bin] as f64 - lo;
+    let rem = if width > 0.0 { ((u * total - lo) / width).clamp(0.0, ONE_MINUS_EPSILON) } else { 0.5 };
+    (bin, rem)
+}
+
+/// Reads tensor `name` as an array of the grid's `shape` (the file's row-major order).
+fn tensor_f32<D: Dimension>(st: &SafeTensors, name: &str, shape: impl IntoDimension<Dim = D>) -> Result<Array<f32, D>, ProfileError> {
+    let shape = shape.into_dimension();
+    let t: TensorView = st.tensor(name).map_err(|_| ProfileError::Invalid(format!("missing tensor `{name}`")))?;
+    if t.dtype() != Dtype::F32 {
+        return Err(ProfileError::Invalid(format!("tensor `{name}` has dtype {:?}, expected F32", t.dtype())));
+    }
+    let (n, len): (usize, usize) = (t.shape().iter().product(), shape.size());
+    if n != len {
+        return Err(ProfileError::Invalid(format!("tensor `{name}` has {n} values, the grid needs {len}")));
+    }
+    let v: Vec<f32> = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    if let Some(i) = v.iter().position(|x| !x.is_finite() || *x < 0.0) {
+        return Err(ProfileError::Invalid(format!("tensor `{name}` has a negative or non-finite value at {i}")));
+    }
+    Ok(Array::from_shape_vec(shape, v).expect("the length was checked"))
+}
+
+impl MedullaProfiles {
+    /// Builds the tables from raw histograms with the grid's shapes ([`ProfileGrid::cn_shape`],
+    /// [`ProfileGrid::cm_shape`], [`ProfileGrid::path_shape`]); each histogram is normalised here.
+    pub fn from_tables(
+        grid: ProfileGrid,
+        cn: Array4<f32>,
+        cm_back: Array4<f32>,
+        cm_fwd: Array4<f32>,
+        path: Array3<f32>,
+        metadata: HashMap<String, String>,
+    ) -> Result<Self, ProfileError> {
+        if cn.dim() != grid.cn_shape() || cm_back.dim() != grid.cm_shape() || cm_fwd.dim() != grid.cm_shape() || path.dim() != grid.path_shape() {
+            return Err(ProfileError::Invalid("table shapes do not match the grid".into()));
+        }
+        let normalise = |t: Array4<f32>| {
+            let mut t = standard(t);
+            let bins = t.dim().3;
+            for mut row in t.lanes_mut(Axis(3)) {
+                let s: f64 = row.iter().map(|&x| x as f64).sum();
+                if s > 0.0 {
+                    row.iter_mut().for_each(|x| *x = (*x as f64 / s) as f32);
+                } else {
+                    // An empty histogram (no path left that way): uniform, so lookups stay normalised.
+                    row.iter_mut().for_each(|x| *x = 1.0 / bins as f32);
+                }
+            }
+            t
+        };
+        let (cn, cm_back, cm_fwd, path) = (normalise(cn), normalise(cm_back), normalise(cm_fwd), standard(path));
+        Ok(Self {
+            cn_cdf: cdf_of(&cn),
+            cm_back_cdf: cdf_of(&cm_back),
+            cm_fwd_cdf: cdf_of(&cm_fwd),
+            grid,
+            cn,
+            cm_back,
+            cm_fwd,
+            path,
+            metadata,
+        })
+    }
+
+    /// Parses a profile file.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, ProfileError> {
+        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| ProfileError::Format(e.to_string()))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| ProfileError::Format(e.to_string()))?;
+        let md: HashMap<String, String> = meta.metadata().clone().unwrap_or_default().into_iter().collect();
+        let format = md.get("format").ok_or(ProfileError::MissingMetadata("format"))?;
+        if format != FORMAT {
+            return Err(ProfileError::Invalid(format!("format is `{format}`, expected `{FORMAT}`")));
+        }
+        let version = md.get("version").ok_or(ProfileError::MissingMetadata("version"))?;
+        if version.parse::<u32>().ok() != Some(VERSION) {
+            return Err(ProfileError::Invalid(format!("version is `{version}`, this build reads version {VERSION}")));
+        }
+        let grid = ProfileGrid::from_json(md.get("grid").ok_or(ProfileError::MissingMetadata("grid"))?)?;
+        let cn = tensor_f32(&st, "cn", grid.cn_shape())?;
+        let cm_back = tensor_f32(&st, "cm_back", grid.cm_shape())?;
+        let cm_fwd = tensor_f32(&st, "cm_fwd", grid.cm_shape())?;
+        let path = tensor_f32(&st, "path", grid.path_shape())?;
+        Self::from_tables(grid, cn, cm_back, cm_fwd, path, md)
+    }
+
+    /// Serialises to the safetensors layout read by [`Self::from_bytes`]; `metadata` is added to the
+    /// format, version and grid entries.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, ProfileError> {
+        let g = self.grid;
+        let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let tables = [
+            ("cn", bytes(flat(&self.cn)), self.cn.shape().to_vec()),
+            ("cm_back", bytes(flat(&self.cm_back)), self.cm_back.shape().to_vec()),
+            ("cm_fwd", bytes(flat(&self.cm_fwd)), self.cm_fwd.shape().to_vec()),
+            ("path", bytes(flat(&self.path)), self.path.shape().to_vec()),
+        ];
+        let views: Vec<(String, TensorView)> = tables
+            .iter()
+            .map(|(n, b, s)| (n.to_string(), TensorView::new(Dtype::F32, s.clone(), b).expect("shape matches data")))
+            .collect();
+        let mut md = self.metadata.clone();
+        md.insert("format".into(), FORMAT.into());
+        md.insert("version".into(), VERSION.to_string());
+        md.insert("grid".into(), g.to_json());
+        safetensors::serialize(views, Some(md)).map_err(|e| ProfileError::Format(e.to_string()))
+    }
+
+    /// The tables compiled into this crate. Parsed once; a broken embedded file is a build defect,
+    /// caught by this crate's tests.
+    pub fn embedded() -> &'static Self {
+        static CELL: OnceLock<MedullaProfiles> = OnceLock::new();
+        CELL.get_or_init(|| {
+            Self::from_bytes(EMBEDDED_BYTES).unwrap_or_else(|e| panic!("embedded medulla profiles are unusable: {e}"))
+        })
+    }
+
+    /// The grid the tables are tabulated on.
+    pub fn grid(&self) -> &ProfileGrid {
+        &self.grid
+    }
+    /// Azimuthal profiles, [σ, h, g, φ]: each histogram sums to 1.
+    pub fn cn(&self) -> &Array4<f32> {
+        &self.cn
+    }
+    /// Longitudinal profiles of light leaving backward, [σ, g, θ_in, sin θ_out]: each sums to 1.
+    pub fn cm_back(&self) -> &Array4<f32> {
+        &self.cm_back
+    }
+    /// Longitudinal profiles of light leaving forward, as [`Self::cm_back`].
+    pub fn cm_fwd(&self) -> &Array4<f32> {
+        &self.cm_fwd
+    }
+    /// Mean path after the first scattering event (radii), [σ, h, g].
+    pub fn path(&self) -> &Array3<f32> {
+        &self.path
+    }
+
+    fn sg_lerps(&self, sigma: f64, g: f64) -> (Lerp, Lerp) {
+        let gr = &self.grid;
+        (Lerp::at(gr.sigma_coord(sigma), gr.n_sigma), Lerp::at(g / gr.g_max * (gr.n_g - 1) as f64, gr.n_g))
+    }
+
+    /// The (σ, g) interpolation position, computed once per conditioning direction.
+    pub fn slice(&self, sigma: f64, g: f64) -> SigmaG {
+        let (s, g) = self.sg_lerps(sigma, g);
+        SigmaG { s, g }
+    }
+
+    /// Corners of the azimuthal profile for optical radius `sigma`, offset |h| and anisotropy `g`.
+    pub fn azimuthal_corners(&self, sigma: f64, h_abs: f64, g: f64) -> AzimuthalCorners {
+        self.azimuthal_corners_in(&self.slice(sigma, g), h_abs)
+    }
+
+    /// [`Self::azimuthal_corners`] at a precomputed (σ, g) position.
+    pub fn azimuthal_corners_in(&self, sg: &SigmaG, h_abs: f64) -> AzimuthalCorners {
+        let gr = &self.grid;
+        let (ls, lg) = (sg.s, sg.g);
+        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
+        let mut cells = [0; 8];
+        let mut weights = [0.0; 8];
+        let mut k = 0;
+        for (s, ws) in ls.pairs() {
+            for (h, wh) in lh.pairs() {
+                for (gg, wg) in lg.pairs() {
+                    cells[k] = row_offset(&self.cn, &[s, h, gg]);
+                    weights[k] = ws * wh * wg;
+                    k += 1;
+                }
+            }
+        }
+        AzimuthalCorners { cells, weights }
+    }
+
+    /// Mean path length after the first scattering event, in cylinder radii.
+    pub fn mean_path(&self, sigma: f64, h_abs: f64, g: f64) -> f64 {
+        self.mean_path_in(&self.slice(sigma, g), h_abs)
+    }
+
+    /// [`Self::mean_path`] at a precomputed (σ, g) position.
+    pub fn mean_path_in(&self, sg: &SigmaG, h_abs: f64) -> f64 {
+        let gr = &self.grid;
+        let (ls, lg) = (sg.s, sg.g);
+        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
+        let mut acc = 0.0;
+        for (s, ws) in ls.pairs() {
+            for (h, wh) in lh.pairs() {
+                for (gg, wg) in lg.pairs() {
+                    acc += ws * wh * wg * self.path[[s, h, gg]] as f64;
+                }
+            }
+        }
+        acc
+    }
+
+    /// Density over φ (per radian) of the azimuthal profile; `phi` in the fiber convention,
+    /// `mirrored` for negative offsets.
+    pub fn azimuthal_pdf(&self, c: &AzimuthalCorners, phi: f64, mirrored: bool) -> f64 {
+        let n = self.grid.n_phi;
+        let phi = if mirrored { -phi } else { phi };
+        let x = (crate::math::wrap_angle(phi) + PI) / TAU * n as f64;
+        let bin = (x as usize).min(n - 1);
+        let cn = flat(&self.cn);
+        let mut p = 0.0;
+        for k in 0..8 {
+            p += c.weights[k] * cn[c.cells[k] + bin] as f64;
+        }
+        p * n as f64 / TAU
+    }
+
+    /// Draws φ from the azimuthal profile.
+    pub fn sample_azimuthal(&self, c: &AzimuthalCorners, u: f64, mirrored: bool) -> f64 {
+        let n = self.grid.n_phi;
+        let (k, u, _) = choose(&c.weights, u).unwrap_or((0, u, 1.0));
+        let start = c.cells[k];
+        let (bin, rem) = invert_cdf(&flat(&self.cn_cdf)[start..start + n], u);
+        let phi = -PI + (bin as f64 + rem) * TAU / n as f64;
+        if mirrored { -phi } else { phi }
+    }
+
+    /// Corners of the longitudinal profiles for entry angle `theta_in` (sign handled by mirroring).
+    pub fn longitudinal_corners(&self, sigma: f64, g: f64, theta_in: f64) -> LongitudinalCorners {
+        let gr = &self.grid;
+        let (ls, lg) = self.sg_lerps(sigma, g);
+        let lt = Lerp::at(theta_in.abs() / gr.theta_max * (gr.n_theta_in - 1) as f64, gr.n_theta_in);
+        let mut cells = [0; 8];
+        let mut weights = [0.0; 8];
+        let mut k = 0;
+        for (s, ws) in ls.pairs() {
+            for (gg, wg) in lg.pairs() {
+                for (t, wt) in lt.pairs() {
+                    cells[k] = row_offset(&self.cm_back, &[s, gg, t]);
+                    weights[k] = ws * wg * wt;
+                    k += 1;
+                }
+            }
+        }
+        LongitudinalCorners { cells, weights, mirrored: theta_in < 0.0 }
+    }
+
+    /// Density w.r.t. cos θ dθ (= d sin θ) of the blended longitudinal profile at `sin_t`, with
+    /// weight `w_back` on the backward table.
+    pub fn longitudinal_pdf(&self, c: &LongitudinalCorners, sin_t: f64, w_back: f64) -> f64 {
+        let n = self.grid.n_theta_out;
+        let s = if c.mirrored { -sin_t } else { sin_t };
+        let bin = (((s + 1.0) * 0.5 * n as f64) as usize).min(n - 1);
+        let (back, fwd) = (flat(&self.cm_back), flat(&self.cm_fwd));
+        let (mut b, mut f) = (0.0, 0.0);
+        for k in 0..8 {
+            b += c.weights[k] * back[c.cells[k] + bin] as f64;
+            f += c.weights[k] * fwd[c.cells[k] + bin] as f64;
+        }
+        (w_back * b + (1.0 - w_back) * f) * n as f64 * 0.5
+    }
+
+    /// Draws sin θ from the blended longitudinal profile.
+    pub fn sample_longitudinal(&self, c: &LongitudinalCorners, u: f64, w_back: f64) -> f64 {
+        let n = self.grid.n_theta_out;
+        let (table, u) = match choose(&[w_back, 1.0 - w_back], u) {
+            Some((0, u, _)) => (&self.cm_back_cdf, u),
+            Some((_, u, _)) => (&self.cm_fwd_cdf, u),
+            None => (&self.cm_fwd_cdf, u),
+        };
+        let (k, u, _) = choose(&c.weights, u).unwrap_or((0, u, 1.0));
+        let start = c.cells[k];
+        let (bin, rem) = invert_cdf(&flat(table)[start..start + n], u);
+        let s = -1.0 + (bin as f64 + rem) * 2.0 / n as f64;
+        if c.mirrored { -s } else { s }
+    }
+}

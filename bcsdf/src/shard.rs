@@ -1,0 +1,437 @@
+//! Dataset shards: the file layout of the training pairs (13 inputs → 15 outputs) that the
+//! simulator writes and the trainer reads.
+//!
+//! # Shard format (`furlod-aggregated-dataset`, version 1)
+//!
+//! One shard is one [safetensors](https://github.com/huggingface/safetensors) file with
+//!
+//! | tensor      | dtype | shape     | meaning                                                        |
+//! |-------------|-------|-----------|----------------------------------------------------------------|
+//! | `inputs`    | F32   | `[n, 13]` | network inputs in [`INPUT_NAMES`] order, physical units (rad)   |
+//! | `targets`   | F32   | `[n, 15]` | fitted outputs in [`OUTPUT_NAMES`] order, decoded, physical units |
+//! | `fit_error` | F32   | `[n]`     | the fit's own error against its RDM (≥ 0; 0 for synthetic data) |
+//!
+//! and the string metadata map
+//!
+//! | key            | value                                                                  |
+//! |----------------|------------------------------------------------------------------------|
+//! | `format`       | `furlod-aggregated-dataset`                                            |
+//! | `version`      | `1`                                                                    |
+//! | `input_names`  | JSON array, must equal [`INPUT_NAMES`]                                 |
+//! | `output_names` | JSON array, must equal [`OUTPUT_NAMES`]                                |
+//! | `domain`       | JSON array of 13 `[min, max]` pairs, must equal [`input_domain`]       |
+//! | `source`       | free text: `synthetic-v1` for [`synthetic_shard`], `simulator ...` otherwise |
+//! | `seed`         | the generator seed                                                     |
+//! | `command`      | the command line that produced the shard                               |
+//! | `generated_at` | Unix seconds (UTC) when the shard was written                          |
+//!
+//! [`read_shard`] checks all of it and refuses a shard with a message naming the problem: a missing
+//! tensor, a wrong dtype or shape, a non-finite value, an input outside the domain, a target outside
+//! its valid range, a wrong format or version, mismatched names.
+//!
+//! [`synthetic_shard`]: crate::synthetic::synthetic_shard
+
+use crate::aggregated::domain::{input_domain, target_rule};
+use crate::aggregated::{INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT, OUTPUT_NAMES};
+use crate::io::write_atomic;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// `format` metadata value of a shard.
+pub const FORMAT_NAME: &str = "furlod-aggregated-dataset";
+/// `version` metadata value this code reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Relative slack allowed when checking that an input lies in its domain (f32 rounding of the bounds).
+const DOMAIN_SLACK: f64 = 1e-6;
+
+/// Why a shard was refused.
+#[derive(Debug, Error)]
+pub enum ShardError {
+    #[error("dataset shard {path}: cannot read: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("dataset shard {path}: not a safetensors file: {message}")]
+    Format { path: PathBuf, message: String },
+    #[error("dataset shard {path}: metadata: {message}")]
+    Metadata { path: PathBuf, message: String },
+    #[error("dataset shard {path}: tensor `{name}` is missing")]
+    MissingTensor { path: PathBuf, name: &'static str },
+    #[error("dataset shard {path}: tensor `{name}` has dtype {found}, expected F32")]
+    Dtype { path: PathBuf, name: &'static str, found: String },
+    #[error("dataset shard {path}: tensor `{name}` has shape {found:?}, expected {expected}")]
+    Shape { path: PathBuf, name: &'static str, found: Vec<usize>, expected: String },
+    #[error("dataset shard {path}: tensor `{name}` row {row} column `{column}` is {value}, which is not finite")]
+    NotFinite { path: PathBuf, name: &'static str, row: usize, column: &'static str, value: f32 },
+    #[error("dataset shard {path}: input row {row} `{column}` = {value} is outside the domain [{min}, {max}]")]
+    InputOutOfDomain { path: PathBuf, row: usize, column: &'static str, value: f32, min: f64, max: f64 },
+    #[error("dataset shard {path}: target row {row} `{column}` = {value} is invalid: {rule}")]
+    InvalidTarget { path: PathBuf, row: usize, column: &'static str, value: f32, rule: &'static str },
+    #[error("dataset shard {path}: `fit_error` row {row} = {value} is negative")]
+    NegativeFitError { path: PathBuf, row: usize, value: f32 },
+    #[error("dataset shard {path}: the shard holds no samples")]
+    Empty { path: PathBuf },
+    #[error("dataset shard {path}: cannot write: {message}")]
+    Write { path: PathBuf, message: String },
+    #[error("no dataset shards given")]
+    NoShards,
+}
+
+/// Provenance recorded in a shard's metadata.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ShardInfo {
+    pub source: String,
+    pub seed: u64,
+    pub command: String,
+    /// Unix seconds (UTC).
+    pub generated_at: u64,
+}
+
+/// One shard of training pairs, validated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shard {
+    pub inputs: Vec<[f32; INPUT_COUNT]>,
+    pub targets: Vec<[f32; OUTPUT_COUNT]>,
+    pub fit_error: Vec<f32>,
+    pub info: ShardInfo,
+}
+
+impl Shard {
+    pub fn len(&self) -> usize {
+        self.inputs.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.inputs.is_empty()
+    }
+}
+
+fn f32_bytes(v: impl Iterator<Item = f32>) -> Vec<u8> {
+    v.flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Writes a shard to `path` (via a temporary file in the same folder, then renamed: [`write_atomic`]).
+pub fn write_shard(path: &Path, shard: &Shard) -> Result<(), ShardError> {
+    let werr = |message: String| ShardError::Write { path: path.to_path_buf(), message };
+    let n = shard.len();
+    if shard.targets.len() != n || shard.fit_error.len() != n {
+        return Err(werr(format!(
+            "inconsistent lengths: {} inputs, {} targets, {} fit errors",
+            n,
+            shard.targets.len(),
+            shard.fit_error.len()
+        )));
+    }
+    let inputs = f32_bytes(shard.inputs.iter().flatten().copied());
+    let targets = f32_bytes(shard.targets.iter().flatten().copied());
+    let fit = f32_bytes(shard.fit_error.iter().copied());
+    let tensors = vec![
+        ("inputs", TensorView::new(Dtype::F32, vec![n, INPUT_COUNT], &inputs).map_err(|e| werr(e.to_string()))?),
+        ("targets", TensorView::new(Dtype::F32, vec![n, OUTPUT_COUNT], &targets).map_err(|e| werr(e.to_string()))?),
+        ("fit_error", TensorView::new(Dtype::F32, vec![n], &fit).map_err(|e| werr(e.to_string()))?),
+    ];
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), FORMAT_NAME.to_string());
+    meta.insert("version".to_string(), FORMAT_VERSION.to_string());
+    meta.insert("input_names".to_string(), serde_json::to_string(&INPUT_NAMES).expect("names serialise"));
+    meta.insert("output_names".to_string(), serde_json::to_string(&OUTPUT_NAMES).expect("names serialise"));
+    let domain: Vec<[f64; 2]> = input_domain().iter().map(|&(a, b)| [a, b]).collect();
+    meta.insert("domain".to_string(), serde_json::to_string(&domain).expect("domain serialises"));
+    meta.insert("source".to_string(), shard.info.source.clone());
+    meta.insert("seed".to_string(), shard.info.seed.to_string());
+    meta.insert("command".to_string(), shard.info.command.clone());
+    meta.insert("generated_at".to_string(), shard.info.generated_at.to_string());
+    let bytes = safetensors::serialize(tensors, Some(meta)).map_err(|e| werr(e.to_string()))?;
+    write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
+}
+
+/// Reads and validates one shard.
+pub fn read_shard(path: &Path) -> Result<Shard, ShardError> {
+    let bytes = std::fs::read(path).map_err(|source| ShardError::Io { path: path.to_path_buf(), source })?;
+    parse_shard(path, &bytes)
+}
+
+/// Reads and validates several shards and concatenates them (provenance of the first is kept).
+pub fn read_shards(paths: &[PathBuf]) -> Result<Shard, ShardError> {
+    let mut it = paths.iter();
+    let first = it.next().ok_or(ShardError::NoShards)?;
+    let mut all = read_shard(first)?;
+    for p in it {
+        let s = read_shard(p)?;
+        all.inputs.extend(s.inputs);
+        all.targets.extend(s.targets);
+        all.fit_error.extend(s.fit_error);
+    }
+    Ok(all)
+}
+
+/// Validates a shard held in memory; `path` is only used in error messages.
+pub fn parse_shard(path: &Path, bytes: &[u8]) -> Result<Shard, ShardError> {
+    let p = || path.to_path_buf();
+    let st = SafeTensors::deserialize(bytes).map_err(|e| ShardError::Format { path: p(), message: e.to_string() })?;
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|e| ShardError::Format { path: p(), message: e.to_string() })?;
+    let empty = HashMap::new();
+    let meta = header.metadata().as_ref().unwrap_or(&empty);
+    let merr = |message: String| ShardError::Metadata { path: p(), message };
+    let get = |key: &str| meta.get(key).ok_or_else(|| merr(format!("key `{key}` is missing")));
+
+    let format = get("format")?;
+    if format != FORMAT_NAME {
+        return Err(merr(format!("format is `{format}`, expected `{FORMAT_NAME}`")));
+    }
+    let version = get("version")?;
+    if version.parse::<u32>().ok() != Some(FORMAT_VERSION) {
+        return Err(merr(format!("version is `{version}`, this reader understands version {FORMAT_VERSION}")));
+    }
+    let names: Vec<String> = serde_json::from_str(get("input_names")?)
+        .map_err(|e| merr(format!("`input_names` is not a JSON array of strings: {e}")))?;
+    if names != INPUT_NAMES {
+        return Err(merr(format!("`input_names` is {names:?}, expected {INPUT_NAMES:?}")));
+    }
+    let names: Vec<String> = serde_json::from_str(get("output_names")?)
+        .map_err(|e| merr(format!("`output_names` is not a JSON array of strings: {e}")))?;
+    if names != OUTPUT_NAMES {
+        return Err(merr(format!("`output_names` is {names:?}, expected {OUTPUT_NAMES:?}")));
+    }
+    let domain: Vec<[f64; 2]> = serde_json::from_str(get("domain")?)
+        .map_err(|e| merr(format!("`domain` is not a JSON array of [min, max] pairs: {e}")))?;
+    let expected: Vec<[f64; 2]> = input_domain().iter().map(|&(a, b)| [a, b]).collect();
+    if domain != expected {
+        return Err(merr(format!(
+            "`domain` {domain:?} differs from this build's input domain {expected:?}; regenerate the dataset"
+        )));
+    }
+    let seed = get("seed")?.parse::<u64>().map_err(|e| merr(format!("`seed` is not an integer: {e}")))?;
+    let generated_at =
+        get("generated_at")?.parse::<u64>().map_err(|e| merr(format!("`generated_at` is not an integer: {e}")))?;
+    let info = ShardInfo { source: get("source")?.clone(), seed, command: get("command")?.clone(), generated_at };
+
+    let inputs = read_f32(path, &st, "inputs", Some(INPUT_COUNT))?;
+    let n = inputs.len() / INPUT_COUNT;
+    if n == 0 {
+        return Err(ShardError::Empty { path: p() });
+    }
+    let targets = read_f32(path, &st, "targets", Some(OUTPUT_COUNT))?;
+    if targets.len() / OUTPUT_COUNT != n {
+        return Err(ShardError::Shape {
+            path: p(),
+            name: "targets",
+            found: vec![targets.len() / OUTPUT_COUNT, OUTPUT_COUNT],
+            expected: format!("[{n}, {OUTPUT_COUNT}] (as many rows as `inputs`)"),
+        });
+    }
+    let fit_error = read_f32(path, &st, "fit_error", None)?;
+    if fit_error.len() != n {
+        return Err(ShardError::Shape {
+            path: p(),
+            name: "fit_error",
+            found: vec![fit_error.len()],
+            expected: format!("[{n}] (one per row of `inputs`)"),
+        });
+    }
+
+    let domain = input_domain();
+    let mut rows_in = Vec::with_capacity(n);
+    for (row, chunk) in inputs.chunks_exact(INPUT_COUNT).enumerate() {
+        let mut a = [0f32; INPUT_COUNT];
+        for (k, &v) in chunk.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ShardError::NotFinite { path: p(), name: "inputs", row, column: INPUT_NAMES[k], value: v });
+            }
+            let (lo, hi) = domain[k];
+            let slack = DOMAIN_SLACK * (hi - lo).max(1.0);
+            if (v as f64) < lo - slack || (v as f64) > hi + slack {
+                return Err(ShardError::InputOutOfDomain {
+                    path: p(),
+                    row,
+                    column: INPUT_NAMES[k],
+                    value: v,
+                    min: lo,
+                    max: hi,
+                });
+            }
+            a[k] = v;
+        }
+        rows_in.push(a);
+    }
+    let mut rows_out = Vec::with_capacity(n);
+    for (row, chunk) in targets.chunks_exact(OUTPUT_COUNT).enumerate() {
+        let mut a = [0f32; OUTPUT_COUNT];
+        for (k, &v) in chunk.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ShardError::NotFinite {
+                    path: p(),
+                    name: "targets",
+                    row,
+                    column: OUTPUT_NAMES[k],
+                    value: v,
+                });
+            }
+            let (ok, rule) = target_rule(k);
+            if !ok(v as f64) {
+                return Err(ShardError::InvalidTarget { path: p(), row, column: OUTPUT_NAMES[k], value: v, rule });
+            }
+            a[k] = v;
+        }
+        rows_out.push(a);
+    }
+    for (row, &v) in fit_error.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(ShardError::NotFinite { path: p(), name: "fit_error", row, column: "fit_error", value: v });
+        }
+        if v < 0.0 {
+            return Err(ShardError::NegativeFitError { path: p(), row, value: v });
+        }
+    }
+    Ok(Shard { inputs: rows_in, targets: rows_out, fit_error, info })
+}
+
+fn read_f32(path: &Path, st: &SafeTensors<'_>, name: &'static str, cols: Option<usize>) -> Result<Vec<f32>, ShardError> {
+    let t = st.tensor(name).map_err(|_| ShardError::MissingTensor { path: path.to_path_buf(), name })?;
+    if t.dtype() != Dtype::F32 {
+        return Err(ShardError::Dtype { path: path.to_path_buf(), name, found: format!("{:?}", t.dtype()) });
+    }
+    let shape = t.shape().to_vec();
+    let ok = match cols {
+        Some(c) => shape.len() == 2 && shape[1] == c,
+        None => shape.len() == 1,
+    };
+    if !ok {
+        return Err(ShardError::Shape {
+            path: path.to_path_buf(),
+            name,
+            found: shape,
+            expected: match cols {
+                Some(c) => format!("[n, {c}]"),
+                None => "[n]".to_string(),
+            },
+        });
+    }
+    Ok(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::synthetic_shard;
+
+    fn tmp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("bcsdf-shard-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    #[test]
+    fn round_trip() {
+        let path = tmp("round_trip.safetensors");
+        let s = synthetic_shard(64, 3, "round trip");
+        write_shard(&path, &s).unwrap();
+        let r = read_shard(&path).unwrap();
+        assert_eq!(r, s);
+        let both = read_shards(&[path.clone(), path.clone()]).unwrap();
+        assert_eq!(both.len(), 128);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    fn write_raw(path: &Path, tensors: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)>, meta: HashMap<String, String>) {
+        let views: Vec<(&str, TensorView<'_>)> =
+            tensors.iter().map(|(n, d, s, b)| (*n, TensorView::new(*d, s.clone(), b).unwrap())).collect();
+        std::fs::write(path, safetensors::serialize(views, Some(meta)).unwrap()).unwrap();
+    }
+
+    fn good_meta() -> HashMap<String, String> {
+        let path = tmp("meta.safetensors");
+        write_shard(&path, &synthetic_shard(2, 1, "m")).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let (_, h) = SafeTensors::read_metadata(&bytes).unwrap();
+        h.metadata().clone().unwrap()
+    }
+
+    #[test]
+    fn bad_shards_are_refused_with_a_clear_message() {
+        let path = tmp("bad.safetensors");
+        let s = synthetic_shard(4, 1, "bad");
+        let inp = f32_bytes(s.inputs.iter().flatten().copied());
+        let tgt = f32_bytes(s.targets.iter().flatten().copied());
+        let fit = f32_bytes(s.fit_error.iter().copied());
+        let shown = path.display().to_string();
+
+        write_raw(&path, vec![("inputs", Dtype::F32, vec![4, 13], inp.clone())], good_meta());
+        assert_eq!(read_shard(&path).unwrap_err().to_string(), format!("dataset shard {shown}: tensor `targets` is missing"));
+
+        let f64s: Vec<u8> = s.inputs.iter().flatten().flat_map(|&v| (v as f64).to_le_bytes()).collect();
+        write_raw(
+            &path,
+            vec![("inputs", Dtype::F64, vec![4, 13], f64s), ("targets", Dtype::F32, vec![4, 15], tgt.clone())],
+            good_meta(),
+        );
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: tensor `inputs` has dtype F64, expected F32")
+        );
+
+        write_raw(
+            &path,
+            vec![
+                ("inputs", Dtype::F32, vec![4, 13], inp.clone()),
+                ("targets", Dtype::F32, vec![4, 15], tgt.clone()),
+                ("fit_error", Dtype::F32, vec![2, 2], fit.clone()),
+            ],
+            good_meta(),
+        );
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: tensor `fit_error` has shape [2, 2], expected [n]")
+        );
+
+        let mut bad = s.clone();
+        bad.targets[2][4] = f32::NAN;
+        let tgt_nan = f32_bytes(bad.targets.iter().flatten().copied());
+        write_raw(
+            &path,
+            vec![
+                ("inputs", Dtype::F32, vec![4, 13], inp.clone()),
+                ("targets", Dtype::F32, vec![4, 15], tgt_nan),
+                ("fit_error", Dtype::F32, vec![4], fit.clone()),
+            ],
+            good_meta(),
+        );
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: tensor `targets` row 2 column `beta_t` is NaN, which is not finite")
+        );
+
+        let mut bad = s.clone();
+        bad.targets[1][0] = 1.5;
+        write_shard(&path, &bad).unwrap();
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: target row 1 `u` = 1.5 is invalid: u must lie in (0, 1)")
+        );
+
+        let mut bad = s.clone();
+        bad.inputs[3][1] = 2.5;
+        write_shard(&path, &bad).unwrap();
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: input row 3 `eta` = 2.5 is outside the domain [1.4, 1.7]")
+        );
+
+        let mut meta = good_meta();
+        meta.insert("version".into(), "9".into());
+        write_raw(&path, vec![("inputs", Dtype::F32, vec![4, 13], inp.clone())], meta);
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: metadata: version is `9`, this reader understands version 1")
+        );
+
+        std::fs::write(&path, b"not a safetensors file").unwrap();
+        assert!(read_shard(&path).unwrap_err().to_string().starts_with(&format!("dataset shard {shown}: not a safetensors file")));
+        std::fs::remove_file(&path).unwrap();
+
+        let missing = tmp("does-not-exist.safetensors");
+        assert!(read_shard(&missing).unwrap_err().to_string().starts_with("dataset shard"));
+        assert_eq!(read_shards(&[]).unwrap_err().to_string(), "no dataset shards given");
+    }
+}

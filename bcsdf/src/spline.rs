@@ -1,0 +1,157 @@
+//! The aggregated model's azimuthal shape: a non-negative, symmetric, normalised cubic spline.
+//!
+//! Control values y0..y4 sit at |φ| = π, 3π/4, π/2, π/4, 0 (docs/model.md §3.2), mirrored to negative φ.
+//! We interpolate with a monotone piecewise-cubic Hermite (Fritsch–Carlson) spline with zero slope
+//! at φ = 0 and φ = π (the symmetric, periodic extension is then C¹). Each segment stays between
+//! its end values, so non-negative control values give a non-negative curve, which a plain cubic
+//! spline does not guarantee. The curve is divided by its integral over (−π, π] so the lobe energy
+//! sits in A_x alone. Sampling inverts the exact piecewise-quartic CDF.
+
+use crate::math::PI;
+
+const SEGMENTS: usize = 4;
+const STEP: f64 = PI / SEGMENTS as f64;
+
+/// A normalised azimuthal spline.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AzimuthalSpline {
+    /// Values at |φ| = 0, π/4, π/2, 3π/4, π (already divided by the integral).
+    y: [f64; SEGMENTS + 1],
+    /// Slopes (per radian) at the same knots.
+    m: [f64; SEGMENTS + 1],
+    /// Integral of each segment over |φ| (sums to 1/2).
+    seg: [f64; SEGMENTS],
+}
+
+fn hermite(y0: f64, y1: f64, m0: f64, m1: f64, h: f64, t: f64) -> f64 {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    (2.0 * t3 - 3.0 * t2 + 1.0) * y0 + (t3 - 2.0 * t2 + t) * h * m0 + (-2.0 * t3 + 3.0 * t2) * y1 + (t3 - t2) * h * m1
+}
+
+/// ∫_0^t of the Hermite segment (in units of its length h).
+fn hermite_integral(y0: f64, y1: f64, m0: f64, m1: f64, h: f64, t: f64) -> f64 {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    let t4 = t3 * t;
+    h * ((0.5 * t4 - t3 + t) * y0
+        + (0.25 * t4 - 2.0 / 3.0 * t3 + 0.5 * t2) * h * m0
+        + (-0.5 * t4 + t3) * y1
+        + (0.25 * t4 - t3 / 3.0) * h * m1)
+}
+
+impl AzimuthalSpline {
+    /// From the control values in network order y0 (φ = ±π) … y4 (φ = 0). Values must be finite
+    /// and non-negative with a positive sum (the aggregated model repairs them before this).
+    pub fn new(y_net: [f64; 5]) -> Self {
+        // Knots in increasing |φ|: y4 at 0 … y0 at π.
+        let raw = [y_net[4], y_net[3], y_net[2], y_net[1], y_net[0]];
+        let d: [f64; SEGMENTS] = std::array::from_fn(|i| (raw[i + 1] - raw[i]) / STEP);
+        let mut m = [0.0; SEGMENTS + 1];
+        for i in 1..SEGMENTS {
+            // Harmonic mean of neighbouring secants, zero at local extrema (Fritsch–Carlson).
+            if d[i - 1] * d[i] > 0.0 {
+                m[i] = 2.0 / (1.0 / d[i - 1] + 1.0 / d[i]);
+            }
+        }
+        let seg: [f64; SEGMENTS] = std::array::from_fn(|i| hermite_integral(raw[i], raw[i + 1], m[i], m[i + 1], STEP, 1.0));
+        let half: f64 = seg.iter().sum();
+        let scale = if half > 0.0 { 0.5 / half } else { 0.0 };
+        Self { y: raw.map(|v| v * scale), m: m.map(|v| v * scale), seg: seg.map(|v| v * scale) }
+    }
+
+    /// Density over φ ∈ (−π, π] (integrates to 1).
+    pub fn eval(&self, phi: f64) -> f64 {
+        let a = crate::math::wrap_angle(phi).abs();
+        let i = ((a / STEP) as usize).min(SEGMENTS - 1);
+        let t = (a - i as f64 * STEP) / STEP;
+        hermite(self.y[i], self.y[i + 1], self.m[i], self.m[i + 1], STEP, t).max(0.0)
+    }
+
+    /// Draws φ: `u` picks the sign and the segment, the remainder inverts that segment's CDF.
+    pub fn sample(&self, u: f64) -> f64 {
+        let (sign, u) = if u < 0.5 { (-1.0, 2.0 * u) } else { (1.0, 2.0 * u - 1.0) };
+        let target = u * 0.5;
+        let mut acc = 0.0;
+        let mut i = SEGMENTS - 1;
+        for (k, &s) in self.seg.iter().enumerate() {
+            if target < acc + s || k == SEGMENTS - 1 {
+                i = k;
+                break;
+            }
+            acc += s;
+        }
+        let want = (target - acc).clamp(0.0, self.seg[i]);
+        let (y0, y1, m0, m1) = (self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]);
+        // Bisection on the monotone CDF, refined by Newton steps where they stay bracketed.
+        let (mut lo, mut hi) = (0.0, 1.0);
+        let mut t = if self.seg[i] > 0.0 { want / self.seg[i] } else { 0.5 };
+        for _ in 0..60 {
+            let f = hermite_integral(y0, y1, m0, m1, STEP, t) - want;
+            if f.abs() < 1e-15 {
+                break;
+            }
+            if f > 0.0 {
+                hi = t;
+            } else {
+                lo = t;
+            }
+            let dens = hermite(y0, y1, m0, m1, STEP, t) * STEP;
+            let newton = t - f / dens;
+            t = if dens > 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+            if hi - lo < 1e-15 {
+                break;
+            }
+        }
+        sign * (i as f64 + t) * STEP
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::TAU;
+    use crate::sampling::Rng;
+
+    fn integral(s: &AzimuthalSpline) -> f64 {
+        let n = 100_000;
+        (0..n).map(|k| s.eval(-PI + (k as f64 + 0.5) * TAU / n as f64) * TAU / n as f64).sum()
+    }
+
+    #[test]
+    fn normalised_non_negative_and_interpolating() {
+        for y in [[0.1, 0.2, 0.5, 1.0, 3.0], [1.0; 5], [0.0, 0.0, 0.0, 0.0, 1.0], [2.0, 0.0, 5.0, 0.0, 1.0], [1e-9, 1e3, 0.0, 7.0, 0.0]] {
+            let s = AzimuthalSpline::new(y);
+            assert!((integral(&s) - 1.0).abs() < 1e-9, "{y:?}");
+            for k in 0..1000 {
+                assert!(s.eval(-PI + k as f64 * TAU / 1000.0) >= 0.0);
+            }
+            // Interpolates the (scaled) control values and is symmetric.
+            let ratio = s.eval(0.0) / y[4].max(1e-300);
+            if y[4] > 0.0 && y[2] > 0.0 {
+                assert!((s.eval(PI / 2.0) / y[2] - ratio).abs() < 1e-9 * ratio);
+            }
+            assert!((s.eval(1.0) - s.eval(-1.0)).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn sampling_matches_density() {
+        let s = AzimuthalSpline::new([0.1, 0.3, 0.4, 1.2, 2.0]);
+        let mut rng = Rng::new(9);
+        let bins = 64;
+        let n = 400_000;
+        let mut hist = vec![0.0; bins];
+        for _ in 0..n {
+            let p = s.sample(rng.uniform());
+            hist[(((p + PI) / TAU * bins as f64) as usize).min(bins - 1)] += 1.0 / n as f64;
+        }
+        for (b, h) in hist.iter().enumerate() {
+            let k = 64;
+            let e: f64 = (0..k)
+                .map(|j| s.eval(-PI + (b as f64 + (j as f64 + 0.5) / k as f64) * TAU / bins as f64) * TAU / bins as f64 / k as f64)
+                .sum();
+            assert!((h - e).abs() < 5.0 * (e / n as f64).sqrt() + 1e-6, "bin {b}: {h} vs {e}");
+        }
+    }
+}

@@ -1,0 +1,115 @@
+//! The compiled forward passes, and the one place that picks among them.
+//!
+//! Every path evaluates the padded layout of [`Mlp`] as broadcast-FMA updates of 8-wide
+//! accumulators (`acc[j..j+8] += x_i · W[i][j..j+8]`): 7 for a hidden layer, 2 for the output
+//! layer. The paths differ in how they split the sums into chains and whether they fuse, so they
+//! agree to rounding, not bit for bit; the tests check each against an f64 reference.
+//!
+//! - [`portable`]: plain Rust that LLVM auto-vectorises for the baseline target (any CPU);
+//! - `x86`: AVX2+FMA intrinsics, and a variant that uses AVX-512VL's 32 registers for more
+//!   independent chains.
+//!
+//! A [`Kernel`] is one path's table of entry points; [`Kernel::new`] is the only code that maps a
+//! [`Path`] to its functions, so adding a path means adding a variant, its table and one arm there.
+
+use crate::model::{Mlp, LANES, OP};
+use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
+
+mod portable;
+#[cfg(target_arch = "x86_64")]
+mod x86;
+
+/// `a · b + c`, fused when `FMA`: a compile-time switch so that one generic body serves the
+/// portable path (`false`) and the FMA paths (`true`).
+#[inline(always)]
+pub(crate) fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// A compiled code path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Path {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+type Input = [f32; INPUT_COUNT];
+type Inputs = [[f32; INPUT_COUNT]; LANES];
+
+/// One path's entry points, chosen once when the model is loaded.
+///
+/// Invariant: the fields are private to this module and a `Kernel` leaves it only through
+/// [`Kernel::new`], which hands out a path's table only when the CPU has the features its
+/// functions are compiled for. That is what makes calling the `unsafe fn` pointers sound.
+#[derive(Clone, Copy)]
+pub(crate) struct Kernel {
+    path: Path,
+    name: &'static str,
+    /// One inference, raw (standardised, encoded) outputs, padded.
+    raw: unsafe fn(&Mlp, &Input) -> [f32; OP],
+    /// One inference, decoded.
+    forward: unsafe fn(&Mlp, &Input) -> [f32; OUTPUT_COUNT],
+    /// [`LANES`] inferences, raw, `[lane][padded output]`.
+    lanes: unsafe fn(&Mlp, &Inputs) -> [[f32; OP]; LANES],
+    /// [`LANES`] inferences, decoded.
+    forward_lanes: unsafe fn(&Mlp, &Inputs) -> [[f32; OUTPUT_COUNT]; LANES],
+}
+
+impl Kernel {
+    /// The table of `path`, or `None` where this CPU lacks its features.
+    pub(crate) fn new(path: Path) -> Option<Self> {
+        match path {
+            Path::Portable => Some(Self::portable()),
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => x86::has_avx2().then_some(x86::AVX2),
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => x86::has_avx512().then_some(x86::AVX512),
+            #[cfg(not(target_arch = "x86_64"))]
+            Path::Avx2 | Path::Avx512 => None,
+        }
+    }
+
+    /// The path that runs on any CPU.
+    pub(crate) fn portable() -> Self {
+        portable::KERNEL
+    }
+
+    /// The fastest path this CPU runs.
+    pub(crate) fn detect() -> Self {
+        [Path::Avx512, Path::Avx2].into_iter().find_map(Self::new).unwrap_or_else(Self::portable)
+    }
+
+    pub(crate) fn path(&self) -> Path {
+        self.path
+    }
+
+    /// What [`Mlp::path_name`] reports.
+    pub(crate) fn name(&self) -> &'static str {
+        self.name
+    }
+
+    #[inline]
+    pub(crate) fn raw(&self, m: &Mlp, x: &Input) -> [f32; OP] {
+        // SAFETY: the CPU has this table's features (the type's invariant).
+        unsafe { (self.raw)(m, x) }
+    }
+
+    #[inline]
+    pub(crate) fn forward(&self, m: &Mlp, x: &Input) -> [f32; OUTPUT_COUNT] {
+        // SAFETY: as in `raw`.
+        unsafe { (self.forward)(m, x) }
+    }
+
+    #[inline]
+    pub(crate) fn lanes(&self, m: &Mlp, x: &Inputs) -> [[f32; OP]; LANES] {
+        // SAFETY: as in `raw`.
+        unsafe { (self.lanes)(m, x) }
+    }
+
+    #[inline]
+    pub(crate) fn forward_lanes(&self, m: &Mlp, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
+        // SAFETY: as in `raw`.
+        unsafe { (self.forward_lanes)(m, x) }
+    }
+}

@@ -1,0 +1,139 @@
+//! Plain-Rust kernels for any CPU: fixed-size loops that LLVM auto-vectorises for the baseline
+//! target (accumulators stay in memory). Generic over `FMA`, instantiated with `false`: without
+//! hardware FMA, `mul_add` is a library call.
+
+use super::{madd, Input, Inputs, Kernel, Path};
+use crate::model::{Mlp, HP, LANES, OP};
+use crate::weights::HIDDEN;
+use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
+
+pub(super) const KERNEL: Kernel = Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes };
+
+fn raw(m: &Mlp, x: &Input) -> [f32; OP] {
+    raw_row::<false>(m, x)
+}
+
+fn forward(m: &Mlp, x: &Input) -> [f32; OUTPUT_COUNT] {
+    m.decode_row::<false>(&raw(m, x))
+}
+
+fn lanes(m: &Mlp, x: &Inputs) -> [[f32; OP]; LANES] {
+    let r = raw_lanes::<false>(m, x);
+    std::array::from_fn(|l| std::array::from_fn(|k| r[k][l]))
+}
+
+fn forward_lanes(m: &Mlp, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
+    let r = lanes(m, x);
+    std::array::from_fn(|l| m.decode_row::<false>(&r[l]))
+}
+
+/// One inference, raw and padded.
+#[inline(always)]
+fn raw_row<const FMA: bool>(m: &Mlp, x: &Input) -> [f32; OP] {
+    let z = m.normalise(x);
+    let mut h1 = dense::<INPUT_COUNT, HP, 1, FMA>(&z, &m.w1, &m.b1);
+    leaky(&mut h1, m.slope);
+    let h1: &[f32; HIDDEN] = h1[..HIDDEN].try_into().expect("HP >= HIDDEN");
+    let mut h2 = dense::<HIDDEN, HP, 2, FMA>(h1, &m.w2, &m.b2);
+    leaky(&mut h2, m.slope);
+    let h2: &[f32; HIDDEN] = h2[..HIDDEN].try_into().expect("HP >= HIDDEN");
+    dense::<HIDDEN, OP, 4, FMA>(h2, &m.w3, &m.b3)
+}
+
+/// [`LANES`] inferences stored `[padded output][lane]`.
+#[inline(always)]
+fn raw_lanes<const FMA: bool>(m: &Mlp, x: &Inputs) -> [[f32; LANES]; OP] {
+    let mut z = [[0f32; LANES]; INPUT_COUNT];
+    for (l, xl) in x.iter().enumerate() {
+        let zl = m.normalise(xl);
+        for k in 0..INPUT_COUNT {
+            z[k][l] = zl[k];
+        }
+    }
+    let mut h1 = dense_lanes::<INPUT_COUNT, HP, FMA>(&z, &m.w1, &m.b1);
+    for row in h1.iter_mut() {
+        leaky(row, m.slope);
+    }
+    let h1: &[[f32; LANES]; HIDDEN] = h1[..HIDDEN].try_into().expect("HP >= HIDDEN");
+    let mut h2 = dense_lanes::<HIDDEN, HP, FMA>(h1, &m.w2, &m.b2);
+    for row in h2.iter_mut() {
+        leaky(row, m.slope);
+    }
+    let h2: &[[f32; LANES]; HIDDEN] = h2[..HIDDEN].try_into().expect("HP >= HIDDEN");
+    dense_lanes::<HIDDEN, OP, FMA>(h2, &m.w3, &m.b3)
+}
+
+/// `acc = b + Σ_i x_i W_i` with `P` interleaved partial sums to shorten the dependency chains.
+#[inline(always)]
+fn dense<const NI: usize, const NO: usize, const P: usize, const FMA: bool>(
+    x: &[f32; NI],
+    w: &[[f32; NO]; NI],
+    b: &[f32; NO],
+) -> [f32; NO] {
+    let mut acc = [[0f32; NO]; P];
+    acc[0] = *b;
+    let full = NI / P * P;
+    let mut i = 0;
+    while i < full {
+        for p in 0..P {
+            let xi = x[i + p];
+            let wi = &w[i + p];
+            let a = &mut acc[p];
+            for j in 0..NO {
+                a[j] = madd::<FMA>(xi, wi[j], a[j]);
+            }
+        }
+        i += P;
+    }
+    while i < NI {
+        let xi = x[i];
+        for j in 0..NO {
+            acc[0][j] = madd::<FMA>(xi, w[i][j], acc[0][j]);
+        }
+        i += 1;
+    }
+    let mut out = acc[0];
+    for a in acc.iter().skip(1) {
+        for j in 0..NO {
+            out[j] += a[j];
+        }
+    }
+    out
+}
+
+/// The same layer for [`LANES`] inputs stored `[feature][lane]`.
+#[inline(always)]
+fn dense_lanes<const NI: usize, const NO: usize, const FMA: bool>(
+    x: &[[f32; LANES]; NI],
+    w: &[[f32; NO]; NI],
+    b: &[f32; NO],
+) -> [[f32; LANES]; NO] {
+    let mut out = [[0f32; LANES]; NO];
+    // Blocks of 8 outputs: 8 independent accumulators of 8 lanes.
+    let mut j0 = 0;
+    while j0 < NO {
+        let mut acc = [[0f32; LANES]; 8];
+        for (jj, a) in acc.iter_mut().enumerate() {
+            *a = [b[j0 + jj]; LANES];
+        }
+        for i in 0..NI {
+            let xi = &x[i];
+            for (jj, a) in acc.iter_mut().enumerate() {
+                let wij = w[i][j0 + jj];
+                for l in 0..LANES {
+                    a[l] = madd::<FMA>(wij, xi[l], a[l]);
+                }
+            }
+        }
+        out[j0..j0 + 8].copy_from_slice(&acc);
+        j0 += 8;
+    }
+    out
+}
+
+#[inline(always)]
+fn leaky<const N: usize>(v: &mut [f32; N], slope: f32) {
+    for x in v.iter_mut() {
+        *x = x.max(*x * slope);
+    }
+}

@@ -1,0 +1,275 @@
+//! Explicit AVX2+FMA kernels: the accumulators live in registers (the auto-vectorised portable
+//! code keeps them in memory), 8 outputs per `__m256`. The AVX-512 variants still use 256-bit
+//! vectors; they only use AVX-512VL's 32 registers for more independent chains. Every function here
+//! either has `target_feature` or is inlined into one that has.
+
+use super::{Kernel, Path};
+use crate::model::{Mlp, HP, LANES, OP};
+use crate::weights::HIDDEN;
+use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
+use std::arch::is_x86_feature_detected as has;
+use std::arch::x86_64::*;
+
+/// AVX2+FMA: 16 ymm registers.
+pub(super) const AVX2: Kernel = Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes };
+
+/// AVX2+FMA instructions with AVX-512VL's 32 ymm registers.
+pub(super) const AVX512: Kernel = Kernel {
+    path: Path::Avx512,
+    name: "avx2+fma+avx512vl",
+    raw: raw512,
+    forward: forward512,
+    lanes: lanes512,
+    forward_lanes: forward_lanes512,
+};
+
+/// The features [`AVX2`]'s functions are compiled for.
+pub(super) fn has_avx2() -> bool {
+    has!("avx2") && has!("fma")
+}
+
+/// The features [`AVX512`]'s functions are compiled for.
+pub(super) fn has_avx512() -> bool {
+    has_avx2() && has!("avx512f") && has!("avx512vl")
+}
+
+/// Loads 8 floats at `p[at..at + 8]`.
+#[inline(always)]
+fn ld(p: &[f32], at: usize) -> __m256 {
+    assert!(at + 8 <= p.len());
+    // SAFETY: bounds checked above; `loadu` has no alignment requirement. Only reached from
+    // functions compiled with AVX2 enabled.
+    unsafe { _mm256_loadu_ps(p.as_ptr().add(at)) }
+}
+
+#[inline(always)]
+fn st(p: &mut [f32], at: usize, v: __m256) {
+    assert!(at + 8 <= p.len());
+    // SAFETY: as in `ld`.
+    unsafe { _mm256_storeu_ps(p.as_mut_ptr().add(at), v) }
+}
+
+/// One inference; see [`Mlp::forward_raw`]. `P` interleaved partial sums in layers 1 and 2
+/// (2 needs 14 accumulators: only with AVX-512VL's 32 registers).
+#[inline(always)]
+fn raw_body<const P: usize>(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+    // SAFETY: only inlined into functions compiled with AVX2+FMA (checked at load time).
+    unsafe { raw_body_inner::<P>(m, x) }
+}
+
+#[inline(always)]
+unsafe fn raw_body_inner<const P: usize>(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+    unsafe {
+        let z = m.normalise(x);
+        let slope = _mm256_set1_ps(m.slope);
+
+        // Layer 1: 7 accumulators (56 outputs), one broadcast per input.
+        let mut h = [0f32; HP];
+        dense_p::<INPUT_COUNT, INPUT_COUNT, P>(&z, &m.w1, &m.b1, slope, &mut h);
+
+        // Layer 2: the same, 50 inputs.
+        let h1 = h;
+        dense_p::<HIDDEN, HP, P>(&h1, &m.w2, &m.b2, slope, &mut h);
+
+        // Layer 3: 16 outputs = 2 registers, 4 interleaved partial sums to shorten the chains.
+        let mut c = [[_mm256_setzero_ps(); 2]; 4];
+        c[0] = [ld(&m.b3, 0), ld(&m.b3, 8)];
+        let full = HIDDEN / 4 * 4;
+        for i0 in (0..full).step_by(4) {
+            for (p, cp) in c.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(h[i0 + p]);
+                cp[0] = _mm256_fmadd_ps(xb, ld(&m.w3[i0 + p], 0), cp[0]);
+                cp[1] = _mm256_fmadd_ps(xb, ld(&m.w3[i0 + p], 8), cp[1]);
+            }
+        }
+        for i in full..HIDDEN {
+            let xb = _mm256_set1_ps(h[i]);
+            c[0][0] = _mm256_fmadd_ps(xb, ld(&m.w3[i], 0), c[0][0]);
+            c[0][1] = _mm256_fmadd_ps(xb, ld(&m.w3[i], 8), c[0][1]);
+        }
+        let mut out = [0f32; OP];
+        for r in 0..2 {
+            let s = _mm256_add_ps(_mm256_add_ps(c[0][r], c[1][r]), _mm256_add_ps(c[2][r], c[3][r]));
+            st(&mut out, 8 * r, s);
+        }
+        out
+    }
+}
+
+/// A hidden layer (56 padded outputs = 7 registers) with `P` interleaved partial sums, then
+/// LeakyReLU, stored to `out`.
+#[inline(always)]
+unsafe fn dense_p<const NI: usize, const XW: usize, const P: usize>(
+    x: &[f32; XW],
+    w: &[[f32; HP]; NI],
+    b: &[f32; HP],
+    slope: __m256,
+    out: &mut [f32; HP],
+) {
+    unsafe {
+        let mut a = [[_mm256_setzero_ps(); 7]; P];
+        for j in 0..7 {
+            a[0][j] = ld(b, 8 * j);
+        }
+        let full = NI / P * P;
+        let mut i = 0;
+        while i < full {
+            for (p, ap) in a.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(x[i + p]);
+                for (j, aj) in ap.iter_mut().enumerate() {
+                    *aj = _mm256_fmadd_ps(xb, ld(&w[i + p], 8 * j), *aj);
+                }
+            }
+            i += P;
+        }
+        while i < NI {
+            let xb = _mm256_set1_ps(x[i]);
+            for (j, aj) in a[0].iter_mut().enumerate() {
+                *aj = _mm256_fmadd_ps(xb, ld(&w[i], 8 * j), *aj);
+            }
+            i += 1;
+        }
+        for j in 0..7 {
+            let mut v = a[0][j];
+            for ap in a.iter().skip(1) {
+                v = _mm256_add_ps(v, ap[j]);
+            }
+            st(out, 8 * j, _mm256_max_ps(v, _mm256_mul_ps(v, slope)));
+        }
+    }
+}
+
+/// AVX2+FMA: one chain per accumulator (16 registers).
+#[target_feature(enable = "avx2,fma")]
+fn raw(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+    raw_body::<1>(m, x)
+}
+
+/// AVX2+FMA with AVX-512VL's 32 ymm registers: two chains per accumulator.
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn raw512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+    raw_body::<2>(m, x)
+}
+
+/// Decoded single inference (decoding vectorised with AVX2 too).
+#[target_feature(enable = "avx2,fma")]
+fn forward(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+    m.decode_row::<true>(&raw_body::<1>(m, x))
+}
+
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn forward512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+    m.decode_row::<true>(&raw_body::<2>(m, x))
+}
+
+/// `L` inferences interleaved: each weight row is read once and used for all `L` inputs, and
+/// the `L × 7` accumulators are independent chains (no latency stall). `L = 2` fits AVX2's 16
+/// registers, `L = 4` AVX-512VL's 32.
+#[inline(always)]
+unsafe fn raw_multi<const L: usize>(m: &Mlp, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
+    unsafe {
+        let slope = _mm256_set1_ps(m.slope);
+        let mut z = [[0f32; INPUT_COUNT]; L];
+        for l in 0..L {
+            z[l] = m.normalise(&x[l]);
+        }
+        let mut h1 = [[0f32; HP]; L];
+        hidden_multi::<INPUT_COUNT, INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h1);
+        let mut h = [[0f32; HP]; L];
+        hidden_multi::<HIDDEN, HP, L>(&h1, &m.w2, &m.b2, slope, &mut h);
+        let mut c = [[_mm256_setzero_ps(); 2]; L];
+        for cl in c.iter_mut() {
+            *cl = [ld(&m.b3, 0), ld(&m.b3, 8)];
+        }
+        for i in 0..HIDDEN {
+            let w0 = ld(&m.w3[i], 0);
+            let w1 = ld(&m.w3[i], 8);
+            for (l, cl) in c.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(h[l][i]);
+                cl[0] = _mm256_fmadd_ps(xb, w0, cl[0]);
+                cl[1] = _mm256_fmadd_ps(xb, w1, cl[1]);
+            }
+        }
+        let mut out = [[0f32; OP]; L];
+        for l in 0..L {
+            st(&mut out[l], 0, c[l][0]);
+            st(&mut out[l], 8, c[l][1]);
+        }
+        out
+    }
+}
+
+#[inline(always)]
+unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize>(
+    x: &[[f32; XW]; L],
+    w: &[[f32; HP]; NI],
+    b: &[f32; HP],
+    slope: __m256,
+    out: &mut [[f32; HP]; L],
+) {
+    unsafe {
+        let mut a = [[_mm256_setzero_ps(); 7]; L];
+        for al in a.iter_mut() {
+            for (j, aj) in al.iter_mut().enumerate() {
+                *aj = ld(b, 8 * j);
+            }
+        }
+        for i in 0..NI {
+            for (l, al) in a.iter_mut().enumerate() {
+                let xb = _mm256_set1_ps(x[l][i]);
+                for (j, aj) in al.iter_mut().enumerate() {
+                    *aj = _mm256_fmadd_ps(xb, ld(&w[i], 8 * j), *aj);
+                }
+            }
+        }
+        for (l, al) in a.iter().enumerate() {
+            for (j, aj) in al.iter().enumerate() {
+                st(&mut out[l], 8 * j, _mm256_max_ps(*aj, _mm256_mul_ps(*aj, slope)));
+            }
+        }
+    }
+}
+
+/// [`LANES`] raw inferences, `[lane][output]`, in groups of 2 (AVX2).
+#[target_feature(enable = "avx2,fma")]
+fn lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
+    let mut out = [[0f32; OP]; LANES];
+    for g in 0..LANES / 2 {
+        // SAFETY: AVX2+FMA are enabled for this function.
+        let r = unsafe { raw_multi::<2>(m, &x[2 * g..2 * g + 2]) };
+        out[2 * g..2 * g + 2].copy_from_slice(&r);
+    }
+    out
+}
+
+/// The same in groups of 4 (AVX-512VL registers).
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
+    let mut out = [[0f32; OP]; LANES];
+    for g in 0..LANES / 4 {
+        // SAFETY: AVX2+FMA are enabled for this function.
+        let r = unsafe { raw_multi::<4>(m, &x[4 * g..4 * g + 4]) };
+        out[4 * g..4 * g + 4].copy_from_slice(&r);
+    }
+    out
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+    let r = lanes(m, x);
+    let mut out = [[0f32; OUTPUT_COUNT]; LANES];
+    for l in 0..LANES {
+        out[l] = m.decode_row::<true>(&r[l]);
+    }
+    out
+}
+
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn forward_lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+    let r = lanes512(m, x);
+    let mut out = [[0f32; OUTPUT_COUNT]; LANES];
+    for l in 0..LANES {
+        out[l] = m.decode_row::<true>(&r[l]);
+    }
+    out
+}

@@ -1,0 +1,146 @@
+//! The bench report files: `bench.csv`, `bench.svg`, `summary.json`, `index.html`, `table.md`.
+
+use super::summary::{Row, Summary};
+use crate::output::write_text;
+use anyhow::Result;
+use std::fmt::Write as _;
+
+pub(super) fn write_outputs(s: &Summary) -> Result<()> {
+    let out = &s.config.output;
+    let mut csv = String::from("method,spp,seconds,rel_mse,mse,bounces_per_path,strands,segments,network_calls\n");
+    for r in &s.rows {
+        let _ = writeln!(csv, "{},{},{:.6},{:.6e},{:.6e},{:.4},{},{},{}", r.method.name(), r.spp, r.seconds, r.rel_mse, r.mse, r.bounces_per_path, r.strands, r.segments, r.network_calls);
+    }
+    write_text(&out.join("bench.csv"), &csv)?;
+    write_text(&out.join("bench.svg"), &plot_svg(s))?;
+    // serde_json writes non-finite numbers (no reference in the run) as null.
+    let v = serde_json::to_value(s)?;
+    write_text(&out.join("summary.json"), &(serde_json::to_string_pretty(&v)? + "\n"))?;
+    write_text(&out.join("index.html"), &html(s))?;
+    write_text(&out.join("table.md"), &markdown_table(s))?;
+    Ok(())
+}
+
+/// The per-method table as Markdown (what the READMEs and notes quote), with the command.
+pub fn markdown_table(s: &Summary) -> String {
+    let mut o = String::new();
+    let target = match (s.target_rel_mse, s.target_seconds) {
+        (Some(e), Some(t)) => format!("target relMSE {e:.4} = reference at its top spp in {t:.2} s"),
+        _ => "no reference in the run".to_string(),
+    };
+    let _ = writeln!(o, "**{}** (`{}`; {target}):\n", s.config.scene, s.config.command);
+    let top = s.config.spp.last().copied().unwrap_or(0);
+    let prev = s.config.spp.iter().rev().nth(1).copied().unwrap_or(top);
+    let _ = writeln!(
+        o,
+        "| method | strands | segments | build s | s @ {prev} / {top} spp | relMSE @ {prev} / {top} spp | bounces/path | error floor | equal quality | equal time |"
+    );
+    o += "|---|---|---|---|---|---|---|---|---|---|\n";
+    for m in &s.methods {
+        let at = |spp: u32| s.rows.iter().find(|r| r.method == m.method && r.spp == spp);
+        let (a, b) = (at(prev), at(top));
+        let secs = |r: Option<&Row>| r.map_or("–".into(), |r| format!("{:.2}", r.seconds));
+        let err = |r: Option<&Row>| r.map_or("–".into(), |r| format!("{:.4}", r.rel_mse));
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {:.2} | {} / {} | {} / {} | {:.2} | {:.4} | {} | {} |",
+            m.method.name(),
+            m.strands,
+            m.segments,
+            m.build_s,
+            secs(a),
+            secs(b),
+            err(a),
+            err(b),
+            b.map_or(0.0, |r| r.bounces_per_path),
+            m.bias_floor,
+            m.equal_quality_text,
+            m.equal_time_text
+        );
+    }
+    o
+}
+
+/// The log-log chart of relMSE against seconds, one polyline per method.
+fn plot_svg(s: &Summary) -> String {
+    let c = &s.config;
+    let series: Vec<plot::Series> = c
+        .methods
+        .iter()
+        .map(|m| plot::Series {
+            label: m.name().into(),
+            points: s.rows.iter().filter(|r| r.method == *m).map(|r| (r.seconds, r.rel_mse)).collect(),
+            colour: m.colour(),
+            style: plot::Style::LineAndMarkers,
+        })
+        .collect();
+    let title = format!("{}: relMSE against render time ({}×{}, {} threads)", c.scene, c.width, c.height, c.threads);
+    let guides = s.target_rel_mse.filter(|t| *t > 0.0).map(|y| plot::Guide { y, label: format!("reference at {} spp", c.spp.last().copied().unwrap_or(0)) });
+    let chart = plot::Chart {
+        x_axis: plot::Axis::LogDecades,
+        y_axis: plot::Axis::LogDecades,
+        x_grid: true,
+        legend: plot::Legend::Right,
+        margins: [80.0, 170.0, 40.0, 55.0],
+        guides: guides.into_iter().collect(),
+        ..plot::Chart::new(&title, "render time (s)", "relMSE vs ground truth")
+    };
+    plot::line_chart_svg(&chart, &series)
+}
+
+fn html(s: &Summary) -> String {
+    let c = &s.config;
+    let mut o = String::new();
+    let _ = writeln!(o, "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>bench: {}</title>", plot::esc(&c.scene));
+    o += "<style>body{font-family:sans-serif;margin:2em;max-width:1200px} table{border-collapse:collapse} td,th{border:1px solid #ccc;padding:3px 8px;text-align:right} th{background:#f3f3f3} figure{display:inline-block;margin:4px;text-align:center} figcaption{font-size:12px} img{image-rendering:pixelated;width:256px} code{background:#f3f3f3;padding:2px}</style></head><body>\n";
+    let _ = writeln!(o, "<h1>renderer bench: {}</h1>", plot::esc(&c.scene));
+    let _ = writeln!(o, "<p>Reproduce: <code>{}</code></p>", plot::esc(&c.command));
+    let _ = writeln!(
+        o,
+        "<p>{}×{}, spp {:?}, max depth {}, {} threads, seed {} (ground truth: reference, {} spp, seed {}, {}). Network: embedded model (<code>training_data_source = {}</code>{}). relMSE = mean (a−b)²/(b²+10⁻²). Times are render seconds (scene builds apart).</p>",
+        c.width, c.height, c.spp, c.max_depth, c.threads, c.seed, s.ground_truth.spp, s.ground_truth.seed,
+        match (s.ground_truth.cached, s.ground_truth.render_s) {
+            (false, Some(t)) => format!("rendered in {t:.1} s"),
+            (true, Some(t)) => format!("read from the cache; it rendered in {t:.1} s"),
+            _ => "read from the cache".to_string(),
+        },
+        plot::esc(&s.model.training_data_source), if s.model.placeholder { ", a placeholder" } else { "" }
+    );
+    if let (Some(t), Some(e)) = (s.target_seconds, s.target_rel_mse) {
+        let _ = writeln!(o, "<p>Target: the reference's relMSE at {} spp, {e:.4e}, reached in {t:.2} s. The default <code>--lod-rule</code> is <b>{}</b>.</p>", c.spp.last().copied().unwrap_or(0), format!("{:?}", s.default_lod_rule).to_lowercase());
+    }
+    o += "<h2>Speed-ups against reference</h2>\n<table><tr><th>method</th><th>strands</th><th>segments</th><th>build s</th><th>bounces/path</th><th>relMSE at top spp</th><th>error floor</th><th>equal quality</th><th>equal time (at the reference's top-spp time)</th></tr>\n";
+    for m in &s.methods {
+        let last = s.rows.iter().rfind(|r| r.method == m.method);
+        let _ = writeln!(
+            o,
+            "<tr><td style=\"text-align:left\">{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.2}</td><td>{:.4e}</td><td>{:.3e}</td><td style=\"text-align:left\">{}</td><td style=\"text-align:left\">{}</td></tr>",
+            m.method.name(), m.strands, m.segments, m.build_s, last.map_or(0.0, |r| r.bounces_per_path), last.map_or(f64::NAN, |r| r.rel_mse), m.bias_floor, plot::esc(&m.equal_quality_text), plot::esc(&m.equal_time_text)
+        );
+    }
+    o += "</table>\n<h2>relMSE against time</h2>\n<p><img src=\"bench.svg\" style=\"width:720px;image-rendering:auto\" alt=\"log-log plot\"></p>\n";
+    let _ = writeln!(o, "<h2>Images at {} spp and their errors</h2>\n<p>Difference images: per-pixel relative squared error against the ground truth, black = 0 to white = {:.3e} (the 99th percentile over all methods; colour bar along the bottom).</p>", c.spp.last().copied().unwrap_or(0), s.diff_scale);
+    o += "<div><figure><img src=\"ground-truth.png\"><figcaption>ground truth</figcaption></figure>";
+    for m in &c.methods {
+        let _ = write!(o, "<figure><img src=\"{0}.png\"><figcaption>{0}</figcaption></figure>", m.name());
+    }
+    o += "</div>\n<div><figure style=\"width:256px\"></figure>";
+    for m in &c.methods {
+        let _ = write!(o, "<figure><img src=\"{0}-diff.png\"><figcaption>{0}: difference</figcaption></figure>", m.name());
+    }
+    o += "</div>\n<h2>Every render</h2>\n<p>Also in <a href=\"bench.csv\">bench.csv</a>; everything in <a href=\"summary.json\">summary.json</a>.</p>\n<table><tr><th>method</th><th>spp</th><th>seconds</th><th>relMSE</th><th>bounces/path</th><th>network calls</th><th>fur hits per level 0/1/2/3</th></tr>\n";
+    for r in &s.rows {
+        let _ = writeln!(o, "<tr><td style=\"text-align:left\">{}</td><td>{}</td><td>{:.3}</td><td>{:.4e}</td><td>{:.3}</td><td>{}</td><td>{:?}</td></tr>", r.method.name(), r.spp, r.seconds, r.rel_mse, r.bounces_per_path, r.network_calls, r.level_hits);
+    }
+    o += "</table>\n";
+    for m in s.methods.iter().filter(|m| m.levels.is_some()) {
+        let _ = writeln!(o, "<h2>{}: levels</h2>\n<table><tr><th>asset</th><th>level</th><th>K</th><th>built</th><th>median width</th><th>strands</th><th>segments</th><th>aggregate s</th><th>BVH s</th><th>bytes</th></tr>", m.method.name());
+        for l in m.levels.iter().flatten() {
+            let _ = writeln!(o, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.3e}</td><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{}</td></tr>", l.asset, l.level, l.k, l.built, l.width, l.strands, l.segments, l.aggregate_s, l.bvh_build_s, l.bytes);
+        }
+        o += "</table>\n";
+    }
+    o += "</body></html>\n";
+    o
+}
+

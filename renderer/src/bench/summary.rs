@@ -1,0 +1,90 @@
+//! What a bench run produces: a row per render, a summary per method, the whole report.
+
+use super::config::{BenchConfig, BenchMethod};
+use crate::lod::{LevelReport, LodRule};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// One render of one method.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Row {
+    pub method: BenchMethod,
+    pub spp: u32,
+    /// Render seconds (scene build excluded).
+    pub seconds: f64,
+    pub rel_mse: f64,
+    pub mse: f64,
+    pub bounces_per_path: f64,
+    pub strands: u64,
+    pub segments: u64,
+    pub network_calls: u64,
+    /// Fur hits per LoD level.
+    pub level_hits: [u64; 4],
+    /// Read from the cache of an earlier, interrupted or identical run (not rendered now).
+    #[serde(default)]
+    pub resumed: bool,
+}
+
+/// When a method reaches the target error.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Reach {
+    /// Interpolated between two measurements.
+    Reached { seconds: f64 },
+    /// Already below the target at its lowest spp: extrapolated with relMSE ∝ 1/t.
+    Extrapolated { seconds: f64 },
+    /// Not reached within its spp, but its fitted floor is below the target: where the fit
+    /// b + v/spp meets the target, timed at its measured seconds per spp ([`projected_reach`]).
+    Projected { seconds: f64, spp: f64 },
+    NotReached,
+}
+
+/// Per-method results.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodSummary {
+    pub method: BenchMethod,
+    pub build_s: f64,
+    pub strands: u64,
+    pub source_strands: u64,
+    pub segments: u64,
+    pub geometry_bytes: u64,
+    /// `lod` methods: every asset's levels (built or not, width, build time, bytes).
+    pub levels: Option<Vec<LevelReport>>,
+    /// Least-squares relMSE = b + v/spp: b, the converged error floor estimate.
+    pub bias_floor: f64,
+    pub equal_quality: Reach,
+    /// t_ref / time to reach the target (None when not reached).
+    pub equal_quality_speedup: Option<f64>,
+    /// relMSE at the reference's highest-spp time, and relMSE_ref / that.
+    pub rel_mse_at_reference_time: f64,
+    pub equal_time_ratio: f64,
+    /// Human-readable versions of the two speed-ups.
+    pub equal_quality_text: String,
+    pub equal_time_text: String,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GroundTruth {
+    pub path: PathBuf,
+    /// Whether it was read from the cache (no render).
+    pub cached: bool,
+    /// Its render seconds (when rendered in this run, or recorded next to the cached file).
+    pub render_s: Option<f64>,
+    pub spp: u32,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub config: BenchConfig,
+    pub ground_truth: GroundTruth,
+    /// The reference's relMSE at its highest spp and that render's seconds.
+    pub target_rel_mse: Option<f64>,
+    pub target_seconds: Option<f64>,
+    pub default_lod_rule: LodRule,
+    pub model: crate::network::ModelInfo,
+    pub diff_scale: f64,
+    pub rows: Vec<Row>,
+    pub methods: Vec<MethodSummary>,
+}
+

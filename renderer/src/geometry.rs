@@ -1,0 +1,382 @@
+//! Primitives and their exact ray intersections.
+//!
+//! Geometry is stored in `f32` (memory: a strand segment is 32 bytes) and intersected in `f64`
+//! after re-centring the ray origin near the primitive, so thin fibers far from the origin keep
+//! their precision.
+
+use bcsdf::Vec3;
+
+/// A ray with a unit direction.
+#[derive(Clone, Copy, Debug)]
+pub struct Ray {
+    pub o: Vec3,
+    pub d: Vec3,
+}
+
+impl Ray {
+    pub fn new(o: Vec3, d: Vec3) -> Self {
+        Self { o, d }
+    }
+    pub fn at(&self, t: f64) -> Vec3 {
+        self.o + self.d * t
+    }
+}
+
+/// One round segment of a strand: a truncated cone (a cylinder when `r0 == r1`) from `p0` with
+/// radius `r0` to `p1` with radius `r1`. Only the lateral surface is intersected; consecutive
+/// segments of a strand share their end points, so a strand is a closed tube up to the small
+/// wedge-shaped gaps at its bends.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct Segment {
+    pub p0: [f32; 3],
+    pub r0: f32,
+    pub p1: [f32; 3],
+    pub r1: f32,
+}
+
+pub fn v3(a: [f32; 3]) -> Vec3 {
+    Vec3::new(a[0] as f64, a[1] as f64, a[2] as f64)
+}
+pub fn f3(v: Vec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// `Vec3::new(v, v, v)`.
+pub fn splat(v: f64) -> Vec3 {
+    Vec3::new(v, v, v)
+}
+
+/// Entry and exit distances of `ray` through the box [lo, hi] (None when it misses the box or
+/// the box lies behind the origin).
+#[inline]
+pub fn ray_box(ray: &Ray, lo: Vec3, hi: Vec3) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (o, d, l, h) in [(ray.o.x, ray.d.x, lo.x, hi.x), (ray.o.y, ray.d.y, lo.y, hi.y), (ray.o.z, ray.d.z, lo.z, hi.z)] {
+        if d == 0.0 {
+            if o < l || o > h {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d;
+        let (a, b) = ((l - o) * inv, (h - o) * inv);
+        let (a, b) = if a < b { (a, b) } else { (b, a) };
+        t0 = t0.max(a);
+        t1 = t1.min(b);
+    }
+    (t0 <= t1 && t1 >= 0.0).then_some((t0, t1))
+}
+
+/// What a fiber hit reports besides its distance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FiberHit {
+    pub t: f64,
+    /// Unit fiber tangent (the segment axis, from root to tip).
+    pub tangent: Vec3,
+    /// Outward unit surface normal of the cone.
+    pub normal: Vec3,
+    /// Azimuthal offset h ∈ [−1, 1]: signed distance of the ray from the fiber axis, in units of
+    /// the local radius, measured in the normal plane (sign: positive on the side of
+    /// `d × tangent`). The far-field BCSDF integrates over h and does not read it; it is reported
+    /// for near-field models and tests.
+    pub h: f64,
+    /// Position along the segment in [0, 1].
+    pub v: f64,
+}
+
+impl Segment {
+    pub fn new(p0: Vec3, r0: f64, p1: Vec3, r1: f64) -> Self {
+        Self { p0: f3(p0), r0: r0 as f32, p1: f3(p1), r1: r1 as f32 }
+    }
+
+    pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let r = self.r0.max(self.r1);
+        let mut lo = [0f32; 3];
+        let mut hi = [0f32; 3];
+        for k in 0..3 {
+            lo[k] = self.p0[k].min(self.p1[k]) - r;
+            hi[k] = self.p0[k].max(self.p1[k]) + r;
+        }
+        (lo, hi)
+    }
+
+    pub fn max_radius(&self) -> f64 {
+        self.r0.max(self.r1) as f64
+    }
+
+    /// Nearest intersection of the lateral surface with `t ∈ (tmin, tmax)`.
+    pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<FiberHit> {
+        let p0 = v3(self.p0);
+        let p1 = v3(self.p1);
+        let (r0, r1) = (self.r0 as f64, self.r1 as f64);
+        let axis = p1 - p0;
+        let len = axis.length();
+        if !(len > 0.0) {
+            return None;
+        }
+        let u = axis / len;
+        let k = (r1 - r0) / len;
+        // Re-centre the origin at the point of the ray closest to the segment's centre.
+        let c = (p0 + p1) * 0.5;
+        let tc = (c - ray.o).dot(ray.d);
+        let o = ray.at(tc);
+        let d = ray.d;
+        let w = o - p0;
+        let du = d.dot(u);
+        let wu = w.dot(u);
+        let rr = r0 + k * wu;
+        let a = d.dot(d) - du * du * (1.0 + k * k);
+        let b = 2.0 * (w.dot(d) - wu * du - rr * k * du);
+        let cc = w.dot(w) - wu * wu - rr * rr;
+        let mut roots = [f64::NAN; 2];
+        if a.abs() < 1e-14 {
+            // Ray parallel to the cone's generator (or to a cylinder's axis): at most one root.
+            if b.abs() < 1e-300 {
+                return None;
+            }
+            roots[0] = -cc / b;
+        } else {
+            let disc = b * b - 4.0 * a * cc;
+            if disc < 0.0 {
+                return None;
+            }
+            let sq = disc.sqrt();
+            let q = -0.5 * (b + sq.copysign(b));
+            let (x0, x1) = if q == 0.0 { (0.0, 0.0) } else { (q / a, cc / q) };
+            roots = if x0 <= x1 { [x0, x1] } else { [x1, x0] };
+        }
+        for tl in roots {
+            if !tl.is_finite() {
+                continue;
+            }
+            let t = tc + tl;
+            if !(t > tmin && t < tmax) {
+                continue;
+            }
+            let s = wu + tl * du;
+            if !(0.0..=len).contains(&s) {
+                continue;
+            }
+            // Outward normal: radial direction tilted by the taper.
+            let q = w + d * tl - u * s;
+            let ql = q.length();
+            let radial = if ql > 0.0 { q / ql } else { any_perpendicular(u) };
+            let normal = (radial - u * k).normalized();
+            let side = d.cross(u);
+            let sl = side.length();
+            let h = if sl > 1e-12 { (radial.dot(side / sl)).clamp(-1.0, 1.0) } else { 0.0 };
+            return Some(FiberHit { t, tangent: u, normal, h, v: s / len });
+        }
+        None
+    }
+}
+
+fn any_perpendicular(u: Vec3) -> Vec3 {
+    u.orthonormal_basis().0
+}
+
+/// A triangle (single geometric normal from the winding; shading treats both sides alike).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct Triangle {
+    pub v: [[f32; 3]; 3],
+}
+
+impl Triangle {
+    pub fn new(a: Vec3, b: Vec3, c: Vec3) -> Self {
+        Self { v: [f3(a), f3(b), f3(c)] }
+    }
+    pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let mut lo = self.v[0];
+        let mut hi = self.v[0];
+        for p in &self.v[1..] {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        (lo, hi)
+    }
+    pub fn normal(&self) -> Vec3 {
+        let (a, b, c) = (v3(self.v[0]), v3(self.v[1]), v3(self.v[2]));
+        let n = (b - a).cross(c - a);
+        let l = n.length();
+        if l > 0.0 { n / l } else { Vec3::Z }
+    }
+    pub fn area(&self) -> f64 {
+        let (a, b, c) = (v3(self.v[0]), v3(self.v[1]), v3(self.v[2]));
+        0.5 * (b - a).cross(c - a).length()
+    }
+    /// Möller–Trumbore, double precision.
+    pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<f64> {
+        let (a, b, c) = (v3(self.v[0]), v3(self.v[1]), v3(self.v[2]));
+        let e1 = b - a;
+        let e2 = c - a;
+        let p = ray.d.cross(e2);
+        let det = e1.dot(p);
+        if det.abs() < 1e-300 {
+            return None;
+        }
+        let inv = 1.0 / det;
+        let s = ray.o - a;
+        let u = s.dot(p) * inv;
+        if !(0.0..=1.0).contains(&u) {
+            return None;
+        }
+        let q = s.cross(e1);
+        let v = ray.d.dot(q) * inv;
+        if v < 0.0 || u + v > 1.0 {
+            return None;
+        }
+        let t = e2.dot(q) * inv;
+        (t > tmin && t < tmax).then_some(t)
+    }
+}
+
+/// A sphere (surface or light).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sphere {
+    pub center: Vec3,
+    pub radius: f64,
+}
+
+impl Sphere {
+    pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let r = self.radius;
+        (f3(self.center - Vec3::new(r, r, r)), f3(self.center + Vec3::new(r, r, r)))
+    }
+    /// Nearest root in `(tmin, tmax)`, computed from the re-centred origin.
+    pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<f64> {
+        let tc = (self.center - ray.o).dot(ray.d);
+        let q = ray.at(tc) - self.center;
+        let h2 = self.radius * self.radius - q.dot(q);
+        if h2 < 0.0 {
+            return None;
+        }
+        let h = h2.sqrt();
+        [tc - h, tc + h].into_iter().find(|&t| t > tmin && t < tmax)
+    }
+}
+
+/// An infinite plane through `point` with unit `normal` (finite planes become two triangles).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane {
+    pub point: Vec3,
+    pub normal: Vec3,
+}
+
+impl Plane {
+    pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<f64> {
+        let dn = ray.d.dot(self.normal);
+        if dn.abs() < 1e-300 {
+            return None;
+        }
+        let t = (self.point - ray.o).dot(self.normal) / dn;
+        (t > tmin && t < tmax).then_some(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f64, b: f64, eps: f64) -> bool {
+        (a - b).abs() <= eps
+    }
+
+    #[test]
+    fn cylinder_analytic_hit() {
+        // Cylinder along x, radius 0.5; ray along -z from z=5 at offset y=0.3.
+        let s = Segment::new(Vec3::new(-1.0, 0.0, 0.0), 0.5, Vec3::new(1.0, 0.0, 0.0), 0.5);
+        let ray = Ray::new(Vec3::new(0.2, 0.3, 5.0), Vec3::new(0.0, 0.0, -1.0));
+        let hit = s.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        let expect = 5.0 - (0.25f64 - 0.09).sqrt();
+        assert!(close(hit.t, expect, 1e-6), "{} vs {expect}", hit.t);
+        assert!(close(hit.tangent.x, 1.0, 1e-12));
+        assert!(close(hit.h.abs(), 0.6, 1e-6), "h = {}", hit.h);
+        assert!(close(hit.normal.length(), 1.0, 1e-12));
+        assert!(hit.normal.z > 0.0);
+        // Past the end caps: miss.
+        let ray = Ray::new(Vec3::new(1.2, 0.0, 5.0), Vec3::new(0.0, 0.0, -1.0));
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
+        // Outside the radius: miss.
+        let ray = Ray::new(Vec3::new(0.0, 0.51, 5.0), Vec3::new(0.0, 0.0, -1.0));
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
+        // tmax before the surface: miss.
+        let ray = Ray::new(Vec3::new(0.0, 0.0, 5.0), Vec3::new(0.0, 0.0, -1.0));
+        assert!(s.intersect(&ray, 0.0, 4.0).is_none());
+        assert!(close(s.intersect(&ray, 0.0, 4.6).unwrap().t, 4.5, 1e-6));
+    }
+
+    #[test]
+    fn cone_analytic_hit() {
+        // Cone along x from radius 1 at x=0 to radius 0.5 at x=1; at x=0.5 the radius is 0.75.
+        let s = Segment::new(Vec3::ZERO, 1.0, Vec3::X, 0.5);
+        let ray = Ray::new(Vec3::new(0.5, 10.0, 0.0), Vec3::new(0.0, -1.0, 0.0));
+        let hit = s.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        assert!(close(hit.t, 10.0 - 0.75, 1e-6), "{}", hit.t);
+        // The normal tilts toward +x (the cone narrows toward +x): n ∝ (0.5, 1, 0).
+        let n = Vec3::new(0.5, 1.0, 0.0).normalized();
+        assert!(close(hit.normal.dot(n), 1.0, 1e-6), "{:?}", hit.normal);
+        assert!(close(hit.v, 0.5, 1e-6));
+    }
+
+    #[test]
+    fn grazing_rays() {
+        let s = Segment::new(Vec3::new(-1.0, 0.0, 0.0), 0.5, Vec3::new(1.0, 0.0, 0.0), 0.5);
+        // Tangent ray (offset exactly r): touches (double root) or misses, never NaN.
+        let ray = Ray::new(Vec3::new(0.0, 0.5 - 1e-9, 5.0), Vec3::new(0.0, 0.0, -1.0));
+        let hit = s.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        assert!(close(hit.t, 5.0, 1e-3) && hit.h.abs() > 0.999, "{hit:?}");
+        let ray = Ray::new(Vec3::new(0.0, 0.5 + 1e-9, 5.0), Vec3::new(0.0, 0.0, -1.0));
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
+        // Ray along the axis, inside and outside: the lateral surface is never hit.
+        let ray = Ray::new(Vec3::new(-5.0, 0.1, 0.0), Vec3::X);
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
+        let ray = Ray::new(Vec3::new(-5.0, 0.7, 0.0), Vec3::X);
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
+        // Nearly parallel ray entering through the lateral surface.
+        let d = Vec3::new(1.0, -1e-3, 0.0).normalized();
+        let ray = Ray::new(Vec3::new(-1.0, 0.5005, 0.0), d);
+        let hit = s.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        assert!(close(hit.t, 0.5, 1e-3), "{}", hit.t);
+        // A far-away ray still resolves a thin fiber.
+        let thin = Segment::new(Vec3::new(-1e-3, 100.0, 0.0), 1e-5, Vec3::new(1e-3, 100.0, 0.0), 1e-5);
+        let ray = Ray::new(Vec3::new(0.0, 0.0, 0.0), Vec3::Y);
+        let hit = thin.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        assert!(close(hit.t, 100.0 - 1e-5, 1e-9), "{}", hit.t);
+    }
+
+    #[test]
+    fn rays_starting_on_the_surface() {
+        let s = Segment::new(Vec3::new(-1.0, 0.0, 0.0), 0.5, Vec3::new(1.0, 0.0, 0.0), 0.5);
+        let p = Vec3::new(0.0, 0.0, 0.5);
+        // Outward: no hit beyond the origin (with tmin = 0 the root at t≈0 may only appear ≤ 1e-9).
+        let ray = Ray::new(p, Vec3::new(0.3, 0.2, 1.0).normalized());
+        if let Some(h) = s.intersect(&ray, 0.0, f64::INFINITY) {
+            assert!(h.t < 1e-9, "{h:?}");
+        }
+        // Inward: the exit point on the far side is the only hit past a tiny tmin.
+        let ray = Ray::new(p, Vec3::new(0.0, 0.0, -1.0));
+        let h = s.intersect(&ray, 1e-9, f64::INFINITY).unwrap();
+        assert!(close(h.t, 1.0, 1e-6));
+    }
+
+    #[test]
+    fn triangle_sphere_plane() {
+        let tri = Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y);
+        let ray = Ray::new(Vec3::new(0.25, 0.25, 1.0), Vec3::new(0.0, 0.0, -1.0));
+        assert!(close(tri.intersect(&ray, 0.0, 10.0).unwrap(), 1.0, 1e-12));
+        let ray = Ray::new(Vec3::new(0.75, 0.75, 1.0), Vec3::new(0.0, 0.0, -1.0));
+        assert!(tri.intersect(&ray, 0.0, 10.0).is_none());
+        assert!(close(tri.area(), 0.5, 1e-12));
+        let sph = Sphere { center: Vec3::new(0.0, 0.0, -5.0), radius: 1.0 };
+        let ray = Ray::new(Vec3::ZERO, Vec3::new(0.0, 0.0, -1.0));
+        assert!(close(sph.intersect(&ray, 0.0, 100.0).unwrap(), 4.0, 1e-12));
+        assert!(close(sph.intersect(&ray, 4.5, 100.0).unwrap(), 6.0, 1e-12));
+        let pl = Plane { point: Vec3::new(0.0, -1.0, 0.0), normal: Vec3::Y };
+        let ray = Ray::new(Vec3::ZERO, Vec3::new(0.0, -1.0, 1.0).normalized());
+        assert!(close(pl.intersect(&ray, 0.0, 100.0).unwrap(), 2f64.sqrt(), 1e-12));
+    }
+}

@@ -1,0 +1,95 @@
+//! Next-event estimation: one light sample per vertex, its shadow ray, and the transmittance
+//! of aggregated strands that the shadow ray crosses.
+
+use super::bsdf::Bsdf;
+use super::counters::Counters;
+use super::mis::power_heuristic;
+use super::settings::MeasureSwitches;
+use crate::geometry::Ray;
+use crate::lod::ConeState;
+use crate::scene::{Hit, HitKind, Scene, Skip};
+use bcsdf::aggregated::direct_transmission;
+use bcsdf::sampling::Rng;
+use bcsdf::{Rgb, Vec3};
+
+/// Where a shadow ray leaves from and what it must not re-hit.
+pub(super) struct ShadowOrigin<'a> {
+    pub spawn_skip: Skip,
+    pub cone: ConeState,
+    pub origin: &'a dyn Fn(Vec3) -> Vec3,
+}
+
+/// The NEE contribution `beta · f · L_e · (visibility · w / pdf)` of one light sample at `hit`
+/// (MIS-weighted against BSDF sampling with the power heuristic; delta lights unweighted), or
+/// None when the sample contributes nothing.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from: &ShadowOrigin, network: bool, measure: &MeasureSwitches, rng: &mut Rng, c: &mut Counters) -> Option<Rgb> {
+    let lights = scene.lights();
+    let li_index = lights.choose(rng.uniform());
+    let p_sel = lights.prob(li_index);
+    let (u0, u1) = (rng.uniform(), rng.uniform());
+    let ls = lights.sample(li_index, hit.p, u0, u1)?;
+    if ls.radiance.is_black() {
+        return None;
+    }
+    let (f, bpdf) = bsdf.eval_pdf(ls.wi);
+    if f.is_black() {
+        return None;
+    }
+    c.shadow_rays += 1;
+    let sray = Ray::new((from.origin)(ls.wi), ls.wi);
+    let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-9) } else { f64::INFINITY };
+    let visible = if network {
+        transmittance(scene, &sray, tmax, &from.spawn_skip, from.cone, rng)
+    } else if measure.shadow_closest {
+        let blocked = scene.intersect_cone(&sray, &from.spawn_skip, from.cone).is_some_and(|h| h.t < tmax && !matches!(h.kind, HitKind::Light(_)));
+        if blocked { 0.0 } else { 1.0 }
+    } else if scene.occluded_cone(&sray, tmax, &from.spawn_skip, from.cone) {
+        0.0
+    } else {
+        1.0
+    };
+    if !(visible > 0.0) {
+        return None;
+    }
+    let lpdf = p_sel * ls.pdf;
+    let w = if ls.delta { 1.0 } else { power_heuristic(lpdf, bpdf) };
+    Some(beta * f * ls.radiance * (visible * w / lpdf))
+}
+
+/// Fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit, else the product of
+/// A_d(N, ρ) over the aggregated strands crossed (their direct transport; see `trace`). Closest-hit
+/// steps instead of one any-hit query, so only the methods with aggregated strands use it. Once
+/// the product falls below [`TRANSMITTANCE_ROULETTE`] each further crossing plays Russian
+/// roulette (survive with probability ½, weight × 2): unbiased, and a shadow ray through dense fur
+/// stops after a few crossings instead of walking through all of them.
+pub(super) fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
+    let (mut tr, mut travelled) = (1.0, 0.0);
+    let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
+    loop {
+        let Some(h) = scene.intersect_cone(&r, &sk, cn) else { return tr };
+        if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
+            return tr;
+        }
+        let HitKind::Fiber { strand, .. } = h.kind else { return 0.0 };
+        let (n, rho) = scene.aggregate_of(strand, h.prim);
+        if n <= 1 {
+            return 0.0;
+        }
+        tr *= crate::lod::crossing_transmission(direct_transmission(n as f64, rho), h.crossing);
+        if tr < TRANSMITTANCE_ROULETTE {
+            if rng.uniform() < 0.5 {
+                return 0.0;
+            }
+            tr *= 2.0;
+        }
+        travelled += h.t;
+        cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
+        sk = scene.fiber_skip(&h);
+        r = Ray::new(h.p, r.d);
+    }
+}
+
+/// Shadow-ray transmittance below which crossings play Russian roulette (see `transmittance`).
+const TRANSMITTANCE_ROULETTE: f64 = 0.1;
+

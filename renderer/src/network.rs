@@ -1,0 +1,244 @@
+//! The network that shades aggregated hits, and how it is evaluated: inline (one call for the
+//! three colour channels per hit) or `--inference cached` (tabulated once per scene).
+//!
+//! Cached tables: for every (fur material, N > 1) of the scene's strands, the 15 decoded outputs
+//! of the three channels on [`RHO_NODES`] densities, log-spaced over the network's ρ domain, by
+//! [`THETA_NODES`] incident angles uniform over [−π/2, π/2], interpolated bilinearly in
+//! (ln ρ, θ_i). Invariant: interpolating decoded values keeps every output in its range (a
+//! convex combination of in-range values); ρ and θ_i outside the grid are clamped to it, as the
+//! network clamps its inputs to its domain.
+
+use crate::lod::InferenceMode;
+use crate::material::Material;
+use bcsdf::aggregated::{AggregatedOutputs, OUTPUT_COUNT, RHO_DOMAIN};
+use bcsdf::FurBcsdf;
+use inference::Mlp;
+use std::path::Path;
+use std::sync::Arc;
+
+/// θ_i nodes per table.
+pub const THETA_NODES: usize = 64;
+/// ρ nodes per table.
+pub const RHO_NODES: usize = 16;
+
+const VALUES: usize = 3 * OUTPUT_COUNT;
+
+/// One (material, N) table: `values[rho_node * THETA_NODES + theta_node]`, three channels of
+/// 15 outputs each.
+#[derive(Clone, Debug)]
+struct Table {
+    values: Vec<[f32; VALUES]>,
+}
+
+/// All tables of a scene, sorted by (material, N).
+#[derive(Clone, Debug, Default)]
+pub struct Tables {
+    keys: Vec<(u32, u32)>,
+    tables: Vec<Table>,
+    /// Seconds spent building them.
+    pub build_s: f64,
+}
+
+fn theta_node(j: usize) -> f64 {
+    let (a, b) = bcsdf::aggregated::THETA_I_DOMAIN;
+    a + (b - a) * j as f64 / (THETA_NODES - 1) as f64
+}
+
+fn rho_node(i: usize) -> f64 {
+    let (a, b) = (RHO_DOMAIN.0.ln(), RHO_DOMAIN.1.ln());
+    (a + (b - a) * i as f64 / (RHO_NODES - 1) as f64).exp()
+}
+
+/// Cell index and weight of `x` on `n` unit-spaced nodes (clamped).
+#[inline]
+fn cell(x: f64, n: usize) -> (usize, f64) {
+    let x = if x.is_finite() { x.clamp(0.0, (n - 1) as f64) } else { 0.0 };
+    let i = (x.floor() as usize).min(n - 2);
+    (i, x - i as f64)
+}
+
+impl Tables {
+    /// Tables for the `(material, N)` pairs (duplicates and N ≤ 1 are ignored), on the current
+    /// rayon pool. Fails if the network refuses an input (never for finite parameters).
+    pub fn build(model: &Mlp, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Tables, inference::InferenceError> {
+        use rayon::prelude::*;
+        let t0 = std::time::Instant::now();
+        let mut keys: Vec<(u32, u32)> = pairs.into_iter().filter(|&(_, n)| n > 1).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let mut tables = Vec::with_capacity(keys.len());
+        for &(m, n) in &keys {
+            let Some(Material::Fur(f)) = materials.get(m as usize) else { continue };
+            let params = f.params();
+            let values: Vec<[f32; VALUES]> = (0..RHO_NODES * THETA_NODES)
+                .into_par_iter()
+                .map(|k| {
+                    let o = model.predict_rgb(params, rho_node(k / THETA_NODES), n as f64, theta_node(k % THETA_NODES))?;
+                    let mut v = [0f32; VALUES];
+                    for c in 0..3 {
+                        for (j, x) in o[c].to_array().iter().enumerate() {
+                            v[c * OUTPUT_COUNT + j] = *x as f32;
+                        }
+                    }
+                    Ok(v)
+                })
+                .collect::<Result<_, inference::InferenceError>>()?;
+            tables.push(Table { values });
+        }
+        keys.retain(|&(m, _)| matches!(materials.get(m as usize), Some(Material::Fur(_))));
+        Ok(Tables { keys, tables, build_s: t0.elapsed().as_secs_f64() })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// Number of tables.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    /// Bytes of table values.
+    pub fn bytes(&self) -> usize {
+        self.tables.iter().map(|t| t.values.len() * VALUES * 4).sum()
+    }
+
+    /// The interpolated outputs for `(material, N)` at (ρ, θ_i), or None without a table.
+    #[inline]
+    pub fn lookup(&self, material: u32, n: u32, rho: f64, theta_i: f64) -> Option<[AggregatedOutputs; 3]> {
+        let k = self.keys.binary_search(&(material, n)).ok()?;
+        let t = &self.tables[k];
+        let (l0, l1) = (RHO_DOMAIN.0.ln(), RHO_DOMAIN.1.ln());
+        let (ri, rw) = cell((rho.max(1e-300).ln() - l0) / (l1 - l0) * (RHO_NODES - 1) as f64, RHO_NODES);
+        let (a, b) = bcsdf::aggregated::THETA_I_DOMAIN;
+        let (ti, tw) = cell((theta_i - a) / (b - a) * (THETA_NODES - 1) as f64, THETA_NODES);
+        let at = |i: usize, j: usize| &t.values[i * THETA_NODES + j];
+        let (v00, v01, v10, v11) = (at(ri, ti), at(ri, ti + 1), at(ri + 1, ti), at(ri + 1, ti + 1));
+        let w = [(1.0 - rw) * (1.0 - tw), (1.0 - rw) * tw, rw * (1.0 - tw), rw * tw];
+        let mut out = [[0f64; OUTPUT_COUNT]; 3];
+        for c in 0..3 {
+            for j in 0..OUTPUT_COUNT {
+                let q = c * OUTPUT_COUNT + j;
+                out[c][j] = w[0] * v00[q] as f64 + w[1] * v01[q] as f64 + w[2] * v10[q] as f64 + w[3] * v11[q] as f64;
+            }
+        }
+        Some(out.map(AggregatedOutputs::from_array))
+    }
+}
+
+/// The embedded default model, shared.
+pub fn default_model() -> Arc<Mlp> {
+    inference::shared_default_model().clone()
+}
+
+/// The network behind `aggregated` and `lod`, as recorded in the statistics and bench reports.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ModelInfo {
+    /// `embedded` or the `--model` path.
+    pub path: String,
+    /// The weights' `training_data_source` metadata.
+    pub training_data_source: String,
+    /// Whether the weights' `note` marks them as a placeholder (no physical meaning).
+    pub placeholder: bool,
+}
+
+impl ModelInfo {
+    /// What `model`'s metadata says of it; `path` is None for the embedded default.
+    pub fn of(model: &Mlp, path: Option<&Path>) -> ModelInfo {
+        let m = model.metadata();
+        let get = |k: &str| m.get(k).cloned().unwrap_or_default();
+        ModelInfo {
+            path: path.map_or_else(|| "embedded".to_string(), |p| p.display().to_string()),
+            training_data_source: get("training_data_source"),
+            placeholder: get("note").contains("PLACEHOLDER"),
+        }
+    }
+}
+
+/// Where a hit's aggregated outputs came from.
+#[derive(Clone, Copy, Debug)]
+pub enum Outputs {
+    /// Interpolated from the `cached` tables.
+    Table([AggregatedOutputs; 3]),
+    /// One network call for the three channels.
+    Network([AggregatedOutputs; 3]),
+    /// The network refused its inputs (non-finite); the hit falls back to the single fiber.
+    Refused,
+}
+
+/// The model a scene evaluates and its tables.
+#[derive(Clone, Debug)]
+pub struct Network {
+    model: Arc<Mlp>,
+    mode: InferenceMode,
+    tables: Tables,
+}
+
+impl Network {
+    /// `model` evaluated as `mode` says; for `cached`, tabulated for the `(material, N)` pairs.
+    pub fn new(model: Arc<Mlp>, mode: InferenceMode, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Network, inference::InferenceError> {
+        let tables = match mode {
+            InferenceMode::Cached => Tables::build(&model, materials, pairs)?,
+            InferenceMode::Inline => Tables::default(),
+        };
+        Ok(Network { model, mode, tables })
+    }
+
+    pub fn model(&self) -> &Mlp {
+        &self.model
+    }
+
+    pub fn tables(&self) -> &Tables {
+        &self.tables
+    }
+
+    /// The aggregated outputs of fiber `fur` (material index `material`) in a bundle of
+    /// `n` fibers at density `rho`, seen at incidence `theta_i`.
+    #[inline]
+    pub fn outputs(&self, fur: &FurBcsdf, material: u32, n: u32, rho: f64, theta_i: f64) -> Outputs {
+        if self.mode == InferenceMode::Cached {
+            if let Some(o) = self.tables.lookup(material, n, rho, theta_i) {
+                return Outputs::Table(o);
+            }
+        }
+        match self.model.predict_rgb(fur.params(), rho, n as f64, theta_i) {
+            Ok(o) => Outputs::Network(o),
+            Err(_) => Outputs::Refused,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn red_fox() -> Vec<Material> {
+        vec![Material::Lambert(bcsdf::Rgb::ONE), Material::Fur(Box::new(bcsdf::FurBcsdf::new(bcsdf::FiberParams::preset("red-fox").unwrap())))]
+    }
+
+    #[test]
+    fn tables_reproduce_the_network_at_their_nodes_and_stay_close_between() {
+        let model = inference::default_model();
+        let mats = red_fox();
+        let t = Tables::build(model, &mats, [(1, 8), (1, 8), (1, 1), (0, 8)]).unwrap();
+        assert_eq!(t.len(), 1, "duplicates, N = 1 and non-fur materials get no table");
+        assert!(t.lookup(1, 9, 0.1, 0.0).is_none());
+        let Material::Fur(f) = &mats[1] else { unreachable!() };
+        let exact = model.predict_rgb(f.params(), rho_node(3), 8.0, theta_node(10)).unwrap();
+        let got = t.lookup(1, 8, rho_node(3), theta_node(10)).unwrap();
+        for c in 0..3 {
+            for (a, b) in exact[c].to_array().iter().zip(got[c].to_array()) {
+                assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
+            }
+        }
+        // Between nodes, finite and inside the decoded ranges of the corner values.
+        let mut rng = bcsdf::sampling::Rng::new(2);
+        for _ in 0..200 {
+            let rho = 0.05 + 0.55 * rng.uniform();
+            let th = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let o = t.lookup(1, 8, rho, th).unwrap();
+            assert!(o.iter().all(|c| c.to_array().iter().all(|v| v.is_finite())));
+            assert!(o.iter().all(|c| c.u > 0.0 && c.u < 1.0));
+        }
+    }
+}

@@ -1,0 +1,209 @@
+//! Ray queries on a built scene: closest hit and occlusion, with the `lod` level choice.
+
+use super::{Hit, HitKind, Scene, Skip, NO_PRIM, PLANE_BASE};
+use crate::geometry::{v3, Ray};
+use crate::light::Light;
+use crate::lod::ConeState;
+
+/// A primitive id (BVH id space, or `PLANE_BASE + i`) decoded into its array and index.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Prim {
+    Segment(usize),
+    Triangle(usize),
+    Sphere(usize),
+    Plane(usize),
+}
+
+impl Scene {
+    #[inline]
+    fn prim(&self, id: u32) -> Prim {
+        let nseg = self.strands.segments.len() as u32;
+        let ntri = self.surfaces.triangles.len() as u32;
+        if id >= PLANE_BASE {
+            Prim::Plane((id - PLANE_BASE) as usize)
+        } else if id < nseg {
+            Prim::Segment(id as usize)
+        } else if id < nseg + ntri {
+            Prim::Triangle((id - nseg) as usize)
+        } else {
+            Prim::Sphere((id - nseg - ntri) as usize)
+        }
+    }
+
+    /// Tests primitive `id` (BVH id space).
+    #[inline]
+    pub fn test_prim(&self, id: u32, ray: &Ray, tmax: f64, skip: &Skip) -> Option<f64> {
+        if id == skip.prim {
+            return None;
+        }
+        match self.prim(id) {
+            Prim::Segment(i) => {
+                let h = self.strands.segments[i].intersect(ray, 0.0, tmax)?;
+                if self.strands.seg_strand[i] == skip.strand && h.t < skip.strand_t {
+                    return None;
+                }
+                Some(h.t)
+            }
+            Prim::Triangle(i) => self.surfaces.triangles[i].intersect(ray, 0.0, tmax),
+            Prim::Sphere(i) => self.surfaces.spheres[i].intersect(ray, 0.0, tmax),
+            Prim::Plane(i) => self.surfaces.planes[i].0.intersect(ray, 0.0, tmax),
+        }
+    }
+
+    /// The [`Skip`] for rays leaving the fiber of `hit`.
+    pub fn fiber_skip(&self, hit: &Hit) -> Skip {
+        let HitKind::Fiber { strand, radius } = hit.kind else {
+            return Skip { prim: hit.prim, ..Skip::NONE };
+        };
+        Skip { prim: hit.prim, strand, strand_t: 4.0 * radius as f64 }
+    }
+
+    /// Closest hit with geometry or an emitting sphere (a camera ray's level choice for `lod`).
+    pub fn intersect(&self, ray: &Ray, skip: &Skip) -> Option<Hit> {
+        self.intersect_cone(ray, skip, ConeState::default())
+    }
+
+    /// [`Self::intersect`] for a ray with cone state `cone` (the level choice of `lod`).
+    pub fn intersect_cone(&self, ray: &Ray, skip: &Skip, cone: ConeState) -> Option<Hit> {
+        let mut tmax = f64::INFINITY;
+        let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip));
+        let mut best_level = 0u8;
+        if let Some(id) = best {
+            // A fur hit in the scene's BVH belongs to an asset with one built level.
+            if !self.levels.assets.is_empty() && (id as usize) < self.strands.segments.len() {
+                let ai = self.fur_asset(self.strands.seg_strand[id as usize]);
+                best_level = self.levels.assets[ai].single_level.unwrap_or(0);
+            }
+        }
+        for a in self.levels.multi_level() {
+            let Some((l, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
+            if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip)) {
+                best = Some(id);
+                best_level = l as u8;
+            }
+        }
+        for (i, (pl, _)) in self.surfaces.planes.iter().enumerate() {
+            let id = PLANE_BASE + i as u32;
+            if id == skip.prim {
+                continue;
+            }
+            if let Some(t) = pl.intersect(ray, 0.0, tmax) {
+                tmax = t;
+                best = Some(id);
+            }
+        }
+        let mut light_hit = None;
+        for (i, l) in self.lights.lights().iter().enumerate() {
+            if let Light::Sphere { sphere, .. } = l {
+                if let Some(t) = sphere.intersect(ray, 0.0, tmax) {
+                    tmax = t;
+                    light_hit = Some((i as u32, sphere.center));
+                }
+            }
+        }
+        let t = tmax;
+        let p = ray.at(t);
+        let surface = |n, material, prim| Hit { t, p, n, kind: HitKind::Surface, material, h: 0.0, prim, level: 0, crossing: 1.0 };
+        if let Some((li, centre)) = light_hit {
+            return Some(Hit { kind: HitKind::Light(li), ..surface((p - centre).normalized(), 0, NO_PRIM) });
+        }
+        let id = best?;
+        Some(match self.prim(id) {
+            Prim::Plane(i) => {
+                let (pl, m) = &self.surfaces.planes[i];
+                surface(pl.normal, *m, id)
+            }
+            Prim::Segment(i) => {
+                let seg = &self.strands.segments[i];
+                // Re-run the exact test for the tangent (cheap: one primitive).
+                let fh = seg.intersect(ray, 0.0, f64::INFINITY).filter(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
+                let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
+                let strand = self.strands.seg_strand[i];
+                let crossing = match fh {
+                    Some(f) if f.normal.dot(ray.d) > 0.0 && self.strands.strand_n.get(strand as usize).is_some_and(|&n| n > 1) => {
+                        let radius = seg.r0 as f64 + (seg.r1 as f64 - seg.r0 as f64) * f.v.clamp(0.0, 1.0);
+                        crate::lod::exit_crossing(t, radius, ray.d.dot(f.tangent))
+                    }
+                    _ => 1.0,
+                };
+                Hit {
+                    t,
+                    p,
+                    n: tangent,
+                    kind: HitKind::Fiber { strand, radius: seg.r0.max(seg.r1) },
+                    material: self.fur_material(strand),
+                    h: fh.map_or(0.0, |h| h.h),
+                    prim: id,
+                    level: best_level,
+                    crossing,
+                }
+            }
+            Prim::Triangle(i) => surface(self.surfaces.triangles[i].normal(), self.surfaces.tri_material[i], id),
+            Prim::Sphere(i) => {
+                let s = &self.surfaces.spheres[i];
+                surface((p - s.center).normalized(), self.surfaces.sphere_material[i], id)
+            }
+        })
+    }
+
+    /// Whether anything blocks the ray before `tmax` (emitting spheres do not block).
+    pub fn occluded(&self, ray: &Ray, tmax: f64, skip: &Skip) -> bool {
+        self.occluded_cone(ray, tmax, skip, ConeState::default())
+    }
+
+    /// [`Self::occluded`] for a ray with cone state `cone` (the level choice of `lod`).
+    pub fn occluded_cone(&self, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState) -> bool {
+        for (i, (pl, _)) in self.surfaces.planes.iter().enumerate() {
+            if PLANE_BASE + i as u32 != skip.prim && pl.intersect(ray, 0.0, tmax).is_some() {
+                return true;
+            }
+        }
+        if self.bvh.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
+            return true;
+        }
+        for a in self.levels.multi_level() {
+            let Some((_, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
+            if b.any(ray, tmax, |id| self.test_prim(id, ray, tmax, skip).is_some()) {
+                return true;
+            }
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::accel::BvhKind;
+        use bcsdf::sampling::Rng;
+    use bcsdf::Vec3;
+
+    #[test]
+    fn both_bvh_kinds_agree_on_a_fur_scene() {
+        let a = crate::load::build_with("furball", BvhKind::Obvhs).unwrap();
+        let b = crate::load::build_with("furball", BvhKind::Sah4).unwrap();
+        assert_eq!(a.bvh().kind(), BvhKind::Obvhs);
+        let mut rng = Rng::new(4);
+        let mut hits = 0;
+        for i in 0..3000 {
+            let ray = if i % 2 == 0 {
+                a.camera().ray(rng.uniform(), rng.uniform(), 1.0)
+            } else {
+                // Rays from inside the fur in random directions.
+                let o = Vec3::new(rng.uniform() - 0.5, rng.uniform(), rng.uniform() - 0.5) * 0.12;
+                let z = 1.0 - 2.0 * rng.uniform();
+                let r = (1.0 - z * z).max(0.0).sqrt();
+                let p = std::f64::consts::TAU * rng.uniform();
+                Ray::new(o, Vec3::new(r * p.cos(), r * p.sin(), z))
+            };
+            let ha = a.intersect(&ray, &Skip::NONE).map(|h| h.t);
+            let hb = b.intersect(&ray, &Skip::NONE).map(|h| h.t);
+            assert_eq!(ha, hb, "ray {i}");
+            hits += ha.is_some() as usize;
+            for tmax in [f64::INFINITY, ha.unwrap_or(1.0) * 0.999] {
+                assert_eq!(a.occluded(&ray, tmax, &Skip::NONE), b.occluded(&ray, tmax, &Skip::NONE), "ray {i}");
+            }
+        }
+        assert!(hits > 1000);
+    }
+}

@@ -1,0 +1,362 @@
+//! Aggregated geometry and the `naive` / `aggregated` methods.
+
+use renderer::accel::BvhKind;
+use renderer::lod::{InferenceMode, LodOptions, LodRule, Method, LEVEL_GROUP_SIZES};
+use renderer::{render, Image, Settings};
+use renderer::scene::Scene;
+use std::sync::atomic::AtomicBool;
+
+fn build(name: &str, method: Method, k: u32) -> Scene {
+    let src = renderer::builtins::builtin(name).unwrap();
+    let spec = renderer::parse(&src, name).unwrap();
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), LodOptions { method, group_size: k, ..Default::default() }).unwrap()
+}
+
+fn run(scene: &Scene, s: &Settings, threads: usize) -> Image {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| render(scene, s, &AtomicBool::new(false), &|| {}))
+}
+
+#[test]
+fn aggregated_scenes_account_for_every_strand() {
+    let reference = build("furball", Method::Reference, 8);
+    for k in [1, 8, 64] {
+        let s = build("furball", Method::Naive, k);
+        assert_eq!(s.source_strands(), reference.strand_count());
+        assert_eq!(s.strands().strand_n.len() as u64, s.strand_count());
+        assert_eq!(s.strands().strand_n.iter().map(|&n| n as u64).sum::<u64>(), reference.strand_count(), "K = {k}");
+        assert_eq!(s.strand_count(), reference.strand_count().div_ceil(k as u64));
+        assert_eq!(s.strands().seg_rho.len(), s.strands().segments.len());
+        // Aggregated strands are at least as thick as the thickest fiber they replace at the
+        // root (all strands of an asset share root radius and taper).
+        let r_ref = reference.strands().segments.iter().map(|g| g.r0.max(g.r1)).fold(0.0f32, f32::max);
+        let r_root_min = s.strands().segments.iter().map(|g| g.r0.max(g.r1)).fold(f32::INFINITY, f32::min);
+        if k > 1 {
+            assert!(r_root_min >= r_ref * 0.3 * 0.999, "K = {k}: {r_root_min} < tip of {r_ref}");
+        }
+    }
+    assert!(build("furball", Method::Aggregated, 1).strands().segments.len() == reference.strands().segments.len());
+}
+
+#[test]
+fn bad_group_sizes_are_named_errors() {
+    let src = renderer::builtins::builtin("furball").unwrap();
+    let spec = renderer::parse(&src, "furball").unwrap();
+    let e = Scene::build_lod(&spec, "f", std::path::Path::new("."), BvhKind::default(), LodOptions { method: Method::Naive, group_size: 0, ..Default::default() })
+        .unwrap_err();
+    assert_eq!(e.to_string(), "--group-size must be in [1, 1000] (the network's N domain), got 0");
+}
+
+#[test]
+fn aggregated_method_renders_finite_deterministic_images() {
+    let scene = build("furball", Method::Aggregated, 8);
+    let s = Settings { width: 24, height: 24, spp: 2, max_depth: 64, seed: 3, tile: 8, ..Default::default() };
+    let a = run(&scene, &s, 1);
+    let b = run(&scene, &Settings { tile: 5, ..s.clone() }, 2);
+    assert_eq!(a.counters.invalid_samples, 0);
+    assert_eq!(a.counters.inference_errors, 0);
+    assert!(a.counters.network_calls > 0, "{:?}", a.counters);
+    // Direct transport is taken as null collisions: some hits on aggregates pass straight through.
+    assert!(a.counters.pass_throughs > 0, "{:?}", a.counters);
+    for p in &a.pixels {
+        assert!(p.is_finite() && p.0.iter().all(|&c| c >= 0.0), "{p:?}");
+    }
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters, b.counters);
+}
+
+// The aggregated white furnace (1 ± 2%) is an end-to-end test: tests/tests/furnace.rs.
+
+/// Diagnostics (run with `--ignored --nocapture`): the network's energies for the built-in
+/// presets against the single fiber's albedo.
+#[test]
+#[ignore]
+fn probe_network_energies() {
+    use bcsdf::aggregated::{direct_transmission, AggregatedBcsdf};
+    use bcsdf::{FiberParams, FurBcsdf, Vec3};
+    for (k, v) in inference::default_model().metadata() {
+        eprintln!("model {k}: {}", v.chars().take(200).collect::<String>());
+    }
+    for name in ["red-fox", "lossless", "dark"] {
+        let p = FiberParams::preset(name).unwrap();
+        for (n, rho) in [(8.0, 0.6), (8.0, 0.2), (8.0, 0.05), (64.0, 0.3), (64.0, 0.05)] {
+            for theta in [0.0f64, 0.6] {
+                let wo = Vec3::new(theta.sin(), theta.cos(), 0.0);
+                let o = inference::default_model().predict_rgb(&p, rho, n, theta).unwrap();
+                let a_d = direct_transmission(n, rho);
+                let agg = AggregatedBcsdf::new(FurBcsdf::new(p), rho, n, a_d);
+                let f = agg.prepare(wo, &o);
+                let single = FurBcsdf::new(p).prepare(wo).albedo();
+                eprintln!(
+                    "{name} N={n} rho={rho} th={theta}: single {:?}  raw u {:.3} At {:.3} Am {:.3} Ab {:.3} (green)  A_d {a_d:.3}  repaired albedo {:?} {:?}",
+                    single.0, o[1].u, o[1].a_t, o[1].a_m, o[1].a_b, f.albedo().0, f.repairs()
+                );
+            }
+        }
+    }
+    for k in [8, 64] {
+        let sc = build("furball", Method::Aggregated, k);
+        let mut h = [0usize; 6];
+        for &r in &sc.strands().seg_rho {
+            h[(((r - 0.05) / 0.1) as usize).min(5)] += 1;
+        }
+        let at_min = sc.strands().seg_rho.iter().filter(|&&r| r <= 0.0501).count();
+        eprintln!("furball K={k}: rho histogram (0.05-wide bins of 0.1 from 0.05) {h:?}, at the 0.05 floor {at_min} of {}", sc.strands().seg_rho.len());
+    }
+}
+
+#[test]
+fn cli_methods_and_named_errors() {
+    let dir = std::env::temp_dir().join(format!("furlod-lod-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stem = dir.join("agg");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_renderer"))
+        .args(["render", "furball", "--width", "8", "--height", "8", "--spp", "1", "--method", "aggregated", "--group-size", "64", "-q", "-o"])
+        .arg(&stem)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(stem.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(json["method"], "aggregated");
+    assert_eq!(json["group_size"], 64);
+    assert_eq!(json["source_strands"], 3000);
+    assert_eq!(json["strands"], 47);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_renderer"))
+        .args(["render", "furball", "--method", "naive", "--group-size", "5000", "-q", "-o"])
+        .arg(&stem)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&out.stderr).trim(), "error: --group-size must be in [1, 1000] (the network's N domain), got 5000");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn build_opts(name: &str, lod: LodOptions) -> Scene {
+    let src = renderer::builtins::builtin(name).unwrap();
+    let spec = renderer::parse(&src, name).unwrap();
+    Scene::build_lod(&spec, name, std::path::Path::new("."), BvhKind::default(), lod).unwrap()
+}
+
+fn lod(rule: LodRule, height: u32, build_all: bool) -> LodOptions {
+    LodOptions { method: Method::Lod, rule, image_height: height, build_all_levels: build_all, ..Default::default() }
+}
+
+#[test]
+fn every_level_of_the_hierarchy_covers_every_strand() {
+    let scene = build_opts("critters", lod(LodRule::Bounce, 32, true));
+    assert_eq!(scene.levels().assets.len(), scene.fur().len());
+    for (a, asset) in scene.levels().assets.iter().zip(scene.fur()) {
+        let grown = a.rank.len() as u64;
+        // The Morton ranks are a permutation of the strands.
+        let mut r = a.rank.clone();
+        r.sort_unstable();
+        assert!(r.iter().enumerate().all(|(i, &x)| i as u32 == x));
+        for (lev, &k) in a.levels.iter().zip(&LEVEL_GROUP_SIZES) {
+            assert!(lev.built, "build_all_levels builds K = {k}");
+            assert_eq!(lev.k, k);
+            assert_eq!(lev.strands as u64, grown.div_ceil(k as u64));
+            let n: u64 = (lev.first_strand..lev.first_strand + lev.strands).map(|s| scene.strands().strand_n[s as usize] as u64).sum();
+            assert_eq!(n, grown, "K = {k}: every grown strand is in exactly one aggregate");
+            assert!(lev.first_strand >= asset.first_strand && lev.first_strand + lev.strands <= asset.first_strand + asset.strands);
+        }
+        // Coarser levels are wider.
+        assert!(a.widths.windows(2).all(|w| w[0] < w[1]), "{:?}", a.widths);
+    }
+    assert_eq!(scene.strands().seg_rho.len(), scene.strands().segments.len());
+}
+
+#[test]
+fn unselectable_levels_are_not_built_and_pruning_does_not_change_the_image() {
+    // At 32 pixels the footprint rule can select only level 0 on furball; the bounce rule adds K = 64.
+    let s = Settings { width: 32, height: 32, spp: 2, max_depth: 32, seed: 5, tile: 8, ..Default::default() };
+    for rule in [LodRule::Footprint, LodRule::Bounce] {
+        let pruned = build_opts("furball", lod(rule, 32, false));
+        let all = build_opts("furball", lod(rule, 32, true));
+        let built: Vec<bool> = pruned.levels().assets[0].levels.iter().map(|l| l.built).collect();
+        let report = pruned.levels().report();
+        assert_eq!(report.iter().map(|l| l.built).collect::<Vec<_>>(), built);
+        assert!(report.iter().all(|l| l.built == (l.segments > 0)));
+        match rule {
+            LodRule::Footprint => assert_eq!(built, [true, false, false, false]),
+            LodRule::Bounce => assert_eq!(built, [true, false, true, false]),
+        }
+        let a = run(&pruned, &s, 2);
+        let b = run(&all, &s, 2);
+        assert_eq!(a.pixels, b.pixels, "{rule:?}");
+        assert_eq!(a.counters.level_hits, b.counters.level_hits);
+    }
+    // At 8 pixels no ray's footprint is under the K = 8 width: level 0 itself is not built.
+    let s = Settings { width: 8, height: 8, spp: 4, max_depth: 32, seed: 5, tile: 8, ..Default::default() };
+    let pruned = build_opts("furball", lod(LodRule::Footprint, 8, false));
+    let all = build_opts("furball", lod(LodRule::Footprint, 8, true));
+    assert!(!pruned.levels().assets[0].levels[0].built);
+    assert!(pruned.strands().segments.len() < all.strands().segments.len() / 4);
+    let (a, b) = (run(&pruned, &s, 2), run(&all, &s, 2));
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters.level_hits[0], 0);
+    // A ray that would choose a pruned level (no camera path: footprint 0) still meets the fur,
+    // at a built level.
+    let bounce = build_opts("furball", lod(LodRule::Bounce, 32, false));
+    let levels = &bounce.levels().assets[0];
+    assert_eq!(levels.built_for, vec![0, 2, 2, 2]);
+    let cone = renderer::lod::ConeState { path_len: 0.0, floor: 1 };
+    let mut rng = bcsdf::sampling::Rng::new(8);
+    let mut fiber_hits = 0;
+    for _ in 0..2000 {
+        let ray = bounce.camera().ray(rng.uniform(), rng.uniform(), 1.0);
+        let hit = bounce.intersect_cone(&ray, &renderer::scene::Skip::NONE, cone);
+        if let Some(hit) = hit.filter(|h| matches!(h.kind, renderer::scene::HitKind::Fiber { .. })) {
+            assert_eq!(hit.level, 2, "{hit:?}");
+            fiber_hits += 1;
+        }
+    }
+    assert!(fiber_hits > 100, "{fiber_hits}");
+}
+
+#[test]
+fn lod_paths_never_go_finer_and_renders_are_deterministic_across_threads() {
+    // At 24 pixels camera rays choose level 0 or 1, later rays level 2 or 3.
+    let opts = lod(LodRule::Bounce, 24, false);
+    let scene = build_opts("critters", opts);
+    let s = Settings { width: 24, height: 24, spp: 2, max_depth: 64, seed: 3, tile: 8, ..Default::default() };
+    let a = run(&scene, &s, 1);
+    let b = run(&scene, &Settings { tile: 5, ..s.clone() }, 2);
+    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.counters, b.counters);
+    assert_eq!(a.counters.level_decreases, 0);
+    assert_eq!(a.counters.invalid_samples, 0);
+    assert_eq!(a.counters.inference_errors, 0);
+    assert!(a.counters.level_hits.iter().filter(|&&h| h > 0).count() >= 2, "{:?}", a.counters.level_hits);
+    assert!(a.counters.network_calls > 0);
+    for p in &a.pixels {
+        assert!(p.is_finite() && p.0.iter().all(|&c| c >= 0.0), "{p:?}");
+    }
+}
+
+#[test]
+fn cached_inference_is_close_to_inline() {
+    let inline = build_opts("furball", LodOptions { method: Method::Aggregated, group_size: 8, ..Default::default() });
+    let cached = build_opts("furball", LodOptions { method: Method::Aggregated, group_size: 8, inference: InferenceMode::Cached, ..Default::default() });
+    assert!(inline.network().tables().is_empty());
+    assert!(!cached.network().tables().is_empty());
+    let s = Settings { width: 24, height: 24, spp: 4, max_depth: 64, seed: 2, tile: 8, ..Default::default() };
+    let a = run(&inline, &s, 2);
+    let b = run(&cached, &s, 2);
+    assert_eq!(a.counters.table_lookups, 0);
+    assert!(b.counters.table_lookups > 0 && b.counters.table_lookups == b.counters.network_calls, "{:?}", b.counters);
+    let m = renderer::output::metrics(&b.pixels, &a.pixels);
+    assert!(m.rel_mse.is_finite() && m.rel_mse < 0.05, "{m:?}");
+}
+
+/// Prints the largest difference between the cached tables and inline inference over random
+/// (ρ, θ_i), per output, for the `red-fox` fiber (README, "Cached inference").
+/// `cargo test -p renderer --release --test lod cache_probe -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn cache_probe() {
+    use bcsdf::aggregated::{OUTPUT_NAMES, RHO_DOMAIN};
+    let model = inference::default_model();
+    let fiber = bcsdf::FiberParams::preset("red-fox").unwrap();
+    let mats = vec![renderer::material::Material::Fur(Box::new(bcsdf::FurBcsdf::new(fiber)))];
+    for n in [8u32, 64, 512] {
+        let t = renderer::network::Tables::build(model, &mats, [(0, n)]).unwrap();
+        let mut worst = [0f64; 15];
+        let mut rng = bcsdf::sampling::Rng::new(11);
+        let samples = 20_000;
+        for _ in 0..samples {
+            let rho = (RHO_DOMAIN.0.ln() + (RHO_DOMAIN.1.ln() - RHO_DOMAIN.0.ln()) * rng.uniform()).exp();
+            let theta = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let exact = model.predict_rgb(&fiber, rho, n as f64, theta).unwrap();
+            let got = t.lookup(0, n, rho, theta).unwrap();
+            for c in 0..3 {
+                for (k, (a, b)) in exact[c].to_array().iter().zip(got[c].to_array()).enumerate() {
+                    worst[k] = worst[k].max((a - b).abs());
+                }
+            }
+        }
+        // At ρ = 0.05 (a table node, where furball's aggregates sit) only θ_i is interpolated.
+        let mut worst_floor = 0f64;
+        for _ in 0..samples {
+            let theta = (rng.uniform() - 0.5) * std::f64::consts::PI;
+            let exact = model.predict_rgb(&fiber, RHO_DOMAIN.0, n as f64, theta).unwrap();
+            let got = t.lookup(0, n, RHO_DOMAIN.0, theta).unwrap();
+            for c in 0..3 {
+                for (a, b) in exact[c].to_array().iter().zip(got[c].to_array()) {
+                    worst_floor = worst_floor.max((a - b).abs());
+                }
+            }
+        }
+        let list: Vec<String> = OUTPUT_NAMES.iter().zip(worst).map(|(n, w)| format!("{n} {w:.2e}")).collect();
+        eprintln!("N = {n}: {} bytes, max |cached − inline| over {samples} random (ρ, θ_i): {}; at ρ = 0.05: {worst_floor:.2e}", t.bytes(), list.join(", "));
+    }
+}
+
+/// Prints the cost of one fiber vertex (prepare, one NEE evaluation, one sample) of the
+/// `red-fox` fiber with its medulla (κ = 0.86), with κ = 10⁻⁴ and with κ = 0, where the BCSDF
+/// skips the medulla lobes (README, "Skips").
+/// `cargo test -p renderer --release --test lod medulla_probe -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn medulla_probe() {
+    let base = bcsdf::FiberParams::preset("red-fox").unwrap();
+    let n = 200_000;
+    for kappa in [0.86, 1e-4, 0.0] {
+        let f = bcsdf::FurBcsdf::new(bcsdf::FiberParams { kappa, ..base });
+        let mut rng = bcsdf::sampling::Rng::new(1);
+        let mut sink = 0.0;
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            let wo = bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform());
+            let wi = bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform());
+            let fr = f.prepare(wo);
+            let (e, pdf) = fr.eval_pdf(wi);
+            sink += e.mean() + pdf;
+            if let Some(s) = fr.sample(rng.uniform4()) {
+                sink += s.pdf;
+            }
+        }
+        let us = t.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("κ = {kappa}: {us:.2} µs per vertex (prepare + eval_pdf + sample), has_medulla = {} ({sink:.1})", bcsdf::FiberParams { kappa, ..base }.has_medulla());
+    }
+}
+
+/// A ray meeting an aggregated strand from outside makes a full crossing; one that starts on its
+/// axis and leaves makes part of one (the partial-crossing rule of `renderer::lod`).
+#[test]
+fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
+    use renderer::geometry::Ray;
+    use renderer::scene::{HitKind, Skip};
+    // Eight strands: one aggregate at K = 8, nothing overlapping it.
+    let src = renderer::builtins::builtin("furball").unwrap().replace("count = 3000", "count = 8");
+    let spec = renderer::parse(&src, "one-aggregate").unwrap();
+    let lod = |method| LodOptions { method, group_size: 8, ..Default::default() };
+    let s = Scene::build_lod(&spec, "one-aggregate", std::path::Path::new("."), BvhKind::default(), lod(Method::Aggregated)).unwrap();
+    assert_eq!(s.strand_count(), 1);
+    let id = s.strands().segments.len() / 2;
+    let seg = s.strands().segments[id];
+    let v = |p: [f32; 3]| bcsdf::Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    let (p0, p1) = (v(seg.p0), v(seg.p1));
+    let mid = (p0 + p1) * 0.5;
+    let axis = (p1 - p0).normalized();
+    let side = axis.orthonormal_basis().0;
+    let radius = 0.5 * (seg.r0 + seg.r1) as f64;
+    let chord = 0.5 * std::f64::consts::PI * radius;
+    // From outside, aimed at the axis: an entering hit, a full crossing.
+    let h = s.intersect(&Ray::new(mid + side * (3.0 * radius), -side), &Skip::NONE).unwrap();
+    assert!(matches!(h.kind, HitKind::Fiber { .. }) && h.prim == id as u32, "{h:?}");
+    assert_eq!(h.crossing, 1.0);
+    // From the axis outward: it leaves after about one radius, 2/π of the mean chord.
+    let h = s.intersect(&Ray::new(mid, side), &Skip::NONE).unwrap();
+    assert!(h.prim == id as u32, "{h:?}");
+    assert!((h.t - radius).abs() < 0.05 * radius, "t = {} for R = {radius}", h.t);
+    assert!((h.crossing - h.t / chord).abs() < 1e-6 && h.crossing > 0.5 && h.crossing < 0.7, "{}", h.crossing);
+    // The eight strands themselves (reference): single fibers are never crossed partially, even
+    // by rays that start inside one.
+    let r = Scene::build_lod(&spec, "one-aggregate", std::path::Path::new("."), BvhKind::default(), lod(Method::Reference)).unwrap();
+    for g in &r.strands().segments {
+        let c = (v(g.p0) + v(g.p1)) * 0.5;
+        let out = (v(g.p1) - v(g.p0)).normalized().orthonormal_basis().0;
+        let h = r.intersect(&Ray::new(c, out), &Skip::NONE).unwrap();
+        assert_eq!(h.crossing, 1.0);
+    }
+}

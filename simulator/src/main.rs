@@ -1,0 +1,439 @@
+//! `simulator`: Monte Carlo light transport inside fibers.
+
+use anyhow::{Context, bail};
+use bcsdf::medulla::ProfileGrid;
+use clap::{Parser, Subcommand};
+use simulator::bundle::{Bundle, Placement};
+use bcsdf::io::write_atomic;
+use simulator::medulla::{MedullaSettings, compute};
+use simulator::rdm::{RdmSettings, simulate};
+use simulator::{cli, direct};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Parser, Debug)]
+#[command(name = "simulator", version, about = "Monte Carlo light transport inside fur fibers")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The bundle and simulation settings shared by `rdm` and `fit`.
+#[derive(clap::Args, Debug)]
+struct BundleArgs {
+    /// Fiber preset.
+    #[arg(long, default_value = "red-fox")]
+    preset: String,
+    /// Overrides, e.g. `kappa=0.5,sigma_ca=0.1/0.2/0.4`.
+    #[arg(long)]
+    fiber: Option<String>,
+    /// Fibers in the bundle.
+    #[arg(long, default_value_t = 100)]
+    n: usize,
+    /// Density ρ = N r²/R².
+    #[arg(long, default_value_t = 0.3)]
+    rho: f64,
+    /// Incident longitudinal angle θ_i (radians).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    theta_i: f64,
+    #[arg(long, value_enum, default_value_t = Placement::Clumped)]
+    placement: Placement,
+    /// Path budget.
+    #[arg(long, default_value_t = 1 << 20)]
+    rays: u64,
+    /// Stop when the energy-weighted relative standard error of the bins is below this.
+    #[arg(long, default_value_t = 0.02)]
+    noise: f64,
+    /// Independent random placements the photons are spread over.
+    #[arg(long, default_value_t = 16)]
+    realisations: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Runs the bundle simulation of `a` with a progress bar; returns the fiber model, the map and its
+/// metadata.
+fn run_rdm(a: &BundleArgs) -> anyhow::Result<(bcsdf::FurBcsdf, simulator::rdm::Rdm, serde_json::Value)> {
+    let params = cli::fiber_params(&a.preset, a.fiber.as_deref())?;
+    if !(a.theta_i.abs() <= std::f64::consts::FRAC_PI_2) {
+        bail!("--theta-i = {} must lie in [-π/2, π/2] (radians)", a.theta_i);
+    }
+    if !(a.noise >= 0.0) || a.rays == 0 {
+        bail!("--noise must be ≥ 0 and --rays ≥ 1");
+    }
+    if a.realisations == 0 {
+        bail!("--realisations must be at least 1");
+    }
+    let bundles: Vec<Bundle> = (0..a.realisations)
+        .map(|k| Bundle::generate(a.n, a.rho, a.placement, a.seed.wrapping_mul(1_000_003).wrapping_add(k)))
+        .collect::<Result<_, _>>()?;
+    let fiber_model = bcsdf::FurBcsdf::new(params);
+    let settings = RdmSettings { max_rays: a.rays, noise_target: a.noise, seed: a.seed, ..Default::default() };
+    let bar = indicatif::ProgressBar::new(a.rays);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("rdm [{elapsed_precise}] {wide_bar} {pos}/{len} rays {msg} (ETA {eta})")
+            .expect("template"),
+    );
+    let start = Instant::now();
+    let rdm = simulate(&fiber_model, &bundles, a.theta_i, &settings, |done, nz| {
+        bar.set_position(done);
+        bar.set_message(format!("noise {nz:.4}"));
+    });
+    bar.finish();
+    let secs = start.elapsed().as_secs_f64();
+    let threads = rayon::current_num_threads() as f64;
+    let meta = serde_json::json!({
+        "fiber": cli::fiber_json(&params), "n": a.n, "rho": a.rho, "theta_i": a.theta_i,
+        "placement": format!("{:?}", a.placement).to_lowercase(), "realisations": a.realisations, "seed": a.seed,
+        "rays": rdm.rays, "interactions": rdm.interactions, "dropped": rdm.dropped, "a_d": rdm.a_d,
+        "noise": rdm.noise(), "seconds": secs,
+    });
+    let e = rdm.energy();
+    println!(
+        "{} rays, {:.2} interactions/ray, A_d {:.4}, exitant energy {:.4} {:.4} {:.4}, noise {:.4}",
+        rdm.rays,
+        rdm.interactions as f64 / rdm.rays as f64,
+        rdm.a_d,
+        e.0[0],
+        e.0[1],
+        e.0[2],
+        rdm.noise()
+    );
+    println!("{secs:.2} s, {:.3e} fiber interactions per second per core ({threads} threads)", rdm.interactions as f64 / secs / threads);
+    Ok((fiber_model, rdm, meta))
+}
+
+/// Writes an SVG line chart (linear y from zero; `log_x`: x on a log axis).
+fn write_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[plot::Series], log_x: bool) -> anyhow::Result<()> {
+    let chart = plot::Chart { x_axis: if log_x { plot::Axis::Log } else { plot::Axis::Linear }, ..plot::Chart::new(title, x_label, y_label) };
+    Ok(write_atomic(path, plot::line_chart_svg(&chart, series).as_bytes())?)
+}
+
+fn channel_mean(m: &ndarray::Array3<f64>) -> Vec<f64> {
+    simulator::rdm::channel_mean(m).into_iter().collect()
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Tabulate the medulla scattering profiles the fur BCSDF embeds.
+    Medulla {
+        /// Output file.
+        #[arg(long, default_value = "data/medulla_profiles.safetensors")]
+        out: PathBuf,
+        /// Photons per table cell.
+        #[arg(long, default_value_t = 100_000)]
+        paths: u64,
+        /// Random seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Simulate the Radiance Distribution Map of one bundle (safetensors + heat-map PNG).
+    Rdm {
+        #[command(flatten)]
+        bundle: BundleArgs,
+        /// Output file (.safetensors); the PNG goes beside it.
+        #[arg(long, default_value = "out/rdm.safetensors")]
+        out: PathBuf,
+    },
+    /// Simulate an RDM, fit the aggregated model's 15 outputs to it, and plot both (Fig. 7/8 style).
+    Fit {
+        #[command(flatten)]
+        bundle: BundleArgs,
+        /// Output prefix: writes PREFIX.safetensors (RDM), PREFIX_maps.png, PREFIX_theta.svg,
+        /// PREFIX_phi.svg and PREFIX_fit.json.
+        #[arg(long, default_value = "out/fit")]
+        out: PathBuf,
+    },
+    /// Generate the training set: sample the input domain, simulate, fit, write shards (resumable).
+    Dataset {
+        /// Output folder.
+        #[arg(long, default_value = "data/dataset")]
+        out: PathBuf,
+        /// Bundle simulations (each gives three pairs, one per colour channel).
+        #[arg(long, default_value_t = 1850)]
+        samples: u64,
+        /// Samples per shard file.
+        #[arg(long, default_value_t = 50)]
+        shard_size: u64,
+        /// Process only shards j with j mod n = i, written as `i/n`.
+        #[arg(long, default_value = "0/1")]
+        shard: String,
+        /// Photons per RDM.
+        #[arg(long, default_value_t = 65_536)]
+        rays: u64,
+        /// Fiber interactions per RDM at most (bounds dense, large bundles).
+        #[arg(long, default_value_t = 400_000)]
+        max_interactions: u64,
+        #[arg(long, default_value_t = 18)]
+        n_theta: usize,
+        #[arg(long, default_value_t = 36)]
+        n_phi: usize,
+        #[arg(long, default_value_t = 8)]
+        realisations: u64,
+        #[arg(long, value_enum, default_value_t = Placement::Clumped)]
+        placement: Placement,
+        /// How σ_c,a and σ_m,a are drawn (`cubic`: dense near 0, the low-absorption supplement).
+        #[arg(long, value_enum, default_value_t = simulator::dataset::Absorption::Uniform)]
+        absorption: simulator::dataset::Absorption,
+        /// Fits with a larger relative L2 error are dropped.
+        #[arg(long, default_value_t = 0.5)]
+        max_fit_error: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Refit the held-out validation RDMs of a dataset with the current fitter (no simulation):
+    /// prints the median fit error and the Monte Carlo noise floor, writes a JSON per sample.
+    Refit {
+        /// Folder of `sample-*.safetensors` RDMs (a dataset's `validation-rdm/`).
+        #[arg(long, default_value = "data/dataset/validation-rdm")]
+        rdm_dir: PathBuf,
+        /// The dataset's seed (re-creates each sample's inputs; checked against the file).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Refit at most this many RDMs (in file order).
+        #[arg(long, default_value_t = usize::MAX)]
+        limit: usize,
+        /// JSON output (per-sample errors and the summary).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Measure direct transmission A_d over N × ρ, refit the seed's formula, plot both.
+    Direct {
+        /// Output folder (CSV, SVG plot, JSON coefficients).
+        #[arg(long, default_value = "docs/direct")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = Placement::Uniform)]
+        placement: Placement,
+        /// Random bundles per grid point.
+        #[arg(long, default_value_t = 8)]
+        bundles: u32,
+        /// Rays per bundle.
+        #[arg(long, default_value_t = 20_000)]
+        rays: u32,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Medulla { out, paths, seed, threads } => {
+            if paths == 0 {
+                bail!("--paths must be at least 1");
+            }
+            if threads > 0 {
+                rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
+            }
+            let start = Instant::now();
+            // The output path does not change the content, so it is not part of the recorded command.
+            let command = format!("simulator medulla --paths {paths} --seed {seed}");
+            let mut md = HashMap::new();
+            md.insert("command".to_string(), command);
+            md.insert("seed".to_string(), seed.to_string());
+            md.insert("paths_per_cell".to_string(), paths.to_string());
+            md.insert("threads".to_string(), rayon::current_num_threads().to_string());
+            let settings = MedullaSettings { grid: ProfileGrid::DEFAULT, paths, seed };
+            let mut profiles = compute(&settings, md, true)?;
+            let secs = start.elapsed().as_secs_f64();
+            profiles.metadata.insert("generation_seconds".to_string(), format!("{secs:.1}"));
+            let bytes = profiles.to_bytes()?;
+            write_atomic(&out, &bytes)?;
+            println!("wrote {} ({} bytes) in {secs:.1} s", out.display(), bytes.len());
+        }
+        Command::Rdm { bundle, out } => {
+            let (_, rdm, meta) = run_rdm(&bundle)?;
+            simulator::rdm::write(&out, &rdm, &meta)?;
+            let png = out.with_extension("png");
+            write_atomic(&png, &plot::heatmap_png(&channel_mean(&rdm.data), rdm.n_theta(), rdm.n_phi(), 4.0, 8)?)?;
+            println!("wrote {} and {}", out.display(), png.display());
+        }
+        Command::Fit { bundle, out } => {
+            let (fiber_model, rdm, meta) = run_rdm(&bundle)?;
+            let with = |suffix: &str| {
+                let mut s = out.as_os_str().to_owned();
+                s.push(suffix);
+                PathBuf::from(s)
+            };
+            simulator::rdm::write(&with(".safetensors"), &rdm, &meta)?;
+            let start = Instant::now();
+            let fit = simulator::fit::fit(&fiber_model, &rdm);
+            let fit_secs = start.elapsed().as_secs_f64();
+            // Side by side on one log scale: simulated | fitted.
+            let (sim, model) = (channel_mean(&rdm.data), channel_mean(&fit.model));
+            let (nt, np) = (rdm.n_theta(), rdm.n_phi());
+            let mut both = vec![0.0; nt * (2 * np + 2)];
+            for it in 0..nt {
+                for ip in 0..np {
+                    both[it * (2 * np + 2) + ip] = sim[it * np + ip];
+                    both[it * (2 * np + 2) + np + 2 + ip] = model[it * np + ip];
+                }
+            }
+            write_atomic(&with("_maps.png"), &plot::heatmap_png(&both, nt, 2 * np + 2, 4.0, 8)?)?;
+            let dt = std::f64::consts::PI / nt as f64;
+            let dp = std::f64::consts::TAU / np as f64;
+            // 1D profiles: over θ (integrated over φ) and over φ (integrated over θ with cos θ).
+            let theta_profile = |m: &[f64]| -> Vec<(f64, f64)> {
+                (0..nt).map(|it| (rdm.bin_centre(it, 0).0.to_degrees(), (0..np).map(|ip| m[it * np + ip]).sum::<f64>() * dp)).collect()
+            };
+            let phi_profile = |m: &[f64]| -> Vec<(f64, f64)> {
+                (0..np)
+                    .map(|ip| (rdm.bin_centre(0, ip).1.to_degrees(), (0..nt).map(|it| m[it * np + ip] * rdm.bin_centre(it, ip).0.cos()).sum::<f64>() * dt))
+                    .collect()
+            };
+            let series = |a: Vec<(f64, f64)>, b: Vec<(f64, f64)>| {
+                vec![
+                    plot::Series { label: "simulated".into(), points: a, colour: "#333", style: plot::Style::Markers },
+                    plot::Series { label: "fitted".into(), points: b, colour: "#1f77b4", style: plot::Style::Line },
+                ]
+            };
+            write_chart(&with("_theta.svg"), "RDM over θ_r (integrated over φ)", "θ_r (degrees)", "energy per unit θ·cos", &series(theta_profile(&sim), theta_profile(&model)), false)?;
+            write_chart(&with("_phi.svg"), "RDM over φ (integrated over θ_r)", "φ (degrees, 0 = back)", "energy per radian", &series(phi_profile(&sim), phi_profile(&model)), false)?;
+            let json = serde_json::json!({
+                "rdm": meta,
+                "outputs": fit.outputs.iter().map(|o| bcsdf::aggregated::OUTPUT_NAMES.iter().zip(o.to_array()).map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>()).collect::<Vec<_>>(),
+                "rel_l2": fit.rel_l2,
+                "regions": fit.regions.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>(),
+                "fit_seconds": fit_secs,
+            });
+            write_atomic(&with("_fit.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+            println!("fit in {fit_secs:.1} s: relative L2 error per channel {:.4} {:.4} {:.4}", fit.rel_l2[0], fit.rel_l2[1], fit.rel_l2[2]);
+            for (k, v) in &fit.regions {
+                println!("  {k}: {v:.4}");
+            }
+            println!("wrote {}_maps.png, _theta.svg, _phi.svg, _fit.json, .safetensors", out.display());
+        }
+        Command::Refit { rdm_dir, seed, limit, json } => {
+            let start = Instant::now();
+            let total = simulator::validation::list_rdms(&rdm_dir)?.len().min(limit);
+            let bar = indicatif::ProgressBar::new(total as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("refit {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let fits = simulator::validation::refit_dir(&rdm_dir, seed, limit, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            let errors: Vec<f64> = fits.iter().flat_map(|f| f.rel_l2).collect();
+            let floors: Vec<f64> = fits.iter().map(|f| f.noise_floor).collect();
+            // The part of each error that noise does not explain: √(max(0, e² − floor²)).
+            let excess: Vec<f64> = fits.iter().flat_map(|f| f.rel_l2.map(|e| (e * e - f.noise_floor * f.noise_floor).max(0.0).sqrt())).collect();
+            let (med, mean) = simulator::validation::median_mean(&errors);
+            let (fmed, _) = simulator::validation::median_mean(&floors);
+            let (xmed, _) = simulator::validation::median_mean(&excess);
+            let secs = start.elapsed().as_secs_f64();
+            println!(
+                "{} RDMs refit in {secs:.1} s: fit error (rel L2) median {med:.4}, mean {mean:.4}; noise floor median {fmed:.4}; \
+                 error beyond noise median {xmed:.4}",
+                fits.len()
+            );
+            if let Some(path) = json {
+                let doc = serde_json::json!({
+                    "rdm_dir": rdm_dir, "seed": seed, "seconds": secs,
+                    "median": med, "mean": mean, "noise_floor_median": fmed, "beyond_noise_median": xmed,
+                    "samples": fits,
+                });
+                write_atomic(&path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+                println!("wrote {}", path.display());
+            }
+        }
+        Command::Dataset { out, samples, shard_size, shard, rays, max_interactions, n_theta, n_phi, realisations, placement, absorption, max_fit_error, seed } => {
+            let (i, n) = shard
+                .split_once('/')
+                .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)))
+                .filter(|&(i, n)| n > 0 && i < n)
+                .with_context(|| format!("--shard `{shard}` must be i/n with 0 ≤ i < n"))?;
+            if samples == 0 || shard_size == 0 || rays == 0 || n_theta < 2 || n_phi < 2 || realisations == 0 {
+                bail!("--samples, --shard-size, --rays, --realisations must be ≥ 1 and --n-theta, --n-phi ≥ 2");
+            }
+            let command = format!(
+                "simulator dataset --samples {samples} --shard-size {shard_size} --rays {rays} --max-interactions {max_interactions} --n-theta {n_theta} --n-phi {n_phi} --realisations {realisations} --placement {} --absorption {} --max-fit-error {max_fit_error} --seed {seed}",
+                format!("{placement:?}").to_lowercase(),
+                absorption.name()
+            );
+            let settings = simulator::dataset::DatasetSettings { samples, shard_size, rays, max_interactions, n_theta, n_phi, realisations, placement, absorption, seed, max_fit_error, command };
+            let shards: Vec<u64> = (0..samples.div_ceil(shard_size)).filter(|j| j % n == i).collect();
+            let todo: Vec<u64> = shards.iter().copied().filter(|&j| {
+                let (a, b) = simulator::dataset::shard_paths(&out, j);
+                !(a.exists() && b.exists())
+            }).collect();
+            let todo_samples: u64 = todo.iter().map(|&j| ((j + 1) * shard_size).min(samples) - j * shard_size).sum();
+            println!("{} of {} shards to do ({} already complete), {todo_samples} samples", todo.len(), shards.len(), shards.len() - todo.len());
+            let bar = indicatif::ProgressBar::new(todo_samples);
+            bar.set_style(indicatif::ProgressStyle::with_template("dataset [{elapsed_precise}] {wide_bar} {pos}/{len} samples (ETA {eta}) {msg}").expect("template"));
+            let start = Instant::now();
+            let (mut pairs, mut dropped, mut failed) = (0usize, 0u32, 0u32);
+            for j in todo {
+                if let Some(st) = simulator::dataset::run_shard(&out, j, &settings, &|| bar.inc(1))? {
+                    pairs += st.pairs;
+                    dropped += st.dropped;
+                    failed += st.failed_samples;
+                    bar.set_message(format!("{pairs} pairs, {dropped} fits dropped"));
+                }
+            }
+            bar.finish();
+            let secs = start.elapsed().as_secs_f64();
+            println!("wrote {pairs} pairs in {secs:.0} s ({dropped} fits dropped, {failed} samples failed to place)");
+        }
+        Command::Direct { out, placement, bundles, rays, seed } => {
+            if bundles == 0 || rays == 0 {
+                bail!("--bundles and --rays must be at least 1");
+            }
+            let ns = [2usize, 5, 10, 20, 50, 100, 200, 500, 1000];
+            let rhos = [0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+            let bar = indicatif::ProgressBar::new((ns.len() * rhos.len()) as u64);
+            let mut rows = Vec::new();
+            for &n in &ns {
+                for &rho in &rhos {
+                    match direct::measure(n, rho, placement, bundles, rays, seed) {
+                        Ok((a, se)) => rows.push((n, rho, a, se)),
+                        Err(e) => bar.println(format!("skipped N = {n}, ρ = {rho}: {e}")),
+                    }
+                    bar.inc(1);
+                }
+            }
+            bar.finish();
+            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.0 as f64 * r.1, r.2)).collect();
+            let (coef, rms) = direct::fit(&pts, direct::SEED_COEFFICIENTS);
+            let seed_rms = (pts.iter().map(|p| (direct::model(&direct::SEED_COEFFICIENTS, p.0) - p.1).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+            std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+            let mut csv = String::from("n,rho,n_rho,a_d,std_err,fit,seed_formula\n");
+            for r in &rows {
+                let x = r.0 as f64 * r.1;
+                csv.push_str(&format!("{},{},{},{:.6},{:.6},{:.6},{:.6}\n", r.0, r.1, x, r.2, r.3, direct::model(&coef, x), direct::model(&direct::SEED_COEFFICIENTS, x)));
+            }
+            write_atomic(&out.join("direct_transmission.csv"), csv.as_bytes())?;
+            let curve = |c: [f64; 4]| (0..=100).map(|k| 10f64.powf(-1.0 + 3.8 * k as f64 / 100.0)).map(|x| (x, direct::model(&c, x))).collect::<Vec<_>>();
+            write_chart(
+                &out.join("direct_transmission.svg"),
+                &format!("Direct transmission A_d ({placement:?} placement)"),
+                "N · ρ",
+                "A_d",
+                &[
+                    plot::Series { label: "measured".into(), points: pts.clone(), colour: "#333", style: plot::Style::Markers },
+                    plot::Series { label: format!("refit ({:.3}+{:.3}x)^{:.3}{:+.3}", coef[0], coef[1], coef[2], coef[3]), points: curve(coef), colour: "#1f77b4", style: plot::Style::Line },
+                    plot::Series { label: "seed (1.216+0.331x)^-0.623-0.038".into(), points: curve(direct::SEED_COEFFICIENTS), colour: "#d62728", style: plot::Style::Line },
+                ],
+                true,
+            )?;
+            let json = serde_json::json!({
+                "form": "A_d = max(0, (a + b*N*rho)^c + d)", "coefficients": coef, "rms": rms,
+                "seed_coefficients": direct::SEED_COEFFICIENTS, "seed_rms_on_our_data": seed_rms,
+                "placement": format!("{placement:?}").to_lowercase(), "bundles": bundles, "rays": rays, "seed": seed,
+            });
+            write_atomic(&out.join("direct_fit.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+            println!("refit: a {:.4} b {:.4} c {:.4} d {:.4} (rms {rms:.4}); seed formula rms on our data {seed_rms:.4}", coef[0], coef[1], coef[2], coef[3]);
+            println!("at N = 100, ρ = 0.3: measured fit {:.4}, seed {:.4}", direct::model(&coef, 30.0), direct::model(&direct::SEED_COEFFICIENTS, 30.0));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,168 @@
+//! Cross-section statistics of aggregated strands: where the member fibers of a renderer
+//! aggregate sit inside it. The simulator's bundles must look like these (issue 3), so this
+//! measures, for the grouping of [`renderer::lod::group_by_root`], at every vertex of every group:
+//! - the natural density ρ = N r̄² / R², with R the covering radius (largest distance of a member
+//!   from the mean centreline, perpendicular to it, plus the member's radius);
+//! - the radial profile: the members' distances s/R in ten equal-area rings of the covering disk
+//!   (a uniform placement gives 10% per ring; clumping moves weight to the inner rings).
+
+use bcsdf::Vec3;
+use renderer::geometry::{v3, Segment};
+use renderer::Scene;
+
+/// Rings of equal area: ring i covers s/R ∈ [√(i/10), √((i+1)/10)).
+pub const RINGS: usize = 10;
+
+/// The strands of every fur asset of a reference scene, in strand order with their vertices
+/// root first (the BVH build stores segments in leaf order; each strand is a chain of segments
+/// whose end points coincide exactly, so the chain is re-linked from its root).
+pub fn strands(scene: &Scene) -> Vec<Vec<Vec<(Vec3, f64)>>> {
+    let mut by_strand: Vec<Vec<Segment>> = vec![Vec::new(); scene.strand_count() as usize];
+    for (s, &id) in scene.strands().segments.iter().zip(&scene.strands().seg_strand) {
+        by_strand[id as usize].push(*s);
+    }
+    scene
+        .fur()
+        .iter()
+        .map(|a| {
+            (a.first_strand..a.first_strand + a.strands)
+                .map(|id| {
+                    let segs = &by_strand[id as usize];
+                    let is_end = |p: [f32; 3]| segs.iter().any(|o| o.p1 == p);
+                    let mut cur = segs.iter().find(|s| !is_end(s.p0)).copied();
+                    let mut verts = Vec::with_capacity(segs.len() + 1);
+                    if let Some(s) = cur {
+                        verts.push((v3(s.p0), s.r0 as f64));
+                    }
+                    while let Some(s) = cur {
+                        verts.push((v3(s.p1), s.r1 as f64));
+                        cur = segs.iter().find(|o| o.p0 == s.p1).copied();
+                        if verts.len() > segs.len() + 1 {
+                            break;
+                        }
+                    }
+                    verts
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Statistics of one grouping.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct CrossSection {
+    pub group_size: usize,
+    pub groups: usize,
+    /// Vertices measured (groups of more than one strand × vertices).
+    pub samples: usize,
+    /// Quantiles 10/50/90% of the natural density.
+    pub rho_q10: f64,
+    pub rho_median: f64,
+    pub rho_q90: f64,
+    /// Fraction of vertices whose natural density is below 0.05 (the network's floor).
+    pub below_floor: f64,
+    /// Fraction of members per equal-area ring (sums to 1).
+    pub rings: [f64; RINGS],
+    /// Mean of (s/R)² over members: ½ for a uniform disk, ⅓ for the clumped 1 − (s/R)² profile.
+    pub mean_s2: f64,
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Measures the grouping of `assets` (from [`strands`]) into runs of `k` strands.
+pub fn measure(assets: &[Vec<Vec<(Vec3, f64)>>], k: usize) -> CrossSection {
+    let mut rhos = Vec::new();
+    let mut rings = [0.0f64; RINGS];
+    let (mut s2, mut members) = (0.0, 0usize);
+    let mut groups = 0;
+    for strands in assets {
+        let roots: Vec<Vec3> = strands.iter().map(|s| s.first().map_or(Vec3::ZERO, |v| v.0)).collect();
+        for g in renderer::lod::group_by_root(&roots, k) {
+            groups += 1;
+            if g.len() < 2 {
+                continue;
+            }
+            let per = g.iter().map(|&i| strands[i as usize].len()).min().unwrap_or(0);
+            let centre = |v: usize| g.iter().map(|&i| strands[i as usize][v].0).fold(Vec3::ZERO, |a, b| a + b) / g.len() as f64;
+            for v in 0..per {
+                let c = centre(v);
+                // The centreline's local direction (central difference; one-sided at the ends).
+                let (a, b) = (centre(v.saturating_sub(1)), centre((v + 1).min(per - 1)));
+                let t = (b - a).normalized();
+                let perp = |p: Vec3| {
+                    let d = p - c;
+                    if t.is_finite() { (d - t * d.dot(t)).length() } else { d.length() }
+                };
+                let dist: Vec<(f64, f64)> = g.iter().map(|&i| strands[i as usize][v]).map(|(p, r)| (perp(p), r)).collect();
+                let cover = dist.iter().map(|(s, r)| s + r).fold(0.0f64, f64::max);
+                let rbar = dist.iter().map(|d| d.1).sum::<f64>() / dist.len() as f64;
+                if cover <= 0.0 {
+                    continue;
+                }
+                rhos.push(g.len() as f64 * rbar * rbar / (cover * cover));
+                for (s, _) in &dist {
+                    let x = (s / cover).min(1.0);
+                    rings[((x * x * RINGS as f64) as usize).min(RINGS - 1)] += 1.0;
+                    s2 += x * x;
+                    members += 1;
+                }
+            }
+        }
+    }
+    rhos.sort_by(f64::total_cmp);
+    let total: f64 = rings.iter().sum();
+    CrossSection {
+        group_size: k,
+        groups,
+        samples: rhos.len(),
+        rho_q10: quantile(&rhos, 0.1),
+        rho_median: quantile(&rhos, 0.5),
+        rho_q90: quantile(&rhos, 0.9),
+        below_floor: rhos.iter().filter(|&&r| r < bcsdf::aggregated::RHO_DOMAIN.0).count() as f64 / rhos.len().max(1) as f64,
+        rings: rings.map(|r| r / total.max(1.0)),
+        mean_s2: s2 / members.max(1) as f64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` parallel straight strands (along +y, 4 vertices) with roots uniform in a disk.
+    fn disk_strands(n: usize, radius: f64, fiber_r: f64, seed: u64) -> Vec<Vec<(Vec3, f64)>> {
+        let mut rng = bcsdf::sampling::Rng::new(seed);
+        (0..n)
+            .map(|_| {
+                let (s, a) = (radius * rng.uniform().sqrt(), std::f64::consts::TAU * rng.uniform());
+                (0..4).map(|k| (Vec3::new(s * a.cos(), k as f64 * 0.01, s * a.sin()), fiber_r)).collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_uniform_disk_has_flat_rings_and_its_own_density() {
+        let (n, radius, r) = (4000, 0.01, 1e-5);
+        let c = measure(&[disk_strands(n, radius, r, 3)], n);
+        assert_eq!((c.groups, c.samples), (1, 4));
+        for (i, f) in c.rings.iter().enumerate() {
+            assert!((f - 0.1).abs() < 0.015, "ring {i}: {f}");
+        }
+        assert!((c.mean_s2 - 0.5).abs() < 0.02, "{}", c.mean_s2);
+        let want = n as f64 * r * r / (radius * radius);
+        // The covering radius of a finite sample overshoots the disk slightly (centroid offset).
+        assert!((c.rho_median / want - 1.0).abs() < 0.03, "{} vs {want}", c.rho_median);
+        assert_eq!(c.below_floor, 1.0);
+    }
+
+    #[test]
+    fn single_strand_groups_are_not_measured() {
+        let c = measure(&[disk_strands(5, 0.01, 1e-5, 1)], 1);
+        assert_eq!((c.groups, c.samples), (5, 0));
+        assert!(c.rho_median.is_nan());
+    }
+}
