@@ -1,8 +1,11 @@
-//! Parameters of the aggregated-fiber BCSDF (docs/model.md §3, Zhu et al. 2022 §4.1).
-//!
-//! The BCSDF itself lands with the simulator issue; this module fixes the data layout that the
-//! simulator's fitter, the trainer and the inference kernel share; [`domain`] holds the inputs'
+//! The aggregated-fiber BCSDF (docs/model.md §3, Zhu et al. 2022 §4.1): the single fiber's lobes
+//! scaled by u, the extended lobes t, m, b, and direct transport d, with exact importance
+//! sampling; its 15 parameters ([`AggregatedOutputs`]) are the data layout that the simulator's
+//! fitter, the trainer and the inference kernel share. [`domain`] holds the network inputs'
 //! domain, the scales the network sees them on and the validity rules of the outputs.
+//!
+//! Invariant: [`AggregatedFrame::new`] repairs any outputs (values into their ranges, energies
+//! scaled so the total is ≤ 1) and counts what it changed, so the BCSDF never gains energy.
 
 pub mod domain;
 

@@ -1,27 +1,15 @@
 //! The single-fiber far-field fur BCSDF (Yan et al. 2017, "double cylinder"; docs/model.md §1).
 //!
-//! ## Far-field integration over the offset h
+//! The far field averages the near-field lobes over the offset h at which light meets the fiber,
+//! with a fixed Gauss–Legendre quadrature in γ = asin h that is *part of the model* (n nodes from
+//! β_n, clamped to [16, 160]). Each node splits its energy into R, TT, TRT, TT^s, TRT^s and a
+//! residual lobe for the higher orders; the derivation and why the quadrature is in γ are in
+//! `docs/single-fiber-model.md`.
 //!
-//! A far-field BCSDF averages the near-field lobes over the offset h ∈ (−1, 1) at which light meets
-//! the fiber. We integrate with a fixed quadrature that is *part of the model*: n nodes uniform in
-//! Gauss–Legendre in γ = asin h, weighted by cos γ (dh = cos γ dγ), weights normalised to sum 1.
-//! Quadrature in γ rather than h keeps the azimuthal centres Φ(p, h) evenly spread (Φ is linear in
-//! γ to first order) and makes the integrand analytic, so the energies converge spectrally (the
-//! Fresnel term rises steeply near h = ±1, which a midpoint rule got 2% wrong at η = 1.33). The sum
-//! of per-node Gaussians is smooth once the node step is under 1.5 β_n, so n follows from β_n
-//! (clamped to [16, 160]).
-//!
-//! Because eval, pdf and sample all use the same nodes, sampling is exact: `sample` picks a node with
-//! its weight, a lobe in proportion to the node's (channel-mean) lobe energy, then θ and φ from that
-//! lobe, and `pdf` is the same mixture written out. For a lossless fiber every node's energies sum to
-//! 1, so every sample weight `eval/pdf` is exactly 1.
-//!
-//! ## Energy split per node (our derivation, see docs/single-fiber-model.md)
-//!
-//! With f the cuticle reflectance, T = e^{−2 d1 σ'_c,a − 2 d2 σ'_e,m} the unscattered transmission of
-//! one pass through the fiber and Q the energy of a pass that scatters in the medulla and leaves:
-//! R = f, TT = (1−f)²T, TRT = (1−f)²fT², TT^s = (1−f)Q, TRT^s = (1−f)fTQ, and the residual (all higher
-//! orders, a geometric series) (1−f)f²T²((1−f)T + Q)/(1 − fT). Lossless (Q = 1 − T) they sum to 1.
+//! Invariant: eval, pdf and sample use the same nodes, so sampling is exact (`sample` picks a node
+//! by its weight, a lobe by the node's channel-mean energy, then θ and φ from that lobe, and `pdf`
+//! is the same mixture written out), and for a lossless fiber every node's energies sum to 1, so
+//! every sample weight `eval/pdf` is exactly 1.
 
 use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
 use crate::fresnel::cuticle_reflectance;

@@ -13,19 +13,12 @@
 //! - [`sampling`]: our random number generator (also a `rand_core` RNG) and sampling helpers;
 //!   [`io`]: atomic file writes.
 //!
-//! ## Conventions (see `docs/conventions.md`)
-//!
-//! Directions are unit vectors in the fiber's local frame: the tangent is +x, so `sin θ = w.x`, and
-//! the azimuth is `φ = atan2(w.z, w.y)`. Both directions point away from the fiber. The relative
-//! azimuth `φ = φ_i − φ_o` is 0 for back-scattering and ±π straight through.
-//!
-//! [`Bcsdf::eval`] returns `S(wi, wo) · cos θ_i`, the integrand factor of
-//! `L_o(wo) = ∫ L_i(wi) S(wi, wo) cos θ_i dω_i` with `dω = cos θ dθ dφ`. Returning the product keeps
-//! it finite at θ_i = ±π/2, where S alone diverges. The directional albedo of `wo` is therefore
-//! `∫ eval(wi, wo) dω_i`, and [`Bcsdf::pdf`] is a density over solid angle.
-//!
-//! The direction a call conditions on (`wo` in `sample(wo, …)`) is the one whose attenuation is
-//! used; the renderer passes the camera-side direction, the bundle simulator the light-side one.
+//! Conventions (`docs/conventions.md`): directions are unit vectors in the fiber's frame, tangent
+//! +x (`sin θ = w.x`, `φ = atan2(w.z, w.y)`), both pointing away from the fiber. [`Bcsdf::eval`]
+//! returns `S(wi, wo) · cos θ_i` (finite at θ_i = ±π/2), so the directional albedo of `wo` is
+//! `∫ eval dω_i` and [`Bcsdf::pdf`] is a density over solid angle. The direction a call conditions
+//! on (`wo`) is the one whose attenuation is used: the renderer passes the camera side, the bundle
+//! simulator the light side.
 
 pub mod math;
 pub mod params;

@@ -1,35 +1,11 @@
 //! Dataset shards: the file layout of the training pairs (13 inputs → 15 outputs) that the
-//! simulator writes and the trainer reads.
+//! simulator writes and the trainer reads (`furlod-aggregated-dataset`, version 1; tensors and
+//! metadata are specified in `docs/formats.md`).
 //!
-//! # Shard format (`furlod-aggregated-dataset`, version 1)
-//!
-//! One shard is one [safetensors](https://github.com/huggingface/safetensors) file with
-//!
-//! | tensor      | dtype | shape     | meaning                                                        |
-//! |-------------|-------|-----------|----------------------------------------------------------------|
-//! | `inputs`    | F32   | `[n, 13]` | network inputs in [`INPUT_NAMES`] order, physical units (rad)   |
-//! | `targets`   | F32   | `[n, 15]` | fitted outputs in [`OUTPUT_NAMES`] order, decoded, physical units |
-//! | `fit_error` | F32   | `[n]`     | the fit's own error against its RDM (≥ 0; 0 for synthetic data) |
-//!
-//! and the string metadata map
-//!
-//! | key            | value                                                                  |
-//! |----------------|------------------------------------------------------------------------|
-//! | `format`       | `furlod-aggregated-dataset`                                            |
-//! | `version`      | `1`                                                                    |
-//! | `input_names`  | JSON array, must equal [`INPUT_NAMES`]                                 |
-//! | `output_names` | JSON array, must equal [`OUTPUT_NAMES`]                                |
-//! | `domain`       | JSON array of 13 `[min, max]` pairs, must equal [`input_domain`]       |
-//! | `source`       | free text: `synthetic-v1` for [`synthetic_shard`], `simulator ...` otherwise |
-//! | `seed`         | the generator seed                                                     |
-//! | `command`      | the command line that produced the shard                               |
-//! | `generated_at` | Unix seconds (UTC) when the shard was written                          |
-//!
-//! [`read_shard`] checks all of it and refuses a shard with a message naming the problem: a missing
-//! tensor, a wrong dtype or shape, a non-finite value, an input outside the domain, a target outside
-//! its valid range, a wrong format or version, mismatched names.
-//!
-//! [`synthetic_shard`]: crate::synthetic::synthetic_shard
+//! Invariant: [`read_shard`] refuses a shard with a message naming the problem (a missing tensor,
+//! a wrong dtype or shape, a non-finite value, an input outside the domain, a target outside its
+//! valid range, a wrong format or version, mismatched names), so every pair the trainer sees is
+//! valid.
 
 use crate::aggregated::domain::{input_domain, target_rule};
 use crate::aggregated::{INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT, OUTPUT_NAMES};

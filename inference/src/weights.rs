@@ -1,36 +1,9 @@
-//! The weights file: what the trainer writes and the kernel loads.
+//! The weights file: what the trainer writes and the kernel loads (`furlod-aggregated-mlp`,
+//! version 2: the tensors, the forward pass and the metadata are specified in `docs/formats.md`).
 //!
-//! # Layout (`furlod-aggregated-mlp`, version 2)
-//!
-//! A safetensors file with these F32 tensors (row-major, little endian):
-//!
-//! | tensor              | shape      | meaning                                                          |
-//! |---------------------|------------|------------------------------------------------------------------|
-//! | `l1.weight`         | `[13, 50]` | first layer, **`[d_in, d_out]`** (burn's `Linear` layout: `y = x W + b`) |
-//! | `l1.bias`           | `[50]`     |                                                                  |
-//! | `l2.weight`         | `[50, 50]` | `[d_in, d_out]`                                                  |
-//! | `l2.bias`           | `[50]`     |                                                                  |
-//! | `l3.weight`         | `[50, 15]` | `[d_in, d_out]`                                                  |
-//! | `l3.bias`           | `[15]`     |                                                                  |
-//! | `norm.input_min`    | `[13]`     | domain lower bounds (physical units); inputs are clamped to them |
-//! | `norm.input_max`    | `[13]`     | domain upper bounds                                              |
-//! | `norm.input_scale`  | `[13]`     | the input's scale: 0 linear, 1 log (N), 2 cube root (σ_c,a, σ_m,a, σ_m,s) |
-//! | `norm.output_mean`  | `[15]`     | mean of each encoded target over the training split             |
-//! | `norm.output_std`   | `[15]`     | its standard deviation (> 0)                                     |
-//!
-//! Forward pass: `x ← clamp(x, min, max)`, then per `input_scale` `x ← x`, `ln x` or `∛x`,
-//! `z = 2 (x − min') / (max' − min') − 1` (primes: the bounds on the same scale), `h1 = leaky(z W1 + b1)`, `h2 = leaky(h1 W2 + b2)`, `r = h2 W3 + b3`,
-//! encoded `t = r · std + mean`, decoded per [`OUTPUT_ENCODING`]:
-//! `logit` → `u = σ(clamp(t, ±15))`; `angle` → `θ = clamp(t, ±1) · π/2`; `log` → `exp(clamp(t, ln 1e-8, 4))`.
-//! Every decoded value is therefore finite and valid by construction (u ∈ (0, 1), |θ| ≤ π/2,
-//! β/A/y > 0).
-//!
-//! Metadata (string map): `format` = `furlod-aggregated-mlp`, `version` = `2`, `architecture`
-//! = `13-50-50-15`, `activation` = `leaky_relu`, `leaky_relu_slope` (decimal), `input_names`,
-//! `output_names`, `output_encoding` (JSON arrays, must equal this build's), `weight_layout` =
-//! `d_in,d_out`, and provenance written by the trainer (`domain`, `training_data_hash`,
-//! `training_data_source`, `training_command`, `seed`, `epochs`, `val_loss`, `note`, ...), which
-//! the loader keeps but does not interpret.
+//! Invariant: [`Weights::from_bytes`] refuses, with a message naming the tensor or key, any file
+//! whose format, version, architecture, names, encodings, shapes or values this build does not
+//! expect, so every loaded model decodes to finite, valid outputs.
 
 #![allow(clippy::needless_range_loop)]
 

@@ -12,8 +12,17 @@
 use image::{ImageError, ImageFormat, Rgb, RgbImage};
 use std::fmt::Write as _;
 
+/// The colour at `t` ∈ [0, 1] (already clamped) of the piecewise-linear ramp through `stops`
+/// (at least two, evenly spaced), per channel in the stops' own units.
+fn ramp(stops: &[[f64; 3]], t: f64) -> [f64; 3] {
+    let x = t * (stops.len() - 1) as f64;
+    let i = (x.floor() as usize).min(stops.len() - 2);
+    let f = x - i as f64;
+    std::array::from_fn(|c| stops[i][c] * (1.0 - f) + stops[i + 1][c] * f)
+}
+
 /// A perceptually ordered colour map (approximation of viridis by 6 stops); `t` in [0, 1] (clamped,
-/// non-finite → 0).
+/// non-finite → 0). For heat maps of positive quantities.
 pub fn colormap(t: f64) -> [u8; 3] {
     const STOPS: [[f64; 3]; 6] = [
         [68.0, 1.0, 84.0],
@@ -23,10 +32,23 @@ pub fn colormap(t: f64) -> [u8; 3] {
         [122.0, 209.0, 81.0],
         [253.0, 231.0, 37.0],
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * (STOPS.len() - 1) as f64;
-    let i = (t as usize).min(STOPS.len() - 2);
-    let f = t - i as f64;
-    std::array::from_fn(|c| (STOPS[i][c] * (1.0 - f) + STOPS[i + 1][c] * f).round() as u8)
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    ramp(&STOPS, t).map(|v| v.round() as u8)
+}
+
+/// A perceptually ordered false-colour ramp (black → blue → magenta → orange → yellow → white),
+/// `t` in [0, 1] (clamped, non-finite → 1: an undefined error shows as the worst). For error maps.
+pub fn false_colour(t: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 6] = [
+        [0.0, 0.0, 0.0],
+        [0.10, 0.05, 0.50],
+        [0.60, 0.10, 0.60],
+        [0.95, 0.40, 0.15],
+        [1.0, 0.85, 0.15],
+        [1.0, 1.0, 1.0],
+    ];
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 1.0 };
+    ramp(&STOPS, t).map(|v| (v * 255.0).round() as u8)
 }
 
 /// PNG bytes of `img`.

@@ -129,28 +129,6 @@ pub fn rel_error_map(a: &[Rgb], b: &[Rgb]) -> Vec<f64> {
         .collect()
 }
 
-/// A perceptually ordered false-colour ramp (black → blue → magenta → orange → yellow → white),
-/// t ∈ [0, 1].
-pub fn false_colour(t: f64) -> [u8; 3] {
-    const STOPS: [[f64; 3]; 6] = [
-        [0.0, 0.0, 0.0],
-        [0.10, 0.05, 0.50],
-        [0.60, 0.10, 0.60],
-        [0.95, 0.40, 0.15],
-        [1.0, 0.85, 0.15],
-        [1.0, 1.0, 1.0],
-    ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 1.0 };
-    let x = t * (STOPS.len() - 1) as f64;
-    let i = (x.floor() as usize).min(STOPS.len() - 2);
-    let f = x - i as f64;
-    let mut out = [0u8; 3];
-    for c in 0..3 {
-        out[c] = ((STOPS[i][c] * (1.0 - f) + STOPS[i + 1][c] * f) * 255.0).round() as u8;
-    }
-    out
-}
-
 /// Writes the false-colour error map, with a colour bar (0 at the left, `scale` at the right)
 /// along the bottom 8 rows. Values ≥ `scale` saturate to white.
 pub fn write_error_png(path: &Path, w: u32, h: u32, err: &[f64], scale: f64) -> Result<()> {
@@ -161,11 +139,11 @@ pub fn write_error_png(path: &Path, w: u32, h: u32, err: &[f64], scale: f64) -> 
     let mut buf = Vec::with_capacity((w * (h + bar)) as usize * 3);
     let s = if scale > 0.0 && scale.is_finite() { scale } else { 1.0 };
     for e in err {
-        buf.extend_from_slice(&false_colour(e / s));
+        buf.extend_from_slice(&plot::false_colour(e / s));
     }
     for _ in 0..bar {
         for x in 0..w {
-            buf.extend_from_slice(&false_colour((x as f64 + 0.5) / w as f64));
+            buf.extend_from_slice(&plot::false_colour((x as f64 + 0.5) / w as f64));
         }
     }
     write_png_rgb8(path, w, h + bar, buf)

@@ -5,22 +5,14 @@
 //! as energy per bin, not as a point value. The four amplitudes (u, A_t, A_m, A_b) enter linearly:
 //! for given shapes they are the non-negative least-squares solution (variable projection), so
 //! Levenberg–Marquardt only searches the ten shape parameters. The residual is weighted by each
-//! bin's solid angle (an L2 error over the sphere). The map is fitted after averaging it with its
-//! mirror image in φ (the expected map is symmetric; the average halves the variance).
+//! bin's solid angle (an L2 error over the sphere), after averaging the map with its mirror image
+//! in φ (the expected map is symmetric; the average halves the variance).
 //!
-//! **Identifiability.** The network learns the fitted outputs as functions of the inputs, so the
-//! fit must give one answer per map, not any of several equivalent ones. Three rules do that:
-//! - *Lobe roles are ordered*: θ_b ≤ θ_m ≤ θ_t with θ_m ∈ [−π/4, π/4], θ_t ∈ [max(θ_m, 0), π/2]
-//!   and θ_b ∈ [−π/2, min(θ_m, 0)] (t is the upper lobe, b the lower, m the middle one; without
-//!   the order the three lobes swap labels between neighbouring samples).
-//! - *Unused parameters take canonical values*: a small Tikhonov term (weight [`REG`] relative to
-//!   the map's energy) pulls every shape parameter to the middle of its range, which only
-//!   decides directions the map does not constrain (a lobe with A_x = 0, a flat spline); after the
-//!   fit a lobe with A_x = 0 gets exactly the canonical θ_x, β_x, and y = 1 when all three are 0.
-//! - *The spline is scale-free*, so y is reported normalised to mean 1 (y_k/y_4 ∈ [e^−4, e^4]).
-//!
-//! Every parameter is a smooth bounded map of an unbounded one (logistic or tanh), never a clamp,
-//! so the gradient never vanishes at a bound.
+//! Invariant: one answer per map (the network learns the fits as functions of the inputs): lobe
+//! roles are ordered (θ_b ≤ θ_m ≤ θ_t), unused parameters take canonical values (a small
+//! Tikhonov term, weight [`REG`]), the spline is reported normalised to mean 1, and every
+//! parameter is a smooth bounded map of an unbounded one, never a clamp. The reasons:
+//! `docs/bundle-simulation.md`, "Identifiability".
 
 use crate::rdm::Rdm;
 use bcsdf::aggregated::AggregatedOutputs;

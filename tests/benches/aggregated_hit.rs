@@ -38,9 +38,11 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(2)).warm_up_time(std::time::Duration::from_millis(500));
-    targets = bench
+/// Short runs: the two variants are compared side by side in one run, not against history.
+fn quick() -> Criterion {
+    use std::time::Duration;
+    Criterion::default().sample_size(20).measurement_time(Duration::from_secs(2)).warm_up_time(Duration::from_millis(500))
 }
+
+criterion_group! { name = benches; config = quick(); targets = bench }
 criterion_main!(benches);
