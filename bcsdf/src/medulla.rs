@@ -133,7 +133,7 @@ impl ProfileGrid {
         };
         let count = |k: &str| -> Result<usize, ProfileError> {
             let x = get(k)?;
-            if x < 2.0 || x > 4096.0 || x.fract() != 0.0 {
+            if !(2.0..=4096.0).contains(&x) || x.fract() != 0.0 {
                 return Err(ProfileError::Invalid(format!("grid `{k}` = {x} is not a count in [2, 4096]")));
             }
             Ok(x as usize)

@@ -290,7 +290,42 @@ fn read_f32(path: &Path, st: &SafeTensors<'_>, name: &'static str, cols: Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synthetic::synthetic_shard;
+    use crate::aggregated::domain::sample_input;
+    use crate::sampling::Rng;
+
+    /// `n` valid pairs from `seed` (inputs drawn in the domain, targets varied inside their valid
+    /// ranges), built here so the format's tests need no data generator.
+    fn test_shard(n: usize, seed: u64, command: &str) -> Shard {
+        let mut rng = Rng::new(seed);
+        let d = input_domain();
+        let mut inputs = Vec::with_capacity(n);
+        let mut targets = Vec::with_capacity(n);
+        for _ in 0..n {
+            let x = sample_input(&mut rng);
+            // Rounded into the domain so the f32 conversion never steps outside it.
+            inputs.push(std::array::from_fn(|k| (x[k] as f32).clamp(d[k].0 as f32, d[k].1 as f32)));
+            targets.push(std::array::from_fn(|k| {
+                let u = rng.uniform() as f32;
+                match k {
+                    0 => 0.05 + 0.9 * u,
+                    1..=3 => 3.0 * u - 1.5,
+                    4..=6 => 0.01 + u,
+                    _ => 0.3 * u,
+                }
+            }));
+        }
+        let info = ShardInfo { source: "shard-test".to_string(), seed, command: command.to_string(), generated_at: 1 };
+        Shard { inputs, targets, fit_error: (0..n).map(|i| i as f32 * 1e-3).collect(), info }
+    }
+
+    #[test]
+    fn the_test_shard_is_valid() {
+        let s = test_shard(500, 7, "test");
+        assert_eq!(s, test_shard(500, 7, "test"));
+        for t in &s.targets {
+            crate::aggregated::domain::check_outputs(&t.map(|v| v as f64)).unwrap();
+        }
+    }
 
     fn tmp(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("bcsdf-shard-{}", std::process::id()));
@@ -301,7 +336,7 @@ mod tests {
     #[test]
     fn round_trip() {
         let path = tmp("round_trip.safetensors");
-        let s = synthetic_shard(64, 3, "round trip");
+        let s = test_shard(64, 3, "round trip");
         write_shard(&path, &s).unwrap();
         let r = read_shard(&path).unwrap();
         assert_eq!(r, s);
@@ -318,7 +353,7 @@ mod tests {
 
     fn good_meta() -> HashMap<String, String> {
         let path = tmp("meta.safetensors");
-        write_shard(&path, &synthetic_shard(2, 1, "m")).unwrap();
+        write_shard(&path, &test_shard(2, 1, "m")).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         let (_, h) = SafeTensors::read_metadata(&bytes).unwrap();
         h.metadata().clone().unwrap()
@@ -327,7 +362,7 @@ mod tests {
     #[test]
     fn bad_shards_are_refused_with_a_clear_message() {
         let path = tmp("bad.safetensors");
-        let s = synthetic_shard(4, 1, "bad");
+        let s = test_shard(4, 1, "bad");
         let inp = f32_bytes(s.inputs.iter().flatten().copied());
         let tgt = f32_bytes(s.targets.iter().flatten().copied());
         let fit = f32_bytes(s.fit_error.iter().copied());

@@ -122,4 +122,15 @@ mod tests {
             assert!(o[7] + o[8] + o[9] < 1.0);
         }
     }
+
+    #[test]
+    fn synthetic_shards_pass_the_shard_reader() {
+        let dir = std::env::temp_dir().join(format!("bcsdf-synthetic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("synthetic.safetensors");
+        let s = synthetic_shard(64, 3, "round trip");
+        crate::shard::write_shard(&path, &s).unwrap();
+        assert_eq!(crate::shard::read_shard(&path).unwrap(), s);
+        std::fs::remove_file(&path).unwrap();
+    }
 }

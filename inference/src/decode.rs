@@ -1,13 +1,13 @@
 //! Output decoding: de-standardise the network's raw outputs, clamp each to its encoding's range
 //! and map it back to a physical value.
 //!
-//! The kernels use [`Mlp::decode_row`], branch-free over the [`OP`] padded slots so it vectorises
+//! The kernels use [`Layers::decode_row`], branch-free over the [`OP`] padded slots so it vectorises
 //! (one vector `exp` serves the logistic and the log outputs); [`decode_value`] is its scalar
 //! reference on the standard library's `exp`. Padding slots have all-zero constants and decode
 //! to 0.
 
 use crate::kernel::madd;
-use crate::model::{Mlp, OP};
+use crate::layers::{Layers, OP};
 use crate::weights::{self, Encoding, OUTPUT_ENCODING};
 use bcsdf::aggregated::{AggregatedOutputs, OUTPUT_COUNT};
 
@@ -106,7 +106,7 @@ pub fn decode_value(k: usize, t: f32) -> f32 {
     }
 }
 
-impl Mlp {
+impl Layers {
     /// Decodes a padded raw row. The FMA kernels pass `FMA = true` (one instruction inside their
     /// `target_feature` functions), the portable one `false`.
     #[inline(always)]

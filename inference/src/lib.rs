@@ -20,11 +20,13 @@
 
 mod decode;
 mod kernel;
+mod layers;
 mod model;
 pub mod weights;
 
 pub use decode::{decode_value, to_outputs, HALF_PI_BELOW};
-pub use model::{default_model, shared_default_model, InferenceError, Mlp, DEFAULT_MODEL_BYTES, LANES, MULTIPLY_ADDS};
+pub use layers::LANES;
+pub use model::{default_model, shared_default_model, InferenceError, Mlp, DEFAULT_MODEL_BYTES, MULTIPLY_ADDS};
 pub use weights::{Encoding, InputScale, Weights, WeightsError, HIDDEN, OUTPUT_ENCODING};
 
 #[cfg(test)]

@@ -1,13 +1,10 @@
-//! The network laid out for the kernels, and its public API.
-//!
-//! Weights are kept `[d_in][d_out]` (the file's and burn's layout) with each layer's output width
-//! padded to a multiple of 8 (50 → [`HP`] = 56, 15 → [`OP`] = 16), so that a layer is a sequence of
-//! 8-wide broadcast-FMA updates. The padding weights and biases are zero and padded outputs never
-//! leave the crate.
+//! The network's public API: [`Mlp`] is the [`Layers`] of a weights file, the [`Kernel`] chosen
+//! for this CPU and the file's metadata.
 
 use crate::decode::to_outputs;
 use crate::kernel::{Kernel, Path};
-use crate::weights::{InputScale, Weights, WeightsError, HIDDEN};
+use crate::layers::{Layers, LANES};
+use crate::weights::{Weights, WeightsError, HIDDEN};
 use bcsdf::aggregated::{AggregatedOutputs, AggregatedParams, INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT};
 use bcsdf::FiberParams;
 use std::collections::BTreeMap;
@@ -16,12 +13,6 @@ use thiserror::Error;
 
 /// Multiply-adds of one inference: 13·50 + 50·50 + 50·15.
 pub const MULTIPLY_ADDS: usize = INPUT_COUNT * HIDDEN + HIDDEN * HIDDEN + HIDDEN * OUTPUT_COUNT;
-/// Hidden width padded to the SIMD width.
-pub(crate) const HP: usize = 56;
-/// Output width padded to the SIMD width.
-pub(crate) const OP: usize = 16;
-/// Lanes of [`Mlp::forward_lanes`].
-pub const LANES: usize = 8;
 
 /// The embedded default model (see `models/README.md`).
 pub static DEFAULT_MODEL_BYTES: &[u8] = include_bytes!("../../models/default.safetensors");
@@ -44,22 +35,8 @@ pub enum InferenceError {
 /// The network, laid out for the kernel. Immutable after loading; share it by reference.
 #[repr(C, align(64))]
 pub struct Mlp {
-    pub(crate) w1: [[f32; HP]; INPUT_COUNT],
-    pub(crate) b1: [f32; HP],
-    pub(crate) w2: [[f32; HP]; HIDDEN],
-    pub(crate) b2: [f32; HP],
-    pub(crate) w3: [[f32; OP]; HIDDEN],
-    pub(crate) b3: [f32; OP],
-    in_min: [f32; INPUT_COUNT],
-    in_max: [f32; INPUT_COUNT],
-    in_kind: [InputScale; INPUT_COUNT],
-    /// z = x' · in_scale + in_offset with x' = x, ln x or ∛x per `in_kind`.
-    in_scale: [f32; INPUT_COUNT],
-    in_offset: [f32; INPUT_COUNT],
-    /// Output de-standardisation and per-output decode constants, padded to [`OP`].
-    pub(crate) out_std: [f32; OP],
-    pub(crate) out_mean: [f32; OP],
-    pub(crate) slope: f32,
+    /// The padded parameters the kernels read.
+    pub(crate) layers: Layers,
     /// The compiled path, chosen at load time.
     pub(crate) kernel: Kernel,
     metadata: BTreeMap<String, String>,
@@ -68,7 +45,7 @@ pub struct Mlp {
 impl std::fmt::Debug for Mlp {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Mlp")
-            .field("slope", &self.slope)
+            .field("slope", &self.layers.slope)
             .field("path", &self.kernel.path())
             .field("metadata", &self.metadata)
             .finish()
@@ -78,43 +55,7 @@ impl std::fmt::Debug for Mlp {
 impl Mlp {
     /// Builds the kernel from validated weights.
     pub fn from_weights(w: &Weights) -> Box<Self> {
-        let mut m = Box::new(Mlp {
-            w1: [[0.0; HP]; INPUT_COUNT],
-            b1: [0.0; HP],
-            w2: [[0.0; HP]; HIDDEN],
-            b2: [0.0; HP],
-            w3: [[0.0; OP]; HIDDEN],
-            b3: [0.0; OP],
-            in_min: w.input_min,
-            in_max: w.input_max,
-            in_kind: w.input_scale,
-            in_scale: [0.0; INPUT_COUNT],
-            in_offset: [0.0; INPUT_COUNT],
-            out_std: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_std[k] } else { 0.0 }),
-            out_mean: std::array::from_fn(|k| if k < OUTPUT_COUNT { w.output_mean[k] } else { 0.0 }),
-            slope: w.leaky_relu_slope,
-            kernel: Kernel::detect(),
-            metadata: w.metadata.clone(),
-        });
-        for i in 0..INPUT_COUNT {
-            m.w1[i][..HIDDEN].copy_from_slice(&w.l1_weight[i * HIDDEN..(i + 1) * HIDDEN]);
-        }
-        m.b1[..HIDDEN].copy_from_slice(&w.l1_bias);
-        for i in 0..HIDDEN {
-            m.w2[i][..HIDDEN].copy_from_slice(&w.l2_weight[i * HIDDEN..(i + 1) * HIDDEN]);
-            m.w3[i][..OUTPUT_COUNT].copy_from_slice(&w.l3_weight[i * OUTPUT_COUNT..(i + 1) * OUTPUT_COUNT]);
-        }
-        m.b2[..HIDDEN].copy_from_slice(&w.l2_bias);
-        m.b3[..OUTPUT_COUNT].copy_from_slice(&w.l3_bias);
-        for k in 0..INPUT_COUNT {
-            // In f64, as the trainer's reference (`normalise_inputs`) does, then rounded once.
-            let kind = w.input_scale[k];
-            let (lo, hi) = (kind.apply(w.input_min[k] as f64), kind.apply(w.input_max[k] as f64));
-            let s = 2.0 / (hi - lo);
-            m.in_scale[k] = s as f32;
-            m.in_offset[k] = (-1.0 - lo * s) as f32;
-        }
-        m
+        Box::new(Mlp { layers: Layers::from_weights(w), kernel: Kernel::detect(), metadata: w.metadata.clone() })
     }
 
     /// Parses, validates and lays out a weights file held in memory.
@@ -136,7 +77,7 @@ impl Mlp {
 
     /// The domain the inputs are clamped to.
     pub fn domain(&self) -> [(f32, f32); INPUT_COUNT] {
-        std::array::from_fn(|k| (self.in_min[k], self.in_max[k]))
+        std::array::from_fn(|k| (self.layers.in_min[k], self.layers.in_max[k]))
     }
 
     /// Forces the portable (non-FMA) path, e.g. to compare both in tests.
@@ -154,36 +95,10 @@ impl Mlp {
         self.kernel.name()
     }
 
-    /// Clamps to the domain, applies each input's scale and maps the domain to [−1, 1]: the first
-    /// step of every kernel path.
-    #[inline(always)]
-    pub(crate) fn normalise(&self, x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
-        // Three separate loops so the clamp and the affine map vectorise.
-        let mut v = [0f32; INPUT_COUNT];
-        for k in 0..INPUT_COUNT {
-            // max/min (not clamp): NaN becomes the lower bound, ±inf the bounds.
-            v[k] = x[k].max(self.in_min[k]).min(self.in_max[k]);
-        }
-        // Scalar, once per inference (13 values): negligible next to the 3 900 multiply-adds.
-        // Clamped first, so ln sees a positive and cbrt a non-negative value (checked at load).
-        for k in 0..INPUT_COUNT {
-            v[k] = match self.in_kind[k] {
-                InputScale::Linear => v[k],
-                InputScale::Log => v[k].ln(),
-                InputScale::CubeRoot => v[k].cbrt(),
-            };
-        }
-        let mut z = [0f32; INPUT_COUNT];
-        for k in 0..INPUT_COUNT {
-            z[k] = v[k] * self.in_scale[k] + self.in_offset[k];
-        }
-        z
-    }
-
     /// The network's raw (standardised, encoded) outputs after input clamping and normalisation.
     #[inline]
     pub fn forward_raw(&self, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-        let r = self.kernel.raw(self, x);
+        let r = self.kernel.raw(&self.layers, x);
         std::array::from_fn(|k| r[k])
     }
 
@@ -191,17 +106,17 @@ impl Mlp {
     /// clamped (NaN to the lower bound); the result is always finite and valid.
     #[inline]
     pub fn forward(&self, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-        self.kernel.forward(self, x)
+        self.kernel.forward(&self.layers, x)
     }
 
     /// [`LANES`] inferences at once (SIMD across lanes); same semantics as [`Self::forward`].
     pub fn forward_lanes(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
-        self.kernel.forward_lanes(self, x)
+        self.kernel.forward_lanes(&self.layers, x)
     }
 
     /// Raw outputs of [`Self::forward_lanes`], `[lane][output]`.
     pub fn forward_lanes_raw(&self, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
-        let r = self.kernel.lanes(self, x);
+        let r = self.kernel.lanes(&self.layers, x);
         std::array::from_fn(|l| std::array::from_fn(|k| r[l][k]))
     }
 

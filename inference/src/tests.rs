@@ -1,7 +1,7 @@
 use super::*;
 use crate::decode::exp_lanes;
 use crate::kernel::{Kernel, Path};
-use crate::model::OP;
+use crate::layers::OP;
 use bcsdf::aggregated::domain::{check_outputs, input_domain, normalise_inputs, sample_input, INPUT_SCALE};
 use bcsdf::aggregated::{INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT, OUTPUT_NAMES};
 use bcsdf::sampling::Rng;
@@ -335,9 +335,9 @@ fn vector_exp_and_decoding_match_the_scalar_reference() {
     let mut rng = Rng::new(8);
     for _ in 0..2000 {
         let r: [f32; OP] = std::array::from_fn(|_| (rng.uniform() * 40.0 - 20.0) as f32);
-        for got in [m.decode_row::<false>(&r), m.decode_row::<true>(&r)] {
+        for got in [m.layers.decode_row::<false>(&r), m.layers.decode_row::<true>(&r)] {
             for k in 0..OUTPUT_COUNT {
-                let want = decode_value(k, r[k] * m.out_std[k] + m.out_mean[k]) as f64;
+                let want = decode_value(k, r[k] * m.layers.out_std[k] + m.layers.out_mean[k]) as f64;
                 assert!(rel(got[k] as f64, want, k) < 1e-6, "{}: {} vs {want}", OUTPUT_NAMES[k], got[k]);
             }
         }
@@ -358,7 +358,7 @@ fn kernel_normalisation_matches_the_reference_on_every_scale() {
             x[k] = d[k].1 * t.powi(6);
         }
         let xf = x.map(|v| v as f32);
-        let zk = m.normalise(&xf);
+        let zk = m.layers.normalise(&xf);
         let zr = normalise_inputs(&xf.map(|v| v as f64));
         for k in 0..INPUT_COUNT {
             assert!(zk[k].is_finite() && zk[k].abs() <= 1.0 + 1e-6, "{}: {}", INPUT_NAMES[k], zk[k]);
@@ -366,6 +366,6 @@ fn kernel_normalisation_matches_the_reference_on_every_scale() {
         }
     }
     assert!(worst < 1e-6, "kernel vs f64 normalisation: {worst}");
-    let zero = m.normalise(&d.map(|p| p.0 as f32));
+    let zero = m.layers.normalise(&d.map(|p| p.0 as f32));
     assert!(zero.iter().all(|&z| (z + 1.0).abs() < 1e-6), "{zero:?}");
 }

@@ -78,15 +78,25 @@ pub fn write_exr(path: &Path, w: u32, h: u32, pixels: &[Rgb]) -> Result<()> {
 
 /// Reads the first RGB(A) layer of an EXR as linear RGB.
 pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<Rgb>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read EXR {}", path.display()))?;
+    read_exr_bytes(&bytes).with_context(|| format!("cannot read EXR {}", path.display()))
+}
+
+/// [`read_exr`] on a file held in memory (what `compare` reads, and what the fuzzer feeds).
+pub fn read_exr_bytes(bytes: &[u8]) -> Result<(u32, u32, Vec<Rgb>)> {
     use exr::prelude::*;
-    let img = read_first_rgba_layer_from_file(
-        path,
-        |res, _| (res.width(), vec![Rgb::ZERO; res.width() * res.height()]),
-        |(w, px): &mut (usize, Vec<Rgb>), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
-            px[pos.y() * *w + pos.x()] = Rgb::new(r as f64, g as f64, b as f64);
-        },
-    )
-    .with_context(|| format!("cannot read EXR {}", path.display()))?;
+    let img = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .rgba_channels(
+            |res, _| (res.width(), vec![Rgb::ZERO; res.width() * res.height()]),
+            |(w, px): &mut (usize, Vec<Rgb>), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
+                px[pos.y() * *w + pos.x()] = Rgb::new(r as f64, g as f64, b as f64);
+            },
+        )
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(std::io::Cursor::new(bytes))?;
     let size = img.layer_data.size;
     let (_, px) = img.layer_data.channel_data.pixels;
     Ok((size.width() as u32, size.height() as u32, px))

@@ -1,6 +1,6 @@
 //! The compiled forward passes, and the one place that picks among them.
 //!
-//! Every path evaluates the padded layout of [`Mlp`] as broadcast-FMA updates of 8-wide
+//! Every path evaluates the padded [`Layers`] as broadcast-FMA updates of 8-wide
 //! accumulators (`acc[j..j+8] += x_i · W[i][j..j+8]`): 7 for a hidden layer, 2 for the output
 //! layer. The paths differ in how they split the sums into chains and whether they fuse, so they
 //! agree to rounding, not bit for bit; the tests check each against an f64 reference.
@@ -12,7 +12,7 @@
 //! A [`Kernel`] is one path's table of entry points; [`Kernel::new`] is the only code that maps a
 //! [`Path`] to its functions, so adding a path means adding a variant, its table and one arm there.
 
-use crate::model::{Mlp, LANES, OP};
+use crate::layers::{Layers, LANES, OP};
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
 mod portable;
@@ -47,13 +47,13 @@ pub(crate) struct Kernel {
     path: Path,
     name: &'static str,
     /// One inference, raw (standardised, encoded) outputs, padded.
-    raw: unsafe fn(&Mlp, &Input) -> [f32; OP],
+    raw: unsafe fn(&Layers, &Input) -> [f32; OP],
     /// One inference, decoded.
-    forward: unsafe fn(&Mlp, &Input) -> [f32; OUTPUT_COUNT],
+    forward: unsafe fn(&Layers, &Input) -> [f32; OUTPUT_COUNT],
     /// [`LANES`] inferences, raw, `[lane][padded output]`.
-    lanes: unsafe fn(&Mlp, &Inputs) -> [[f32; OP]; LANES],
+    lanes: unsafe fn(&Layers, &Inputs) -> [[f32; OP]; LANES],
     /// [`LANES`] inferences, decoded.
-    forward_lanes: unsafe fn(&Mlp, &Inputs) -> [[f32; OUTPUT_COUNT]; LANES],
+    forward_lanes: unsafe fn(&Layers, &Inputs) -> [[f32; OUTPUT_COUNT]; LANES],
 }
 
 impl Kernel {
@@ -84,31 +84,31 @@ impl Kernel {
         self.path
     }
 
-    /// What [`Mlp::path_name`] reports.
+    /// What [`Mlp::path_name`](crate::Mlp::path_name) reports.
     pub(crate) fn name(&self) -> &'static str {
         self.name
     }
 
     #[inline]
-    pub(crate) fn raw(&self, m: &Mlp, x: &Input) -> [f32; OP] {
+    pub(crate) fn raw(&self, m: &Layers, x: &Input) -> [f32; OP] {
         // SAFETY: the CPU has this table's features (the type's invariant).
         unsafe { (self.raw)(m, x) }
     }
 
     #[inline]
-    pub(crate) fn forward(&self, m: &Mlp, x: &Input) -> [f32; OUTPUT_COUNT] {
+    pub(crate) fn forward(&self, m: &Layers, x: &Input) -> [f32; OUTPUT_COUNT] {
         // SAFETY: as in `raw`.
         unsafe { (self.forward)(m, x) }
     }
 
     #[inline]
-    pub(crate) fn lanes(&self, m: &Mlp, x: &Inputs) -> [[f32; OP]; LANES] {
+    pub(crate) fn lanes(&self, m: &Layers, x: &Inputs) -> [[f32; OP]; LANES] {
         // SAFETY: as in `raw`.
         unsafe { (self.lanes)(m, x) }
     }
 
     #[inline]
-    pub(crate) fn forward_lanes(&self, m: &Mlp, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
+    pub(crate) fn forward_lanes(&self, m: &Layers, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
         // SAFETY: as in `raw`.
         unsafe { (self.forward_lanes)(m, x) }
     }

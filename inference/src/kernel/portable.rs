@@ -3,33 +3,33 @@
 //! hardware FMA, `mul_add` is a library call.
 
 use super::{madd, Input, Inputs, Kernel, Path};
-use crate::model::{Mlp, HP, LANES, OP};
+use crate::layers::{Layers, HP, LANES, OP};
 use crate::weights::HIDDEN;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
 pub(super) const KERNEL: Kernel = Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes };
 
-fn raw(m: &Mlp, x: &Input) -> [f32; OP] {
+fn raw(m: &Layers, x: &Input) -> [f32; OP] {
     raw_row::<false>(m, x)
 }
 
-fn forward(m: &Mlp, x: &Input) -> [f32; OUTPUT_COUNT] {
+fn forward(m: &Layers, x: &Input) -> [f32; OUTPUT_COUNT] {
     m.decode_row::<false>(&raw(m, x))
 }
 
-fn lanes(m: &Mlp, x: &Inputs) -> [[f32; OP]; LANES] {
+fn lanes(m: &Layers, x: &Inputs) -> [[f32; OP]; LANES] {
     let r = raw_lanes::<false>(m, x);
     std::array::from_fn(|l| std::array::from_fn(|k| r[k][l]))
 }
 
-fn forward_lanes(m: &Mlp, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
+fn forward_lanes(m: &Layers, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
     let r = lanes(m, x);
     std::array::from_fn(|l| m.decode_row::<false>(&r[l]))
 }
 
 /// One inference, raw and padded.
 #[inline(always)]
-fn raw_row<const FMA: bool>(m: &Mlp, x: &Input) -> [f32; OP] {
+fn raw_row<const FMA: bool>(m: &Layers, x: &Input) -> [f32; OP] {
     let z = m.normalise(x);
     let mut h1 = dense::<INPUT_COUNT, HP, 1, FMA>(&z, &m.w1, &m.b1);
     leaky(&mut h1, m.slope);
@@ -42,7 +42,7 @@ fn raw_row<const FMA: bool>(m: &Mlp, x: &Input) -> [f32; OP] {
 
 /// [`LANES`] inferences stored `[padded output][lane]`.
 #[inline(always)]
-fn raw_lanes<const FMA: bool>(m: &Mlp, x: &Inputs) -> [[f32; LANES]; OP] {
+fn raw_lanes<const FMA: bool>(m: &Layers, x: &Inputs) -> [[f32; LANES]; OP] {
     let mut z = [[0f32; LANES]; INPUT_COUNT];
     for (l, xl) in x.iter().enumerate() {
         let zl = m.normalise(xl);

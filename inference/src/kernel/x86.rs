@@ -4,7 +4,7 @@
 //! either has `target_feature` or is inlined into one that has.
 
 use super::{Kernel, Path};
-use crate::model::{Mlp, HP, LANES, OP};
+use crate::layers::{Layers, HP, LANES, OP};
 use crate::weights::HIDDEN;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 use std::arch::is_x86_feature_detected as has;
@@ -49,16 +49,16 @@ fn st(p: &mut [f32], at: usize, v: __m256) {
     unsafe { _mm256_storeu_ps(p.as_mut_ptr().add(at), v) }
 }
 
-/// One inference; see [`Mlp::forward_raw`]. `P` interleaved partial sums in layers 1 and 2
-/// (2 needs 14 accumulators: only with AVX-512VL's 32 registers).
+/// One inference; see [`Mlp::forward_raw`](crate::Mlp::forward_raw). `P` interleaved partial sums
+/// in layers 1 and 2 (2 needs 14 accumulators: only with AVX-512VL's 32 registers).
 #[inline(always)]
-fn raw_body<const P: usize>(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+fn raw_body<const P: usize>(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
     // SAFETY: only inlined into functions compiled with AVX2+FMA (checked at load time).
     unsafe { raw_body_inner::<P>(m, x) }
 }
 
 #[inline(always)]
-unsafe fn raw_body_inner<const P: usize>(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+unsafe fn raw_body_inner<const P: usize>(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
     unsafe {
         let z = m.normalise(x);
         let slope = _mm256_set1_ps(m.slope);
@@ -141,24 +141,24 @@ unsafe fn dense_p<const NI: usize, const XW: usize, const P: usize>(
 
 /// AVX2+FMA: one chain per accumulator (16 registers).
 #[target_feature(enable = "avx2,fma")]
-fn raw(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+fn raw(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
     raw_body::<1>(m, x)
 }
 
 /// AVX2+FMA with AVX-512VL's 32 ymm registers: two chains per accumulator.
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
-fn raw512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+fn raw512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
     raw_body::<2>(m, x)
 }
 
 /// Decoded single inference (decoding vectorised with AVX2 too).
 #[target_feature(enable = "avx2,fma")]
-fn forward(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+fn forward(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
     m.decode_row::<true>(&raw_body::<1>(m, x))
 }
 
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
-fn forward512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
+fn forward512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
     m.decode_row::<true>(&raw_body::<2>(m, x))
 }
 
@@ -166,7 +166,7 @@ fn forward512(m: &Mlp, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
 /// the `L × 7` accumulators are independent chains (no latency stall). `L = 2` fits AVX2's 16
 /// registers, `L = 4` AVX-512VL's 32.
 #[inline(always)]
-unsafe fn raw_multi<const L: usize>(m: &Mlp, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
+unsafe fn raw_multi<const L: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
     unsafe {
         let slope = _mm256_set1_ps(m.slope);
         let mut z = [[0f32; INPUT_COUNT]; L];
@@ -232,7 +232,7 @@ unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize>(
 
 /// [`LANES`] raw inferences, `[lane][output]`, in groups of 2 (AVX2).
 #[target_feature(enable = "avx2,fma")]
-fn lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
+fn lanes(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
     let mut out = [[0f32; OP]; LANES];
     for g in 0..LANES / 2 {
         // SAFETY: AVX2+FMA are enabled for this function.
@@ -244,7 +244,7 @@ fn lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
 
 /// The same in groups of 4 (AVX-512VL registers).
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
-fn lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
+fn lanes512(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
     let mut out = [[0f32; OP]; LANES];
     for g in 0..LANES / 4 {
         // SAFETY: AVX2+FMA are enabled for this function.
@@ -255,7 +255,7 @@ fn lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
 }
 
 #[target_feature(enable = "avx2,fma")]
-fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+fn forward_lanes(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
     let r = lanes(m, x);
     let mut out = [[0f32; OUTPUT_COUNT]; LANES];
     for l in 0..LANES {
@@ -265,7 +265,7 @@ fn forward_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUN
 }
 
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
-fn forward_lanes512(m: &Mlp, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
+fn forward_lanes512(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPUT_COUNT]; LANES] {
     let r = lanes512(m, x);
     let mut out = [[0f32; OUTPUT_COUNT]; LANES];
     for l in 0..LANES {

@@ -58,12 +58,12 @@ pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from:
 }
 
 /// Fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit, else the product of
-/// A_d(N, ρ) over the aggregated strands crossed (their direct transport; see `trace`). Closest-hit
+/// A_d(N, ρ) over the aggregated strands crossed (their direct transport; see [`super::trace`]). Closest-hit
 /// steps instead of one any-hit query, so only the methods with aggregated strands use it. Once
 /// the product falls below [`TRANSMITTANCE_ROULETTE`] each further crossing plays Russian
 /// roulette (survive with probability ½, weight × 2): unbiased, and a shadow ray through dense fur
 /// stops after a few crossings instead of walking through all of them.
-pub(super) fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
+pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
     let (mut tr, mut travelled) = (1.0, 0.0);
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
     loop {

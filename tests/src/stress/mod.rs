@@ -299,8 +299,9 @@ pub mod draw {
         lo + rng.uniform() * (hi - lo)
     }
 
-    /// With probability `p`, one of `edges`; otherwise `otherwise`.
-    pub fn edge_or(rng: &mut Rng, p: f64, edges: &[f64], otherwise: f64) -> f64 {
+    /// With probability `p`, one of `edges`; otherwise `otherwise` (drawn first, so callers may
+    /// draw it from the same `rng`).
+    pub fn pick(otherwise: f64, rng: &mut Rng, p: f64, edges: &[f64]) -> f64 {
         if rng.uniform() < p { edges[rng.below(edges.len() as u64) as usize] } else { otherwise }
     }
 
@@ -312,7 +313,7 @@ pub mod draw {
     /// sin θ: uniform, or one of the poles and near-poles.
     pub fn sin_theta(rng: &mut Rng, p_edge: f64) -> f64 {
         let edges = [1.0, -1.0, 1.0 - 1e-15, -1.0 + 1e-15, 1.0 - 1e-9, -1.0 + 1e-9, 0.0];
-        edge_or(rng, p_edge, &edges, 2.0 * rng.uniform() - 1.0)
+        pick(2.0 * rng.uniform() - 1.0, rng, p_edge, &edges)
     }
 }
 

@@ -1,0 +1,59 @@
+//! `cargo run --release -p tests --bin stress -- --count N --seed S`: the numerical stress table
+//! of every component (see `tests::stress`); exit status 1 on any failure.
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::time::Instant;
+use tests::stress;
+
+#[derive(Parser, Debug)]
+#[command(about = "Random evaluations of every numerical component over its domain and edges")]
+struct Args {
+    /// Evaluations per component.
+    #[arg(long, default_value_t = 1_000_000)]
+    count: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Only these components (comma-separated names as in the table headings).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+    /// Re-run one case printed by a previous run (`NAME:HEX,HEX,...`) with every check shown.
+    #[arg(long)]
+    replay: Option<String>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let comps = stress::components();
+    if let Some(r) = &args.replay {
+        let (name, case) = stress::decode(r).map_err(anyhow::Error::msg)?;
+        let comp = comps.iter().find(|c| c.name() == name).ok_or_else(|| anyhow::anyhow!("unknown component `{name}`"))?;
+        eprintln!("case {case:?}");
+        let mut t = stress::Tally::default();
+        stress::run_case(comp.as_ref(), &case, &mut t, true);
+        print!("{}", stress::table(comp.as_ref(), &t));
+        std::process::exit(if t.failures() > 0 { 1 } else { 0 });
+    }
+    let t0 = Instant::now();
+    println!("stress: --count {} --seed {} ({} threads)\n", args.count, args.seed, rayon::current_num_threads());
+    let mut failures = 0;
+    for comp in &comps {
+        if !args.only.is_empty() && !args.only.iter().any(|o| o == comp.name()) {
+            continue;
+        }
+        let bar = ProgressBar::new(args.count);
+        bar.set_style(ProgressStyle::with_template("{msg:>18} {wide_bar} {pos}/{len} {per_sec} eta {eta}").unwrap());
+        bar.set_message(comp.name());
+        let t1 = Instant::now();
+        let t = stress::run(comp.as_ref(), args.count, args.seed, &|n| bar.inc(n));
+        bar.finish_and_clear();
+        print!("{}", stress::table(comp.as_ref(), &t));
+        println!("({:.1} s)\n", t1.elapsed().as_secs_f64());
+        failures += t.failures();
+    }
+    println!("total failures {failures}; wall {:.1} s", t0.elapsed().as_secs_f64());
+    if failures > 0 {
+        std::process::exit(1);
+    }
+    Ok(())
+}
