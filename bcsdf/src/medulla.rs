@@ -138,14 +138,23 @@ impl ProfileGrid {
             }
             Ok(x as usize)
         };
+        // The ranges: every lookup divides by them (σ on a log scale), so a zero, negative or
+        // non-finite range would turn every interpolation weight into NaN.
+        let range = |k: &str, lo: f64, hi: f64, what: &str| -> Result<f64, ProfileError> {
+            let x = get(k)?;
+            if !(x > lo && x <= hi) {
+                return Err(ProfileError::Invalid(format!("grid `{k}` = {x} is not {what}")));
+            }
+            Ok(x)
+        };
         Ok(Self {
             n_sigma: count("n_sigma")?,
-            sigma_max: get("sigma_max")?,
+            sigma_max: range("sigma_max", 0.0, 1e6, "a range in (0, 1e6]")?,
             n_h: count("n_h")?,
             n_g: count("n_g")?,
-            g_max: get("g_max")?,
+            g_max: range("g_max", 0.0, 1.0, "an anisotropy range in (0, 1]")?,
             n_theta_in: count("n_theta_in")?,
-            theta_max: get("theta_max")?,
+            theta_max: range("theta_max", 0.0, PI / 2.0, "an angle range in (0, pi/2]")?,
             n_phi: count("n_phi")?,
             n_theta_out: count("n_theta_out")?,
         })

@@ -112,7 +112,9 @@ impl Segment {
         let (r0, r1) = (self.r0 as f64, self.r1 as f64);
         let axis = p1 - p0;
         let len = axis.length();
-        if !(len > 0.0) {
+        // A zero-length or zero-radius segment has no lateral surface (rounding alone would
+        // make a tangent zero-radius ray "hit").
+        if !(len > 0.0) || !(r0.max(r1) > 0.0) {
             return None;
         }
         let u = axis / len;
@@ -126,9 +128,13 @@ impl Segment {
         let du = d.dot(u);
         let wu = w.dot(u);
         let rr = r0 + k * wu;
-        let a = d.dot(d) - du * du * (1.0 + k * k);
-        let b = 2.0 * (w.dot(d) - wu * du - rr * k * du);
-        let cc = w.dot(w) - wu * wu - rr * rr;
+        // The quadratic from the components normal to the axis: w·w − (w·u)² would cancel
+        // catastrophically for a thin fiber (the error ε·|w|² over 2r put hits near a tapered tip
+        // 10⁻⁴ radii off the surface; `tests --bin stress`, ray–segment).
+        let (wp, dp) = (w - u * wu, d - u * du);
+        let a = dp.dot(dp) - du * du * k * k;
+        let b = 2.0 * (wp.dot(dp) - rr * k * du);
+        let cc = wp.dot(wp) - rr * rr;
         let mut roots = [f64::NAN; 2];
         if a.abs() < 1e-14 {
             // Ray parallel to the cone's generator (or to a cylinder's axis): at most one root.

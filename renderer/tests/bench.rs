@@ -48,9 +48,25 @@ fn bench_writes_every_row_and_reuses_the_ground_truth() {
     }
     let svg = std::fs::read_to_string(dir.join("bench.svg")).unwrap();
     assert_eq!(svg.matches("<polyline").count(), methods.len());
+    let speedup = std::fs::read_to_string(dir.join("speedup.svg")).unwrap();
+    assert_eq!(speedup.matches("<polyline").count(), methods.len());
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["ground_truth"]["cached"], false);
     assert_eq!(summary["methods"].as_array().unwrap().len(), methods.len());
+    // The paper's metric: every render gets the reference's time to its error over its own time;
+    // the reference's own points are its curve, so their speed-up is 1 where interpolated.
+    for m in summary["methods"].as_array().unwrap() {
+        let paper = m["paper"].as_array().unwrap();
+        assert_eq!(paper.len(), 2, "{m}");
+        for p in paper {
+            let s = p["speedup"].as_f64().unwrap();
+            assert!(s.is_finite() && s > 0.0, "{p}");
+            if m["method"] == "reference" && p["reference_fitted"] == false {
+                assert!((s - 1.0).abs() < 1e-9, "{p}");
+            }
+        }
+    }
+    assert!(summary["ground_truth_noise"].as_f64().is_some_and(|n| n >= 0.0));
     let levels = summary["methods"][4]["levels"].as_array().unwrap();
     assert_eq!(levels.len(), 4);
     assert!(levels.iter().all(|l| l["bytes"].as_u64().is_some() && l["built"].is_boolean()));

@@ -19,7 +19,7 @@ pub use cache::{ground_truth_path, interrupted_message, render_cache_paths, tota
 pub use config::{BenchConfig, BenchMethod, DEFAULT_METHODS};
 pub use report::markdown_table;
 pub use run::run;
-pub use stats::{bias_floor, error_at, floor_fit, projected_reach, time_to_reach};
-pub use summary::{GroundTruth, MethodSummary, Reach, Row, Summary};
+pub use stats::{bias_floor, error_at, floor_fit, projected_reach, reference_time_for, time_to_reach};
+pub use summary::{GroundTruth, MethodSummary, PaperPoint, Reach, Row, Summary};
 pub use traversal::{bench_traversal, BenchResult};
 

@@ -1,4 +1,5 @@
-//! The bench report files: `bench.csv`, `bench.svg`, `summary.json`, `index.html`, `table.md`.
+//! The bench report files: `bench.csv`, `bench.svg`, `speedup.svg`, `summary.json`, `index.html`,
+//! `table.md`.
 
 use super::summary::{Row, Summary};
 use crate::output::write_text;
@@ -13,6 +14,7 @@ pub(super) fn write_outputs(s: &Summary) -> Result<()> {
     }
     write_text(&out.join("bench.csv"), &csv)?;
     write_text(&out.join("bench.svg"), &plot_svg(s))?;
+    write_text(&out.join("speedup.svg"), &speedup_svg(s))?;
     // serde_json writes non-finite numbers (no reference in the run) as null.
     let v = serde_json::to_value(s)?;
     write_text(&out.join("summary.json"), &(serde_json::to_string_pretty(&v)? + "\n"))?;
@@ -29,13 +31,18 @@ pub fn markdown_table(s: &Summary) -> String {
         _ => "no reference in the run".to_string(),
     };
     let _ = writeln!(o, "**{}** (`{}`; {target}):\n", s.config.scene, s.config.command);
+    if let Some(noise) = s.ground_truth_noise {
+        let smallest = s.rows.iter().map(|r| r.rel_mse).filter(|e| e.is_finite()).fold(f64::INFINITY, f64::min);
+        let verdict = if noise <= 0.1 * smallest { "below a tenth of the smallest relMSE in the table" } else { "NOT below a tenth of the smallest relMSE in the table: render the ground truth with more spp" };
+        let _ = writeln!(o, "Ground-truth noise ≈ {noise:.2e} relMSE (the reference's fitted floor), {verdict} ({smallest:.2e}).\n");
+    }
     let top = s.config.spp.last().copied().unwrap_or(0);
     let prev = s.config.spp.iter().rev().nth(1).copied().unwrap_or(top);
     let _ = writeln!(
         o,
-        "| method | strands | segments | build s | s @ {prev} / {top} spp | relMSE @ {prev} / {top} spp | bounces/path | error floor | equal quality | equal time |"
+        "| method | strands | segments | build s | s @ {prev} / {top} spp | relMSE @ {prev} / {top} spp | bounces/path | error floor | equal quality (paper) @ {top} spp | equal quality (target) | equal time |"
     );
-    o += "|---|---|---|---|---|---|---|---|---|---|\n";
+    o += "|---|---|---|---|---|---|---|---|---|---|---|\n";
     for m in &s.methods {
         let at = |spp: u32| s.rows.iter().find(|r| r.method == m.method && r.spp == spp);
         let (a, b) = (at(prev), at(top));
@@ -43,7 +50,7 @@ pub fn markdown_table(s: &Summary) -> String {
         let err = |r: Option<&Row>| r.map_or("–".into(), |r| format!("{:.4}", r.rel_mse));
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {:.2} | {} / {} | {} / {} | {:.2} | {:.4} | {} | {} |",
+            "| {} | {} | {} | {:.2} | {} / {} | {} / {} | {:.2} | {:.4} | {} | {} | {} |",
             m.method.name(),
             m.strands,
             m.segments,
@@ -54,11 +61,34 @@ pub fn markdown_table(s: &Summary) -> String {
             err(b),
             b.map_or(0.0, |r| r.bounces_per_path),
             m.bias_floor,
+            m.paper.iter().find(|p| p.spp == top).map_or("–".into(), |p| format!("{:.2}×{}", p.speedup, if p.reference_fitted { " (reference v/t fit)" } else { "" })),
             m.equal_quality_text,
             m.equal_time_text
         );
     }
     o
+}
+
+/// The paper's equal-quality speed-up against the error each render reached, one series per
+/// method (the reference's own points sit at 1×).
+fn speedup_svg(s: &Summary) -> String {
+    let c = &s.config;
+    let series: Vec<plot::Series> = s
+        .methods
+        .iter()
+        .map(|m| plot::Series { label: m.method.name().into(), points: m.paper.iter().map(|p| (p.rel_mse, p.speedup)).collect(), colour: m.method.colour(), style: plot::Style::LineAndMarkers })
+        .collect();
+    let title = format!("{}: equal-quality speed-up against relMSE ({}×{}, {} threads)", c.scene, c.width, c.height, c.threads);
+    let chart = plot::Chart {
+        x_axis: plot::Axis::LogDecades,
+        y_axis: plot::Axis::LogDecades,
+        x_grid: true,
+        legend: plot::Legend::Right,
+        margins: [80.0, 170.0, 40.0, 55.0],
+        guides: vec![plot::Guide { y: 1.0, label: "reference".into() }],
+        ..plot::Chart::new(&title, "relMSE vs ground truth", "reference time to that relMSE / method time")
+    };
+    plot::line_chart_svg(&chart, &series)
 }
 
 /// The log-log chart of relMSE against seconds, one polyline per method.
@@ -118,7 +148,7 @@ fn html(s: &Summary) -> String {
             m.method.name(), m.strands, m.segments, m.build_s, last.map_or(0.0, |r| r.bounces_per_path), last.map_or(f64::NAN, |r| r.rel_mse), m.bias_floor, plot::esc(&m.equal_quality_text), plot::esc(&m.equal_time_text)
         );
     }
-    o += "</table>\n<h2>relMSE against time</h2>\n<p><img src=\"bench.svg\" style=\"width:720px;image-rendering:auto\" alt=\"log-log plot\"></p>\n";
+    o += "</table>\n<h2>relMSE against time</h2>\n<p><img src=\"bench.svg\" style=\"width:720px;image-rendering:auto\" alt=\"log-log plot\"></p>\n<h2>Equal-quality speed-up against error (the paper's metric)</h2>\n<p><img src=\"speedup.svg\" style=\"width:720px;image-rendering:auto\" alt=\"speed-up against relMSE\"></p>\n";
     let _ = writeln!(o, "<h2>Images at {} spp and their errors</h2>\n<p>Difference images: per-pixel relative squared error against the ground truth, black = 0 to white = {:.3e} (the 99th percentile over all methods; colour bar along the bottom).</p>", c.spp.last().copied().unwrap_or(0), s.diff_scale);
     o += "<div><figure><img src=\"ground-truth.png\"><figcaption>ground truth</figcaption></figure>";
     for m in &c.methods {

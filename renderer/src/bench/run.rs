@@ -3,8 +3,8 @@
 use super::cache::{cached_render, ground_truth_path, interrupted_message, render_cache_paths};
 use super::config::{BenchConfig, BenchMethod};
 use super::report::write_outputs;
-use super::stats::{bias_floor, error_at, projected_reach, time_to_reach};
-use super::summary::{GroundTruth, MethodSummary, Reach, Row, Summary};
+use super::stats::{bias_floor, error_at, projected_reach, reference_time_for, time_to_reach};
+use super::summary::{GroundTruth, MethodSummary, PaperPoint, Reach, Row, Summary};
 use crate::integrator::{render, Image, Settings};
 use crate::lod::{LodRule, Method};
 use crate::network::ModelInfo;
@@ -171,7 +171,16 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
             }
             None => (Reach::NotReached, None, f64::NAN, f64::NAN, "no reference in the run".into(), "no reference in the run".into()),
         };
+        let paper = rows
+            .iter()
+            .filter(|r| r.method == m)
+            .filter_map(|r| {
+                let (reference_seconds, reference_fitted) = reference_time_for(&reference, r.rel_mse)?;
+                (r.seconds > 0.0).then(|| PaperPoint { spp: r.spp, seconds: r.seconds, rel_mse: r.rel_mse, reference_seconds, reference_fitted, speedup: reference_seconds / r.seconds })
+            })
+            .collect();
         methods.push(MethodSummary {
+            paper,
             method: m,
             build_s,
             strands,
@@ -195,6 +204,10 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
         target_seconds: target.map(|t| t.0),
         default_lod_rule: LodRule::default(),
         model: ModelInfo::of(&crate::network::default_model(), None),
+        ground_truth_noise: {
+            let spp_err: Vec<(u32, f64)> = rows.iter().filter(|r| r.method == BenchMethod::Reference).map(|r| (r.spp, r.rel_mse)).collect();
+            (!spp_err.is_empty()).then(|| bias_floor(&spp_err))
+        },
         diff_scale,
         rows,
         methods,

@@ -1,5 +1,6 @@
 //! Speed-ups from error curves: where a method's (seconds, relMSE) curve reaches a target, its
-//! error at a given time, and its converged error floor (bias) fitted as relMSE = b + v / spp.
+//! error at a given time, its converged error floor (bias) fitted as relMSE = b + v / spp, and
+//! the time the reference needs to reach any error (the paper's equal-quality speed-up).
 //!
 //! Invariant: every function is total: empty, flat or non-finite inputs give "not reached",
 //! no projection or a floor of 0, never NaN.
@@ -81,6 +82,28 @@ pub fn projected_reach(spp_err: &[(u32, f64)], last: (u32, f64), target: f64) ->
     (spp.is_finite() && seconds.is_finite()).then_some((spp, seconds))
 }
 
+/// The time the reference curve `reference` (seconds, relMSE; in spp order) needs to reach
+/// relMSE `e`: interpolated in log-log between its measurements, or from the fit relMSE = v / t
+/// (least squares in log space over its points) where `e` lies outside them. The flag says
+/// whether the fit was used. None for an empty curve or a non-positive `e`.
+pub fn reference_time_for(reference: &[(f64, f64)], e: f64) -> Option<(f64, bool)> {
+    let pts: Vec<(f64, f64)> = reference.iter().copied().filter(|p| p.0 > 0.0 && p.1 > 0.0 && p.0.is_finite() && p.1.is_finite()).collect();
+    if pts.is_empty() || !(e > 0.0 && e.is_finite()) {
+        return None;
+    }
+    let inside = pts.iter().any(|p| p.1 <= e) && pts.iter().any(|p| p.1 >= e);
+    if inside {
+        if let Reach::Reached { seconds } = time_to_reach(&pts, e) {
+            return Some((seconds, false));
+        }
+        if pts[0].1 == e {
+            return Some((pts[0].0, false));
+        }
+    }
+    let ln_v = pts.iter().map(|p| p.0.ln() + p.1.ln()).sum::<f64>() / pts.len() as f64;
+    Some((ln_v.exp() / e, true))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,5 +133,23 @@ mod tests {
         assert_eq!(projected_reach(&[(1, 0.02), (2, 0.02)], (2, 1.0), 0.03), None);
         assert_eq!(projected_reach(&spp_err, (16, 8.0), f64::NAN), None);
         assert_eq!(projected_reach(&[], (16, 8.0), 0.015), None);
+    }
+
+    #[test]
+    fn reference_time_inverts_the_reference_curve_and_fits_v_over_t_outside_it() {
+        // An exact 1/t curve: relMSE = 0.2 / t.
+        let reference = [(1.0, 0.2), (2.0, 0.1), (4.0, 0.05)];
+        let (t, fitted) = reference_time_for(&reference, 0.1).unwrap();
+        assert!((t - 2.0).abs() < 1e-12 && !fitted);
+        let (t, fitted) = reference_time_for(&reference, 0.07071067811865475).unwrap();
+        assert!((t - 2f64.powf(1.5)).abs() < 1e-9 && !fitted, "{t}");
+        // Below its lowest error and above its highest: v / t with v = 0.2.
+        let (t, fitted) = reference_time_for(&reference, 0.01).unwrap();
+        assert!((t - 20.0).abs() < 1e-9 && fitted, "{t}");
+        let (t, fitted) = reference_time_for(&reference, 0.4).unwrap();
+        assert!((t - 0.5).abs() < 1e-9 && fitted, "{t}");
+        assert_eq!(reference_time_for(&[], 0.1), None);
+        assert_eq!(reference_time_for(&reference, 0.0), None);
+        assert_eq!(reference_time_for(&reference, f64::NAN), None);
     }
 }

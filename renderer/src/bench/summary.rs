@@ -39,6 +39,20 @@ pub enum Reach {
     NotReached,
 }
 
+/// One render of a method against the reference, as the paper's Fig. 1 measures equal quality:
+/// the time the reference needs to reach this render's relMSE over this render's time.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct PaperPoint {
+    pub spp: u32,
+    pub seconds: f64,
+    pub rel_mse: f64,
+    /// The reference's time to reach `rel_mse` ([`super::stats::reference_time_for`]).
+    pub reference_seconds: f64,
+    /// Whether that time comes from the reference's v/t fit (outside its measured errors).
+    pub reference_fitted: bool,
+    pub speedup: f64,
+}
+
 /// Per-method results.
 #[derive(Clone, Debug, Serialize)]
 pub struct MethodSummary {
@@ -61,6 +75,8 @@ pub struct MethodSummary {
     /// Human-readable versions of the two speed-ups.
     pub equal_quality_text: String,
     pub equal_time_text: String,
+    /// The paper's equal-quality speed-up at every spp of the method.
+    pub paper: Vec<PaperPoint>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -83,6 +99,10 @@ pub struct Summary {
     pub target_seconds: Option<f64>,
     pub default_lod_rule: LodRule,
     pub model: crate::network::ModelInfo,
+    /// The ground truth's own noise as relMSE seen by the comparisons: the reference's fitted
+    /// error floor (the reference is unbiased, so its floor is what the ground truth's noise
+    /// adds to every relMSE). None without a reference.
+    pub ground_truth_noise: Option<f64>,
     pub diff_scale: f64,
     pub rows: Vec<Row>,
     pub methods: Vec<MethodSummary>,

@@ -44,6 +44,32 @@ fn push_fur_material(materials: &mut Vec<Material>, p: FiberParams) -> u32 {
     push_material(materials, Material::Fur(Box::new(FurBcsdf::new(p))))
 }
 
+/// Refuses geometry whose f32 bounds `lo`..`hi` are not finite or reach beyond
+/// [`MAX_COORDINATE`](super::MAX_COORDINATE) (the BVH builders would index out of range).
+fn check_reach(field: impl FnOnce() -> String, lo: [f32; 3], hi: [f32; 3]) -> Result<(), BuildError> {
+    let reach = lo.iter().chain(hi.iter()).fold(0.0f64, |m, &v| if v.is_finite() { m.max((v as f64).abs()) } else { f64::INFINITY });
+    if reach <= super::MAX_COORDINATE {
+        Ok(())
+    } else {
+        Err(BuildError::OutOfRange { field: field(), reach })
+    }
+}
+
+fn union(a: ([f32; 3], [f32; 3]), b: ([f32; 3], [f32; 3])) -> ([f32; 3], [f32; 3]) {
+    (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k])))
+}
+
+const EMPTY_BOUNDS: ([f32; 3], [f32; 3]) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+
+fn check_all<'a>(field: impl FnOnce() -> String, bounds: impl Iterator<Item = ([f32; 3], [f32; 3])> + 'a) -> Result<(), BuildError> {
+    let mut any = false;
+    let b = bounds.fold(EMPTY_BOUNDS, |acc, b| {
+        any = true;
+        union(acc, b)
+    });
+    if any { check_reach(field, b.0, b.1) } else { Ok(()) }
+}
+
 /// Surfaces fur may be grown on, by name (None for infinite planes).
 type Named = Vec<(String, Option<GrowSurface>)>;
 
@@ -64,6 +90,7 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
     let lambert = |materials: &mut Vec<Material>, c: Rgb| push_material(materials, Material::Lambert(c));
     for (i, sp) in spec.sphere.iter().enumerate() {
         let sph = Sphere { center: vec(sp.center.0), radius: sp.radius.0 };
+        check_reach(|| format!("sphere[{i}]"), sph.bounds().0, sph.bounds().1)?;
         let m = lambert(materials, sp.albedo.0);
         s.spheres.push(sph);
         s.sphere_material.push(m);
@@ -76,6 +103,7 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
         match p.size {
             Some(size) => {
                 let tris = square(point, normal, size.0);
+                check_all(|| format!("plane[{i}]"), tris.iter().map(Triangle::bounds))?;
                 for t in tris {
                     s.triangles.push(t);
                     s.tri_material.push(m);
@@ -93,6 +121,7 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
         let path = base_dir.join(&ms.obj);
         let text = std::fs::read_to_string(&path).map_err(|e| BuildError::Obj { index: i, message: format!("cannot read {}: {e}", path.display()) })?;
         let tris = load_obj(&text, ms.scale.0, vec(ms.translate.0)).map_err(|e| BuildError::Obj { index: i, message: format!("{}: {e}", path.display()) })?;
+        check_all(|| format!("mesh[{i}]"), tris.iter().map(Triangle::bounds))?;
         let m = lambert(materials, ms.albedo.0);
         let mut cdf = Vec::with_capacity(tris.len());
         let mut acc = 0.0;
@@ -123,11 +152,15 @@ fn grow_assets(spec: &SceneSpec, named: &Named, materials: &mut Vec<Material>) -
             Some((_, Some(s))) => s,
         };
         let material = push_fur_material(materials, fs.material);
-        grown.push((grow_fur(fs, surf), fs.count as usize, material));
+        let segs = grow_fur(fs, surf);
+        check_all(|| format!("fur[{i}]"), segs.iter().map(Segment::bounds))?;
+        grown.push((segs, fs.count as usize, material));
     }
-    for b in &spec.block {
+    for (i, b) in spec.block.iter().enumerate() {
         let material = push_fur_material(materials, b.material);
-        grown.push((grow_block(b), b.count as usize, material));
+        let segs = grow_block(b);
+        check_all(|| format!("block[{i}]"), segs.iter().map(Segment::bounds))?;
+        grown.push((segs, b.count as usize, material));
     }
     Ok(grown)
 }

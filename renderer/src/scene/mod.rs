@@ -61,6 +61,10 @@ pub enum HitKind {
 }
 
 /// Infinite planes live outside the BVH; their primitive ids start here.
+/// Largest coordinate (m) any primitive of the BVH may reach: the builders work in f32 and bin
+/// centroids over the scene's extent, which must stay finite with room to spare.
+pub const MAX_COORDINATE: f64 = 1e9;
+
 pub const PLANE_BASE: u32 = u32::MAX - 65_536;
 /// No primitive to skip.
 pub const NO_PRIM: u32 = u32::MAX;
@@ -136,6 +140,9 @@ pub enum BuildError {
     TooLarge(u64),
     #[error("the scene has no light: add an `environment`, a `[[directional]]` or a `[[sphere_light]]`")]
     NoLight,
+    /// Geometry beyond ±[`MAX_COORDINATE`] (or not finite), which the BVH builders cannot bin.
+    #[error("field `{field}`: the geometry reaches {reach:e} m from the origin, beyond the supported ±{max:e} m (check its sizes, offsets and shape parameters)", max = MAX_COORDINATE)]
+    OutOfRange { field: String, reach: f64 },
     #[error(transparent)]
     Lod(#[from] LodError),
     #[error("cannot tabulate the network: {0}")]

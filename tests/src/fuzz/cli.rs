@@ -39,6 +39,7 @@ const WORDS: [&str; 18] = [
     "0/0", "3/2", "-1/2", "furball-large",
 ];
 
+#[derive(Debug)]
 pub struct CliReader {
     dir: PathBuf,
     bins: Vec<(&'static str, Option<PathBuf>)>,
@@ -149,8 +150,11 @@ impl Reader for CliReader {
         for _ in 0..1 + pick(rng, 2) {
             // Value positions: arguments after a flag that is not an output, and positionals.
             let values: Vec<usize> = (1..args.len())
-                .filter(|&i| !args[i].starts_with('-') || args[i - 1].starts_with("--"))
-                .filter(|&i| !OUTPUTS.contains(&args[i - 1].as_str()) && args[i - 1].starts_with('-') || (i == 1 && !args[i].starts_with('-')))
+                .filter(|&i| {
+                    let (prev, cur) = (&args[i - 1], &args[i]);
+                    let is_flag = (cur.starts_with("--") && cur.len() > 2) || cur == "-q" || cur == "-o";
+                    !is_flag && !OUTPUTS.contains(&prev.as_str())
+                })
                 .collect();
             match pick(rng, 10) {
                 0..=6 if !values.is_empty() => {

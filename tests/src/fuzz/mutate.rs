@@ -217,6 +217,7 @@ pub fn toml_mutation(rng: &mut Rng, text: &str, other: &str) -> String {
 }
 
 /// A parsed safetensors file: header JSON and the data section.
+#[derive(Debug)]
 pub struct Safetensors {
     pub header: serde_json::Map<String, Value>,
     pub data: Vec<u8>,

@@ -36,6 +36,7 @@ pub const SCENE_BUILD_SEGMENTS: u64 = 20_000;
 
 /// Scene files: every built-in (fur counts cut to ≤ 24 strands so builds take milliseconds), plus
 /// a scene with fur on an OBJ mesh.
+#[derive(Debug)]
 pub struct SceneReader {
     seeds: Vec<Vec<u8>>,
     dir: PathBuf,
@@ -161,6 +162,7 @@ impl Reader for SceneReader {
 // ---------------------------------------------------------------------------------------------
 
 /// OBJ meshes: parsed, and (when small) a scene grows fur on the mesh and builds.
+#[derive(Debug)]
 pub struct ObjReader {
     seeds: Vec<Vec<u8>>,
     dir: PathBuf,
@@ -200,6 +202,7 @@ fn obj_line_mutation(rng: &mut Rng, text: &str) -> String {
         4 => {
             let l = &lines[i];
             let cut = pick(rng, l.len() + 1);
+            let cut = (0..=cut).rev().find(|&c| l.is_char_boundary(c)).unwrap_or(0);
             lines[i] = l[..cut].to_string();
         }
         _ => lines.push(format!("f {}", (0..pick(rng, 6)).map(|_| format!("{}", pick(rng, 10) as i64 - 4)).collect::<Vec<_>>().join(" "))),
@@ -242,6 +245,7 @@ impl Reader for ObjReader {
 
 /// Network weights: the embedded default model, mutated; an accepted model must give finite
 /// outputs on the domain, at its edges and for NaN inputs.
+#[derive(Debug)]
 pub struct WeightsReader {
     seeds: Vec<Vec<u8>>,
 }
@@ -283,6 +287,7 @@ impl Reader for WeightsReader {
 // ---------------------------------------------------------------------------------------------
 
 /// Dataset shards: a small synthetic shard and the smallest shipped one.
+#[derive(Debug)]
 pub struct ShardReader {
     seeds: Vec<Vec<u8>>,
 }
@@ -332,6 +337,7 @@ impl Reader for ShardReader {
 
 /// Medulla tables: a small-grid table file (fast to mutate and parse) and, for one input in 64,
 /// the shipped 800 KB file; an accepted table must give finite, non-negative lookups.
+#[derive(Debug)]
 pub struct MedullaReader {
     small: Vec<u8>,
     full: &'static [u8],
@@ -413,6 +419,7 @@ impl Reader for MedullaReader {
 // ---------------------------------------------------------------------------------------------
 
 /// EXR images as `compare` reads them: small files written by `renderer::output::write_exr`.
+#[derive(Debug)]
 pub struct ExrReader {
     seeds: Vec<Vec<u8>>,
 }

@@ -204,7 +204,10 @@ impl Component for SegmentStress {
         let (r0, r1) = (seg.r0 as f64, seg.r1 as f64);
         let axis = p1 - p0;
         let len = axis.length();
-        let scale = [p0, ray.o].iter().map(|p| p.abs().max_component()).fold(0.0, f64::max) + len;
+        // An axial error e moves the cone's surface by |k|·e (k = dr/ds, huge for a flat,
+        // near-zero-length cone): the rounding bound scales with 1 + |k|.
+        let slope_k = if len > 0.0 { ((r1 - r0) / len).abs() } else { 0.0 };
+        let scale = ([p0, ray.o].iter().map(|p| p.abs().max_component()).fold(0.0, f64::max) + len) * (1.0 + slope_k);
         let verdict = if !(len > 0.0) || !ray.d.is_finite() {
             Verdict::Miss
         } else {
