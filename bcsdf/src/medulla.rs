@@ -142,19 +142,19 @@ impl ProfileGrid {
         // non-finite range would turn every interpolation weight into NaN.
         let range = |k: &str, lo: f64, hi: f64, what: &str| -> Result<f64, ProfileError> {
             let x = get(k)?;
-            if !(x > lo && x <= hi) {
+            if !(x >= lo && x <= hi) {
                 return Err(ProfileError::Invalid(format!("grid `{k}` = {x} is not {what}")));
             }
             Ok(x)
         };
         Ok(Self {
             n_sigma: count("n_sigma")?,
-            sigma_max: range("sigma_max", 0.0, 1e6, "a range in (0, 1e6]")?,
+            sigma_max: range("sigma_max", 1e-3, 1e6, "a range in [1e-3, 1e6]")?,
             n_h: count("n_h")?,
             n_g: count("n_g")?,
-            g_max: range("g_max", 0.0, 1.0, "an anisotropy range in (0, 1]")?,
+            g_max: range("g_max", 1e-3, 1.0, "an anisotropy range in [1e-3, 1]")?,
             n_theta_in: count("n_theta_in")?,
-            theta_max: range("theta_max", 0.0, PI / 2.0, "an angle range in (0, pi/2]")?,
+            theta_max: range("theta_max", 1e-3, PI / 2.0, "an angle range in [1e-3, pi/2]")?,
             n_phi: count("n_phi")?,
             n_theta_out: count("n_theta_out")?,
         })

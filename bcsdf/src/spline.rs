@@ -45,7 +45,12 @@ impl AzimuthalSpline {
     /// and non-negative with a positive sum (the aggregated model repairs them before this).
     pub fn new(y_net: [f64; 5]) -> Self {
         // Knots in increasing |φ|: y4 at 0 … y0 at π.
-        let raw = [y_net[4], y_net[3], y_net[2], y_net[1], y_net[0]];
+        // The curve is normalised, so scale the control values to a peak of 1 first: differences
+        // and integrals of values near f64::MAX overflowed to inf/NaN (and `sample` panicked).
+        let peak = y_net.iter().copied().fold(0.0, f64::max);
+        // (A division: 1/peak overflows for subnormal peaks.)
+        let peak = if peak > 0.0 && peak.is_finite() { peak } else { 1.0 };
+        let raw = [y_net[4], y_net[3], y_net[2], y_net[1], y_net[0]].map(|v| v / peak);
         let d: [f64; SEGMENTS] = std::array::from_fn(|i| (raw[i + 1] - raw[i]) / STEP);
         let mut m = [0.0; SEGMENTS + 1];
         for i in 1..SEGMENTS {
@@ -103,6 +108,12 @@ impl AzimuthalSpline {
                 break;
             }
         }
+        // u on a CDF step (u = 0 where the curve starts at a zero control value) lands where
+        // the density is 0, a direction `pdf` calls impossible: step just inside the segment.
+        // (A density below 1e-12 of the segment's ends counts as 0: φ rounds back onto the step.)
+        if !(hermite(y0, y1, m0, m1, STEP, t) > 1e-12 * y0.max(y1)) && self.seg[i] > 0.0 {
+            t = t.clamp(1e-6, 1.0 - 1e-6);
+        }
         sign * (i as f64 + t) * STEP
     }
 }
@@ -112,6 +123,30 @@ mod tests {
     use super::*;
     use crate::math::TAU;
     use crate::sampling::Rng;
+
+    #[test]
+    fn huge_and_tiny_control_values_stay_finite() {
+        // Found by `cargo run -p tests --bin stress` (AggregatedBcsdf, wild outputs through the
+        // repair rule): control values near f64::MAX made the segment integrals inf/NaN and
+        // `sample` panicked in `clamp`.
+        for y in [[1e308, 1e307, 1e308, 0.0, 1e308], [1.7e308, 0.0, 1.7e308, 1.7e308, 1.7e308], [1e-320, 0.0, 5e-321, 1e-320, 0.0]] {
+            let s = AzimuthalSpline::new(y);
+            assert!((integral(&s) - 1.0).abs() < 1e-3, "{y:?}: ∫ = {}", integral(&s));
+            for u in [0.0, 0.3, 0.5, 0.9, 1.0 - 1e-16] {
+                let phi = s.sample(u);
+                assert!(phi.is_finite() && phi.abs() <= PI, "{y:?}: φ = {phi}");
+            }
+        }
+        // u = 0 with a zero control value at φ = 0 drew φ = 0, where the density is 0 (stress,
+        // AggregatedBcsdf: "sampled direction has pdf 0").
+        for y in [[1.0, 0.5, 0.2, 0.1, 0.0], [0.0, 0.5, 0.2, 0.1, 1.0]] {
+            let s = AzimuthalSpline::new(y);
+            for u in [0.0, 0.5, 1.0 - 1e-16] {
+                let phi = s.sample(u);
+                assert!(s.eval(phi) > 0.0, "{y:?} u {u}: φ = {phi} has density {}", s.eval(phi));
+            }
+        }
+    }
 
     fn integral(s: &AzimuthalSpline) -> f64 {
         let n = 100_000;

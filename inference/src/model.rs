@@ -144,7 +144,8 @@ impl Mlp {
         Ok(to_outputs(&self.forward(&xf)))
     }
 
-    /// The three colour channels of a fiber (σ_c,a differs per channel), in one call.
+    /// The three colour channels of a fiber (σ_c,a differs per channel), in one call: a 3-lane
+    /// pass that gives, per channel, the same bits as [`Self::forward_lanes`].
     pub fn predict_rgb(
         &self,
         fiber: &FiberParams,
@@ -152,8 +153,8 @@ impl Mlp {
         n_fibers: f64,
         theta_i: f64,
     ) -> Result<[AggregatedOutputs; 3], InferenceError> {
-        let mut lanes = [[0f32; INPUT_COUNT]; LANES];
-        for (c, lane) in lanes.iter_mut().enumerate().take(3) {
+        let mut lanes = [[0f32; INPUT_COUNT]; 3];
+        for (c, lane) in lanes.iter_mut().enumerate() {
             let p = fiber.to_array(c);
             let mut x = [0f64; INPUT_COUNT];
             x[..10].copy_from_slice(&p);
@@ -162,11 +163,8 @@ impl Mlp {
             x[12] = theta_i;
             *lane = check_inputs(&x)?;
         }
-        for l in 3..LANES {
-            lanes[l] = lanes[0];
-        }
-        let out = self.forward_lanes(&lanes);
-        Ok([to_outputs(&out[0]), to_outputs(&out[1]), to_outputs(&out[2])])
+        let out = self.kernel.forward_lanes3(&self.layers, &lanes);
+        Ok(out.each_ref().map(to_outputs))
     }
 }
 

@@ -369,3 +369,99 @@ fn kernel_normalisation_matches_the_reference_on_every_scale() {
     let zero = m.layers.normalise(&d.map(|p| p.0 as f32));
     assert!(zero.iter().all(|&z| (z + 1.0).abs() < 1e-6), "{zero:?}");
 }
+
+/// What `predict_rgb` computed before its 3-lane path: the channels in lanes 0–2 of one
+/// [`LANES`]-wide pass, the other lanes repeating channel 0.
+fn rgb_via_8_lanes(m: &Mlp, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
+    let lanes: [[f32; INPUT_COUNT]; LANES] = std::array::from_fn(|l| if l < 3 { x[l] } else { x[0] });
+    let out = m.forward_lanes(&lanes);
+    [out[0], out[1], out[2]]
+}
+
+#[test]
+fn rgb_lanes_are_bit_identical_to_the_8_lane_pass_on_every_path() {
+    let d = input_domain();
+    let mut rng = Rng::new(17);
+    let mut inputs: Vec<[[f32; INPUT_COUNT]; 3]> = Vec::new();
+    // Random in-domain triples, with independent lanes and with lanes differing only in σ_c,a.
+    for _ in 0..3000 {
+        inputs.push(std::array::from_fn(|_| sample_input(&mut rng).map(|v| v as f32)));
+        let base = sample_input(&mut rng).map(|v| v as f32);
+        inputs.push(std::array::from_fn(|c| {
+            let mut x = base;
+            x[5] = (rng.uniform() * d[5].1) as f32 * (c as f32 + 1.0) / 3.0;
+            x
+        }));
+    }
+    // Edges: each input at its bounds, outside them, and at non-finite values (clamped).
+    let edges = |k: usize| [d[k].0 as f32, d[k].1 as f32, d[k].0 as f32 - 1.0, d[k].1 as f32 * 2.0 + 1.0, 0.0, f32::NAN];
+    for k in 0..INPUT_COUNT {
+        let e = edges(k);
+        for v in e {
+            let base = sample_input(&mut rng).map(|v| v as f32);
+            inputs.push(std::array::from_fn(|c| {
+                let mut x = base;
+                x[k] = if c == 1 { v } else { e[(c * 2) % e.len()] };
+                x
+            }));
+        }
+    }
+    inputs.push([d.map(|p| p.0 as f32), d.map(|p| p.1 as f32), [f32::INFINITY; INPUT_COUNT]]);
+    // Every preset's three channels over a (ρ, N, θ_i) grid, as the renderer calls it.
+    for name in bcsdf::params::PRESET_NAMES {
+        let fiber = FiberParams::preset(name).unwrap();
+        for rho in [d[10].0, 0.1, 0.35, d[10].1] {
+            for n in [d[11].0, 5.0, 40.0, d[11].1] {
+                for theta in [d[12].0, -0.5, 0.0, 0.7, d[12].1] {
+                    inputs.push(std::array::from_fn(|c| {
+                        let mut x = [0f64; INPUT_COUNT];
+                        x[..10].copy_from_slice(&fiber.to_array(c));
+                        x[10] = rho;
+                        x[11] = n;
+                        x[12] = theta;
+                        x.map(|v| v as f32)
+                    }));
+                }
+            }
+        }
+    }
+    let models = [Mlp::from_weights(&random_weights(41)), Mlp::from_bytes(DEFAULT_MODEL_BYTES).unwrap()];
+    for mut m in models {
+        for path in available_paths() {
+            m.kernel = Kernel::new(path).unwrap();
+            for x in &inputs {
+                let got = m.kernel.forward_lanes3(&m.layers, x);
+                let want = rgb_via_8_lanes(&m, x);
+                for c in 0..3 {
+                    for k in 0..OUTPUT_COUNT {
+                        assert_eq!(
+                            got[c][k].to_bits(),
+                            want[c][k].to_bits(),
+                            "{path:?} channel {c} {}: {} vs {} for {:?}",
+                            OUTPUT_NAMES[k],
+                            got[c][k],
+                            want[c][k],
+                            x[c]
+                        );
+                    }
+                }
+            }
+        }
+    }
+    // And through the public call, on the default model's detected path.
+    let m = default_model();
+    for name in bcsdf::params::PRESET_NAMES {
+        let fiber = FiberParams::preset(name).unwrap();
+        let got = m.predict_rgb(&fiber, 0.3, 50.0, 0.2).unwrap();
+        let x: [[f32; INPUT_COUNT]; 3] = std::array::from_fn(|c| {
+            let mut x = [0f64; INPUT_COUNT];
+            x[..10].copy_from_slice(&fiber.to_array(c));
+            x[10..].copy_from_slice(&[0.3, 50.0, 0.2]);
+            x.map(|v| v as f32)
+        });
+        let want = rgb_via_8_lanes(m, &x);
+        for c in 0..3 {
+            assert_eq!(got[c], to_outputs(&want[c]), "{name} channel {c}");
+        }
+    }
+}

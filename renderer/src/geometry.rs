@@ -136,7 +136,10 @@ impl Segment {
         let b = 2.0 * (wp.dot(dp) - rr * k * du);
         let cc = wp.dot(wp) - rr * rr;
         let mut roots = [f64::NAN; 2];
-        if a.abs() < 1e-14 {
+        // `a` is accurate to its own magnitude (computed from the normal components), so the
+        // quadratic's stable form serves down to a = 0: a near-parallel ray keeps its root cc/q
+        // (a fixed threshold here put hits of rays within 1e-7 rad of the axis 1e-4 m off).
+        if a == 0.0 {
             // Ray parallel to the cone's generator (or to a cylinder's axis): at most one root.
             if b.abs() < 1e-300 {
                 return None;
@@ -289,6 +292,46 @@ mod tests {
 
     fn close(a: f64, b: f64, eps: f64) -> bool {
         (a - b).abs() <= eps
+    }
+
+    /// A case printed by `cargo run -p tests --bin stress` (ray–segment): p0, p1, r0, r1, ray
+    /// origin and direction as f64 bit patterns.
+    fn replay(hex: &str) -> (Segment, Ray) {
+        let v: Vec<f64> = hex.split(',').map(|h| f64::from_bits(u64::from_str_radix(h, 16).unwrap())).collect();
+        let p = |i: usize| Vec3::new(v[i], v[i + 1], v[i + 2]);
+        (Segment::new(p(0), v[6], p(3), v[7]), Ray::new(p(8), p(11)))
+    }
+
+    /// Signed distance of `x` from the segment's lateral surface (exact up to f64 rounding of
+    /// the normal component, which carries no cancellation here).
+    fn surface_distance(s: &Segment, x: Vec3) -> f64 {
+        let (p0, p1) = (v3(s.p0), v3(s.p1));
+        let u = (p1 - p0).normalized();
+        let len = (p1 - p0).length();
+        let q = x - p0;
+        let a = q.dot(u);
+        (q - u * a).length() - (s.r0 as f64 + (s.r1 - s.r0) as f64 * a / len)
+    }
+
+    #[test]
+    fn stress_regressions_hit_points_lie_on_the_surface() {
+        // A cone tapering to 0: w·w − (w·u)² cancelled and put the hit 7.8e-11 m (1e-4 of the
+        // local radius) off the surface.
+        let (s, ray) = replay("bfe9690f40000000,3feab5be00000000,3fe0c507c0000000,bff4f5b820000000,3ff6027300000000,3fdb0acf60000000,3ee7d31260000000,0000000000000000,bff471b12716ad59,3ff584aeeffa3f96,3fdb805af4405970,bfdd30ec2c0eab9d,bfe8f640bbb8a13d,bfdb69cd8c9bac18");
+        let h = s.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        // Now ~1e-13 m: the residual ε·|w⊥|²/2r of any quadratic solver at this radius.
+        assert!(surface_distance(&s, ray.at(h.t)).abs() < 1e-12, "{}", surface_distance(&s, ray.at(h.t)));
+        // A ray 1.2e-7 rad off a cone's axis fell into the linear branch (|a| < 1e-14) and hit
+        // 1.4e-4 m past the surface.
+        let (s, ray) = replay("bfedd21920000000,bfe3b08000000000,bfecf6c2a0000000,bfe7059b80000000,bfd61f0c40000000,bff4f81680000000,3eead18e40000000,3eeaa7bfe0000000,bfe6e7612ade2883,bfd5d2281bd07fd7,bff514e5b736d43b,bfd9984c85740748,bfe03dfcb8e613ca,3fe86bf2a2a12afa");
+        let h = s.intersect(&ray, 0.0, f64::INFINITY).unwrap();
+        assert!((h.t - 1.1671203167595016e-2).abs() < 1e-9, "t = {}", h.t);
+        // A ray parallel to a cylinder, 1.4e-13 m outside it: no hit.
+        let (s, ray) = replay("bfa08c56c0000000,3fe965ffa0000000,3fdfa9fd40000000,bfdd17ec80000000,3fdaec3bc0000000,3fdc87b700000000,3f2248fa40000000,3f2248fa40000000,bfb25a8ef88dcf7e,3fe847caa9b1a90f,3fdf6051ac45cc1b,bfe7e465d51cf0ca,bfe51b489387cc98,bfb62a31177653f2");
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
+        // Zero radius: a tangent ray "hit" through rounding of the discriminant.
+        let (s, ray) = replay("bfee422420000000,bfeead5000000000,3fc3fe7c60000000,bfee414700000000,bfeeb00ae0000000,3fc3ee7f80000000,0000000000000000,0000000000000000,bfe7cdf7057bbfc1,bff0d2991cecfd39,3fd0d75cfc9f2ee2,bfea3115d1e43da5,3fd817b9d6037848,bfdbc6b1281825d6");
+        assert!(s.intersect(&ray, 0.0, f64::INFINITY).is_none());
     }
 
     #[test]

@@ -246,11 +246,15 @@ fn main() {
     std::process::exit(code);
 }
 
+/// Most worker threads `--threads` accepts: rayon starts every thread up front, so an absurd
+/// count would spend minutes (or the process's limits) spawning threads before any work.
+const MAX_THREADS: usize = 1024;
+
 fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(t) = threads {
-        if t == 0 {
-            bail!("--threads must be at least 1");
+        if t == 0 || t > MAX_THREADS {
+            bail!("--threads must be in [1, {MAX_THREADS}], got {t}");
         }
         b = b.num_threads(t);
     }

@@ -85,6 +85,16 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<Rgb>)> {
 /// [`read_exr`] on a file held in memory (what `compare` reads, and what the fuzzer feeds).
 pub fn read_exr_bytes(bytes: &[u8]) -> Result<(u32, u32, Vec<Rgb>)> {
     use exr::prelude::*;
+    // The pixel buffer is allocated from the header's data window: refuse a window far larger
+    // than the file could hold (deflate compresses at most ~1032:1) before allocating it.
+    let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)?;
+    for h in meta.headers.iter() {
+        let (w, ht) = (h.layer_size.width(), h.layer_size.height());
+        let pixels = w as u128 * ht as u128;
+        if pixels > 1024 * bytes.len() as u128 {
+            bail!("the data window {w} × {ht} declares {pixels} pixels, far more than a {}-byte file can hold", bytes.len());
+        }
+    }
     let img = read()
         .no_deep_data()
         .largest_resolution_level()

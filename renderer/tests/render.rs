@@ -492,10 +492,8 @@ preset = "light"
         let mut best: Option<(u32, f64)> = None;
         for id in 0..segments.len() as u32 {
             let tmax = best.map_or(f64::INFINITY, |b| b.1);
-            if let Some(t) = reference.test_prim(id, ray, tmax, skip) {
-                if t < tmax {
-                    best = Some((id, t));
-                }
+            if let Some(t) = reference.test_prim(id, ray, tmax, skip).filter(|&t| t < tmax) {
+                best = Some((id, t));
             }
         }
         best

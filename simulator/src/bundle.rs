@@ -22,7 +22,7 @@ pub enum Placement {
 pub enum BundleError {
     #[error("bundle fiber count N = {0} must be at least 1")]
     BadCount(usize),
-    #[error("bundle density ρ = {0} must lie in (0, 0.7]: denser random packings of disks do not exist")]
+    #[error("bundle density ρ = {0} must lie in [{min}, 0.7]: denser random packings of disks do not exist, and sparser bundles are too wide to grid", min = MIN_DENSITY)]
     BadDensity(f64),
     #[error("cannot place {n} non-overlapping fibers at density ρ = {rho} (too few fibers for so dense a disk)")]
     CannotPack { n: usize, rho: f64 },
@@ -81,13 +81,17 @@ fn hit_circle(p: [f64; 2], d: [f64; 2], c: [f64; 2]) -> Option<f64> {
     Some(-b - disc.sqrt())
 }
 
+/// Smallest bundle density accepted: a bundle's radius is sqrt(N / ρ) fiber radii and its
+/// neighbour grid has (radius)² cells, so ρ → 0 (a fuzzed `--rho 1e-320`) overflowed the grid.
+pub const MIN_DENSITY: f64 = 1e-3;
+
 impl Bundle {
     /// Places `n` fibers at density `rho`.
     pub fn generate(n: usize, rho: f64, placement: Placement, seed: u64) -> Result<Self, BundleError> {
         if n == 0 {
             return Err(BundleError::BadCount(n));
         }
-        if !(rho > 0.0 && rho <= 0.7) {
+        if !(rho >= MIN_DENSITY && rho <= 0.7) {
             return Err(BundleError::BadDensity(rho));
         }
         let radius = (n as f64 / rho).sqrt();

@@ -232,6 +232,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if paths == 0 {
                 bail!("--paths must be at least 1");
             }
+            if threads > 1024 {
+                anyhow::bail!("--threads must be in [0, 1024] (0 = all cores), got {threads}");
+            }
             if threads > 0 {
                 rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
             }

@@ -11,7 +11,7 @@ fn run(args: &[&str]) -> (i32, String) {
 fn out_of_range_flags_are_refused_with_their_names() {
     let cases: [(&[&str], &str); 6] = [
         (&["rdm", "--theta-i", "2"], "error: --theta-i = 2 must lie in [-π/2, π/2] (radians)"),
-        (&["rdm", "--rho", "0.9"], "error: bundle density ρ = 0.9 must lie in (0, 0.7]"),
+        (&["rdm", "--rho", "0.9"], "error: bundle density ρ = 0.9 must lie in [0.001, 0.7]"),
         (&["rdm", "--n", "0"], "error: bundle fiber count N = 0 must be at least 1"),
         (&["rdm", "--preset", "wolf"], "error: unknown fiber preset `wolf`; known presets: red-fox, example-b, dark, light, lossless"),
         (&["fit", "--fiber", "kappa=1.5"], "error: fiber parameter `kappa` = 1.5 is outside its valid range [0, 0.999]"),

@@ -186,6 +186,9 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Cmd::Parity { model, count, seed, portable } => {
+            if count == 0 || count > trainer::parity::MAX_COUNT {
+                bail!("--count must be in [1, {}], got {count}", trainer::parity::MAX_COUNT);
+            }
             let (w, mut k) = load(&model)?;
             k.set_portable(portable);
             let xs = trainer::parity::inputs(count, seed);

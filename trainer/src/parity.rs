@@ -53,6 +53,10 @@ impl std::fmt::Display for ParityReport {
     }
 }
 
+/// Most inputs `parity --count` accepts (the inputs and both models' outputs are held in
+/// memory: 10⁸ inputs are about 17 GB).
+pub const MAX_COUNT: usize = 100_000_000;
+
 /// The test inputs: every corner of the domain box (2^13 = 8192) and the domain centre, then
 /// random points (`sample_input`: uniform on each input's scale) up to `count` in total.
 pub fn inputs(count: usize, seed: u64) -> Vec<[f32; INPUT_COUNT]> {

@@ -3,7 +3,9 @@
 //! Every path evaluates the padded [`Layers`] as broadcast-FMA updates of 8-wide
 //! accumulators (`acc[j..j+8] += x_i · W[i][j..j+8]`): 7 for a hidden layer, 2 for the output
 //! layer. The paths differ in how they split the sums into chains and whether they fuse, so they
-//! agree to rounding, not bit for bit; the tests check each against an f64 reference.
+//! agree to rounding, not bit for bit; the tests check each against an f64 reference. Within a
+//! path, the 3-lane entry (`predict_rgb`) repeats the lane arithmetic of the [`LANES`]-wide one
+//! bit for bit: it only drops the lanes that call would waste.
 //!
 //! - [`portable`]: plain Rust that LLVM auto-vectorises for the baseline target (any CPU);
 //! - `x86`: AVX2+FMA intrinsics, and a variant that uses AVX-512VL's 32 registers for more
@@ -36,6 +38,7 @@ pub(crate) enum Path {
 
 type Input = [f32; INPUT_COUNT];
 type Inputs = [[f32; INPUT_COUNT]; LANES];
+type Inputs3 = [[f32; INPUT_COUNT]; 3];
 
 /// One path's entry points, chosen once when the model is loaded.
 ///
@@ -54,6 +57,8 @@ pub(crate) struct Kernel {
     lanes: unsafe fn(&Layers, &Inputs) -> [[f32; OP]; LANES],
     /// [`LANES`] inferences, decoded.
     forward_lanes: unsafe fn(&Layers, &Inputs) -> [[f32; OUTPUT_COUNT]; LANES],
+    /// 3 inferences (`predict_rgb`'s channels), decoded, each lane bit-identical to `forward_lanes`.
+    forward_lanes3: unsafe fn(&Layers, &Inputs3) -> [[f32; OUTPUT_COUNT]; 3],
 }
 
 impl Kernel {
@@ -111,5 +116,11 @@ impl Kernel {
     pub(crate) fn forward_lanes(&self, m: &Layers, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
         // SAFETY: as in `raw`.
         unsafe { (self.forward_lanes)(m, x) }
+    }
+
+    #[inline]
+    pub(crate) fn forward_lanes3(&self, m: &Layers, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
+        // SAFETY: as in `raw`.
+        unsafe { (self.forward_lanes3)(m, x) }
     }
 }

@@ -2,12 +2,13 @@
 //! target (accumulators stay in memory). Generic over `FMA`, instantiated with `false`: without
 //! hardware FMA, `mul_add` is a library call.
 
-use super::{madd, Input, Inputs, Kernel, Path};
+use super::{madd, Input, Inputs, Inputs3, Kernel, Path};
 use crate::layers::{Layers, HP, LANES, OP};
 use crate::weights::HIDDEN;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
-pub(super) const KERNEL: Kernel = Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes };
+pub(super) const KERNEL: Kernel =
+    Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes, forward_lanes3 };
 
 fn raw(m: &Layers, x: &Input) -> [f32; OP] {
     raw_row::<false>(m, x)
@@ -18,12 +19,23 @@ fn forward(m: &Layers, x: &Input) -> [f32; OUTPUT_COUNT] {
 }
 
 fn lanes(m: &Layers, x: &Inputs) -> [[f32; OP]; LANES] {
-    let r = raw_lanes::<false>(m, x);
+    let r = raw_lanes::<LANES, false>(m, x);
     std::array::from_fn(|l| std::array::from_fn(|k| r[k][l]))
 }
 
 fn forward_lanes(m: &Layers, x: &Inputs) -> [[f32; OUTPUT_COUNT]; LANES] {
     let r = lanes(m, x);
+    std::array::from_fn(|l| m.decode_row::<false>(&r[l]))
+}
+
+/// 3 inferences as 4 lanes (one SSE register per accumulator); the padding lane repeats lane 0.
+fn lanes3(m: &Layers, x: &Inputs3) -> [[f32; OP]; 3] {
+    let r = raw_lanes::<4, false>(m, &[x[0], x[1], x[2], x[0]]);
+    std::array::from_fn(|l| std::array::from_fn(|k| r[k][l]))
+}
+
+fn forward_lanes3(m: &Layers, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
+    let r = lanes3(m, x);
     std::array::from_fn(|l| m.decode_row::<false>(&r[l]))
 }
 
@@ -40,27 +52,28 @@ fn raw_row<const FMA: bool>(m: &Layers, x: &Input) -> [f32; OP] {
     dense::<HIDDEN, OP, 4, FMA>(h2, &m.w3, &m.b3)
 }
 
-/// [`LANES`] inferences stored `[padded output][lane]`.
+/// `L` inferences stored `[padded output][lane]`. Each lane's arithmetic does not depend on `L`,
+/// so every width gives the same bits per lane.
 #[inline(always)]
-fn raw_lanes<const FMA: bool>(m: &Layers, x: &Inputs) -> [[f32; LANES]; OP] {
-    let mut z = [[0f32; LANES]; INPUT_COUNT];
+fn raw_lanes<const L: usize, const FMA: bool>(m: &Layers, x: &[Input; L]) -> [[f32; L]; OP] {
+    let mut z = [[0f32; L]; INPUT_COUNT];
     for (l, xl) in x.iter().enumerate() {
         let zl = m.normalise(xl);
         for k in 0..INPUT_COUNT {
             z[k][l] = zl[k];
         }
     }
-    let mut h1 = dense_lanes::<INPUT_COUNT, HP, FMA>(&z, &m.w1, &m.b1);
+    let mut h1 = dense_lanes::<INPUT_COUNT, HP, L, FMA>(&z, &m.w1, &m.b1);
     for row in h1.iter_mut() {
         leaky(row, m.slope);
     }
-    let h1: &[[f32; LANES]; HIDDEN] = h1[..HIDDEN].try_into().expect("HP >= HIDDEN");
-    let mut h2 = dense_lanes::<HIDDEN, HP, FMA>(h1, &m.w2, &m.b2);
+    let h1: &[[f32; L]; HIDDEN] = h1[..HIDDEN].try_into().expect("HP >= HIDDEN");
+    let mut h2 = dense_lanes::<HIDDEN, HP, L, FMA>(h1, &m.w2, &m.b2);
     for row in h2.iter_mut() {
         leaky(row, m.slope);
     }
-    let h2: &[[f32; LANES]; HIDDEN] = h2[..HIDDEN].try_into().expect("HP >= HIDDEN");
-    dense_lanes::<HIDDEN, OP, FMA>(h2, &m.w3, &m.b3)
+    let h2: &[[f32; L]; HIDDEN] = h2[..HIDDEN].try_into().expect("HP >= HIDDEN");
+    dense_lanes::<HIDDEN, OP, L, FMA>(h2, &m.w3, &m.b3)
 }
 
 /// `acc = b + Σ_i x_i W_i` with `P` interleaved partial sums to shorten the dependency chains.
@@ -101,26 +114,26 @@ fn dense<const NI: usize, const NO: usize, const P: usize, const FMA: bool>(
     out
 }
 
-/// The same layer for [`LANES`] inputs stored `[feature][lane]`.
+/// The same layer for `L` inputs stored `[feature][lane]`.
 #[inline(always)]
-fn dense_lanes<const NI: usize, const NO: usize, const FMA: bool>(
-    x: &[[f32; LANES]; NI],
+fn dense_lanes<const NI: usize, const NO: usize, const L: usize, const FMA: bool>(
+    x: &[[f32; L]; NI],
     w: &[[f32; NO]; NI],
     b: &[f32; NO],
-) -> [[f32; LANES]; NO] {
-    let mut out = [[0f32; LANES]; NO];
-    // Blocks of 8 outputs: 8 independent accumulators of 8 lanes.
+) -> [[f32; L]; NO] {
+    let mut out = [[0f32; L]; NO];
+    // Blocks of 8 outputs: 8 independent accumulators of `L` lanes.
     let mut j0 = 0;
     while j0 < NO {
-        let mut acc = [[0f32; LANES]; 8];
+        let mut acc = [[0f32; L]; 8];
         for (jj, a) in acc.iter_mut().enumerate() {
-            *a = [b[j0 + jj]; LANES];
+            *a = [b[j0 + jj]; L];
         }
         for i in 0..NI {
             let xi = &x[i];
             for (jj, a) in acc.iter_mut().enumerate() {
                 let wij = w[i][j0 + jj];
-                for l in 0..LANES {
+                for l in 0..L {
                     a[l] = madd::<FMA>(wij, xi[l], a[l]);
                 }
             }

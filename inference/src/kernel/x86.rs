@@ -11,7 +11,8 @@ use std::arch::is_x86_feature_detected as has;
 use std::arch::x86_64::*;
 
 /// AVX2+FMA: 16 ymm registers.
-pub(super) const AVX2: Kernel = Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes };
+pub(super) const AVX2: Kernel =
+    Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes, forward_lanes3 };
 
 /// AVX2+FMA instructions with AVX-512VL's 32 ymm registers.
 pub(super) const AVX512: Kernel = Kernel {
@@ -21,6 +22,7 @@ pub(super) const AVX512: Kernel = Kernel {
     forward: forward512,
     lanes: lanes512,
     forward_lanes: forward_lanes512,
+    forward_lanes3: forward_lanes3_512,
 };
 
 /// The features [`AVX2`]'s functions are compiled for.
@@ -164,7 +166,8 @@ fn forward512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
 
 /// `L` inferences interleaved: each weight row is read once and used for all `L` inputs, and
 /// the `L × 7` accumulators are independent chains (no latency stall). `L = 2` fits AVX2's 16
-/// registers, `L = 4` AVX-512VL's 32.
+/// registers, `L = 4` AVX-512VL's 32. A lane's arithmetic does not depend on `L` or on the other
+/// lanes, so any grouping gives the same bits per lane.
 #[inline(always)]
 unsafe fn raw_multi<const L: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
     unsafe {
@@ -272,4 +275,32 @@ fn forward_lanes512(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OUTPU
         out[l] = m.decode_row::<true>(&r[l]);
     }
     out
+}
+
+/// 3 raw inferences as a group of 2 and a single one: 2 + 1 lanes cost less than 2 + 2, and the
+/// single one's 7 chains are still nearly enough to hide the FMA latency.
+#[target_feature(enable = "avx2,fma")]
+fn lanes3(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OP]; 3] {
+    // SAFETY: AVX2+FMA are enabled for this function.
+    let (a, b) = unsafe { (raw_multi::<2>(m, &x[..2]), raw_multi::<1>(m, &x[2..])) };
+    [a[0], a[1], b[0]]
+}
+
+/// 3 raw inferences in one group (21 accumulators, within AVX-512VL's 32 registers).
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn lanes3_512(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OP]; 3] {
+    // SAFETY: AVX2+FMA are enabled for this function.
+    unsafe { raw_multi::<3>(m, x) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn forward_lanes3(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
+    let r = lanes3(m, x);
+    [m.decode_row::<true>(&r[0]), m.decode_row::<true>(&r[1]), m.decode_row::<true>(&r[2])]
+}
+
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn forward_lanes3_512(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
+    let r = lanes3_512(m, x);
+    [m.decode_row::<true>(&r[0]), m.decode_row::<true>(&r[1]), m.decode_row::<true>(&r[2])]
 }

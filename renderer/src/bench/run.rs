@@ -145,7 +145,7 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
         let floor = bias_floor(&spp_err);
         let (reach, speedup, at_ref, ratio, eq_text, et_text) = match target {
             Some((t_ref, e_ref)) => {
-                let last = rows.iter().filter(|r| r.method == m).last().map(|r| (r.spp, r.seconds));
+                let last = rows.iter().filter(|r| r.method == m).next_back().map(|r| (r.spp, r.seconds));
                 let reach = match (time_to_reach(&pts, e_ref), last) {
                     (Reach::NotReached, Some(last)) => match projected_reach(&spp_err, last, e_ref) {
                         Some((spp, seconds)) => Reach::Projected { seconds, spp },

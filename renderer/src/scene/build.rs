@@ -44,30 +44,26 @@ fn push_fur_material(materials: &mut Vec<Material>, p: FiberParams) -> u32 {
     push_material(materials, Material::Fur(Box::new(FurBcsdf::new(p))))
 }
 
-/// Refuses geometry whose f32 bounds `lo`..`hi` are not finite or reach beyond
-/// [`MAX_COORDINATE`](super::MAX_COORDINATE) (the BVH builders would index out of range).
-fn check_reach(field: impl FnOnce() -> String, lo: [f32; 3], hi: [f32; 3]) -> Result<(), BuildError> {
-    let reach = lo.iter().chain(hi.iter()).fold(0.0f64, |m, &v| if v.is_finite() { m.max((v as f64).abs()) } else { f64::INFINITY });
-    if reach <= super::MAX_COORDINATE {
-        Ok(())
-    } else {
-        Err(BuildError::OutOfRange { field: field(), reach })
-    }
+/// How far from the origin a set of f32 values reaches: the largest |v|, infinite when any
+/// value is NaN or infinite (`f32::min`/`max` would drop a NaN from a bounding box, so the
+/// points and radii are checked themselves).
+fn reach(values: impl Iterator<Item = f32>) -> f64 {
+    values.fold(0.0f64, |m, v| if v.is_finite() { m.max((v as f64).abs()) } else { f64::INFINITY })
 }
 
-fn union(a: ([f32; 3], [f32; 3]), b: ([f32; 3], [f32; 3])) -> ([f32; 3], [f32; 3]) {
-    (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k])))
+/// Refuses geometry reaching beyond [`MAX_COORDINATE`](super::MAX_COORDINATE) or not finite:
+/// the BVH builders bin centroids over the scene's extent in f32 and index out of range on it.
+fn check_reach(field: impl FnOnce() -> String, fields: &'static str, values: impl Iterator<Item = f32>) -> Result<(), BuildError> {
+    let r = reach(values);
+    if r <= super::MAX_COORDINATE { Ok(()) } else { Err(BuildError::OutOfRange { field: field(), reach: r, fields }) }
 }
 
-const EMPTY_BOUNDS: ([f32; 3], [f32; 3]) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+fn segment_values(s: &Segment) -> impl Iterator<Item = f32> + '_ {
+    s.p0.iter().chain(s.p1.iter()).copied().chain([s.r0, s.r1])
+}
 
-fn check_all<'a>(field: impl FnOnce() -> String, bounds: impl Iterator<Item = ([f32; 3], [f32; 3])> + 'a) -> Result<(), BuildError> {
-    let mut any = false;
-    let b = bounds.fold(EMPTY_BOUNDS, |acc, b| {
-        any = true;
-        union(acc, b)
-    });
-    if any { check_reach(field, b.0, b.1) } else { Ok(()) }
+fn triangle_values(t: &Triangle) -> impl Iterator<Item = f32> + '_ {
+    t.v.iter().flatten().copied()
 }
 
 /// Surfaces fur may be grown on, by name (None for infinite planes).
@@ -90,7 +86,8 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
     let lambert = |materials: &mut Vec<Material>, c: Rgb| push_material(materials, Material::Lambert(c));
     for (i, sp) in spec.sphere.iter().enumerate() {
         let sph = Sphere { center: vec(sp.center.0), radius: sp.radius.0 };
-        check_reach(|| format!("sphere[{i}]"), sph.bounds().0, sph.bounds().1)?;
+        let (lo, hi) = sph.bounds();
+        check_reach(|| format!("sphere[{i}]"), "`center` and `radius`", lo.into_iter().chain(hi))?;
         let m = lambert(materials, sp.albedo.0);
         s.spheres.push(sph);
         s.sphere_material.push(m);
@@ -103,7 +100,7 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
         match p.size {
             Some(size) => {
                 let tris = square(point, normal, size.0);
-                check_all(|| format!("plane[{i}]"), tris.iter().map(Triangle::bounds))?;
+                check_reach(|| format!("plane[{i}]"), "`point` and `size`", tris.iter().flat_map(triangle_values))?;
                 for t in tris {
                     s.triangles.push(t);
                     s.tri_material.push(m);
@@ -121,7 +118,7 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
         let path = base_dir.join(&ms.obj);
         let text = std::fs::read_to_string(&path).map_err(|e| BuildError::Obj { index: i, message: format!("cannot read {}: {e}", path.display()) })?;
         let tris = load_obj(&text, ms.scale.0, vec(ms.translate.0)).map_err(|e| BuildError::Obj { index: i, message: format!("{}: {e}", path.display()) })?;
-        check_all(|| format!("mesh[{i}]"), tris.iter().map(Triangle::bounds))?;
+        check_reach(|| format!("mesh[{i}]"), "`scale`, `translate` and the OBJ file's vertices", tris.iter().flat_map(triangle_values))?;
         let m = lambert(materials, ms.albedo.0);
         let mut cdf = Vec::with_capacity(tris.len());
         let mut acc = 0.0;
@@ -153,13 +150,13 @@ fn grow_assets(spec: &SceneSpec, named: &Named, materials: &mut Vec<Material>) -
         };
         let material = push_fur_material(materials, fs.material);
         let segs = grow_fur(fs, surf);
-        check_all(|| format!("fur[{i}]"), segs.iter().map(Segment::bounds))?;
+        check_reach(|| format!("fur[{i}]"), "`length`, `radius`, `curl_radius`, `curl_turns`, `wave_amplitude`, `wave_frequency`, `droop` and the surface it grows on", segs.iter().flat_map(segment_values))?;
         grown.push((segs, fs.count as usize, material));
     }
     for (i, b) in spec.block.iter().enumerate() {
         let material = push_fur_material(materials, b.material);
         let segs = grow_block(b);
-        check_all(|| format!("block[{i}]"), segs.iter().map(Segment::bounds))?;
+        check_reach(|| format!("block[{i}]"), "`center`, `length`, `width`, `height` and `radius`", segs.iter().flat_map(segment_values))?;
         grown.push((segs, b.count as usize, material));
     }
     Ok(grown)

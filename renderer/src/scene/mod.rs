@@ -61,6 +61,10 @@ pub enum HitKind {
 }
 
 /// Infinite planes live outside the BVH; their primitive ids start here.
+fn reach_text(reach: f64) -> String {
+    if reach.is_finite() { format!("the geometry reaches {reach:e} m from the origin") } else { "the geometry has coordinates that overflow or are NaN".into() }
+}
+
 /// Largest coordinate (m) any primitive of the BVH may reach: the builders work in f32 and bin
 /// centroids over the scene's extent, which must stay finite with room to spare.
 pub const MAX_COORDINATE: f64 = 1e9;
@@ -141,8 +145,8 @@ pub enum BuildError {
     #[error("the scene has no light: add an `environment`, a `[[directional]]` or a `[[sphere_light]]`")]
     NoLight,
     /// Geometry beyond ±[`MAX_COORDINATE`] (or not finite), which the BVH builders cannot bin.
-    #[error("field `{field}`: the geometry reaches {reach:e} m from the origin, beyond the supported ±{max:e} m (check its sizes, offsets and shape parameters)", max = MAX_COORDINATE)]
-    OutOfRange { field: String, reach: f64 },
+    #[error("field `{field}`: {}, beyond the supported ±{max:e} m (check {fields})", reach_text(*reach), max = MAX_COORDINATE)]
+    OutOfRange { field: String, reach: f64, fields: &'static str },
     #[error(transparent)]
     Lod(#[from] LodError),
     #[error("cannot tabulate the network: {0}")]

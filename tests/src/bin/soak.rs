@@ -11,7 +11,7 @@ use tests::soak;
 #[command(about = "Long renders of the dense built-ins with every method, counting NaN/Inf, repairs and errors")]
 struct Args {
     /// Paths in total over all scenes and methods (split evenly; rounded up to whole spp).
-    #[arg(long, default_value_t = 10_000_000)]
+    #[arg(long, default_value = "1e7", value_parser = parse_count)]
     paths: u64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -21,6 +21,11 @@ struct Args {
     /// Scenes (default: the dense built-ins).
     #[arg(long, value_delimiter = ',')]
     scenes: Vec<String>,
+}
+
+fn parse_count(s: &str) -> Result<u64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v >= 1.0 && v < 1e19 { Ok(v as u64) } else { Err(format!("{s} is not a count")) }
 }
 
 fn main() -> anyhow::Result<()> {

@@ -9,17 +9,25 @@ use tests::stress;
 #[derive(Parser, Debug)]
 #[command(about = "Random evaluations of every numerical component over its domain and edges")]
 struct Args {
-    /// Evaluations per component.
-    #[arg(long, default_value_t = 1_000_000)]
+    /// Evaluations per component (`1e6` notation accepted).
+    #[arg(long, default_value = "1e6", value_parser = parse_count)]
     count: u64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Per-component counts overriding `--count`: `NAME=N` (repeatable).
+    #[arg(long = "count-for", value_name = "NAME=N")]
+    count_for: Vec<String>,
     /// Only these components (comma-separated names as in the table headings).
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
     /// Re-run one case printed by a previous run (`NAME:HEX,HEX,...`) with every check shown.
     #[arg(long)]
     replay: Option<String>,
+}
+
+fn parse_count(s: &str) -> Result<u64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v >= 0.0 && v < 1e19 { Ok(v as u64) } else { Err(format!("{s} is not a count")) }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -35,17 +43,24 @@ fn main() -> anyhow::Result<()> {
         std::process::exit(if t.failures() > 0 { 1 } else { 0 });
     }
     let t0 = Instant::now();
-    println!("stress: --count {} --seed {} ({} threads)\n", args.count, args.seed, rayon::current_num_threads());
+    println!("stress: --count {} --seed {} {} ({} threads)\n", args.count, args.seed, args.count_for.iter().map(|c| format!("--count-for {c}")).collect::<Vec<_>>().join(" "), rayon::current_num_threads());
     let mut failures = 0;
     for comp in &comps {
         if !args.only.is_empty() && !args.only.iter().any(|o| o == comp.name()) {
             continue;
         }
-        let bar = ProgressBar::new(args.count);
+        let mut count = args.count;
+        for o in &args.count_for {
+            let (n, c) = o.split_once('=').ok_or_else(|| anyhow::anyhow!("--count-for `{o}` is not NAME=N"))?;
+            if n == comp.name() {
+                count = c.parse::<f64>().map_err(|e| anyhow::anyhow!("--count-for `{o}`: {e}"))? as u64;
+            }
+        }
+        let bar = ProgressBar::new(count);
         bar.set_style(ProgressStyle::with_template("{msg:>18} {wide_bar} {pos}/{len} {per_sec} eta {eta}").unwrap());
         bar.set_message(comp.name());
         let t1 = Instant::now();
-        let t = stress::run(comp.as_ref(), args.count, args.seed, &|n| bar.inc(n));
+        let t = stress::run(comp.as_ref(), count, args.seed, &|n| bar.inc(n));
         bar.finish_and_clear();
         print!("{}", stress::table(comp.as_ref(), &t));
         println!("({:.1} s)\n", t1.elapsed().as_secs_f64());

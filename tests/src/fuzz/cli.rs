@@ -5,8 +5,9 @@
 //! is a failure, and so is a run over the time limit (the child is killed).
 //!
 //! Output paths (`-o`, `--out`, `--diff`) are never mutated, so nothing is written outside the
-//! scratch folder; work sizes get small or invalid values only (a valid 10¹² rays is a long job,
-//! not a bug), but image sizes and thread counts get huge ones, which must be refused.
+//! scratch folder; work sizes get small or invalid values only and are never dropped (a valid
+//! 10¹² rays, or the default 10⁶, is a long job, not a bug), but image sizes and thread counts
+//! get huge ones, which must be refused or run.
 
 use super::mutate::{choose, pick, NUMBERS};
 use super::{Reader, Verdict};
@@ -36,7 +37,7 @@ const PATHS: [&str; 6] = ["", "{dir}/missing.exr", "{dir}", "/dev/null", "{dir}/
 /// Other replacements.
 const WORDS: [&str; 18] = [
     "", " ", "abc", "-", "--", "é", "1,2", "kappa=nan", "kappa=1e308,eta=0", "sigma_ca=1/2", "=", "red-fox,", "none", "1/0",
-    "0/0", "3/2", "-1/2", "furball-large",
+    "0/0", "3/2", "-1/2", "no-such-scene",
 ];
 
 #[derive(Debug)]
@@ -57,21 +58,12 @@ pub fn bin_dir() -> PathBuf {
     d
 }
 
-fn find_or_build(name: &str) -> Option<PathBuf> {
+/// The binaries of the current profile that exist (`cargo test --workspace` builds them; for the
+/// `fuzz` command run `cargo build --release --bins` first). Cargo is not invoked from here: under
+/// `cargo test` it would wait forever on the build folder's lock.
+pub fn find_or_build(names: &[&'static str]) -> Vec<(&'static str, Option<PathBuf>)> {
     let d = bin_dir();
-    let p = d.join(name);
-    if p.exists() {
-        return Some(p);
-    }
-    let release = d.ends_with("release");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let mut c = Command::new(cargo);
-    c.args(["build", "-q", "-p", name, "--bin", name]);
-    if release {
-        c.arg("--release");
-    }
-    let ok = c.current_dir(env!("CARGO_MANIFEST_DIR")).status().map(|s| s.success()).unwrap_or(false);
-    (ok && p.exists()).then_some(p)
+    names.iter().map(|&n| (n, Some(d.join(n)).filter(|p| p.exists()))).collect()
 }
 
 const TINY_SCENE: &str = r#"[camera]
@@ -107,7 +99,7 @@ impl CliReader {
         bcsdf::shard::write_shard(&dir.join("shard.safetensors"), &bcsdf::synthetic::synthetic_shard(8, 2, "fuzz")).expect("shard");
         let model = dir.join("model.safetensors");
         std::fs::write(&model, inference::DEFAULT_MODEL_BYTES).expect("model");
-        let bins = ["renderer", "simulator", "trainer"].into_iter().map(|n| (n, find_or_build(n))).collect();
+        let bins = find_or_build(&["renderer", "simulator", "trainer"]);
         Self { dir, bins, model }
     }
 
@@ -164,7 +156,7 @@ impl Reader for CliReader {
                     args[i] = if is_path {
                         choose(rng, &PATHS).to_string()
                     } else if WORK.contains(&flag.as_str()) {
-                        choose(rng, &["0", "-1", "nan", "1e308", "abc", "", "18446744073709551616", "2", "4294967296", "-0"]).to_string()
+                        choose(rng, &["0", "-1", "nan", "1e308", "abc", "", "18446744073709551616", "2", "-0"]).to_string()
                     } else if rng.uniform() < 0.7 {
                         choose(rng, &NUMBERS).to_string()
                     } else {
@@ -172,8 +164,11 @@ impl Reader for CliReader {
                     };
                 }
                 7 if args.len() > 2 => {
-                    // Drop a flag with its value (never an output flag).
-                    let flags: Vec<usize> = (1..args.len()).filter(|&i| args[i].starts_with("--") && !OUTPUTS.contains(&args[i].as_str())).collect();
+                    // Drop a flag with its value (never an output flag, nor a work size: its
+                    // default is a full-size job).
+                    let flags: Vec<usize> = (1..args.len())
+                        .filter(|&i| args[i].starts_with("--") && !OUTPUTS.contains(&args[i].as_str()) && !WORK.contains(&args[i].as_str()))
+                        .collect();
                     if !flags.is_empty() {
                         let i = *choose(rng, &flags);
                         let n = if i + 1 < args.len() && !args[i + 1].starts_with('-') { 2 } else { 1 };

@@ -205,9 +205,20 @@ impl Component for SegmentStress {
         let axis = p1 - p0;
         let len = axis.length();
         // An axial error e moves the cone's surface by |k|·e (k = dr/ds, huge for a flat,
-        // near-zero-length cone): the rounding bound scales with 1 + |k|.
+        // near-zero-length cone): the rounding bound scales with 1 + |k|. (The leading term
+        // |d⊥|² − (d·u)²k² also cancels to ε·k² for such cones; a few of them still disagree, see
+        // the README, "Numerical stability".)
         let slope_k = if len > 0.0 { ((r1 - r0) / len).abs() } else { 0.0 };
-        let scale = ([p0, ray.o].iter().map(|p| p.abs().max_component()).fold(0.0, f64::max) + len) * (1.0 + slope_k);
+        // The quadratic's constant term |w⊥|² − r² has an absolute error of ε·|w⊥|² (w⊥: the
+        // re-centred origin's offset normal to the axis), which moves the surface by ε·|w⊥|²/2r:
+        // the intrinsic conditioning of any quadratic solver, added to the bound (with the
+        // radius floored at 1% of the largest, for tips tapering to 0).
+        let centre = (p0 + p1) * 0.5;
+        let wc = ray.at((centre - ray.o).dot(ray.d)) - p0;
+        let wperp = if len > 0.0 { wc - axis * (wc.dot(axis) / (len * len)) } else { wc };
+        let r_eff = r0.min(r1).max(0.01 * r0.max(r1));
+        let quad = if r_eff > 0.0 { wperp.length_squared() / r_eff } else { 0.0 };
+        let scale = ([p0, ray.o].iter().map(|p| p.abs().max_component()).fold(0.0, f64::max) + len) * (1.0 + slope_k) + quad;
         let verdict = if !(len > 0.0) || !ray.d.is_finite() {
             Verdict::Miss
         } else {
@@ -237,7 +248,7 @@ impl Component for SegmentStress {
             let v_exact = first_root(g, exact.0, exact.1, dl);
             let hits = |v: Verdict| matches!(v, Verdict::Hit(..));
             // A ray through the rim (s = 0 or len) within rounding may hit or miss.
-            if hits(first_root(g, outer.0, outer.1, dl)) != hits(first_root(g, inner.0, inner.1, dl)) {
+            if (first_root(g, outer.0, outer.1, dl) != Verdict::Miss) != hits(first_root(g, inner.0, inner.1, dl)) {
                 Verdict::Ambiguous
             } else {
                 match v_exact {

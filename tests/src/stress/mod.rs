@@ -94,8 +94,8 @@ pub enum Kind {
 
 impl Check<'_> {
     fn fail(&mut self, what: String) {
-        if self.verbose {
-            eprintln!("FAIL {what}");
+        if self.verbose || std::env::var_os("STRESS_LOG").is_some() {
+            eprintln!("FAIL {what}  {}", encode("case", self.case));
         }
         if self.tally.first_failure.is_none() {
             self.tally.first_failure = Some((what, self.case.to_vec()));
@@ -239,7 +239,15 @@ pub fn run_case(comp: &dyn Component, case: &[f64], t: &mut Tally, verbose: bool
     };
     t.evaluations += 1;
     let mut c = Check { tally: t, case, verbose };
-    comp.check(case, &mut c);
+    // A panic is a failure of the case, not the end of the run.
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| comp.check(case, &mut c)));
+    if let Err(e) = r {
+        let msg = e.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| e.downcast_ref::<String>().cloned()).unwrap_or_default();
+        t.other += 1;
+        if t.first_failure.is_none() {
+            t.first_failure = Some((format!("panic: {msg}"), case.to_vec()));
+        }
+    }
 }
 
 /// A case as its exact bit patterns: `name:hex,hex,...`.
