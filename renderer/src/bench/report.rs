@@ -79,16 +79,8 @@ fn speedup_svg(s: &Summary) -> String {
         .map(|m| plot::Series { label: m.method.name().into(), points: m.paper.iter().map(|p| (p.rel_mse, p.speedup)).collect(), colour: m.method.colour(), style: plot::Style::LineAndMarkers })
         .collect();
     let title = format!("{}: equal-quality speed-up against relMSE ({}×{}, {} threads)", c.scene, c.width, c.height, c.threads);
-    let chart = plot::Chart {
-        x_axis: plot::Axis::LogDecades,
-        y_axis: plot::Axis::LogDecades,
-        x_grid: true,
-        legend: plot::Legend::Right,
-        margins: [80.0, 170.0, 40.0, 55.0],
-        guides: vec![plot::Guide { y: 1.0, label: "reference".into() }],
-        ..plot::Chart::new(&title, "relMSE vs ground truth", "reference time to that relMSE / method time")
-    };
-    plot::line_chart_svg(&chart, &series)
+    let guides = vec![plot::Guide { y: 1.0, label: "reference".into() }];
+    plot::line_chart_svg(&log_log_chart(&title, "relMSE vs ground truth", "reference time to that relMSE / method time", guides), &series)
 }
 
 /// The log-log chart of relMSE against seconds, one polyline per method.
@@ -106,16 +98,20 @@ fn plot_svg(s: &Summary) -> String {
         .collect();
     let title = format!("{}: relMSE against render time ({}×{}, {} threads)", c.scene, c.width, c.height, c.threads);
     let guides = s.target_rel_mse.filter(|t| *t > 0.0).map(|y| plot::Guide { y, label: format!("reference at {} spp", c.spp.last().copied().unwrap_or(0)) });
-    let chart = plot::Chart {
+    plot::line_chart_svg(&log_log_chart(&title, "render time (s)", "relMSE vs ground truth", guides.into_iter().collect()), &series)
+}
+
+/// The layout both bench charts share: log decades on both axes, a grid, the legend at the right.
+fn log_log_chart<'a>(title: &'a str, x_label: &'a str, y_label: &'a str, guides: Vec<plot::Guide>) -> plot::Chart<'a> {
+    plot::Chart {
         x_axis: plot::Axis::LogDecades,
         y_axis: plot::Axis::LogDecades,
         x_grid: true,
         legend: plot::Legend::Right,
         margins: [80.0, 170.0, 40.0, 55.0],
-        guides: guides.into_iter().collect(),
-        ..plot::Chart::new(&title, "render time (s)", "relMSE vs ground truth")
-    };
-    plot::line_chart_svg(&chart, &series)
+        guides,
+        ..plot::Chart::new(title, x_label, y_label)
+    }
 }
 
 fn html(s: &Summary) -> String {

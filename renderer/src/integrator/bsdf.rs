@@ -54,23 +54,17 @@ impl Bsdf<'_> {
                 }
                 Some((wi, *albedo, c / PI))
             }
-            Bsdf::Fur { f, u, y, z } => {
-                let s = f.sample(rng.uniform4())?;
-                if !(s.pdf > 0.0) || !s.pdf.is_finite() {
-                    return None;
-                }
-                let wi = (*u * s.wi.x + *y * s.wi.y + *z * s.wi.z).normalized();
-                Some((wi, s.weight(), s.pdf))
-            }
-            Bsdf::Agg { f, u, y, z } => {
-                let s = f.sample(rng.uniform4())?;
-                if !(s.pdf > 0.0) || !s.pdf.is_finite() {
-                    return None;
-                }
-                let wi = (*u * s.wi.x + *y * s.wi.y + *z * s.wi.z).normalized();
-                Some((wi, s.weight(), s.pdf))
-            }
+            Bsdf::Fur { f, u, y, z } => Self::world_sample(f.sample(rng.uniform4())?, *u, *y, *z),
+            Bsdf::Agg { f, u, y, z } => Self::world_sample(f.sample(rng.uniform4())?, *u, *y, *z),
         }
+    }
+    /// A fiber-frame sample as (world wi, weight, pdf); None for a zero or non-finite pdf.
+    fn world_sample(s: bcsdf::BcsdfSample, u: Vec3, y: Vec3, z: Vec3) -> Option<(Vec3, Rgb, f64)> {
+        if !(s.pdf > 0.0) || !s.pdf.is_finite() {
+            return None;
+        }
+        let wi = (u * s.wi.x + y * s.wi.y + z * s.wi.z).normalized();
+        Some((wi, s.weight(), s.pdf))
     }
 }
 

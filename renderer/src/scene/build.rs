@@ -9,7 +9,6 @@ use crate::groom::{grow_block, grow_fur, GrowSurface};
 use crate::light::{Environment, Light, LightSet};
 use crate::lod::{self, add_asset_levels, AssetLevels, LodOptions, LodRule, Method};
 use crate::material::Material;
-use crate::network::Network;
 use crate::obj::load_obj;
 use crate::spec::{EnvSpec, SceneSpec};
 use crate::strands::Strands;
@@ -303,8 +302,8 @@ impl Scene {
         if lo.is_finite() && hi.is_finite() {
             scale = scale.max(lo.abs().max_component()).max(hi.abs().max_component());
         }
-        let network = Network::new(crate::network::default_model(), lod::InferenceMode::Inline, &materials, [])?;
-        let mut scene = Scene {
+        let network = super::network_for(crate::network::default_model(), &lod, &fur, &strands, &materials)?;
+        let scene = Scene {
             name: name.to_string(),
             camera,
             strands,
@@ -321,7 +320,6 @@ impl Scene {
             network,
             timings,
         };
-        scene.set_model(crate::network::default_model())?;
         Ok(scene)
     }
 }

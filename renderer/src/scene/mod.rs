@@ -203,13 +203,7 @@ impl Scene {
     /// Replaces the network the aggregated BCSDF reads and, for `--inference cached`,
     /// tabulates it for every (material, N > 1) of the scene's strands.
     pub fn set_model(&mut self, model: std::sync::Arc<inference::Mlp>) -> Result<(), inference::InferenceError> {
-        let mode = if self.lod.method.uses_network() { self.lod.inference } else { lod::InferenceMode::Inline };
-        let pairs: Vec<(u32, u32)> = self
-            .fur
-            .iter()
-            .flat_map(|a| (a.first_strand..a.first_strand + a.strands).filter_map(|s| self.strands.strand_n.get(s as usize).map(|&n| (a.material, n))))
-            .collect();
-        self.network = Network::new(model, mode, &self.materials, pairs)?;
+        self.network = network_for(model, &self.lod, &self.fur, &self.strands, &self.materials)?;
         Ok(())
     }
 
@@ -233,4 +227,15 @@ impl Scene {
     fn fur_asset(&self, strand: u32) -> usize {
         self.fur.partition_point(|a| a.first_strand <= strand).saturating_sub(1)
     }
+}
+
+/// `model` evaluated as `lod` says (inline for methods without the network), tabulated for
+/// `cached` over every (material, N) of the fur's strands.
+fn network_for(model: std::sync::Arc<inference::Mlp>, lod: &LodOptions, fur: &[FurAsset], strands: &Strands, materials: &[Material]) -> Result<Network, inference::InferenceError> {
+    let mode = if lod.method.uses_network() { lod.inference } else { lod::InferenceMode::Inline };
+    let pairs: Vec<(u32, u32)> = fur
+        .iter()
+        .flat_map(|a| (a.first_strand..a.first_strand + a.strands).filter_map(|s| strands.strand_n.get(s as usize).map(|&n| (a.material, n))))
+        .collect();
+    Network::new(model, mode, materials, pairs)
 }
