@@ -1,90 +1,33 @@
 //! The single-fiber far-field fur BCSDF (Yan et al. 2017, "double cylinder"; docs/model.md §1).
 //!
-//! The far field averages the near-field lobes over the offset h at which light meets the fiber,
-//! with a fixed Gauss–Legendre quadrature in γ = asin h that is *part of the model* (n nodes from
-//! β_n, clamped to [16, 160]). Each node splits its energy into R, TT, TRT, TT^s, TRT^s and a
-//! residual lobe for the higher orders; the derivation and why the quadrature is in γ are in
-//! `docs/single-fiber-model.md`.
-//!
-//! Invariant: eval, pdf and sample use the same nodes, so sampling is exact (`sample` picks a node
-//! by its weight, a lobe by the node's channel-mean energy, then θ and φ from that lobe, and `pdf`
-//! is the same mixture written out), and for a lossless fiber every node's energies sum to 1, so
-//! every sample weight `eval/pdf` is exactly 1.
+//! The model is defined by a quadrature over the offset h ([`quadrature`]): every lobe is a
+//! longitudinal term M_j(θ_i | θ_o, φ), which does not depend on h, times an azimuthal term summed
+//! over the h nodes. That sum depends only on the material, |θ_o| and φ, so [`FurBcsdf`] tabulates
+//! it once per material ([`table`]) and a prepared [`FurFrame`] evaluates a lobe as M_j times a
+//! bilinear table lookup: tens of nanoseconds instead of a sum over 22–160 nodes. Sampling draws
+//! from the same tables, so sampling stays exact (`pdf == sample.pdf`, and for a lossless fiber
+//! every sample weight is 1 up to the tables' f32 rounding). How far the tables are from the
+//! quadrature is measured in `docs/single-fiber-model.md`, "Tabulation".
 
-use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
-use crate::fresnel::cuticle_reflectance;
-use crate::longitudinal::Longitudinal;
-use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
-use crate::medulla::{AzimuthalCorners, LongitudinalCorners, MedullaProfiles};
+mod accuracy;
+mod longitudinal_terms;
+pub mod quadrature;
+mod table;
+
+use crate::math::{TAU, safe_sqrt, wrap_angle};
+use crate::medulla::MedullaProfiles;
 use crate::sampling::choose;
 use crate::{Bcsdf, BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
+use longitudinal_terms::LongitudinalTerms;
+use quadrature::{Quadrature, angles};
+use std::sync::Arc;
+use table::{AzimuthalTable, Row, TABULATED};
+
+pub use accuracy::tabulation_error;
+pub use table::TableSize;
 
 /// Number of lobes reported by breakdowns, in [`Lobe::ALL`] order.
 pub const LOBE_COUNT: usize = 6;
-
-const MIN_NODES: usize = 16;
-const MAX_NODES: usize = 160;
-
-/// The single-fiber fur BCSDF for one parameter set. Build once per material and reuse.
-#[derive(Clone, Debug)]
-pub struct FurBcsdf {
-    params: FiberParams,
-    profiles: &'static MedullaProfiles,
-    /// (h, weight) per quadrature node.
-    nodes: Vec<(f64, f64)>,
-}
-
-/// Per-direction projected quantities (docs/model.md §1.2: σ' = σ / cos θ_t).
-#[derive(Clone, Copy, Debug)]
-struct Projection {
-    cos_o: f64,
-    eta_p: f64,
-    sigma_ca: Rgb,
-    sigma_ma: f64,
-    sigma_ms: f64,
-    optical_radius: f64,
-    slice: crate::medulla::SigmaG,
-}
-
-/// Per-node data for one conditioning direction.
-#[derive(Clone, Copy, Debug)]
-struct Node {
-    /// Quadrature weight (for eval).
-    quad: f64,
-    /// Selection weight (for sampling and pdf): the quadrature weight, or zero if nothing scatters
-    /// at this node.
-    weight: f64,
-    /// Lobe energies per channel.
-    energy: [Rgb; LOBE_COUNT],
-    /// Lobe selection probabilities (channel-mean energies, normalised).
-    select: [f64; LOBE_COUNT],
-    /// Azimuthal centres of R, TT, TRT.
-    centre: [f64; 3],
-    /// Shifts from the fiber's relative azimuth to the medulla profile's azimuth for TT^s, TRT^s.
-    shift: [f64; 2],
-    /// Azimuthal profile lookup (None without a medulla or when the chord misses it).
-    cn: Option<AzimuthalCorners>,
-    mirrored: bool,
-}
-
-/// The BCSDF prepared for one conditioning direction `wo`: the per-node energies and lobe
-/// geometry are computed once, then `eval`, `pdf` and `sample` are cheap. The renderer and the
-/// simulator prepare one frame per scattering event.
-#[derive(Clone, Debug)]
-pub struct FurFrame<'a> {
-    bcsdf: &'a FurBcsdf,
-    sin_o: f64,
-    cos_o: f64,
-    phi_o: f64,
-    nodes: Vec<Node>,
-    m_tt: Longitudinal,
-    m_trt: Longitudinal,
-    m_res: Longitudinal,
-    cm: Option<LongitudinalCorners>,
-    energy: [Rgb; LOBE_COUNT],
-    /// Sum of node weights (the normalisation of node selection).
-    node_total: f64,
-}
 
 /// Per-lobe values of one direction pair and per-lobe energies of the conditioning direction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -95,17 +38,31 @@ pub struct LobeBreakdown {
     pub energy: [Rgb; LOBE_COUNT],
 }
 
-/// Gauss–Legendre nodes in γ are spaced at most ≈ π²/(2n) apart (in the middle); the azimuthal
-/// centres move by 2Δγ, and that step must stay under 1.5 β_n for the sum of per-node Gaussians to
-/// be smooth: n ≥ π²/(1.5 β_n).
-fn node_count(beta_n: f64) -> usize {
-    ((PI * PI / (1.5 * beta_n)).ceil() as usize).clamp(MIN_NODES, MAX_NODES)
+/// The single-fiber fur BCSDF for one parameter set. Build once per material and reuse: clones
+/// share the tables.
+#[derive(Clone, Debug)]
+pub struct FurBcsdf {
+    quadrature: Quadrature,
+    table: Arc<AzimuthalTable>,
 }
 
-/// Splits a direction into (sin θ, cos θ, φ) in the fiber frame (tangent +x).
-fn angles(w: Vec3) -> (f64, f64, f64) {
-    let s = w.x.clamp(-1.0, 1.0);
-    (s, safe_sqrt(1.0 - s * s), w.z.atan2(w.y))
+/// The BCSDF prepared for one conditioning direction `wo`: the two table rows around θ_o and the
+/// longitudinal lobes. The renderer and the simulator prepare one frame per scattering event.
+#[derive(Clone, Debug)]
+pub struct FurFrame<'a> {
+    bcsdf: &'a FurBcsdf,
+    sin_o: f64,
+    cos_o: f64,
+    phi_o: f64,
+    rows: [&'a Row; 2],
+    /// Interpolation weights of the rows (eval and energies).
+    weight: [f64; 2],
+    /// Weight of each row's sampling density, normalised by the row's total mass.
+    pdf_weight: [f64; 2],
+    /// The rows' sampling weights (a row without mass is never chosen).
+    pick: [f64; 2],
+    long: LongitudinalTerms,
+    energy: [Rgb; LOBE_COUNT],
 }
 
 impl FurBcsdf {
@@ -116,158 +73,60 @@ impl FurBcsdf {
 
     /// The model with explicit profile tables (tests, regenerated tables).
     pub fn with_profiles(params: FiberParams, profiles: &'static MedullaProfiles) -> Self {
-        let n = node_count(params.beta_n);
-        let raw: Vec<(f64, f64)> = crate::math::gauss_legendre(n)
-            .into_iter()
-            .map(|(x, w)| {
-                let gamma = 0.5 * PI * x;
-                (gamma.sin(), w * gamma.cos())
-            })
-            .collect();
-        // Exact ±h symmetry (Newton leaves the two halves a few ulps apart; `prepare` mirrors).
-        let raw: Vec<(f64, f64)> = (0..n)
-            .map(|k| if k < n.div_ceil(2) { raw[k] } else { (-raw[n - 1 - k].0, raw[n - 1 - k].1) })
-            .map(|(h, w)| (if h.abs() < 1e-15 { 0.0 } else { h }, w))
-            .collect();
-        let total: f64 = raw.iter().map(|r| r.1).sum();
-        let nodes = raw.into_iter().map(|(h, w)| (h, w / total)).collect();
-        Self { params, profiles, nodes }
+        Self::with_table_size(params, profiles, TableSize::for_beta_n(params.beta_n))
+    }
+
+    /// The model with an explicit table resolution (for measuring the tabulation error).
+    ///
+    /// # Panics
+    /// If the size has fewer than 2 rows or fewer than 8 (or an odd number of) φ points.
+    pub fn with_table_size(params: FiberParams, profiles: &'static MedullaProfiles, size: TableSize) -> Self {
+        Self { quadrature: Quadrature::with_profiles(params, profiles), table: Arc::new(AzimuthalTable::new(size)) }
     }
 
     pub fn params(&self) -> &FiberParams {
-        &self.params
+        self.quadrature.params()
     }
 
-    /// Number of offset quadrature nodes.
+    /// Number of offset quadrature nodes the tables integrate.
     pub fn node_count(&self) -> usize {
-        self.nodes.len()
+        self.quadrature.node_count()
     }
 
-    /// Quantities that depend on the conditioning direction only.
-    fn projection(&self, sin_o: f64, cos_o: f64) -> Projection {
-        let p = &self.params;
-        let eta = p.eta;
-        // Virtual index for the projection into the normal plane; cos θ is bounded away from zero
-        // only to keep the division finite (θ = ±π/2 gives h' → 0, the right limit).
-        let eta_p = safe_sqrt(eta * eta - sin_o * sin_o) / cos_o.max(1e-12);
-        let sin_t = sin_o / eta;
-        let cos_t = safe_sqrt(1.0 - sin_t * sin_t);
-        let sigma_ms = p.sigma_ms / cos_t;
-        Projection {
-            cos_o,
-            eta_p,
-            sigma_ca: p.sigma_ca / cos_t,
-            sigma_ma: p.sigma_ma / cos_t,
-            sigma_ms,
-            optical_radius: sigma_ms * p.kappa,
-            slice: self.profiles.slice(sigma_ms * p.kappa, p.g),
-        }
+    pub fn table_size(&self) -> TableSize {
+        self.table.size()
+    }
+
+    /// Builds every table row now. Rows are otherwise built on first use; a renderer calls this
+    /// while loading so that no render pays for it.
+    pub fn tabulate(&self) {
+        self.table.build_all(&self.quadrature);
+    }
+
+    /// The model's quadrature form: exact and slow, the reference the tables are measured against.
+    pub fn quadrature(&self) -> &Quadrature {
+        &self.quadrature
     }
 
     /// Lobe energies at one offset `h` for conditioning direction `wo` (the integrand of the
     /// far-field average). Defined for every h ∈ [−1, 1], the ends included.
     pub fn energies_at(&self, wo: Vec3, h: f64) -> [Rgb; LOBE_COUNT] {
-        let (sin_o, cos_o, _) = angles(wo);
-        self.node(&self.projection(sin_o, cos_o), h).0
-    }
-
-    /// Energies, azimuthal geometry and medulla lookup of one offset.
-    fn node(&self, pr: &Projection, h: f64) -> ([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>) {
-        let p = &self.params;
-        let h = h.clamp(-1.0, 1.0);
-        let gamma_i = safe_asin(h);
-        let hp = h / pr.eta_p;
-        let gamma_t = safe_asin(hp);
-        let f = cuticle_reflectance(pr.cos_o * gamma_i.cos(), p.eta, p.layers);
-        let d2 = if hp.abs() < p.kappa { safe_sqrt(p.kappa * p.kappa - hp * hp) } else { 0.0 };
-        let d1 = (gamma_t.cos() - d2).max(0.0);
-        let sigma_em = pr.sigma_ma + pr.sigma_ms;
-        let t_pass = (pr.sigma_ca * (-2.0 * d1) - Rgb::splat(2.0 * d2 * sigma_em)).exp();
-        let (q, cn) = if p.has_medulla() && d2 > 0.0 {
-            let prof = self.profiles;
-            let hm = (hp / p.kappa).clamp(-1.0, 1.0);
-            let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
-            let path = p.kappa * prof.mean_path_in(&pr.slice, hm.abs());
-            let att = (pr.sigma_ca * -(d1 + 1.0 - p.kappa) - Rgb::splat(path * pr.sigma_ma)).exp();
-            (att * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
-        } else {
-            (Rgb::ZERO, None)
-        };
-        let g1 = 1.0 - f;
-        let a3 = t_pass * t_pass * (g1 * f * f);
-        let residual = Rgb(std::array::from_fn(|c| {
-            if a3.0[c] > 0.0 { a3.0[c] * (g1 * t_pass.0[c] + q.0[c]) / (1.0 - f * t_pass.0[c]) } else { 0.0 }
-        }));
-        let e = [
-            Rgb::splat(f),
-            t_pass * (g1 * g1),
-            t_pass * t_pass * (g1 * g1 * f),
-            q * g1,
-            t_pass * q * (g1 * f),
-            residual,
-        ];
-        (e, gamma_i, gamma_t, cn)
+        self.quadrature.energies_at(wo, h)
     }
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
     pub fn prepare(&self, wo: Vec3) -> FurFrame<'_> {
-        let p = &self.params;
         let (sin_o, cos_o, phi_o) = if wo.is_finite() { angles(wo) } else { (0.0, 1.0, 0.0) };
-        let pr = self.projection(sin_o, cos_o);
-        let mut nodes = Vec::with_capacity(self.nodes.len());
-        let mut energy = [Rgb::ZERO; LOBE_COUNT];
-        let mut node_total = 0.0;
-        let n = self.nodes.len();
-        let mut cache: Vec<([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>)> = Vec::with_capacity(n / 2 + 1);
-        for (k, &(h, w)) in self.nodes.iter().enumerate() {
-            // Nodes come in ±h pairs with equal energies and mirrored geometry: compute the first
-            // half, mirror the second (which also makes the model exactly symmetric in φ).
-            let (e, gamma_i, gamma_t, cn) = if k < n.div_ceil(2) {
-                let v = self.node(&pr, h);
-                cache.push(v);
-                v
-            } else {
-                let (e, gi, gt, cn) = cache[n - 1 - k];
-                (e, -gi, -gt, cn.map(|(c, m)| (c, !m)))
-            };
-            let means = e.map(Rgb::mean);
-            let total: f64 = means.iter().sum();
-            let weight = if total > 0.0 && total.is_finite() { w } else { 0.0 };
-            let select = if weight > 0.0 { means.map(|m| m / total) } else { [0.0; LOBE_COUNT] };
-            for (acc, ei) in energy.iter_mut().zip(e.iter()) {
-                *acc += *ei * w;
-            }
-            node_total += weight;
-            let dg = gamma_t - gamma_i;
-            nodes.push(Node {
-                quad: w,
-                weight,
-                energy: e,
-                select,
-                centre: [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU],
-                shift: [dg, dg + PI + 2.0 * gamma_t],
-                cn: cn.map(|c| c.0),
-                mirrored: cn.is_some_and(|c| c.1),
-            });
-        }
-        let medulla = p.has_medulla();
-        let prof = self.profiles;
-        let optical_radius = pr.optical_radius;
-        // Centre −θ_o + 2α_p as a sine: sin(−θ_o − x) with x = −2α_p.
-        let centre = |x: f64| -(sin_o * x.cos() + cos_o * x.sin());
-        FurFrame {
-            bcsdf: self,
-            sin_o,
-            cos_o,
-            phi_o,
-            nodes,
-            m_tt: Longitudinal::new(centre(p.alpha), p.beta_m),
-            m_trt: Longitudinal::new(centre(3.0 * p.alpha), 1.5 * p.beta_m),
-            m_res: Longitudinal::new(-sin_o, 2.0 * p.beta_m),
-            cm: medulla.then(|| prof.longitudinal_corners(optical_radius, p.g, sin_o.asin())),
-            energy,
-            node_total,
-        }
+        let q = &self.quadrature;
+        let (r0, r1, t) = self.table.rows_for(sin_o, cos_o);
+        let rows = [self.table.row(q, r0), self.table.row(q, r1)];
+        let weight = [1.0 - t, t];
+        let pick = [0, 1].map(|r| if rows[r].total > 0.0 { weight[r] } else { 0.0 });
+        let picked = pick[0] + pick[1];
+        let pdf_weight = [0, 1].map(|r| if pick[r] > 0.0 { pick[r] / picked / rows[r].total } else { 0.0 });
+        let energy = std::array::from_fn(|j| rows[0].energy[j] * weight[0] + rows[1].energy[j] * weight[1]);
+        let long = q.longitudinal_terms(sin_o, cos_o);
+        FurFrame { bcsdf: self, sin_o, cos_o, phi_o, rows, weight, pdf_weight, pick, long, energy }
     }
 }
 
@@ -282,50 +141,22 @@ impl FurFrame<'_> {
         self.energy.iter().fold(Rgb::ZERO, |a, &b| a + b)
     }
 
-    /// The R lobe's longitudinal shape: a cone centred at θ_cone(φ), narrowing toward φ = ±π.
-    fn m_r(&self, phi: f64) -> Longitudinal {
-        let p = &self.bcsdf.params;
-        let (sa, ca) = p.alpha.sin_cos();
-        let c = (0.5 * phi).cos();
-        let sin_c = -(self.sin_o - 2.0 * sa * (c * ca * self.cos_o + sa * self.sin_o));
-        let width = (std::f64::consts::SQRT_2 * p.beta_m * c.abs()).max(0.25 * p.beta_m);
-        Longitudinal::new(sin_c, width)
-    }
-
-    fn w_back(phi: f64) -> f64 {
-        ((PI - phi.abs()) / PI).clamp(0.0, 1.0)
-    }
-
     /// Per-lobe contributions to eval (per channel) and the pdf, for relative azimuth `phi`.
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
-        let p = &self.bcsdf.params;
-        let prof = self.bcsdf.profiles;
-        let m = [
-            self.m_r(phi).eval(sin_i, cos_i),
-            self.m_tt.eval(sin_i, cos_i),
-            self.m_trt.eval(sin_i, cos_i),
-        ];
-        let m_s = self.cm.as_ref().map_or(0.0, |c| prof.longitudinal_pdf(c, sin_i, Self::w_back(phi)));
-        let m_res = self.m_res.eval(sin_i, cos_i);
-        let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
+        let m = self.long.eval(self.bcsdf.quadrature.profiles(), sin_i, cos_i, phi);
+        let cell = self.bcsdf.table.phi_cell(phi);
+        let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
+        let [w0, w1] = self.weight;
+        let [q0, q1] = self.pdf_weight;
         let mut value = [Rgb::ZERO; LOBE_COUNT];
         let mut pdf = 0.0;
-        for node in &self.nodes {
-            let mut lobe = [0.0; LOBE_COUNT];
-            for j in 0..3 {
-                lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
-            }
-            if let Some(cn) = &node.cn {
-                lobe[3] = m_s * prof.azimuthal_pdf(cn, phi - node.shift[0], node.mirrored);
-                lobe[4] = m_s * prof.azimuthal_pdf(cn, phi - node.shift[1], node.mirrored);
-            }
-            lobe[5] = m_res / TAU;
-            let select = if self.node_total > 0.0 { node.weight / self.node_total } else { 0.0 };
-            for j in 0..LOBE_COUNT {
-                value[j] += node.energy[j] * (node.quad * lobe[j]);
-                pdf += select * node.select[j] * lobe[j];
-            }
+        for j in 0..TABULATED {
+            value[j] = Rgb(std::array::from_fn(|c| m[j] * (w0 * v0[3 * j + c] + w1 * v1[3 * j + c])));
+            pdf += m[j] * (q0 * v0[3 * TABULATED + j] + q1 * v1[3 * TABULATED + j]);
         }
+        let res = LOBE_COUNT - 1;
+        value[res] = self.energy[res] * (m[res] / TAU);
+        pdf += m[res] * (q0 * self.rows[0].mass[res] + q1 * self.rows[1].mass[res]) / TAU;
         (value, pdf)
     }
 
@@ -362,58 +193,18 @@ impl FurFrame<'_> {
         self.eval_pdf(wi).1
     }
 
-    /// Draws a direction from four uniforms (node and lobe; θ; θ; φ) without evaluating it: the
+    /// Draws a direction from four uniforms (row and lobe; θ; θ; φ) without evaluating it: the
     /// building block of [`Self::sample`], and all a histogram test needs.
     pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, Lobe)> {
-        let p = &self.bcsdf.params;
-        let prof = self.bcsdf.profiles;
-        let (k, u0) = self.choose_node(u[0])?;
-        let node = &self.nodes[k];
-        let (j, _, _) = choose(&node.select, u0)?;
+        let (r, u0, _) = choose(&self.pick, u[0])?;
+        let row = self.rows[r];
+        let (j, _, _) = choose(&row.mass, u0)?;
         let lobe = Lobe::ALL[j];
-        let (sin_i, phi) = match lobe {
-            Lobe::R | Lobe::TT | Lobe::TRT => {
-                let width = p.beta_n * ((j + 1) as f64).sqrt();
-                let phi = wrap_angle(node.centre[j] + sample_wrapped_gaussian(u[3], width));
-                let m = match lobe {
-                    Lobe::R => self.m_r(phi),
-                    Lobe::TT => self.m_tt,
-                    _ => self.m_trt,
-                };
-                (m.sample(u[1], u[2]), phi)
-            }
-            Lobe::TTs | Lobe::TRTs => {
-                let cn = node.cn.as_ref()?;
-                let cm = self.cm.as_ref()?;
-                let phi = wrap_angle(prof.sample_azimuthal(cn, u[3], node.mirrored) + node.shift[j - 3]);
-                (prof.sample_longitudinal(cm, u[1], Self::w_back(phi)), phi)
-            }
-            Lobe::Residual => (self.m_res.sample(u[1], u[2]), wrap_angle(-PI + TAU * u[3])),
-        };
+        let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
+        let sin_i = self.long.sample(self.bcsdf.quadrature.profiles(), lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         let phi_i = self.phi_o + phi;
         Some((Vec3::new(sin_i, cos_i * phi_i.cos(), cos_i * phi_i.sin()), lobe))
-    }
-
-    /// Node chosen in proportion to its selection weight, with the remapped uniform.
-    fn choose_node(&self, u: f64) -> Option<(usize, f64)> {
-        if !(self.node_total > 0.0) {
-            return None;
-        }
-        let target = u * self.node_total;
-        let mut acc = 0.0;
-        let mut last = None;
-        for (k, n) in self.nodes.iter().enumerate() {
-            if n.weight <= 0.0 {
-                continue;
-            }
-            last = Some(k);
-            if target < acc + n.weight {
-                return Some((k, ((target - acc) / n.weight).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON)));
-            }
-            acc += n.weight;
-        }
-        last.map(|k| (k, crate::sampling::ONE_MINUS_EPSILON))
     }
 
     /// Draws `wi` from four uniforms and evaluates it; `pdf` equals [`Self::pdf`] at `wi`.

@@ -6,15 +6,15 @@
 
 use crate::math::{TAU, safe_sqrt};
 
-/// `ln I0(x)` for x ≥ 0, relative error of I0 below 2e-7 (Abramowitz & Stegun 9.8.1–9.8.2).
-/// Polynomials instead of the power series keep the cost flat in x: this runs for every lobe of
-/// every evaluation.
-pub fn ln_bessel_i0(x: f64) -> f64 {
+/// I0(x) for x ≥ 0 split as `factor · e^exponent`, relative error of I0 below 2e-7 (Abramowitz &
+/// Stegun 9.8.1–9.8.2). Polynomials instead of the power series keep the cost flat in x, and the
+/// split lets a lobe fold the exponential into its own: this runs for every lobe of every
+/// evaluation.
+fn bessel_i0_parts(x: f64) -> (f64, f64) {
     let x = x.abs();
     if x <= 3.75 {
         let t = (x / 3.75) * (x / 3.75);
-        (1.0 + t * (3.515_622_9 + t * (3.089_942_4 + t * (1.206_749_2 + t * (0.265_973_2 + t * (0.036_076_8 + t * 0.004_581_3))))))
-            .ln()
+        (0.0, 1.0 + t * (3.515_622_9 + t * (3.089_942_4 + t * (1.206_749_2 + t * (0.265_973_2 + t * (0.036_076_8 + t * 0.004_581_3))))))
     } else {
         let t = 3.75 / x;
         let p = 0.398_942_28
@@ -22,7 +22,31 @@ pub fn ln_bessel_i0(x: f64) -> f64 {
                 + t * (0.002_253_19
                     + t * (-0.001_575_65
                         + t * (0.009_162_81 + t * (-0.020_577_06 + t * (0.026_355_37 + t * (-0.016_476_33 + t * 0.003_923_77)))))));
-        x - 0.5 * x.ln() + p.ln()
+        (x, p / x.sqrt())
+    }
+}
+
+/// `ln I0(x)` for x ≥ 0 (see [`bessel_i0_parts`] for the accuracy).
+pub fn ln_bessel_i0(x: f64) -> f64 {
+    let (exponent, factor) = bessel_i0_parts(x);
+    exponent + factor.ln()
+}
+
+/// A lobe width prepared once: the variance-like v = β² and the log of the normalisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LobeWidth {
+    v: f64,
+    ln_norm: f64,
+}
+
+impl LobeWidth {
+    /// Width for a standard-deviation-like `beta` (rad).
+    pub fn new(beta: f64) -> Self {
+        let v = (beta * beta).max(1e-8);
+        // ln(2 v sinh(1/v)) = ln v + 1/v + ln(1 − e^{−2/v}); the last term is below the rounding
+        // of the first two once 2/v > 36 (e^{−36} ≈ 2e-16), and skipping it saves two calls.
+        let tail = if 2.0 / v > 36.0 { 0.0 } else { (-(-2.0 / v).exp()).ln_1p() };
+        Self { v, ln_norm: v.ln() + 1.0 / v + tail }
     }
 }
 
@@ -39,18 +63,21 @@ impl Longitudinal {
     /// A lobe centred at the latitude with sine `sin_c` (cos ≥ 0 implied), standard-deviation-like
     /// width `beta` (rad).
     pub fn new(sin_c: f64, beta: f64) -> Self {
+        Self::with_width(sin_c, LobeWidth::new(beta))
+    }
+
+    /// A lobe centred at the latitude with sine `sin_c`, of a width prepared beforehand.
+    pub fn with_width(sin_c: f64, width: LobeWidth) -> Self {
         let sin_c = sin_c.clamp(-1.0, 1.0);
-        let v = (beta * beta).max(1e-8);
-        // ln(2 v sinh(1/v)) = ln v + 1/v + ln(1 − e^{−2/v})
-        let ln_norm = v.ln() + 1.0 / v + (-(-2.0 / v).exp()).ln_1p();
-        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), v, ln_norm }
+        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), v: width.v, ln_norm: width.ln_norm }
     }
 
     /// Density (w.r.t. cos θ dθ) at latitude θ given as sine and cosine.
     pub fn eval(&self, sin_t: f64, cos_t: f64) -> f64 {
         let a = cos_t * self.cos_c / self.v;
         let b = sin_t * self.sin_c / self.v;
-        (b + ln_bessel_i0(a) - self.ln_norm).exp()
+        let (exponent, factor) = bessel_i0_parts(a);
+        (b + exponent - self.ln_norm).exp() * factor
     }
 
     /// Draws sin θ from two uniforms.

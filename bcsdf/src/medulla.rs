@@ -8,7 +8,8 @@
 //!
 //! - **azimuthal profile** `cn[σ][h][g][φ]`: probability of the exit azimuth bin, for light entering
 //!   perpendicular to the axis at offset h ≥ 0 (mirrored for h < 0). φ uses the fiber convention
-//!   (0 = back toward the source, ±π = straight through), measured from the entering ray.
+//!   (0 = back toward the source, ±π = straight through), measured from the entering ray. Read as
+//!   a density linear between bin centres (periodic), sampled exactly as such.
 //! - **longitudinal profiles** `cm_back[σ][g][θ][s]`, `cm_fwd[…]`: probability of the exit sin θ bin
 //!   for light entering at longitudinal angle θ ≥ 0 (uniform offset), split by whether it leaves
 //!   backward (|φ| < π/2) or forward; each is normalised on its own.
@@ -23,7 +24,7 @@
 //! the contiguous buffer at an offset computed once per corner.
 
 use crate::math::{PI, TAU};
-use crate::sampling::{ONE_MINUS_EPSILON, choose};
+use crate::sampling::{ONE_MINUS_EPSILON, choose, invert_linear_segment};
 use ndarray::{Array, Array3, Array4, ArrayBase, Axis, Data, Dimension, IntoDimension};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::HashMap;
@@ -256,6 +257,22 @@ fn cdf_of<D: Dimension>(hist: &Array<f32, D>) -> Array<f32, D> {
 }
 
 /// Inverts a cumulative histogram row with `u` in [0, 1): returns the bin and the remapped uniform.
+/// Cumulative masses of the segments between periodic bin centres along the last axis: segment k
+/// joins bin k to bin k + 1 (the last wraps to the first) and holds half of each.
+fn segment_cdf_of<D: Dimension>(hist: &Array<f32, D>) -> Array<f32, D> {
+    let mut out = hist.clone();
+    let last = Axis(hist.ndim() - 1);
+    for (mut row, src) in out.lanes_mut(last).into_iter().zip(hist.lanes(last)) {
+        let n = src.len();
+        let mut acc = 0.0f64;
+        for (k, y) in row.iter_mut().enumerate() {
+            acc += 0.5 * (src[k] as f64 + src[(k + 1) % n] as f64);
+            *y = acc as f32;
+        }
+    }
+    out
+}
+
 fn invert_cdf(cdf: &[f32], u: f64) -> (usize, f64) {
     let total = *cdf.last().unwrap_or(&1.0) as f64;
     let target = (u * total) as f32;
@@ -314,7 +331,7 @@ impl MedullaProfiles {
         };
         let (cn, cm_back, cm_fwd, path) = (normalise(cn), normalise(cm_back), normalise(cm_fwd), standard(path));
         Ok(Self {
-            cn_cdf: cdf_of(&cn),
+            cn_cdf: segment_cdf_of(&cn),
             cm_back_cdf: cdf_of(&cm_back),
             cm_fwd_cdf: cdf_of(&cm_fwd),
             grid,
@@ -458,26 +475,38 @@ impl MedullaProfiles {
 
     /// Density over φ (per radian) of the azimuthal profile; `phi` in the fiber convention,
     /// `mirrored` for negative offsets.
+    ///
+    /// The histogram is read as samples at the bin centres joined linearly (periodically), not
+    /// as steps: the Monte Carlo histogram estimates a smooth density, and steps 3.75° apart would
+    /// be the only features of the fur BCSDF that its tables cannot follow.
     pub fn azimuthal_pdf(&self, c: &AzimuthalCorners, phi: f64, mirrored: bool) -> f64 {
         let n = self.grid.n_phi;
         let phi = if mirrored { -phi } else { phi };
-        let x = (crate::math::wrap_angle(phi) + PI) / TAU * n as f64;
-        let bin = (x as usize).min(n - 1);
+        let x = (crate::math::wrap_angle(phi) + PI) / TAU * n as f64 - 0.5;
+        let lo = x.floor();
+        let t = x - lo;
+        let k0 = (lo as i64).rem_euclid(n as i64) as usize;
+        let k1 = (k0 + 1) % n;
         let cn = flat(&self.cn);
         let mut p = 0.0;
         for k in 0..8 {
-            p += c.weights[k] * cn[c.cells[k] + bin] as f64;
+            let row = &cn[c.cells[k]..c.cells[k] + n];
+            p += c.weights[k] * ((1.0 - t) * row[k0] as f64 + t * row[k1] as f64);
         }
         p * n as f64 / TAU
     }
 
-    /// Draws φ from the azimuthal profile.
+    /// Draws φ from the azimuthal profile: a corner by its weight, a segment between bin centres
+    /// by its mass, then the exact inverse of the linear density within it.
     pub fn sample_azimuthal(&self, c: &AzimuthalCorners, u: f64, mirrored: bool) -> f64 {
         let n = self.grid.n_phi;
         let (k, u, _) = choose(&c.weights, u).unwrap_or((0, u, 1.0));
         let start = c.cells[k];
-        let (bin, rem) = invert_cdf(&flat(&self.cn_cdf)[start..start + n], u);
-        let phi = -PI + (bin as f64 + rem) * TAU / n as f64;
+        let (seg, rem) = invert_cdf(&flat(&self.cn_cdf)[start..start + n], u);
+        let row = &flat(&self.cn)[start..start + n];
+        let (p0, p1) = (row[seg] as f64, row[(seg + 1) % n] as f64);
+        let x = invert_linear_segment(p0, p1, rem * 0.5 * (p0 + p1));
+        let phi = crate::math::wrap_angle(-PI + (seg as f64 + 0.5 + x) * TAU / n as f64);
         if mirrored { -phi } else { phi }
     }
 

@@ -111,6 +111,15 @@ pub fn uniform_sphere(u0: f64, u1: f64) -> Vec3 {
 /// Largest f64 below 1: where a remapped uniform must stay inside [0, 1).
 pub const ONE_MINUS_EPSILON: f64 = 1.0 - f64::EPSILON / 2.0;
 
+/// Where in a segment [0, 1] the mass of the linear density p0 → p1 (in units of the segment's
+/// width) reaches `r` ∈ [0, (p0 + p1)/2]: the root of p0 x + (p1 − p0) x²/2 = r in the form
+/// that is stable for either slope. Inverts the CDF of every piecewise-linear density here.
+pub fn invert_linear_segment(p0: f64, p1: f64, r: f64) -> f64 {
+    let disc = (p0 * p0 + 2.0 * (p1 - p0) * r.max(0.0)).max(0.0);
+    let denom = p0 + disc.sqrt();
+    if denom > 0.0 { (2.0 * r.max(0.0) / denom).clamp(0.0, 1.0) } else { 0.5 }
+}
+
 /// Picks an index from non-negative `weights` with `u` in [0, 1) and returns it with the
 /// re-normalised remainder of `u` (so one uniform serves two choices) and the chosen probability.
 /// Returns `None` when all weights are zero.

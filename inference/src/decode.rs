@@ -33,21 +33,14 @@ const DECODE: DecodeTable = {
     };
     let mut k = 0;
     while k < OUTPUT_COUNT {
+        (d.lo[k], d.hi[k]) = clamp_range(OUTPUT_ENCODING[k]);
         match OUTPUT_ENCODING[k] {
             Encoding::Logit => {
-                d.lo[k] = -weights::LOGIT_LIMIT as f32;
-                d.hi[k] = weights::LOGIT_LIMIT as f32;
                 d.exp_sign[k] = -1.0;
                 d.is_logit[k] = 1.0;
             }
-            Encoding::Angle => {
-                d.lo[k] = -1.0;
-                d.hi[k] = 1.0;
-                d.is_angle[k] = 1.0;
-            }
+            Encoding::Angle => d.is_angle[k] = 1.0,
             Encoding::Log => {
-                d.lo[k] = LOG_FLOOR_LN;
-                d.hi[k] = weights::LOG_MAX as f32;
                 d.exp_sign[k] = 1.0;
                 d.is_log[k] = 1.0;
             }
@@ -59,6 +52,16 @@ const DECODE: DecodeTable = {
 
 /// ln(1e-8) in f32.
 const LOG_FLOOR_LN: f32 = -18.420_681;
+
+/// The range the kernel clamps an encoded output `t` to before decoding it (what the exporters
+/// write, so that exported code clamps exactly where the kernel does).
+pub(crate) const fn clamp_range(e: Encoding) -> (f32, f32) {
+    match e {
+        Encoding::Logit => (-weights::LOGIT_LIMIT as f32, weights::LOGIT_LIMIT as f32),
+        Encoding::Angle => (-1.0, 1.0),
+        Encoding::Log => (LOG_FLOOR_LN, weights::LOG_MAX as f32),
+    }
+}
 
 /// `exp` for |x| ≤ 80 on 16 slots at once (Cephes `expf`: Cody–Waite reduction and a degree-6
 /// polynomial, within 2 ulp); vectorises.

@@ -30,10 +30,10 @@ pub(crate) struct Layers {
     pub(crate) b3: [f32; OP],
     pub(crate) in_min: [f32; INPUT_COUNT],
     pub(crate) in_max: [f32; INPUT_COUNT],
-    in_kind: [InputScale; INPUT_COUNT],
+    pub(crate) in_kind: [InputScale; INPUT_COUNT],
     /// z = x' · in_scale + in_offset with x' = x, ln x or ∛x per `in_kind`.
-    in_scale: [f32; INPUT_COUNT],
-    in_offset: [f32; INPUT_COUNT],
+    pub(crate) in_scale: [f32; INPUT_COUNT],
+    pub(crate) in_offset: [f32; INPUT_COUNT],
     /// Output de-standardisation and per-output decode constants, padded to [`OP`].
     pub(crate) out_std: [f32; OP],
     pub(crate) out_mean: [f32; OP],

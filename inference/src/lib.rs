@@ -11,6 +11,7 @@
 //!   `f64` values, which rejects NaN.
 //! - [`default_model`]: the model embedded from `models/default.safetensors`; [`weights`] is the
 //!   file format.
+//! - [`export`]: a model as a C header, a GLSL shader or JSON, for evaluation in other renderers.
 //!
 //! The compiled code path (portable, AVX2, AVX-512VL) is chosen once at load time from the CPU's
 //! features; [`Mlp::path_name`] reports it.
@@ -19,6 +20,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod decode;
+pub mod export;
 mod kernel;
 mod layers;
 mod model;

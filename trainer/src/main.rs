@@ -92,6 +92,18 @@ enum Cmd {
         #[arg(long)]
         portable: bool,
     },
+    /// Writes a model, with its input normalisation and output decoding, for other renderers: a
+    /// C99 header, a GLSL 4.50 compute shader or JSON (docs/formats.md, "Exported models").
+    Export {
+        /// Weights file (default: the embedded default model).
+        #[arg(long, visible_alias = "model")]
+        weights: Option<PathBuf>,
+        /// c (C99 header), glsl (GLSL 4.50 compute shader) or json.
+        #[arg(long)]
+        format: inference::export::Format,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn command_line() -> String {
@@ -197,6 +209,10 @@ fn run(cli: Cli) -> Result<()> {
             if !r.passed() {
                 bail!("parity failed: max relative difference {:.3e} > {:.0e}", r.max_rel, trainer::parity::THRESHOLD);
             }
+        }
+        Cmd::Export { weights, format, out } => {
+            let n = inference::export::export_file(weights.as_deref(), format, &out)?;
+            println!("wrote {} ({format} format, {n} bytes)", out.display());
         }
     }
     Ok(())

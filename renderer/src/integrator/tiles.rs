@@ -4,6 +4,7 @@ use super::path::trace;
 use super::counters::Counters;
 use super::settings::Settings;
 use crate::scene::Scene;
+use crate::material::Material;
 use bcsdf::sampling::Rng;
 use bcsdf::Rgb;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -42,6 +43,12 @@ struct TileOut {
 pub fn render(scene: &Scene, s: &Settings, cancel: &AtomicBool, on_tile: &(dyn Fn() + Sync)) -> Image {
     use rayon::prelude::*;
     let t0 = Instant::now();
+    // The fur materials' azimuthal tables now (tens of ms each), not row by row on the first rays.
+    scene.materials().par_iter().for_each(|m| {
+        if let Material::Fur(f) = m {
+            f.tabulate();
+        }
+    });
     let (w, h) = (s.width, s.height);
     let ts = s.tile.max(1);
     let mut tiles = Vec::new();

@@ -1,0 +1,412 @@
+//! The far-field average over the offset h by quadrature: the model's definition (docs/model.md §1).
+//!
+//! The far field averages the near-field lobes over the offset h at which light meets the fiber,
+//! with a fixed Gauss–Legendre quadrature in γ = asin h that is *part of the model* (n nodes from
+//! β_n, clamped to [16, 160]). Each node splits its energy into R, TT, TRT, TT^s, TRT^s and a
+//! residual lobe for the higher orders; the derivation and why the quadrature is in γ are in
+//! `docs/single-fiber-model.md`.
+//!
+//! This is the exact but slow form (every eval sums n nodes). The renderer and the simulator use
+//! the tabulated form ([`super::QuadratureFrame`]), whose azimuthal tables are built from this one; this
+//! frame stays as the reference the tables are measured against.
+//!
+//! Invariant: eval, pdf and sample use the same nodes, so sampling is exact (`sample` picks a node
+//! by its weight, a lobe by the node's channel-mean energy, then θ and φ from that lobe, and `pdf`
+//! is the same mixture written out), and for a lossless fiber every node's energies sum to 1, so
+//! every sample weight `eval/pdf` is exactly 1.
+
+use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
+use crate::fresnel::cuticle_reflectance;
+use super::longitudinal_terms::{LongitudinalShape, LongitudinalTerms};
+use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
+use crate::medulla::{AzimuthalCorners, MedullaProfiles};
+use crate::sampling::choose;
+use super::{LOBE_COUNT, LobeBreakdown};
+use crate::{Bcsdf, BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
+
+const MIN_NODES: usize = 16;
+const MAX_NODES: usize = 160;
+
+/// The quadrature form of the fur BCSDF for one parameter set.
+#[derive(Clone, Debug)]
+pub struct Quadrature {
+    params: FiberParams,
+    profiles: &'static MedullaProfiles,
+    /// (h, weight) per quadrature node.
+    nodes: Vec<(f64, f64)>,
+    shape: LongitudinalShape,
+}
+
+/// Per-direction projected quantities (docs/model.md §1.2: σ' = σ / cos θ_t).
+#[derive(Clone, Copy, Debug)]
+struct Projection {
+    cos_o: f64,
+    eta_p: f64,
+    sigma_ca: Rgb,
+    sigma_ma: f64,
+    sigma_ms: f64,
+    slice: crate::medulla::SigmaG,
+}
+
+/// Per-node data for one conditioning direction.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Node {
+    /// Quadrature weight (for eval).
+    pub(super) quad: f64,
+    /// Selection weight (for sampling and pdf): the quadrature weight, or zero if nothing scatters
+    /// at this node.
+    pub(super) weight: f64,
+    /// Lobe energies per channel.
+    pub(super) energy: [Rgb; LOBE_COUNT],
+    /// Lobe selection probabilities (channel-mean energies, normalised).
+    pub(super) select: [f64; LOBE_COUNT],
+    /// Azimuthal centres of R, TT, TRT.
+    pub(super) centre: [f64; 3],
+    /// Shifts from the fiber's relative azimuth to the medulla profile's azimuth for TT^s, TRT^s.
+    pub(super) shift: [f64; 2],
+    /// Azimuthal profile lookup (None without a medulla or when the chord misses it).
+    pub(super) cn: Option<AzimuthalCorners>,
+    pub(super) mirrored: bool,
+}
+
+/// The quadrature form prepared for one conditioning direction `wo`: the per-node energies and
+/// lobe geometry are computed once; `eval`, `pdf` and `sample` then sum over the nodes.
+#[derive(Clone, Debug)]
+pub struct QuadratureFrame<'a> {
+    bcsdf: &'a Quadrature,
+    sin_o: f64,
+    cos_o: f64,
+    phi_o: f64,
+    pub(super) nodes: Vec<Node>,
+    long: LongitudinalTerms,
+    pub(super) energy: [Rgb; LOBE_COUNT],
+    /// Sum of node weights (the normalisation of node selection).
+    pub(super) node_total: f64,
+}
+
+/// Gauss–Legendre nodes in γ are spaced at most ≈ π²/(2n) apart (in the middle); the azimuthal
+/// centres move by 2Δγ, and that step must stay under 1.5 β_n for the sum of per-node Gaussians to
+/// be smooth: n ≥ π²/(1.5 β_n).
+fn node_count(beta_n: f64) -> usize {
+    ((PI * PI / (1.5 * beta_n)).ceil() as usize).clamp(MIN_NODES, MAX_NODES)
+}
+
+/// Splits a direction into (sin θ, cos θ, φ) in the fiber frame (tangent +x).
+pub(super) fn angles(w: Vec3) -> (f64, f64, f64) {
+    let s = w.x.clamp(-1.0, 1.0);
+    (s, safe_sqrt(1.0 - s * s), w.z.atan2(w.y))
+}
+
+impl Quadrature {
+    /// The model for `params`, using the embedded medulla profiles.
+    pub fn new(params: FiberParams) -> Self {
+        Self::with_profiles(params, MedullaProfiles::embedded())
+    }
+
+    /// The model with explicit profile tables (tests, regenerated tables).
+    pub fn with_profiles(params: FiberParams, profiles: &'static MedullaProfiles) -> Self {
+        let n = node_count(params.beta_n);
+        let raw: Vec<(f64, f64)> = crate::math::gauss_legendre(n)
+            .into_iter()
+            .map(|(x, w)| {
+                let gamma = 0.5 * PI * x;
+                (gamma.sin(), w * gamma.cos())
+            })
+            .collect();
+        // Exact ±h symmetry (Newton leaves the two halves a few ulps apart; `prepare` mirrors).
+        let raw: Vec<(f64, f64)> = (0..n)
+            .map(|k| if k < n.div_ceil(2) { raw[k] } else { (-raw[n - 1 - k].0, raw[n - 1 - k].1) })
+            .map(|(h, w)| (if h.abs() < 1e-15 { 0.0 } else { h }, w))
+            .collect();
+        let total: f64 = raw.iter().map(|r| r.1).sum();
+        let nodes = raw.into_iter().map(|(h, w)| (h, w / total)).collect();
+        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params) }
+    }
+
+    pub fn params(&self) -> &FiberParams {
+        &self.params
+    }
+
+    pub(super) fn profiles(&self) -> &'static MedullaProfiles {
+        self.profiles
+    }
+
+    /// The longitudinal lobes at θ_o, shared with the tabulated frame.
+    pub(super) fn longitudinal_terms(&self, sin_o: f64, cos_o: f64) -> LongitudinalTerms {
+        LongitudinalTerms::new(&self.shape, &self.params, self.profiles, sin_o, cos_o, self.optical_radius(sin_o))
+    }
+
+    /// Number of offset quadrature nodes.
+    pub fn node_count(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// The medulla's projected optical radius κ·σ′_m,s at θ_o (what its tables are looked up by).
+    pub(super) fn optical_radius(&self, sin_o: f64) -> f64 {
+        let sin_t = sin_o / self.params.eta;
+        self.params.sigma_ms / safe_sqrt(1.0 - sin_t * sin_t) * self.params.kappa
+    }
+
+    /// Quantities that depend on the conditioning direction only.
+    fn projection(&self, sin_o: f64, cos_o: f64) -> Projection {
+        let p = &self.params;
+        let eta = p.eta;
+        // Virtual index for the projection into the normal plane; cos θ is bounded away from zero
+        // only to keep the division finite (θ = ±π/2 gives h' → 0, the right limit).
+        let eta_p = safe_sqrt(eta * eta - sin_o * sin_o) / cos_o.max(1e-12);
+        let sin_t = sin_o / eta;
+        let cos_t = safe_sqrt(1.0 - sin_t * sin_t);
+        let sigma_ms = p.sigma_ms / cos_t;
+        Projection {
+            cos_o,
+            eta_p,
+            sigma_ca: p.sigma_ca / cos_t,
+            sigma_ma: p.sigma_ma / cos_t,
+            sigma_ms,
+            slice: self.profiles.slice(self.optical_radius(sin_o), p.g),
+        }
+    }
+
+    /// Lobe energies at one offset `h` for conditioning direction `wo` (the integrand of the
+    /// far-field average). Defined for every h ∈ [−1, 1], the ends included.
+    pub fn energies_at(&self, wo: Vec3, h: f64) -> [Rgb; LOBE_COUNT] {
+        let (sin_o, cos_o, _) = angles(wo);
+        self.node(&self.projection(sin_o, cos_o), h).0
+    }
+
+    /// Energies, azimuthal geometry and medulla lookup of one offset.
+    fn node(&self, pr: &Projection, h: f64) -> ([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>) {
+        let p = &self.params;
+        let h = h.clamp(-1.0, 1.0);
+        let gamma_i = safe_asin(h);
+        let hp = h / pr.eta_p;
+        let gamma_t = safe_asin(hp);
+        let f = cuticle_reflectance(pr.cos_o * gamma_i.cos(), p.eta, p.layers);
+        let d2 = if hp.abs() < p.kappa { safe_sqrt(p.kappa * p.kappa - hp * hp) } else { 0.0 };
+        let d1 = (gamma_t.cos() - d2).max(0.0);
+        let sigma_em = pr.sigma_ma + pr.sigma_ms;
+        let t_pass = (pr.sigma_ca * (-2.0 * d1) - Rgb::splat(2.0 * d2 * sigma_em)).exp();
+        let (q, cn) = if p.has_medulla() && d2 > 0.0 {
+            let prof = self.profiles;
+            let hm = (hp / p.kappa).clamp(-1.0, 1.0);
+            let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
+            let path = p.kappa * prof.mean_path_in(&pr.slice, hm.abs());
+            let att = (pr.sigma_ca * -(d1 + 1.0 - p.kappa) - Rgb::splat(path * pr.sigma_ma)).exp();
+            (att * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
+        } else {
+            (Rgb::ZERO, None)
+        };
+        let g1 = 1.0 - f;
+        let a3 = t_pass * t_pass * (g1 * f * f);
+        let residual = Rgb(std::array::from_fn(|c| {
+            if a3.0[c] > 0.0 { a3.0[c] * (g1 * t_pass.0[c] + q.0[c]) / (1.0 - f * t_pass.0[c]) } else { 0.0 }
+        }));
+        let e = [
+            Rgb::splat(f),
+            t_pass * (g1 * g1),
+            t_pass * t_pass * (g1 * g1 * f),
+            q * g1,
+            t_pass * q * (g1 * f),
+            residual,
+        ];
+        (e, gamma_i, gamma_t, cn)
+    }
+
+    /// Prepares the model for conditioning direction `wo` (unit, local frame).
+    pub fn prepare(&self, wo: Vec3) -> QuadratureFrame<'_> {
+        let (sin_o, cos_o, phi_o) = if wo.is_finite() { angles(wo) } else { (0.0, 1.0, 0.0) };
+        let pr = self.projection(sin_o, cos_o);
+        let mut nodes = Vec::with_capacity(self.nodes.len());
+        let mut energy = [Rgb::ZERO; LOBE_COUNT];
+        let mut node_total = 0.0;
+        let n = self.nodes.len();
+        let mut cache: Vec<([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>)> = Vec::with_capacity(n / 2 + 1);
+        for (k, &(h, w)) in self.nodes.iter().enumerate() {
+            // Nodes come in ±h pairs with equal energies and mirrored geometry: compute the first
+            // half, mirror the second (which also makes the model exactly symmetric in φ).
+            let (e, gamma_i, gamma_t, cn) = if k < n.div_ceil(2) {
+                let v = self.node(&pr, h);
+                cache.push(v);
+                v
+            } else {
+                let (e, gi, gt, cn) = cache[n - 1 - k];
+                (e, -gi, -gt, cn.map(|(c, m)| (c, !m)))
+            };
+            let means = e.map(Rgb::mean);
+            let total: f64 = means.iter().sum();
+            let weight = if total > 0.0 && total.is_finite() { w } else { 0.0 };
+            let select = if weight > 0.0 { means.map(|m| m / total) } else { [0.0; LOBE_COUNT] };
+            for (acc, ei) in energy.iter_mut().zip(e.iter()) {
+                *acc += *ei * w;
+            }
+            node_total += weight;
+            let dg = gamma_t - gamma_i;
+            nodes.push(Node {
+                quad: w,
+                weight,
+                energy: e,
+                select,
+                centre: [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU],
+                shift: [dg, dg + PI + 2.0 * gamma_t],
+                cn: cn.map(|c| c.0),
+                mirrored: cn.is_some_and(|c| c.1),
+            });
+        }
+        QuadratureFrame {
+            bcsdf: self,
+            sin_o,
+            cos_o,
+            phi_o,
+            nodes,
+            long: self.longitudinal_terms(sin_o, cos_o),
+            energy,
+            node_total,
+        }
+    }
+}
+
+impl QuadratureFrame<'_> {
+    /// Energy of each lobe for the conditioning direction.
+    pub fn lobe_energies(&self) -> [Rgb; LOBE_COUNT] {
+        self.energy
+    }
+
+    /// Directional albedo (sum of the lobe energies).
+    pub fn albedo(&self) -> Rgb {
+        self.energy.iter().fold(Rgb::ZERO, |a, &b| a + b)
+    }
+
+    /// Per-lobe contributions to eval (per channel) and the pdf, for relative azimuth `phi`.
+    fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
+        let p = &self.bcsdf.params;
+        let prof = self.bcsdf.profiles;
+        let m = self.long.eval(prof, sin_i, cos_i, phi);
+        let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
+        let mut value = [Rgb::ZERO; LOBE_COUNT];
+        let mut pdf = 0.0;
+        for node in &self.nodes {
+            let mut lobe = [0.0; LOBE_COUNT];
+            for j in 0..3 {
+                lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
+            }
+            if let Some(cn) = &node.cn {
+                lobe[3] = m[3] * prof.azimuthal_pdf(cn, phi - node.shift[0], node.mirrored);
+                lobe[4] = m[4] * prof.azimuthal_pdf(cn, phi - node.shift[1], node.mirrored);
+            }
+            lobe[5] = m[5] / TAU;
+            let select = if self.node_total > 0.0 { node.weight / self.node_total } else { 0.0 };
+            for j in 0..LOBE_COUNT {
+                value[j] += node.energy[j] * (node.quad * lobe[j]);
+                pdf += select * node.select[j] * lobe[j];
+            }
+        }
+        (value, pdf)
+    }
+
+    fn relative(&self, wi: Vec3) -> Option<(f64, f64, f64)> {
+        if !wi.is_finite() {
+            return None;
+        }
+        let (s, c, phi_i) = angles(wi);
+        Some((s, c, wrap_angle(phi_i - self.phi_o)))
+    }
+
+    /// `S · cos θ_i` per lobe and the energies.
+    pub fn lobes(&self, wi: Vec3) -> LobeBreakdown {
+        let value = self.relative(wi).map_or([Rgb::ZERO; LOBE_COUNT], |(s, c, phi)| self.evaluate(s, c, phi).0);
+        LobeBreakdown { value, energy: self.energy }
+    }
+
+    /// `S(wi, wo) · cos θ_i` and the sampling density of `wi`, in one pass.
+    pub fn eval_pdf(&self, wi: Vec3) -> (Rgb, f64) {
+        match self.relative(wi) {
+            Some((s, c, phi)) => {
+                let (v, pdf) = self.evaluate(s, c, phi);
+                (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
+            }
+            None => (Rgb::ZERO, 0.0),
+        }
+    }
+
+    pub fn eval(&self, wi: Vec3) -> Rgb {
+        self.eval_pdf(wi).0
+    }
+
+    pub fn pdf(&self, wi: Vec3) -> f64 {
+        self.eval_pdf(wi).1
+    }
+
+    /// Draws a direction from four uniforms (node and lobe; θ; θ; φ) without evaluating it: the
+    /// building block of [`Self::sample`], and all a histogram test needs.
+    pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, Lobe)> {
+        let p = &self.bcsdf.params;
+        let prof = self.bcsdf.profiles;
+        let (k, u0) = self.choose_node(u[0])?;
+        let node = &self.nodes[k];
+        let (j, _, _) = choose(&node.select, u0)?;
+        let lobe = Lobe::ALL[j];
+        let phi = match lobe {
+            Lobe::R | Lobe::TT | Lobe::TRT => {
+                let width = p.beta_n * ((j + 1) as f64).sqrt();
+                wrap_angle(node.centre[j] + sample_wrapped_gaussian(u[3], width))
+            }
+            Lobe::TTs | Lobe::TRTs => wrap_angle(prof.sample_azimuthal(node.cn.as_ref()?, u[3], node.mirrored) + node.shift[j - 3]),
+            Lobe::Residual => wrap_angle(-PI + TAU * u[3]),
+        };
+        let sin_i = self.long.sample(prof, lobe, phi, u[1], u[2])?;
+        let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
+        let phi_i = self.phi_o + phi;
+        Some((Vec3::new(sin_i, cos_i * phi_i.cos(), cos_i * phi_i.sin()), lobe))
+    }
+
+    /// Node chosen in proportion to its selection weight, with the remapped uniform.
+    fn choose_node(&self, u: f64) -> Option<(usize, f64)> {
+        if !(self.node_total > 0.0) {
+            return None;
+        }
+        let target = u * self.node_total;
+        let mut acc = 0.0;
+        let mut last = None;
+        for (k, n) in self.nodes.iter().enumerate() {
+            if n.weight <= 0.0 {
+                continue;
+            }
+            last = Some(k);
+            if target < acc + n.weight {
+                return Some((k, ((target - acc) / n.weight).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON)));
+            }
+            acc += n.weight;
+        }
+        last.map(|k| (k, crate::sampling::ONE_MINUS_EPSILON))
+    }
+
+    /// Draws `wi` from four uniforms and evaluates it; `pdf` equals [`Self::pdf`] at `wi`.
+    pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
+        let (wi, lobe) = self.sample_direction(u)?;
+        let (value, pdf) = self.eval_pdf(wi);
+        if !(pdf > 0.0) || !pdf.is_finite() || !value.is_finite() {
+            return None;
+        }
+        Some(BcsdfSample { wi, value, pdf, lobe })
+    }
+
+    /// The conditioning direction's longitudinal angle as (sin, cos).
+    pub fn theta_o(&self) -> (f64, f64) {
+        (self.sin_o, self.cos_o)
+    }
+}
+
+impl Bcsdf for Quadrature {
+    fn eval(&self, wi: Vec3, wo: Vec3) -> Rgb {
+        self.prepare(wo).eval(wi)
+    }
+    fn pdf(&self, wi: Vec3, wo: Vec3) -> f64 {
+        self.prepare(wo).pdf(wi)
+    }
+    fn sample(&self, wo: Vec3, u: [f64; 4]) -> Option<BcsdfSample> {
+        self.prepare(wo).sample(u)
+    }
+    fn albedo(&self, wo: Vec3) -> Rgb {
+        self.prepare(wo).albedo()
+    }
+}

@@ -1,0 +1,245 @@
+//! The fur BCSDF's azimuthal terms tabulated once per material (docs/single-fiber-model.md,
+//! "Tabulation").
+//!
+//! Summed over the offset quadrature, each lobe's azimuthal term depends on the material, on
+//! |θ_o| (through the projected index, the projected absorption and the Fresnel angle; never on
+//! the sign of θ_o) and on the relative azimuth φ. A table holds, per row θ_r and grid point φ_k:
+//!
+//! - `a_j(φ_k)` per channel: Σ_nodes w · E_j · N_j, the value eval multiplies by M_j;
+//! - `p_j(φ_k)`: Σ_nodes (node pick) · (lobe pick) · N_j, the density sampling draws from.
+//!
+//! Between grid points both are linear in φ, between rows linear in θ_o. Sampling draws from that
+//! same interpolant (a row with its θ weight, a lobe with its mass, a segment from the row's CDF,
+//! then the exact inverse of the linear density within it), so `pdf` equals `sample.pdf` up to
+//! rounding. Each row is rescaled so that its integrals are the quadrature's lobe energies and lobe
+//! masses (the residual lobe, constant in φ, is not tabulated), which keeps every lossless row's
+//! energy at exactly 1.
+//!
+//! Rows are built on first use (a stress test that draws 10⁴ materials touches two rows each) or
+//! all at once with [`super::FurBcsdf::tabulate`].
+
+use super::LOBE_COUNT;
+use super::quadrature::Quadrature;
+use crate::azimuthal::wrapped_gaussian;
+use crate::math::{FRAC_PI_2, PI, TAU};
+use crate::sampling::invert_linear_segment;
+use crate::{Rgb, Vec3};
+use std::sync::OnceLock;
+
+/// Lobes with a tabulated azimuthal term: R, TT, TRT, TT^s, TRT^s (the residual is uniform in φ).
+pub(super) const TABULATED: usize = 5;
+/// Floats per grid point: `a_j` (3 channels) for each tabulated lobe, then `p_j`.
+const STRIDE: usize = 4 * TABULATED;
+
+/// Resolution of a material's tables.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TableSize {
+    /// Rows in |θ_o| over [0, π/2], ends included.
+    pub n_theta: usize,
+    /// Grid points in φ over [−π, π) (periodic).
+    pub n_phi: usize,
+}
+
+impl TableSize {
+    /// Grid steps at most β_n / 6 in φ: a linear interpolant of a Gaussian of width σ sampled at
+    /// steps Δ has a relative L2 error of ≈ 0.08 (Δ/σ)², 0.2 % here, and every lobe is at least
+    /// β_n wide; the cap (2048) is reached only near the smallest roughness. 96 rows in θ_o: the
+    /// absorbing presets' TRT lobes change fastest with θ_o, and 64 rows left them at 0.7 %
+    /// (docs/single-fiber-model.md, "Tabulation").
+    pub fn for_beta_n(beta_n: f64) -> Self {
+        let n_phi = ((TAU * 6.0 / beta_n).ceil() as usize).div_ceil(8) * 8;
+        Self { n_theta: 96, n_phi: n_phi.clamp(96, 2048) }
+    }
+
+    fn validate(self) -> Self {
+        assert!(self.n_theta >= 2 && self.n_phi >= 8 && self.n_phi % 2 == 0, "table size {self:?}");
+        self
+    }
+}
+
+/// One θ_o row: the interpolation nodes in φ and what sampling needs.
+#[derive(Clone, Debug)]
+pub(super) struct Row {
+    /// Per grid point: `a_j` (R, TT, TRT, TT^s, TRT^s, 3 channels each), then `p_j`.
+    values: Vec<[f32; STRIDE]>,
+    /// Per tabulated lobe: the CDF of `p_j`'s interpolant at the grid points (n_phi + 1 entries).
+    cdf: Vec<f64>,
+    /// Lobe energies from the quadrature (what the `a_j` interpolants integrate to).
+    pub(super) energy: [Rgb; LOBE_COUNT],
+    /// Lobe masses (integrals of the `p_j` interpolants; the residual's from the quadrature).
+    /// They sum to `total`.
+    pub(super) mass: [f64; LOBE_COUNT],
+    pub(super) total: f64,
+}
+
+/// The tables of one material; rows are built from the quadrature on first use.
+pub(super) struct AzimuthalTable {
+    size: TableSize,
+    rows: Box<[OnceLock<Row>]>,
+}
+
+impl std::fmt::Debug for AzimuthalTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let built = self.rows.iter().filter(|r| r.get().is_some()).count();
+        write!(f, "AzimuthalTable {{ {:?}, {built} rows built }}", self.size)
+    }
+}
+
+/// Where a relative azimuth falls on the φ grid: the two grid points and the weight of the second.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct PhiCell {
+    k0: usize,
+    k1: usize,
+    t: f64,
+}
+
+impl AzimuthalTable {
+    pub(super) fn new(size: TableSize) -> Self {
+        let size = size.validate();
+        Self { size, rows: (0..size.n_theta).map(|_| OnceLock::new()).collect() }
+    }
+
+    pub(super) fn size(&self) -> TableSize {
+        self.size
+    }
+
+    fn step(&self) -> f64 {
+        TAU / self.size.n_phi as f64
+    }
+
+    /// The two rows around |θ_o| and the weight of the second.
+    pub(super) fn rows_for(&self, sin_o: f64, cos_o: f64) -> (usize, usize, f64) {
+        let n = self.size.n_theta;
+        let x = sin_o.abs().atan2(cos_o.max(0.0)) / FRAC_PI_2 * (n - 1) as f64;
+        let r0 = (x.floor().max(0.0) as usize).min(n - 2);
+        (r0, r0 + 1, (x - r0 as f64).clamp(0.0, 1.0))
+    }
+
+    pub(super) fn row(&self, q: &Quadrature, r: usize) -> &Row {
+        self.rows[r].get_or_init(|| self.build(q, r))
+    }
+
+    /// Builds every row not built yet.
+    pub(super) fn build_all(&self, q: &Quadrature) {
+        (0..self.size.n_theta).for_each(|r| {
+            self.row(q, r);
+        });
+    }
+
+    pub(super) fn phi_cell(&self, phi: f64) -> PhiCell {
+        let n = self.size.n_phi;
+        let x = ((phi + PI) / self.step()).max(0.0);
+        let k0 = (x.floor() as usize).min(n - 1);
+        PhiCell { k0, k1: (k0 + 1) % n, t: (x - k0 as f64).clamp(0.0, 1.0) }
+    }
+
+    /// Row `r` from the quadrature frame at θ_r (φ_o = 0).
+    fn build(&self, q: &Quadrature, r: usize) -> Row {
+        let TableSize { n_theta, n_phi: n } = self.size;
+        let dphi = self.step();
+        let theta = r as f64 / (n_theta - 1) as f64 * FRAC_PI_2;
+        let (s, c) = theta.sin_cos();
+        let frame = q.prepare(Vec3::new(s, c, 0.0));
+        let beta_n = q.params().beta_n;
+        let widths = [beta_n, beta_n * std::f64::consts::SQRT_2, beta_n * 3f64.sqrt()];
+        let profiles = q.profiles();
+        let mut a = vec![[0.0f64; 3 * TABULATED]; n];
+        let mut p = vec![[0.0f64; TABULATED]; n];
+        let grid = |k: usize| -PI + k as f64 * dphi;
+        let total = frame.node_total;
+        for node in &frame.nodes {
+            let pick = if total > 0.0 { node.weight / total } else { 0.0 };
+            for j in 0..TABULATED {
+                let (e, sel) = (node.energy[j] * node.quad, pick * node.select[j]);
+                if e.0.iter().all(|&x| x == 0.0) && sel == 0.0 {
+                    continue;
+                }
+                let mut add = |k: usize, shape: f64| {
+                    for ch in 0..3 {
+                        a[k][3 * j + ch] += e.0[ch] * shape;
+                    }
+                    p[k][j] += sel * shape;
+                };
+                if j < 3 {
+                    // Only grid points within the Gaussian's reach (7 widths) can be non-zero.
+                    let (centre, reach) = (node.centre[j], 7.0 * widths[j]);
+                    if reach >= PI {
+                        (0..n).for_each(|k| add(k, wrapped_gaussian(grid(k) - centre, widths[j])));
+                    } else {
+                        let lo = ((centre - reach + PI) / dphi).ceil() as i64;
+                        let hi = ((centre + reach + PI) / dphi).floor() as i64;
+                        for i in lo..=hi {
+                            let k = i.rem_euclid(n as i64) as usize;
+                            add(k, wrapped_gaussian(grid(k) - centre, widths[j]));
+                        }
+                    }
+                } else if let Some(cn) = &node.cn {
+                    let shift = node.shift[j - 3];
+                    (0..n).for_each(|k| add(k, profiles.azimuthal_pdf(cn, grid(k) - shift, node.mirrored)));
+                }
+            }
+        }
+        // Rescale each lobe's interpolant to the quadrature's energy and mass (the periodic
+        // trapezoid rule is the interpolant's exact integral).
+        let mut mass_q = [0.0; LOBE_COUNT];
+        if total > 0.0 {
+            for node in &frame.nodes {
+                for (m, s) in mass_q.iter_mut().zip(node.select) {
+                    *m += node.weight / total * s;
+                }
+            }
+        }
+        for j in 0..TABULATED {
+            for ch in 0..3 {
+                let sum: f64 = a.iter().map(|v| v[3 * j + ch]).sum::<f64>() * dphi;
+                let scale = if sum > 0.0 { frame.energy[j].0[ch] / sum } else { 0.0 };
+                a.iter_mut().for_each(|v| v[3 * j + ch] *= scale);
+            }
+            let sum: f64 = p.iter().map(|v| v[j]).sum::<f64>() * dphi;
+            let scale = if sum > 0.0 { mass_q[j] / sum } else { 0.0 };
+            p.iter_mut().for_each(|v| v[j] *= scale);
+        }
+        let values: Vec<[f32; STRIDE]> = (0..n)
+            .map(|k| std::array::from_fn(|i| if i < 3 * TABULATED { a[k][i] as f32 } else { p[k][i - 3 * TABULATED] as f32 }))
+            .collect();
+        // Everything sampling and eval use is recomputed from the stored values, so the two agree.
+        let mut cdf = vec![0.0; TABULATED * (n + 1)];
+        let mut mass = [0.0; LOBE_COUNT];
+        for j in 0..TABULATED {
+            let c = &mut cdf[j * (n + 1)..(j + 1) * (n + 1)];
+            for k in 0..n {
+                let (p0, p1) = (values[k][3 * TABULATED + j] as f64, values[(k + 1) % n][3 * TABULATED + j] as f64);
+                c[k + 1] = c[k] + 0.5 * dphi * (p0 + p1);
+            }
+            mass[j] = c[n];
+        }
+        // The interpolants integrate to these up to the f32 rounding of the stored values (~1e-7);
+        // the exact energies keep a lossless fiber's albedo at 1 to the last bits.
+        let energy = frame.energy;
+        mass[5] = mass_q[5];
+        let total = mass.iter().sum();
+        Row { values, cdf, energy, mass, total }
+    }
+}
+
+impl Row {
+    /// `a_j` per channel and `p_j` at a φ cell, each tabulated lobe.
+    pub(super) fn at(&self, cell: PhiCell) -> [f64; STRIDE] {
+        let (v0, v1) = (&self.values[cell.k0], &self.values[cell.k1]);
+        std::array::from_fn(|i| v0[i] as f64 + cell.t * (v1[i] as f64 - v0[i] as f64))
+    }
+
+    /// Draws φ from lobe `j`'s interpolant (`j` < [`TABULATED`], positive mass) with one uniform:
+    /// a segment from the CDF, then the inverse of the linear density within it.
+    pub(super) fn sample_phi(&self, j: usize, u: f64) -> f64 {
+        let n = self.values.len();
+        let dphi = TAU / n as f64;
+        let c = &self.cdf[j * (n + 1)..(j + 1) * (n + 1)];
+        let target = u * c[n];
+        // First segment whose upper CDF exceeds the target (it has positive mass).
+        let k = c[1..].partition_point(|&x| x <= target).min(n - 1);
+        let (p0, p1) = (self.values[k][3 * TABULATED + j] as f64, self.values[(k + 1) % n][3 * TABULATED + j] as f64);
+        let x = invert_linear_segment(p0, p1, (target - c[k]) / dphi);
+        -PI + (k as f64 + x) * dphi
+    }
+}
