@@ -61,7 +61,7 @@ fn bench(c: &mut Criterion) {
         bench_form!(g, "quadrature", |w| f.quadrature().prepare(w), &wos, &wis);
         g.finish();
     }
-    c.bench_function("fur/red-fox/tabulate (64 rows)", |b| {
+    c.bench_function("fur/red-fox/tabulate (every row)", |b| {
         b.iter(|| {
             let f = FurBcsdf::new(FiberParams::preset("red-fox").unwrap());
             f.tabulate();

@@ -64,6 +64,10 @@ pub(super) struct Row {
     values: Vec<[f32; STRIDE]>,
     /// Per tabulated lobe: the CDF of `p_j`'s interpolant at the grid points (n_phi + 1 entries).
     cdf: Vec<f64>,
+    /// Per tabulated lobe, n_phi entries: the segment where the CDF passes g/n_phi of the mass, so
+    /// that sampling starts its search there (a binary search over the CDF was a seventh of the
+    /// bundle simulator's time, in cache misses).
+    guide: Vec<u32>,
     /// Lobe energies from the quadrature (what the `a_j` interpolants integrate to).
     pub(super) energy: [Rgb; LOBE_COUNT],
     /// Lobe masses (integrals of the `p_j` interpolants; the residual's from the quadrature).
@@ -218,7 +222,19 @@ impl AzimuthalTable {
         let energy = frame.energy;
         mass[5] = mass_q[5];
         let total = mass.iter().sum();
-        Row { values, cdf, energy, mass, total }
+        let mut guide = vec![0u32; TABULATED * n];
+        for j in 0..TABULATED {
+            let c = &cdf[j * (n + 1)..(j + 1) * (n + 1)];
+            let mut k = 0;
+            for g in 0..n {
+                let target = g as f64 / n as f64 * c[n];
+                while k + 1 < n && c[k + 1] <= target {
+                    k += 1;
+                }
+                guide[j * n + g] = k as u32;
+            }
+        }
+        Row { values, cdf, guide, energy, mass, total }
     }
 }
 
@@ -236,8 +252,12 @@ impl Row {
         let dphi = TAU / n as f64;
         let c = &self.cdf[j * (n + 1)..(j + 1) * (n + 1)];
         let target = u * c[n];
-        // First segment whose upper CDF exceeds the target (it has positive mass).
-        let k = c[1..].partition_point(|&x| x <= target).min(n - 1);
+        // First segment whose upper CDF exceeds the target (it has positive mass), searched from
+        // the guide's entry, which lies at or before it.
+        let mut k = self.guide[j * n + ((u * n as f64) as usize).min(n - 1)] as usize;
+        while k + 1 < n && c[k + 1] <= target {
+            k += 1;
+        }
         let (p0, p1) = (self.values[k][3 * TABULATED + j] as f64, self.values[(k + 1) % n][3 * TABULATED + j] as f64);
         let x = invert_linear_segment(p0, p1, (target - c[k]) / dphi);
         -PI + (k as f64 + x) * dphi
