@@ -8,12 +8,15 @@
 //! - [`fit`]: the aggregated model fitted to one RDM (`simulator fit`);
 //! - [`dataset`]: the training set (`simulator dataset`), [`validation`]: its held-out RDMs
 //!   (`simulator refit`);
-//! - [`direct`]: the direct transmission A_d(N, ρ) (`simulator direct`).
+//! - [`direct`]: the direct transmission A_d(N, ρ) (`simulator direct`);
+//! - [`fiber`]: the brute-force physical ground truth of one fiber, compared with the fur BCSDF
+//!   (`simulator fiber`).
 
 pub mod bundle;
 pub mod cli;
 pub mod dataset;
 pub mod direct;
+pub mod fiber;
 pub mod fit;
 pub mod linalg;
 pub mod medulla;

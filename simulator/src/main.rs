@@ -110,8 +110,28 @@ fn write_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &
     Ok(write_atomic(path, plot::line_chart_svg(&chart, series).as_bytes())?)
 }
 
+fn channel_mean_rgb(m: &[bcsdf::Rgb]) -> Vec<f64> {
+    m.iter().map(|v| v.mean()).collect()
+}
+
 fn channel_mean(m: &ndarray::Array3<f64>) -> Vec<f64> {
     simulator::rdm::channel_mean(m).into_iter().collect()
+}
+
+/// Roughness of the fiber comparison (`simulator fiber --roughness`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Roughness {
+    Preset,
+    Min,
+}
+
+/// A comma-separated list of numbers.
+fn number_list(flag: &str, s: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|v| !v.is_empty())
+        .map(|v| v.parse::<f64>().with_context(|| format!("{flag}: `{v}` is not a number")))
+        .collect()
 }
 
 #[derive(Subcommand, Debug)]
@@ -200,6 +220,51 @@ enum Command {
         /// JSON output (per-sample errors and the summary).
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// Brute-force ground truth of one fiber (3D Monte Carlo of a smooth double cylinder) against
+    /// the fur BCSDF: relative L2 error over the sphere, energies and noise per case.
+    Fiber {
+        /// Presets, comma separated.
+        #[arg(long, default_value = "red-fox,example-b,dark,light,lossless")]
+        presets: String,
+        /// Overrides applied to every preset, e.g. `sigma_ma=2`.
+        #[arg(long)]
+        fiber: Option<String>,
+        /// Medulla radii to run instead of each preset's own (comma separated).
+        #[arg(long)]
+        kappa: Option<String>,
+        /// Incident longitudinal angles θ_i (radians, comma separated); default 0°, 30°, 60°, 80°.
+        #[arg(long, default_value = "0,0.5235987755982988,1.0471975511965976,1.3962634015954636", allow_hyphen_values = true)]
+        theta_i: String,
+        /// Photons per case.
+        #[arg(long, default_value_t = 1 << 21)]
+        photons: u64,
+        /// Bins uniform in sin θ_r.
+        #[arg(long, default_value_t = 40)]
+        n_sin: usize,
+        /// Bins uniform in φ.
+        #[arg(long, default_value_t = 72)]
+        n_phi: usize,
+        /// Model evaluations per bin and axis.
+        #[arg(long, default_value_t = 4)]
+        sub: usize,
+        /// `preset`: the preset's β_m, β_n; `min`: both at the smallest accepted roughness, on the
+        /// model and in the ground truth's blur alike.
+        #[arg(long, value_enum, default_value_t = Roughness::Preset)]
+        roughness: Roughness,
+        #[arg(long, value_enum, default_value_t = simulator::fiber::Boundary::Cuticle)]
+        boundary: simulator::fiber::Boundary,
+        /// Do not convolve the simulated unscattered lobes with the model's roughness kernels.
+        #[arg(long)]
+        no_blur: bool,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Output folder: report.json, table.md and a PNG per case (simulated | model, log scale).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Measure direct transmission A_d over N × ρ, refit the seed's formula, plot both.
     Direct {
@@ -386,6 +451,126 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             bar.finish();
             let secs = start.elapsed().as_secs_f64();
             println!("wrote {pairs} pairs in {secs:.0} s ({dropped} fits dropped, {failed} samples failed to place)");
+        }
+        Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, seed, threads, out } => {
+            use simulator::fiber::{FiberSettings, compare};
+            if threads > 1024 {
+                bail!("--threads must be in [0, 1024] (0 = all cores), got {threads}");
+            }
+            if threads > 0 {
+                rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("thread pool")?;
+            }
+            if !(1..=64).contains(&sub) {
+                bail!("--sub must be in [1, 64], got {sub}");
+            }
+            let thetas = number_list("--theta-i", &theta_i)?;
+            let kappas = kappa.as_deref().map(|k| number_list("--kappa", k)).transpose()?;
+            let mut cases = Vec::new();
+            for name in presets.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+                let mut p = cli::fiber_params(name, fiber.as_deref())?;
+                if roughness == Roughness::Min {
+                    p.beta_m = bcsdf::params::MIN_ROUGHNESS;
+                    p.beta_n = bcsdf::params::MIN_ROUGHNESS;
+                }
+                for k in kappas.clone().unwrap_or_else(|| vec![p.kappa]) {
+                    let q = bcsdf::FiberParams { kappa: k, ..p };
+                    q.validate()?;
+                    for &t in &thetas {
+                        cases.push((name.to_string(), q, t));
+                    }
+                }
+            }
+            let command = format!(
+                "simulator fiber --presets {presets}{} {}--theta-i={theta_i} --photons {photons} --n-sin {n_sin} --n-phi {n_phi} --sub {sub} --roughness {} --boundary {}{} --seed {seed}",
+                fiber.as_ref().map(|f| format!(" --fiber {f}")).unwrap_or_default(),
+                kappa.as_ref().map(|k| format!("--kappa {k} ")).unwrap_or_default(),
+                format!("{roughness:?}").to_lowercase(),
+                format!("{boundary:?}").to_lowercase(),
+                if no_blur { " --no-blur" } else { "" },
+            );
+            println!("{command}");
+            let bar = indicatif::ProgressBar::new(cases.len() as u64);
+            bar.set_style(indicatif::ProgressStyle::with_template("fiber [{elapsed_precise}] {wide_bar} {pos}/{len} cases (ETA {eta})").expect("template"));
+            let start = Instant::now();
+            let f3 = |v: bcsdf::Rgb| format!("{:.4} {:.4} {:.4}", v.0[0], v.0[1], v.0[2]);
+            let mut table = String::from(
+                "| preset | κ | θ_i | rel-L2 (R G B) | shape only | noise | beyond noise | energy simulated (± 1 s.e.) | energy model | s |\n|---|---:|---:|---|---|---|---|---|---|---:|\n",
+            );
+            let mut lobes_table = String::from("| preset | κ | θ_i | lobe energies (green) simulated / model: R, TT, TRT, TT^s, TRT^s, residual |\n|---|---:|---:|---|\n");
+            let mut reports = Vec::new();
+            for (k, (name, p, t)) in cases.iter().enumerate() {
+                let case_start = Instant::now();
+                let settings = FiberSettings {
+                    theta_i: *t,
+                    photons,
+                    seed: seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
+                    n_sin,
+                    n_phi,
+                    boundary,
+                    blur: !no_blur,
+                };
+                let sim = simulator::fiber::simulate(p, &settings)?;
+                let model = compare::model_map(&bcsdf::FurBcsdf::new(*p), *t, n_sin, n_phi, sub);
+                let c = compare::compare(&sim, &model);
+                let secs = case_start.elapsed().as_secs_f64();
+                let deg = t.to_degrees();
+                let row = format!(
+                    "| {name} | {:.2} | {deg:.0}° | {} | {} | {} | {} | {} (± {:.4}) | {} | {secs:.1} |\n",
+                    p.kappa,
+                    f3(c.rel_l2),
+                    f3(c.rel_l2_shape),
+                    f3(c.noise),
+                    f3(c.beyond_noise),
+                    f3(c.energy_sim),
+                    c.energy_noise.max_channel(),
+                    f3(c.energy_model)
+                );
+                let lobes: Vec<String> = (0..6).map(|j| format!("{:.4}/{:.4}", c.lobes_sim[j].0[1], c.lobes_model[j].0[1])).collect();
+                lobes_table.push_str(&format!("| {name} | {:.2} | {deg:.0}° | {} |\n", p.kappa, lobes.join(", ")));
+                bar.suspend(|| println!("{} [dropped {:.2e}, fixups {}]", row.trim_end(), sim.dropped.max_channel(), sim.fixups));
+                table.push_str(&row);
+                let mut json = c.to_json();
+                json["preset"] = serde_json::json!(name);
+                json["fiber"] = cli::fiber_json(p);
+                json["theta_i"] = serde_json::json!(t);
+                json["seed"] = serde_json::json!(settings.seed);
+                json["photons"] = serde_json::json!(photons);
+                json["dropped"] = compare::rgb_json(sim.dropped);
+                json["fixups"] = serde_json::json!(sim.fixups);
+                if out.is_some() {
+                    // Green-channel bin energies, row-major [sin θ][φ], for plots and checks.
+                    json["map_sim"] = serde_json::json!(sim.energy().iter().map(|v| v.0[1]).collect::<Vec<_>>());
+                    json["map_model"] = serde_json::json!(model.energy.iter().map(|v| v.0[1]).collect::<Vec<_>>());
+                }
+                json["seconds"] = serde_json::json!(secs);
+                reports.push(json);
+                if let Some(dir) = &out {
+                    let a = channel_mean_rgb(&sim.energy());
+                    let b = channel_mean_rgb(&model.energy);
+                    let mut both = vec![0.0; n_sin * (2 * n_phi + 2)];
+                    for i in 0..n_sin {
+                        for j in 0..n_phi {
+                            // Rows from sin θ = 1 at the top.
+                            let r = n_sin - 1 - i;
+                            both[r * (2 * n_phi + 2) + j] = a[i * n_phi + j];
+                            both[r * (2 * n_phi + 2) + n_phi + 2 + j] = b[i * n_phi + j];
+                        }
+                    }
+                    let file = dir.join(format!("{name}_kappa{:.2}_theta{deg:.0}.png", p.kappa));
+                    write_atomic(&file, &plot::heatmap_png(&both, n_sin, 2 * n_phi + 2, 4.0, 6)?)?;
+                }
+                bar.inc(1);
+            }
+            bar.finish();
+            let secs = start.elapsed().as_secs_f64();
+            println!("{}\n{lobes_table}", table.trim_end());
+            println!("{} cases in {secs:.1} s on {} threads", cases.len(), rayon::current_num_threads());
+            if let Some(dir) = &out {
+                let doc = serde_json::json!({ "command": command, "seconds": secs, "threads": rayon::current_num_threads(), "cases": reports });
+                write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(&doc)?.as_bytes())?;
+                write_atomic(&dir.join("table.md"), format!("`{command}`\n\n{table}\n{lobes_table}").as_bytes())?;
+                println!("wrote {}/report.json, table.md and the maps", dir.display());
+            }
         }
         Command::Direct { out, placement, bundles, rays, seed } => {
             if bundles == 0 || rays == 0 {

@@ -70,7 +70,9 @@ impl LongitudinalTerms {
             m_tt: Longitudinal::with_width(centre(shape.alpha), shape.tt),
             m_trt: Longitudinal::with_width(centre(shape.alpha3), shape.trt),
             m_res: Longitudinal::with_width(-sin_o, shape.res),
-            cm: p.has_medulla().then(|| profiles.longitudinal_corners(optical_radius, p.g, sin_o.asin())),
+            // The tables were walked from inside the fiber, so their entry angle is the refracted
+            // θ_t = asin(sin θ_o / η), not θ_o (same section: shape error 0.222 → 0.087 at 60°).
+            cm: p.has_medulla().then(|| profiles.longitudinal_corners(optical_radius, p.g, (sin_o / p.eta).asin())),
         }
     }
 

@@ -191,7 +191,10 @@ impl Quadrature {
             let hm = (hp / p.kappa).clamp(-1.0, 1.0);
             let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
             let path = p.kappa * prof.mean_path_in(&pr.slice, hm.abs());
-            let att = (pr.sigma_ca * -(d1 + 1.0 - p.kappa) - Rgb::splat(path * pr.sigma_ma)).exp();
+            // The tables' mean path is a 3D length (their walk is 3D), so it takes the unprojected
+            // σ_m,a; σ′ here counted the obliquity twice (docs/single-fiber-model.md, "Checked
+            // against a physical fiber": TT^s −7.6 % / −12 % at 60° / 80° before, +0.2 % / −0.5 % after).
+            let att = (pr.sigma_ca * -(d1 + 1.0 - p.kappa) - Rgb::splat(path * p.sigma_ma)).exp();
             (att * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
         } else {
             (Rgb::ZERO, None)

@@ -1,0 +1,156 @@
+//! The fur BCSDF integrated over the bins of a [`FiberMap`], and the error measures between the
+//! model and the simulated fiber.
+//!
+//! The model's exitant distribution for light from ω_i is `prepare(ω_i).eval(w)` per solid angle of
+//! the exit direction w (eval already carries the cosine, `docs/conventions.md`), so its energy in a
+//! bin is that integrated over the bin (a midpoint rule of `sub` × `sub` points in (sin θ, φ), exact
+//! for the solid-angle measure). Bins have equal solid angle, so the relative L2 error of the bin
+//! energies is the solid-angle-weighted one over the sphere.
+
+use super::FiberMap;
+use bcsdf::math::{PI, TAU, safe_sqrt};
+use bcsdf::{FurBcsdf, Rgb, Vec3};
+use rayon::prelude::*;
+
+/// The model's energy per bin for light from θ_i (azimuth 0), its albedo and lobe energies.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelMap {
+    /// Row-major [sin θ bin][φ bin], as [`FiberMap`].
+    pub energy: Vec<Rgb>,
+    /// `FurFrame::albedo()`: the model's own total.
+    pub albedo: Rgb,
+    pub lobe_energy: [Rgb; 6],
+}
+
+/// Integrates the model over the (n_sin × n_phi) bins.
+pub fn model_map(model: &FurBcsdf, theta_i: f64, n_sin: usize, n_phi: usize, sub: usize) -> ModelMap {
+    let (st, ct) = theta_i.sin_cos();
+    let frame = model.prepare(Vec3::new(st, ct, 0.0));
+    let sub = sub.max(1);
+    let (ds, dp) = (2.0 / n_sin as f64, TAU / n_phi as f64);
+    let weight = ds * dp / (sub * sub) as f64;
+    let energy: Vec<Rgb> = (0..n_sin * n_phi)
+        .into_par_iter()
+        .map(|b| {
+            let (i, j) = (b / n_phi, b % n_phi);
+            let mut e = Rgb::ZERO;
+            for a in 0..sub {
+                let s = -1.0 + (i as f64 + (a as f64 + 0.5) / sub as f64) * ds;
+                let c = safe_sqrt(1.0 - s * s);
+                for k in 0..sub {
+                    let phi = -PI + (j as f64 + (k as f64 + 0.5) / sub as f64) * dp;
+                    e += frame.eval(Vec3::new(s, c * phi.cos(), c * phi.sin()));
+                }
+            }
+            e * weight
+        })
+        .collect();
+    ModelMap { energy, albedo: frame.albedo(), lobe_energy: frame.lobe_energies() }
+}
+
+fn sum(v: &[Rgb]) -> Rgb {
+    v.iter().fold(Rgb::ZERO, |a, &b| a + b)
+}
+
+/// ‖a − b‖ / ‖reference‖ per channel over bins.
+pub fn rel_l2(a: &[Rgb], b: &[Rgb], reference: &[Rgb]) -> Rgb {
+    let num = a.iter().zip(b).fold(Rgb::ZERO, |acc, (&x, &y)| acc + (x - y) * (x - y));
+    let den = reference.iter().fold(Rgb::ZERO, |acc, &x| acc + x * x);
+    Rgb(std::array::from_fn(|c| if den.0[c] > 0.0 { (num.0[c] / den.0[c]).sqrt() } else { 0.0 }))
+}
+
+/// Model against simulation for one case.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    /// Relative L2 error of the model's bin energies against the simulation's.
+    pub rel_l2: Rgb,
+    /// The same with the model scaled to the simulated total: the error of the shape alone.
+    pub rel_l2_shape: Rgb,
+    /// Monte Carlo noise of the simulation in the same measure: ‖half₀ − half₁‖ / (2 ‖mean‖), the
+    /// expected relative L2 distance of the full estimate from its limit.
+    pub noise: Rgb,
+    /// The part of `rel_l2` that noise does not explain: √max(0, rel_l2² − noise²).
+    pub beyond_noise: Rgb,
+    /// Total exitant energy: simulated, the model's albedo, the model summed over the bins (checks
+    /// the bin integration).
+    pub energy_sim: Rgb,
+    pub energy_model: Rgb,
+    pub energy_model_binned: Rgb,
+    /// Standard error of `energy_sim` (from the spread of the per-stream totals).
+    pub energy_noise: Rgb,
+    pub lobes_sim: [Rgb; 6],
+    pub lobes_model: [Rgb; 6],
+}
+
+/// Compares a model map with a simulated map of the same bins.
+pub fn compare(sim: &FiberMap, model: &ModelMap) -> Comparison {
+    let g = sim.energy();
+    assert_eq!(g.len(), model.energy.len(), "maps of different binning");
+    let rel = rel_l2(&model.energy, &g, &g);
+    let (es, em) = (sum(&g), sum(&model.energy));
+    let scale = Rgb(std::array::from_fn(|c| if em.0[c] > 0.0 { es.0[c] / em.0[c] } else { 0.0 }));
+    let scaled: Vec<Rgb> = model.energy.iter().map(|&v| v * scale).collect();
+    let shape = rel_l2(&scaled, &g, &g);
+    let noise = rel_l2(&sim.halves[0], &sim.halves[1], &g) * 0.5;
+    let beyond = Rgb(std::array::from_fn(|c| (rel.0[c] * rel.0[c] - noise.0[c] * noise.0[c]).max(0.0).sqrt()));
+    Comparison {
+        rel_l2: rel,
+        rel_l2_shape: shape,
+        noise,
+        beyond_noise: beyond,
+        energy_sim: sum(&g),
+        energy_model: model.albedo,
+        energy_model_binned: sum(&model.energy),
+        energy_noise: sim.energy_se,
+        lobes_sim: sim.lobe_energy,
+        lobes_model: model.lobe_energy,
+    }
+}
+
+/// Per-channel values as a JSON array.
+pub fn rgb_json(v: Rgb) -> serde_json::Value {
+    serde_json::json!(v.0)
+}
+
+impl Comparison {
+    /// The comparison as a JSON object (lobes keyed by name).
+    pub fn to_json(&self) -> serde_json::Value {
+        let lobes = |l: &[Rgb; 6]| {
+            bcsdf::Lobe::ALL.iter().zip(l).map(|(k, v)| (k.name().to_string(), rgb_json(*v))).collect::<serde_json::Map<_, _>>()
+        };
+        serde_json::json!({
+            "rel_l2": rgb_json(self.rel_l2), "rel_l2_shape": rgb_json(self.rel_l2_shape), "noise": rgb_json(self.noise), "beyond_noise": rgb_json(self.beyond_noise),
+            "energy_sim": rgb_json(self.energy_sim), "energy_model": rgb_json(self.energy_model),
+            "energy_model_binned": rgb_json(self.energy_model_binned), "energy_noise": rgb_json(self.energy_noise),
+            "lobes_sim": lobes(&self.lobes_sim), "lobes_model": lobes(&self.lobes_model),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bcsdf::FiberParams;
+
+    #[test]
+    fn binned_model_keeps_its_albedo() {
+        for name in ["red-fox", "dark"] {
+            let m = FurBcsdf::new(FiberParams::preset(name).unwrap());
+            for theta in [0.0, 1.0] {
+                let map = model_map(&m, theta, 40, 72, 3);
+                let (a, b) = (map.albedo, sum(&map.energy));
+                for c in 0..3 {
+                    assert!((a.0[c] - b.0[c]).abs() < 5e-3 * a.0[c], "{name} θ {theta}: albedo {} binned {}", a.0[c], b.0[c]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rel_l2_of_equal_maps_is_zero() {
+        let a = vec![Rgb::new(1.0, 2.0, 3.0), Rgb::new(0.5, 0.0, 1.0)];
+        assert_eq!(rel_l2(&a, &a, &a), Rgb::ZERO);
+        let b: Vec<Rgb> = a.iter().map(|&x| x * 1.1).collect();
+        assert!((rel_l2(&b, &a, &a).0[0] - 0.1).abs() < 1e-12);
+    }
+}
