@@ -14,12 +14,12 @@ mod longitudinal_terms;
 pub mod quadrature;
 mod table;
 
-use crate::math::{TAU, safe_sqrt, wrap_angle};
+use crate::math::{TAU, safe_sqrt};
 use crate::medulla::MedullaProfiles;
 use crate::sampling::choose;
 use crate::{Bcsdf, BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 use longitudinal_terms::LongitudinalTerms;
-use quadrature::{Quadrature, angles};
+use quadrature::Quadrature;
 use std::sync::Arc;
 use table::{AzimuthalTable, Row, TABULATED};
 
@@ -53,7 +53,9 @@ pub struct FurFrame<'a> {
     bcsdf: &'a FurBcsdf,
     sin_o: f64,
     cos_o: f64,
-    phi_o: f64,
+    /// (cos φ_o, sin φ_o): the conditioning azimuth as a unit vector, so that relative azimuths
+    /// need one atan2 and no wrap (φ_o = 0 at the poles, as `angles` gives).
+    azimuth_o: (f64, f64),
     rows: [&'a Row; 2],
     /// Interpolation weights of the rows (eval and energies).
     weight: [f64; 2],
@@ -63,6 +65,16 @@ pub struct FurFrame<'a> {
     pick: [f64; 2],
     long: LongitudinalTerms,
     energy: [Rgb; LOBE_COUNT],
+}
+
+/// A direction drawn by [`FurFrame::sample_direction`], with the angles it was built from.
+#[derive(Clone, Copy, Debug)]
+struct Drawn {
+    wi: Vec3,
+    sin_i: f64,
+    cos_i: f64,
+    phi: f64,
+    lobe: Lobe,
 }
 
 impl FurBcsdf {
@@ -116,7 +128,13 @@ impl FurBcsdf {
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
     pub fn prepare(&self, wo: Vec3) -> FurFrame<'_> {
-        let (sin_o, cos_o, phi_o) = if wo.is_finite() { angles(wo) } else { (0.0, 1.0, 0.0) };
+        let (sin_o, cos_o, azimuth_o) = if wo.is_finite() {
+            let s = wo.x.clamp(-1.0, 1.0);
+            let r = wo.y.hypot(wo.z);
+            (s, safe_sqrt(1.0 - s * s), if r > 0.0 { (wo.y / r, wo.z / r) } else { (1.0, 0.0) })
+        } else {
+            (0.0, 1.0, (1.0, 0.0))
+        };
         let q = &self.quadrature;
         let (r0, r1, t) = self.table.rows_for(sin_o, cos_o);
         let rows = [self.table.row(q, r0), self.table.row(q, r1)];
@@ -126,7 +144,7 @@ impl FurBcsdf {
         let pdf_weight = [0, 1].map(|r| if pick[r] > 0.0 { pick[r] / picked / rows[r].total } else { 0.0 });
         let energy = std::array::from_fn(|j| rows[0].energy[j] * weight[0] + rows[1].energy[j] * weight[1]);
         let long = q.longitudinal_terms(sin_o, cos_o);
-        FurFrame { bcsdf: self, sin_o, cos_o, phi_o, rows, weight, pdf_weight, pick, long, energy }
+        FurFrame { bcsdf: self, sin_o, cos_o, azimuth_o, rows, weight, pdf_weight, pick, long, energy }
     }
 }
 
@@ -164,8 +182,11 @@ impl FurFrame<'_> {
         if !wi.is_finite() {
             return None;
         }
-        let (s, c, phi_i) = angles(wi);
-        Some((s, c, wrap_angle(phi_i - self.phi_o)))
+        let s = wi.x.clamp(-1.0, 1.0);
+        let c = safe_sqrt(1.0 - s * s);
+        // φ_i − φ_o from the azimuths' dot and cross products, in (−π, π].
+        let (c_o, s_o) = self.azimuth_o;
+        Some((s, c, (wi.z * c_o - wi.y * s_o).atan2(wi.y * c_o + wi.z * s_o)))
     }
 
     /// `S · cos θ_i` per lobe and the energies.
@@ -196,6 +217,11 @@ impl FurFrame<'_> {
     /// Draws a direction from four uniforms (row and lobe; θ; θ; φ) without evaluating it: the
     /// building block of [`Self::sample`], and all a histogram test needs.
     pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, Lobe)> {
+        self.draw(u).map(|d| (d.wi, d.lobe))
+    }
+
+    /// The sampled direction with its angles, which `sample` evaluates without recovering them.
+    fn draw(&self, u: [f64; 4]) -> Option<Drawn> {
         let (r, u0, _) = choose(&self.pick, u[0])?;
         let row = self.rows[r];
         let (j, _, _) = choose(&row.mass, u0)?;
@@ -203,14 +229,24 @@ impl FurFrame<'_> {
         let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
         let sin_i = self.long.sample(self.bcsdf.quadrature.profiles(), lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
-        let phi_i = self.phi_o + phi;
-        Some((Vec3::new(sin_i, cos_i * phi_i.cos(), cos_i * phi_i.sin()), lobe))
+        // Rotate the relative azimuth by φ_o.
+        let (sp, cp) = phi.sin_cos();
+        let (c_o, s_o) = self.azimuth_o;
+        let wi = Vec3::new(sin_i, cos_i * (cp * c_o - sp * s_o), cos_i * (sp * c_o + cp * s_o));
+        Some(Drawn { wi, sin_i, cos_i, phi, lobe })
     }
 
     /// Draws `wi` from four uniforms and evaluates it; `pdf` equals [`Self::pdf`] at `wi`.
     pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
-        let (wi, lobe) = self.sample_direction(u)?;
-        let (value, pdf) = self.eval_pdf(wi);
+        let Drawn { wi, sin_i, cos_i, phi, lobe } = self.draw(u)?;
+        // The same evaluation `eval_pdf(wi)` makes, from the angles just drawn; at a pole wi has
+        // no azimuth left to recover, so there it is evaluated as `pdf(wi)` will see it.
+        let (value, pdf) = if cos_i > 0.0 {
+            let (v, pdf) = self.evaluate(sin_i, cos_i, phi);
+            (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
+        } else {
+            self.eval_pdf(wi)
+        };
         if !(pdf > 0.0) || !pdf.is_finite() || !value.is_finite() {
             return None;
         }
