@@ -481,12 +481,7 @@ impl MedullaProfiles {
     /// be the only features of the fur BCSDF that its tables cannot follow.
     pub fn azimuthal_pdf(&self, c: &AzimuthalCorners, phi: f64, mirrored: bool) -> f64 {
         let n = self.grid.n_phi;
-        let phi = if mirrored { -phi } else { phi };
-        let x = (crate::math::wrap_angle(phi) + PI) / TAU * n as f64 - 0.5;
-        let lo = x.floor();
-        let t = x - lo;
-        let k0 = (lo as i64).rem_euclid(n as i64) as usize;
-        let k1 = (k0 + 1) % n;
+        let (k0, k1, t) = Self::between_centres(n, phi, mirrored);
         let cn = flat(&self.cn);
         let mut p = 0.0;
         for k in 0..8 {
@@ -494,6 +489,35 @@ impl MedullaProfiles {
             p += c.weights[k] * ((1.0 - t) * row[k0] as f64 + t * row[k1] as f64);
         }
         p * n as f64 / TAU
+    }
+
+    /// The azimuthal profile of one lookup with its 8 corners blended (bin probabilities), for
+    /// reading it at many angles with [`Self::blended_azimuthal_pdf`] (the fur BCSDF's tables).
+    pub fn blend_azimuthal(&self, c: &AzimuthalCorners) -> Vec<f64> {
+        let n = self.grid.n_phi;
+        let cn = flat(&self.cn);
+        let mut out = vec![0.0; n];
+        for k in 0..8 {
+            let row = &cn[c.cells[k]..c.cells[k] + n];
+            out.iter_mut().zip(row).for_each(|(o, &v)| *o += c.weights[k] * v as f64);
+        }
+        out
+    }
+
+    /// [`Self::azimuthal_pdf`] of a profile blended by [`Self::blend_azimuthal`] (equal to rounding).
+    pub fn blended_azimuthal_pdf(&self, blended: &[f64], phi: f64, mirrored: bool) -> f64 {
+        let n = blended.len();
+        let (k0, k1, t) = Self::between_centres(n, phi, mirrored);
+        ((1.0 - t) * blended[k0] + t * blended[k1]) * n as f64 / TAU
+    }
+
+    /// The two bin centres around φ (periodic) and the weight of the second.
+    fn between_centres(n: usize, phi: f64, mirrored: bool) -> (usize, usize, f64) {
+        let phi = if mirrored { -phi } else { phi };
+        let x = (crate::math::wrap_angle(phi) + PI) / TAU * n as f64 - 0.5;
+        let lo = x.floor();
+        let k0 = (lo as i64).rem_euclid(n as i64) as usize;
+        (k0, (k0 + 1) % n, x - lo)
     }
 
     /// Draws φ from the azimuthal profile: a corner by its weight, a segment between bin centres

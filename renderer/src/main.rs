@@ -207,6 +207,13 @@ struct BvhBenchArgs {
     /// BVH builder.
     #[arg(long, value_enum, default_value_t = BvhKind::Obvhs)]
     bvh: BvhKind,
+    /// Geometry to trace: `reference` (every strand), or the aggregated strands of `naive` /
+    /// `aggregated` (the same geometry for both), to compare primitive tests per ray.
+    #[arg(long, value_enum, default_value_t = Method::Reference)]
+    method: Method,
+    /// Strands per aggregate for `naive` / `aggregated`.
+    #[arg(long, default_value_t = 8)]
+    group_size: u32,
 }
 
 /// Writes to stdout; a closed pipe (`renderer compare … | head -1`) is not an error.
@@ -555,12 +562,17 @@ fn cmd_bench(a: BvhBenchArgs) -> Result<i32> {
     let pool = pool(a.threads)?;
     let threads = pool.current_num_threads();
     let t = Instant::now();
-    let scene = pool.install(|| Scene::build_with(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh))?;
+    if matches!(a.method, Method::Lod) {
+        bail!("bench-bvh --method lod is not supported: lod traces several BVHs per ray (use reference, naive or aggregated)");
+    }
+    let lod = LodOptions { method: a.method, group_size: a.group_size, ..LodOptions::default() };
+    let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh, lod))?;
     let build_total = t.elapsed().as_secs_f64();
     let res = pool.install(|| renderer::bench::bench_traversal(&scene, a.rays));
     let nseg = scene.strands().segments.len().max(1) as f64;
     let v = serde_json::json!({
         "scene": loaded.name,
+        "method": a.method,
         "threads": threads,
         "strands": scene.strand_count(),
         "segments": scene.strands().segments.len(),
@@ -577,6 +589,7 @@ fn cmd_bench(a: BvhBenchArgs) -> Result<i32> {
         "shadow_any_hit_rays_per_s": res.shadow_per_s,
         "primary_nodes_per_ray": res.primary_nodes_per_ray,
         "primary_prims_per_ray": res.primary_prims_per_ray,
+        "secondary_prims_per_ray": res.secondary_prims_per_ray,
     });
     emit(&(serde_json::to_string_pretty(&v)? + "\n"))?;
     Ok(0)

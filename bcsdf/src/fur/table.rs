@@ -153,6 +153,8 @@ impl AzimuthalTable {
         let total = frame.node_total;
         for node in &frame.nodes {
             let pick = if total > 0.0 { node.weight / total } else { 0.0 };
+            // The node's medulla profile with its 8 corners blended once, read at every φ point.
+            let blended = node.cn.as_ref().map(|cn| profiles.blend_azimuthal(cn));
             for j in 0..TABULATED {
                 let (e, sel) = (node.energy[j] * node.quad, pick * node.select[j]);
                 if e.0.iter().all(|&x| x == 0.0) && sel == 0.0 {
@@ -177,9 +179,9 @@ impl AzimuthalTable {
                             add(k, wrapped_gaussian(grid(k) - centre, widths[j]));
                         }
                     }
-                } else if let Some(cn) = &node.cn {
+                } else if let Some(profile) = &blended {
                     let shift = node.shift[j - 3];
-                    (0..n).for_each(|k| add(k, profiles.azimuthal_pdf(cn, grid(k) - shift, node.mirrored)));
+                    (0..n).for_each(|k| add(k, profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored)));
                 }
             }
         }

@@ -19,6 +19,8 @@ pub struct BenchResult {
     /// Mean BVH nodes visited (own BVH only, else 0) and primitives tested per primary ray.
     pub primary_nodes_per_ray: f64,
     pub primary_prims_per_ray: f64,
+    /// Mean primitives tested per secondary (closest-hit) ray.
+    pub secondary_prims_per_ray: f64,
 }
 
 /// Times `n` camera rays (closest hit), `n` secondary rays in uniform random directions from the
@@ -92,6 +94,19 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
             }
         }
     }
+    // Primitive tests of secondary rays (the rays that cross fur from inside it).
+    let mut ns = 0u64;
+    let mut rng = Rng::new(6);
+    let probe_secondary = if hits.is_empty() { 0 } else { probe };
+    for i in 0..probe_secondary {
+        let (p, skip) = hits[i % hits.len()];
+        let ray = Ray::new(p, bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform()));
+        let mut tmax = f64::INFINITY;
+        scene.bvh().closest(&ray, &mut tmax, |id, tm| {
+            ns += 1;
+            scene.test_prim(id, &ray, tm, &skip)
+        });
+    }
     let secondary_per_s = secondary(false);
     let shadow_per_s = secondary(true);
     BenchResult {
@@ -101,5 +116,6 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
         shadow_per_s,
         primary_nodes_per_ray: nv as f64 / probe as f64,
         primary_prims_per_ray: np as f64 / probe as f64,
+        secondary_prims_per_ray: ns as f64 / probe_secondary.max(1) as f64,
     }
 }
