@@ -26,14 +26,27 @@ pub fn wrapped_gaussian(d: f64, s: f64) -> f64 {
 }
 
 /// Draws an offset from the wrapped normal of width `s` (not yet wrapped: the caller adds the
-/// centre and wraps).
+/// centre and wraps). The uniform is kept off the outermost 1.4e-12 of either tail, so the offset
+/// stays inside the 7 widths [`wrapped_gaussian`] evaluates (u = 1 − ε drew 8.1 widths out, a
+/// direction of pdf 0: `tests --bin stress`, AggregatedBcsdf's direct lobe).
 pub fn sample_wrapped_gaussian(u: f64, s: f64) -> f64 {
-    s * inverse_normal_cdf(u)
+    const TAIL: f64 = 1.4e-12;
+    s * inverse_normal_cdf(u.clamp(TAIL, 1.0 - TAIL))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn extreme_uniforms_sample_where_the_density_is_positive() {
+        for s in [0.01, 0.1, 0.35] {
+            for u in [0.0, 1e-300, 1e-13, 1.0 - f64::EPSILON, crate::sampling::ONE_MINUS_EPSILON] {
+                let d = sample_wrapped_gaussian(u, s);
+                assert!(d.is_finite() && wrapped_gaussian(d, s) > 0.0, "s {s}, u {u:e}: offset {d} has density 0");
+            }
+        }
+    }
 
     #[test]
     fn integrates_to_one_for_all_widths() {

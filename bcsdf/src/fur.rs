@@ -10,6 +10,7 @@
 //! quadrature is measured in `docs/single-fiber-model.md`, "Tabulation".
 
 mod accuracy;
+mod directions;
 mod longitudinal_terms;
 pub mod quadrature;
 mod table;
@@ -18,6 +19,7 @@ use crate::math::{TAU, safe_sqrt};
 use crate::medulla::MedullaProfiles;
 use crate::sampling::choose;
 use crate::{Bcsdf, BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
+use directions::{Conditioning, LobeSum};
 use longitudinal_terms::LongitudinalTerms;
 use quadrature::Quadrature;
 use std::sync::Arc;
@@ -51,11 +53,7 @@ pub struct FurBcsdf {
 #[derive(Clone, Debug)]
 pub struct FurFrame<'a> {
     bcsdf: &'a FurBcsdf,
-    sin_o: f64,
-    cos_o: f64,
-    /// (cos φ_o, sin φ_o): the conditioning azimuth as a unit vector, so that relative azimuths
-    /// need one atan2 and no wrap (φ_o = 0 at the poles, as `angles` gives).
-    azimuth_o: (f64, f64),
+    wo: Conditioning,
     rows: [&'a Row; 2],
     /// Interpolation weights of the rows (eval and energies).
     weight: [f64; 2],
@@ -128,13 +126,8 @@ impl FurBcsdf {
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
     pub fn prepare(&self, wo: Vec3) -> FurFrame<'_> {
-        let (sin_o, cos_o, azimuth_o) = if wo.is_finite() {
-            let s = wo.x.clamp(-1.0, 1.0);
-            let r = wo.y.hypot(wo.z);
-            (s, safe_sqrt(1.0 - s * s), if r > 0.0 { (wo.y / r, wo.z / r) } else { (1.0, 0.0) })
-        } else {
-            (0.0, 1.0, (1.0, 0.0))
-        };
+        let wo = Conditioning::of(wo);
+        let (sin_o, cos_o) = (wo.sin_o, wo.cos_o);
         let q = &self.quadrature;
         let (r0, r1, t) = self.table.rows_for(sin_o, cos_o);
         let rows = [self.table.row(q, r0), self.table.row(q, r1)];
@@ -144,7 +137,7 @@ impl FurBcsdf {
         let pdf_weight = [0, 1].map(|r| if pick[r] > 0.0 { pick[r] / picked / rows[r].total } else { 0.0 });
         let energy = std::array::from_fn(|j| rows[0].energy[j] * weight[0] + rows[1].energy[j] * weight[1]);
         let long = q.longitudinal_terms(sin_o, cos_o);
-        FurFrame { bcsdf: self, sin_o, cos_o, azimuth_o, rows, weight, pdf_weight, pick, long, energy }
+        FurFrame { bcsdf: self, wo, rows, weight, pdf_weight, pick, long, energy }
     }
 }
 
@@ -159,51 +152,14 @@ impl FurFrame<'_> {
         self.energy.iter().fold(Rgb::ZERO, |a, &b| a + b)
     }
 
-    /// Per-lobe contributions to eval (per channel) and the pdf, for relative azimuth `phi`.
-    fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
-        let m = self.long.eval(self.bcsdf.quadrature.profiles(), sin_i, cos_i, phi);
-        let cell = self.bcsdf.table.phi_cell(phi);
-        let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
-        let [w0, w1] = self.weight;
-        let [q0, q1] = self.pdf_weight;
-        let mut value = [Rgb::ZERO; LOBE_COUNT];
-        let mut pdf = 0.0;
-        for j in 0..TABULATED {
-            value[j] = Rgb(std::array::from_fn(|c| m[j] * (w0 * v0[3 * j + c] + w1 * v1[3 * j + c])));
-            pdf += m[j] * (q0 * v0[3 * TABULATED + j] + q1 * v1[3 * TABULATED + j]);
-        }
-        let res = LOBE_COUNT - 1;
-        value[res] = self.energy[res] * (m[res] / TAU);
-        pdf += m[res] * (q0 * self.rows[0].mass[res] + q1 * self.rows[1].mass[res]) / TAU;
-        (value, pdf)
-    }
-
-    fn relative(&self, wi: Vec3) -> Option<(f64, f64, f64)> {
-        if !wi.is_finite() {
-            return None;
-        }
-        let s = wi.x.clamp(-1.0, 1.0);
-        let c = safe_sqrt(1.0 - s * s);
-        // φ_i − φ_o from the azimuths' dot and cross products, in (−π, π].
-        let (c_o, s_o) = self.azimuth_o;
-        Some((s, c, (wi.z * c_o - wi.y * s_o).atan2(wi.y * c_o + wi.z * s_o)))
-    }
-
     /// `S · cos θ_i` per lobe and the energies.
     pub fn lobes(&self, wi: Vec3) -> LobeBreakdown {
-        let value = self.relative(wi).map_or([Rgb::ZERO; LOBE_COUNT], |(s, c, phi)| self.evaluate(s, c, phi).0);
-        LobeBreakdown { value, energy: self.energy }
+        directions::lobes(self, wi)
     }
 
     /// `S(wi, wo) · cos θ_i` and the sampling density of `wi`, in one pass.
     pub fn eval_pdf(&self, wi: Vec3) -> (Rgb, f64) {
-        match self.relative(wi) {
-            Some((s, c, phi)) => {
-                let (v, pdf) = self.evaluate(s, c, phi);
-                (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
-            }
-            None => (Rgb::ZERO, 0.0),
-        }
+        directions::eval_pdf(self, wi)
     }
 
     pub fn eval(&self, wi: Vec3) -> Rgb {
@@ -229,11 +185,7 @@ impl FurFrame<'_> {
         let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
         let sin_i = self.long.sample(self.bcsdf.quadrature.profiles(), lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
-        // Rotate the relative azimuth by φ_o.
-        let (sp, cp) = phi.sin_cos();
-        let (c_o, s_o) = self.azimuth_o;
-        let wi = Vec3::new(sin_i, cos_i * (cp * c_o - sp * s_o), cos_i * (sp * c_o + cp * s_o));
-        Some(Drawn { wi, sin_i, cos_i, phi, lobe })
+        Some(Drawn { wi: self.wo.direction(sin_i, cos_i, phi), sin_i, cos_i, phi, lobe })
     }
 
     /// Draws `wi` from four uniforms and evaluates it; `pdf` equals [`Self::pdf`] at `wi`.
@@ -255,7 +207,35 @@ impl FurFrame<'_> {
 
     /// The conditioning direction's longitudinal angle as (sin, cos).
     pub fn theta_o(&self) -> (f64, f64) {
-        (self.sin_o, self.cos_o)
+        (self.wo.sin_o, self.wo.cos_o)
+    }
+}
+
+impl LobeSum for FurFrame<'_> {
+    fn conditioning(&self) -> &Conditioning {
+        &self.wo
+    }
+
+    fn energies(&self) -> [Rgb; LOBE_COUNT] {
+        self.energy
+    }
+
+    fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
+        let m = self.long.eval(self.bcsdf.quadrature.profiles(), sin_i, cos_i, phi);
+        let cell = self.bcsdf.table.phi_cell(phi);
+        let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
+        let [w0, w1] = self.weight;
+        let [q0, q1] = self.pdf_weight;
+        let mut value = [Rgb::ZERO; LOBE_COUNT];
+        let mut pdf = 0.0;
+        for j in 0..TABULATED {
+            value[j] = Rgb(std::array::from_fn(|c| m[j] * (w0 * v0[3 * j + c] + w1 * v1[3 * j + c])));
+            pdf += m[j] * (q0 * v0[3 * TABULATED + j] + q1 * v1[3 * TABULATED + j]);
+        }
+        let res = LOBE_COUNT - 1;
+        value[res] = self.energy[res] * (m[res] / TAU);
+        pdf += m[res] * (q0 * self.rows[0].mass[res] + q1 * self.rows[1].mass[res]) / TAU;
+        (value, pdf)
     }
 }
 

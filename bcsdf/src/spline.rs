@@ -77,15 +77,27 @@ impl AzimuthalSpline {
     pub fn sample(&self, u: f64) -> f64 {
         let (sign, u) = if u < 0.5 { (-1.0, 2.0 * u) } else { (1.0, 2.0 * u - 1.0) };
         let target = u * 0.5;
+        // The segment holding `target`; when rounding leaves it at the very top (u → 1), the last
+        // segment with mass, not the last segment, which may have none (a direction of pdf 0:
+        // `tests --bin stress`, AggregatedBcsdf, u = 1 − ε).
         let mut acc = 0.0;
-        let mut i = SEGMENTS - 1;
+        let (mut i, mut acc_i) = (None, 0.0);
+        let mut last = None;
         for (k, &s) in self.seg.iter().enumerate() {
-            if target < acc + s || k == SEGMENTS - 1 {
-                i = k;
-                break;
+            if s > 0.0 {
+                last = Some((k, acc));
+                if target < acc + s {
+                    (i, acc_i) = (Some(k), acc);
+                    break;
+                }
             }
             acc += s;
         }
+        let (i, acc) = match (i, last) {
+            (Some(k), _) => (k, acc_i),
+            (None, Some(l)) => l,
+            (None, None) => (SEGMENTS - 1, acc - self.seg[SEGMENTS - 1]),
+        };
         let want = (target - acc).clamp(0.0, self.seg[i]);
         let (y0, y1, m0, m1) = (self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]);
         // Bisection on the monotone CDF, refined by Newton steps where they stay bracketed.

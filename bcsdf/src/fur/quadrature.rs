@@ -21,6 +21,7 @@ use super::longitudinal_terms::{LongitudinalShape, LongitudinalTerms};
 use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
 use crate::medulla::{AzimuthalCorners, MedullaProfiles};
 use crate::sampling::choose;
+use super::directions::{self, Conditioning, LobeSum};
 use super::{LOBE_COUNT, LobeBreakdown};
 use crate::{Bcsdf, BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 
@@ -74,9 +75,7 @@ pub(super) struct Node {
 #[derive(Clone, Debug)]
 pub struct QuadratureFrame<'a> {
     bcsdf: &'a Quadrature,
-    sin_o: f64,
-    cos_o: f64,
-    phi_o: f64,
+    wo: Conditioning,
     pub(super) nodes: Vec<Node>,
     long: LongitudinalTerms,
     pub(super) energy: [Rgb; LOBE_COUNT],
@@ -91,11 +90,6 @@ fn node_count(beta_n: f64) -> usize {
     ((PI * PI / (1.5 * beta_n)).ceil() as usize).clamp(MIN_NODES, MAX_NODES)
 }
 
-/// Splits a direction into (sin θ, cos θ, φ) in the fiber frame (tangent +x).
-pub(super) fn angles(w: Vec3) -> (f64, f64, f64) {
-    let s = w.x.clamp(-1.0, 1.0);
-    (s, safe_sqrt(1.0 - s * s), w.z.atan2(w.y))
-}
 
 impl Quadrature {
     /// The model for `params`, using the embedded medulla profiles.
@@ -170,7 +164,7 @@ impl Quadrature {
     /// Lobe energies at one offset `h` for conditioning direction `wo` (the integrand of the
     /// far-field average). Defined for every h ∈ [−1, 1], the ends included.
     pub fn energies_at(&self, wo: Vec3, h: f64) -> [Rgb; LOBE_COUNT] {
-        let (sin_o, cos_o, _) = angles(wo);
+        let Conditioning { sin_o, cos_o, .. } = Conditioning::of(wo);
         self.node(&self.projection(sin_o, cos_o), h).0
     }
 
@@ -217,7 +211,8 @@ impl Quadrature {
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
     pub fn prepare(&self, wo: Vec3) -> QuadratureFrame<'_> {
-        let (sin_o, cos_o, phi_o) = if wo.is_finite() { angles(wo) } else { (0.0, 1.0, 0.0) };
+        let wo = Conditioning::of(wo);
+        let (sin_o, cos_o) = (wo.sin_o, wo.cos_o);
         let pr = self.projection(sin_o, cos_o);
         let mut nodes = Vec::with_capacity(self.nodes.len());
         let mut energy = [Rgb::ZERO; LOBE_COUNT];
@@ -257,9 +252,7 @@ impl Quadrature {
         }
         QuadratureFrame {
             bcsdf: self,
-            sin_o,
-            cos_o,
-            phi_o,
+            wo,
             nodes,
             long: self.longitudinal_terms(sin_o, cos_o),
             energy,
@@ -279,56 +272,14 @@ impl QuadratureFrame<'_> {
         self.energy.iter().fold(Rgb::ZERO, |a, &b| a + b)
     }
 
-    /// Per-lobe contributions to eval (per channel) and the pdf, for relative azimuth `phi`.
-    fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
-        let p = &self.bcsdf.params;
-        let prof = self.bcsdf.profiles;
-        let m = self.long.eval(prof, sin_i, cos_i, phi);
-        let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
-        let mut value = [Rgb::ZERO; LOBE_COUNT];
-        let mut pdf = 0.0;
-        for node in &self.nodes {
-            let mut lobe = [0.0; LOBE_COUNT];
-            for j in 0..3 {
-                lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
-            }
-            if let Some(cn) = &node.cn {
-                lobe[3] = m[3] * prof.azimuthal_pdf(cn, phi - node.shift[0], node.mirrored);
-                lobe[4] = m[4] * prof.azimuthal_pdf(cn, phi - node.shift[1], node.mirrored);
-            }
-            lobe[5] = m[5] / TAU;
-            let select = if self.node_total > 0.0 { node.weight / self.node_total } else { 0.0 };
-            for j in 0..LOBE_COUNT {
-                value[j] += node.energy[j] * (node.quad * lobe[j]);
-                pdf += select * node.select[j] * lobe[j];
-            }
-        }
-        (value, pdf)
-    }
-
-    fn relative(&self, wi: Vec3) -> Option<(f64, f64, f64)> {
-        if !wi.is_finite() {
-            return None;
-        }
-        let (s, c, phi_i) = angles(wi);
-        Some((s, c, wrap_angle(phi_i - self.phi_o)))
-    }
-
     /// `S · cos θ_i` per lobe and the energies.
     pub fn lobes(&self, wi: Vec3) -> LobeBreakdown {
-        let value = self.relative(wi).map_or([Rgb::ZERO; LOBE_COUNT], |(s, c, phi)| self.evaluate(s, c, phi).0);
-        LobeBreakdown { value, energy: self.energy }
+        directions::lobes(self, wi)
     }
 
     /// `S(wi, wo) · cos θ_i` and the sampling density of `wi`, in one pass.
     pub fn eval_pdf(&self, wi: Vec3) -> (Rgb, f64) {
-        match self.relative(wi) {
-            Some((s, c, phi)) => {
-                let (v, pdf) = self.evaluate(s, c, phi);
-                (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
-            }
-            None => (Rgb::ZERO, 0.0),
-        }
+        directions::eval_pdf(self, wi)
     }
 
     pub fn eval(&self, wi: Vec3) -> Rgb {
@@ -358,8 +309,7 @@ impl QuadratureFrame<'_> {
         };
         let sin_i = self.long.sample(prof, lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
-        let phi_i = self.phi_o + phi;
-        Some((Vec3::new(sin_i, cos_i * phi_i.cos(), cos_i * phi_i.sin()), lobe))
+        Some((self.wo.direction(sin_i, cos_i, phi), lobe))
     }
 
     /// Node chosen in proportion to its selection weight, with the remapped uniform.
@@ -395,7 +345,43 @@ impl QuadratureFrame<'_> {
 
     /// The conditioning direction's longitudinal angle as (sin, cos).
     pub fn theta_o(&self) -> (f64, f64) {
-        (self.sin_o, self.cos_o)
+        (self.wo.sin_o, self.wo.cos_o)
+    }
+}
+
+impl LobeSum for QuadratureFrame<'_> {
+    fn conditioning(&self) -> &Conditioning {
+        &self.wo
+    }
+
+    fn energies(&self) -> [Rgb; LOBE_COUNT] {
+        self.energy
+    }
+
+    fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
+        let p = &self.bcsdf.params;
+        let prof = self.bcsdf.profiles;
+        let m = self.long.eval(prof, sin_i, cos_i, phi);
+        let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
+        let mut value = [Rgb::ZERO; LOBE_COUNT];
+        let mut pdf = 0.0;
+        for node in &self.nodes {
+            let mut lobe = [0.0; LOBE_COUNT];
+            for j in 0..3 {
+                lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
+            }
+            if let Some(cn) = &node.cn {
+                lobe[3] = m[3] * prof.azimuthal_pdf(cn, phi - node.shift[0], node.mirrored);
+                lobe[4] = m[4] * prof.azimuthal_pdf(cn, phi - node.shift[1], node.mirrored);
+            }
+            lobe[5] = m[5] / TAU;
+            let select = if self.node_total > 0.0 { node.weight / self.node_total } else { 0.0 };
+            for j in 0..LOBE_COUNT {
+                value[j] += node.energy[j] * (node.quad * lobe[j]);
+                pdf += select * node.select[j] * lobe[j];
+            }
+        }
+        (value, pdf)
     }
 }
 

@@ -260,6 +260,12 @@ impl Row {
         while k + 1 < n && c[k + 1] <= target {
             k += 1;
         }
+        // u → 1 can round `target` up to the total: then the search ends on the last segment,
+        // which may hold no mass; step back to the last one that does.
+        while k > 0 && !(c[k + 1] > c[k]) {
+            k -= 1;
+        }
+        let target = target.min(c[k + 1]);
         let (p0, p1) = (self.values[k][3 * TABULATED + j] as f64, self.values[(k + 1) % n][3 * TABULATED + j] as f64);
         let x = invert_linear_segment(p0, p1, (target - c[k]) / dphi);
         -PI + (k as f64 + x) * dphi
