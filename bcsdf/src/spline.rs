@@ -77,27 +77,15 @@ impl AzimuthalSpline {
     pub fn sample(&self, u: f64) -> f64 {
         let (sign, u) = if u < 0.5 { (-1.0, 2.0 * u) } else { (1.0, 2.0 * u - 1.0) };
         let target = u * 0.5;
-        // The segment holding `target`; when rounding leaves it at the very top (u → 1), the last
-        // segment with mass, not the last segment, which may have none (a direction of pdf 0:
-        // `tests --bin stress`, AggregatedBcsdf, u = 1 − ε).
         let mut acc = 0.0;
-        let (mut i, mut acc_i) = (None, 0.0);
-        let mut last = None;
+        let mut i = SEGMENTS - 1;
         for (k, &s) in self.seg.iter().enumerate() {
-            if s > 0.0 {
-                last = Some((k, acc));
-                if target < acc + s {
-                    (i, acc_i) = (Some(k), acc);
-                    break;
-                }
+            if target < acc + s || k == SEGMENTS - 1 {
+                i = k;
+                break;
             }
             acc += s;
         }
-        let (i, acc) = match (i, last) {
-            (Some(k), _) => (k, acc_i),
-            (None, Some(l)) => l,
-            (None, None) => (SEGMENTS - 1, acc - self.seg[SEGMENTS - 1]),
-        };
         let want = (target - acc).clamp(0.0, self.seg[i]);
         let (y0, y1, m0, m1) = (self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]);
         // Bisection on the monotone CDF, refined by Newton steps where they stay bracketed.
@@ -179,6 +167,19 @@ mod tests {
                 assert!((s.eval(PI / 2.0) / y[2] - ratio).abs() < 1e-9 * ratio);
             }
             assert!((s.eval(1.0) - s.eval(-1.0)).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn extreme_uniforms_never_land_where_the_density_is_zero() {
+        // Control values zero toward φ = ±π (y0, y1): the outer segments hold no mass, and u at
+        // either end must still draw a φ of positive density.
+        for y in [[0.0, 0.0, 0.4, 1.2, 2.0], [0.0, 0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0, 0.0]] {
+            let s = AzimuthalSpline::new(y);
+            for u in [0.0, 1e-300, 0.5, 0.5 - 1e-17, crate::sampling::ONE_MINUS_EPSILON, 1.0 - f64::EPSILON] {
+                let phi = s.sample(u);
+                assert!(phi.is_finite() && s.eval(phi) > 0.0, "{y:?}, u {u:e}: φ {phi} has density 0");
+            }
         }
     }
 
