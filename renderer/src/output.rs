@@ -94,6 +94,18 @@ pub fn read_exr_bytes(bytes: &[u8]) -> Result<(u32, u32, Vec<Rgb>)> {
         if pixels > 1024 * bytes.len() as u128 {
             bail!("the data window {w} × {ht} declares {pixels} pixels, far more than a {}-byte file can hold", bytes.len());
         }
+        // A block is decompressed into a buffer of its declared size, whatever the data window:
+        // a 1 × 1 image with 2²⁶ × 64 tiles made a 430-byte file allocate 128 MiB before `exr`
+        // refused it (`tests --bin fuzz`, exr, seed 1). No EXR codec packs more than deflate's
+        // 1032:1, so a block larger than that ratio allows cannot be in the file.
+        let block_pixels = match h.blocks {
+            exr::meta::BlockDescription::Tiles(t) => t.tile_size.0 as u128 * t.tile_size.1 as u128,
+            exr::meta::BlockDescription::ScanLines => h.compression.scan_lines_per_block() as u128 * w as u128,
+        };
+        let block_bytes = block_pixels * h.channels.bytes_per_pixel as u128;
+        if block_bytes > 1032 * bytes.len() as u128 + (1 << 20) {
+            bail!("the header declares blocks of {block_bytes} bytes, far more than a {}-byte file can hold", bytes.len());
+        }
     }
     let img = read()
         .no_deep_data()

@@ -224,3 +224,20 @@ fn rejections_name_what_is_wrong() {
     assert!(!rejected(exr.run(&bad)).is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The two EXR findings of issue 14 (seed 1, inputs 36134 and 173249): a 1 × 1 tiled image whose
+/// header declares 2²⁶-pixel tiles made `exr` allocate 128–192 MiB before refusing the file. The
+/// declared block size is now checked against what the file could hold, before `exr` reads it.
+#[test]
+fn regression_exr_huge_tiles_are_refused_before_allocating() {
+    let dir = scratch("exr-tiles");
+    let exr = readers::ExrReader::new(&dir);
+    for index in [36134, 173249] {
+        let input = fuzz::input_at(&exr, 1, index);
+        fuzz::alloc::reset_largest();
+        let e = rejected(exr.run(&input));
+        assert!(fuzz::alloc::largest() < 1 << 20, "input {index}: {} bytes allocated", fuzz::alloc::largest());
+        assert!(e.starts_with("the header declares blocks of ") && e.contains("far more than a"), "input {index}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
