@@ -46,7 +46,7 @@ fn fiber_params() -> impl Strategy<Value = FiberParams> {
 
 /// A unit direction: sin θ in [−1, 1] with the poles and their neighbourhood drawn often, φ anywhere.
 fn direction() -> impl Strategy<Value = Vec3> {
-    let sin_t = prop_oneof![4 => -1.0f64..=1.0, 1 => Just(1.0), 1 => Just(-1.0), 1 => (0.999_999f64..1.0), 1 => (-1.0f64..-0.999_999)];
+    let sin_t = prop_oneof![4 => -1.0f64..=1.0, 1 => Just(1.0), 1 => Just(-1.0), 1 => 0.999_999f64..1.0, 1 => -1.0f64..-0.999_999];
     (sin_t, -PI..=PI).prop_map(|(s, p)| dir(s, p))
 }
 
