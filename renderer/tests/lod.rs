@@ -360,3 +360,58 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
         assert_eq!(h.crossing, 1.0);
     }
 }
+
+/// The product of A_d over every aggregate a ray crosses before `tmax` (0 at an opaque hit): what
+/// the shadow-ray estimator must average to, walked deterministically.
+fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, skip: &renderer::scene::Skip) -> f64 {
+    use renderer::scene::HitKind;
+    let (mut tr, mut travelled, mut r, mut sk) = (1.0, 0.0, *ray, *skip);
+    loop {
+        let Some(h) = scene.intersect(&r, &sk) else { return tr };
+        if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
+            return tr;
+        }
+        let HitKind::Fiber { strand, .. } = h.kind else { return 0.0 };
+        let (n, rho) = scene.aggregate_of(strand, h.prim);
+        if n <= 1 {
+            return 0.0;
+        }
+        tr *= renderer::lod::crossing_transmission(bcsdf::aggregated::direct_transmission(n as f64, rho), h.crossing);
+        travelled += h.t;
+        sk = scene.fiber_skip(&h);
+        r = renderer::geometry::Ray::new(h.p, r.d);
+    }
+}
+
+#[test]
+fn shadow_transmittance_estimates_are_unbiased() {
+    // Delta tracking returns 0 or 1; over many streams its mean is the exact product.
+    use bcsdf::sampling::{Rng, uniform_sphere};
+    use renderer::geometry::Ray;
+    use renderer::lod::ConeState;
+    use renderer::scene::Skip;
+    let scene = build("furball-dense", Method::Aggregated, 8);
+    let mut rng = Rng::new(31);
+    let (mut tested, mut several) = (0, 0);
+    while tested < 40 {
+        let cam = scene.camera().ray(rng.uniform(), rng.uniform(), 1.0);
+        let Some(h) = scene.intersect(&cam, &Skip::NONE) else { continue };
+        let ray = Ray::new(h.p, uniform_sphere(rng.uniform(), rng.uniform()));
+        let skip = scene.fiber_skip(&h);
+        let exact = exact_transmittance(&scene, &ray, f64::INFINITY, &skip);
+        if !(exact > 0.0 && exact < 1.0) {
+            continue;
+        }
+        tested += 1;
+        several += (exact < 0.3) as usize;
+        let n = 4000;
+        let mean = (0..n)
+            .map(|i| renderer::integrator::transmittance(&scene, &ray, f64::INFINITY, &skip, ConeState::default(), &mut Rng::for_stream(5, i)))
+            .inspect(|&t| assert!(t == 0.0 || t == 1.0, "estimate {t}"))
+            .sum::<f64>()
+            / n as f64;
+        let sd = (exact * (1.0 - exact) / n as f64).sqrt();
+        assert!((mean - exact).abs() < 4.5 * sd + 1e-3, "ray {tested}: mean {mean} vs exact {exact} (sd {sd})");
+    }
+    assert!(several > 3, "only {several} rays cross enough fur to test the product");
+}

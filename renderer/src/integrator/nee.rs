@@ -57,31 +57,30 @@ pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from:
     Some(beta * f * ls.radiance * (visible * w / lpdf))
 }
 
-/// Fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit, else the product of
-/// A_d(N, ρ) over the aggregated strands crossed (their direct transport; see [`super::trace`]). Closest-hit
-/// steps instead of one any-hit query, so only the methods with aggregated strands use it. Once
-/// the product falls below [`TRANSMITTANCE_ROULETTE`] each further crossing plays Russian
-/// roulette (survive with probability ½, weight × 2): unbiased, and a shadow ray through dense fur
-/// stops after a few crossings instead of walking through all of them.
+/// An estimate of the fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit,
+/// else the product of A_d(N, ρ) over the aggregated strands crossed (their direct transport; see
+/// [`super::trace`]), estimated by delta tracking: each crossing lets the ray through with
+/// probability A_d and the estimate is 1 if it passes them all, else 0 — unbiased, and the walk
+/// ends at the first crossing that stops it, instead of stepping on until the product is small
+/// (the previous product-then-roulette walk took 1.52× the render time of `aggregated` on
+/// `furball-dense` for 0.0269 against 0.0276 relMSE at 32 spp: renderer README, "Cost of a path
+/// vertex"). Closest-hit steps instead of one any-hit query, so only the methods with aggregated
+/// strands use it.
 pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
-    let (mut tr, mut travelled) = (1.0, 0.0);
+    let mut travelled = 0.0;
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
     loop {
-        let Some(h) = scene.intersect_cone(&r, &sk, cn) else { return tr };
+        let Some(h) = scene.intersect_cone(&r, &sk, cn) else { return 1.0 };
         if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
-            return tr;
+            return 1.0;
         }
         let HitKind::Fiber { strand, .. } = h.kind else { return 0.0 };
         let (n, rho) = scene.aggregate_of(strand, h.prim);
         if n <= 1 {
             return 0.0;
         }
-        tr *= crate::lod::crossing_transmission(direct_transmission(n as f64, rho), h.crossing);
-        if tr < TRANSMITTANCE_ROULETTE {
-            if rng.uniform() < 0.5 {
-                return 0.0;
-            }
-            tr *= 2.0;
+        if rng.uniform() >= crate::lod::crossing_transmission(direct_transmission(n as f64, rho), h.crossing) {
+            return 0.0;
         }
         travelled += h.t;
         cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
@@ -90,6 +89,4 @@ pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: Con
     }
 }
 
-/// Shadow-ray transmittance below which crossings play Russian roulette (see `transmittance`).
-const TRANSMITTANCE_ROULETTE: f64 = 0.1;
 
