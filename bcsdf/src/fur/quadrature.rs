@@ -23,7 +23,7 @@ use crate::medulla::{AzimuthalCorners, MedullaProfiles};
 use crate::sampling::choose;
 use super::directions::{self, Conditioning, LobeSum};
 use super::{LOBE_COUNT, LobeBreakdown};
-use crate::{Bcsdf, BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
+use crate::{BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 
 const MIN_NODES: usize = 16;
 const MAX_NODES: usize = 160;
@@ -92,13 +92,8 @@ fn node_count(beta_n: f64) -> usize {
 
 
 impl Quadrature {
-    /// The model for `params`, using the embedded medulla profiles.
-    pub fn new(params: FiberParams) -> Self {
-        Self::with_profiles(params, MedullaProfiles::embedded())
-    }
-
-    /// The model with explicit profile tables (tests, regenerated tables).
-    pub fn with_profiles(params: FiberParams, profiles: &'static MedullaProfiles) -> Self {
+    /// The model for `params` with profile tables `profiles` (built by [`super::FurBcsdf`]).
+    pub(super) fn with_profiles(params: FiberParams, profiles: &'static MedullaProfiles) -> Self {
         let n = node_count(params.beta_n);
         let raw: Vec<(f64, f64)> = crate::math::gauss_legendre(n)
             .into_iter()
@@ -262,11 +257,6 @@ impl Quadrature {
 }
 
 impl QuadratureFrame<'_> {
-    /// Energy of each lobe for the conditioning direction.
-    pub fn lobe_energies(&self) -> [Rgb; LOBE_COUNT] {
-        self.energy
-    }
-
     /// Directional albedo (sum of the lobe energies).
     pub fn albedo(&self) -> Rgb {
         self.energy.iter().fold(Rgb::ZERO, |a, &b| a + b)
@@ -284,10 +274,6 @@ impl QuadratureFrame<'_> {
 
     pub fn eval(&self, wi: Vec3) -> Rgb {
         self.eval_pdf(wi).0
-    }
-
-    pub fn pdf(&self, wi: Vec3) -> f64 {
-        self.eval_pdf(wi).1
     }
 
     /// Draws a direction from four uniforms (node and lobe; θ; θ; φ) without evaluating it: the
@@ -343,10 +329,6 @@ impl QuadratureFrame<'_> {
         Some(BcsdfSample { wi, value, pdf, lobe })
     }
 
-    /// The conditioning direction's longitudinal angle as (sin, cos).
-    pub fn theta_o(&self) -> (f64, f64) {
-        (self.wo.sin_o, self.wo.cos_o)
-    }
 }
 
 impl LobeSum for QuadratureFrame<'_> {
@@ -385,17 +367,3 @@ impl LobeSum for QuadratureFrame<'_> {
     }
 }
 
-impl Bcsdf for Quadrature {
-    fn eval(&self, wi: Vec3, wo: Vec3) -> Rgb {
-        self.prepare(wo).eval(wi)
-    }
-    fn pdf(&self, wi: Vec3, wo: Vec3) -> f64 {
-        self.prepare(wo).pdf(wi)
-    }
-    fn sample(&self, wo: Vec3, u: [f64; 4]) -> Option<BcsdfSample> {
-        self.prepare(wo).sample(u)
-    }
-    fn albedo(&self, wo: Vec3) -> Rgb {
-        self.prepare(wo).albedo()
-    }
-}
