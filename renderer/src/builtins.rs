@@ -4,8 +4,176 @@
 //!
 //! Units: metres. The furball is hamster sized (a 4 cm radius body with 2.5 cm fur).
 
+/// One animal of [`hamsters`]: a body and a head, each a furred sphere.
+struct Animal {
+    body: ([f64; 3], f64),
+    head: ([f64; 3], f64),
+}
+
+/// A fur colour of [`hamsters`]: the fiber preset and overrides (TOML lines of `[fur.fiber]`)
+/// and the skin's albedo.
+struct Coat {
+    preset: &'static str,
+    fiber: &'static str,
+    skin: [f64; 3],
+}
+
+/// Cream fur: the `light` preset with a tenth of its absorption, so that light scatters through
+/// the pelt many times (the paper's hamsters average 119 bounces a path).
+const CREAM: Coat = Coat { preset: "light", fiber: "sigma_ca = [0.003, 0.006, 0.015]\nsigma_ma = 0.002\n", skin: [0.85, 0.8, 0.72] };
+const DARK: Coat = Coat { preset: "dark", fiber: "", skin: [0.3, 0.25, 0.22] };
+
+/// The paper's regime (its Fig. 1): two hamster-sized animals filling the frame, about 2.8 M
+/// clumped strands of real radius (30 µm undercoat, 40 µm guard hairs), far thinner than a
+/// pixel at the bench resolution.
+fn hamsters(coat: Coat, what: &str) -> String {
+    let animals = [
+        Animal { body: ([-0.045, 0.032, -0.005], 0.032), head: ([-0.012, 0.03, 0.03], 0.022) },
+        Animal { body: ([0.05, 0.03, -0.02], 0.03), head: ([0.032, 0.027, 0.022], 0.02) },
+    ];
+    let mut s = format!(
+        r#"# Two hamsters, {what}: the paper's regime. Dense clumped fur (8000 strands per cm²) of
+# real fiber radius, guard hairs over an undercoat, on a floor under a sky and a lamp.
+[render]
+width = 128
+height = 96
+spp = 16
+
+[camera]
+from = [0.0, 0.085, 0.2]
+to = [0.0, 0.028, 0.0]
+fov = 40
+
+[environment]
+top = [0.9, 1.0, 1.15]
+bottom = [0.25, 0.23, 0.2]
+
+[[sphere_light]]
+center = [-0.25, 0.35, 0.3]
+radius = 0.06
+radiance = 20
+
+[[plane]]
+name = "floor"
+point = [0, 0, 0]
+normal = [0, 1, 0]
+albedo = [0.45, 0.42, 0.38]
+"#
+    );
+    for (i, a) in animals.iter().enumerate() {
+        for (part, (c, r), len) in [("body", a.body, 0.012), ("head", a.head, 0.007)] {
+            s.push_str(&format!(
+                r#"
+[[sphere]]
+name = "hamster{i}-{part}"
+center = {c:?}
+radius = {r:?}
+albedo = {skin:?}
+
+[[fur]]
+on = "hamster{i}-{part}"
+density = 8000
+segments = 6
+length = {len:?}
+length_jitter = 0.3
+radius_um = 30
+taper = 0.7
+randomness = 0.1
+droop = 0.5
+seed = {seed}
+preset = "{preset}"
+
+[fur.fiber]
+{fiber}
+[fur.clump]
+size = 64
+attraction = 0.8
+exponent = 0.7
+stray = 0.05
+
+[fur.guard]
+fraction = 0.05
+length = {glen:?}
+length_jitter = 0.2
+radius_um = 40
+attraction = 0.6
+
+[fur.guard.fiber]
+{fiber}"#,
+                seed = 10 * i + if part == "body" { 1 } else { 2 },
+                glen = (len * 1.4f64 * 1e4).round() / 1e4,
+                preset = coat.preset,
+                fiber = coat.fiber,
+                skin = coat.skin,
+            ));
+        }
+    }
+    s
+}
+
+/// A flat patch of dense clumped white fur (a tenth of `light`'s absorption and less) lit from
+/// the side: the longest paths.
+fn pelt_dense() -> String {
+    r#"# A flat 4 cm patch of dense clumped white fur (20000 strands per cm², 30 µm fibers) lit from
+# the side by a low sun: paths scatter through the pelt many times.
+[render]
+width = 160
+height = 120
+spp = 16
+
+[camera]
+from = [0.0, 0.035, 0.05]
+to = [0.0, 0.0, 0.0]
+fov = 40
+
+[environment]
+radiance = 0.1
+
+[[directional]]
+direction = [1.0, 0.35, 0.2]
+irradiance = 4.0
+
+[[plane]]
+name = "skin"
+point = [0, 0, 0]
+normal = [0, 1, 0]
+size = 0.04
+albedo = 0.9
+
+[[plane]]
+name = "table"
+point = [0, -0.001, 0]
+normal = [0, 1, 0]
+albedo = 0.3
+
+[[fur]]
+on = "skin"
+density = 20000
+segments = 6
+length = 0.02
+length_jitter = 0.3
+radius_um = 30
+taper = 0.7
+randomness = 0.25
+droop = 0.6
+seed = 3
+preset = "light"
+
+[fur.fiber]
+sigma_ca = [0.0005, 0.001, 0.003]
+sigma_ma = 0.0005
+
+[fur.clump]
+size = 64
+attraction = 0.8
+exponent = 0.7
+stray = 0.05
+"#
+    .to_string()
+}
+
 /// Names accepted by [`builtin`].
-pub const BUILTIN_NAMES: [&str; 12] = [
+pub const BUILTIN_NAMES: [&str; 15] = [
     "furball",
     "furball-large",
     "furball-dense",
@@ -16,12 +184,21 @@ pub const BUILTIN_NAMES: [&str; 12] = [
     "critters",
     "critters-large",
     "critters-dense",
+    "hamsters",
+    "hamsters-dark",
+    "pelt-dense",
     "furnace",
     "lambert",
 ];
 
 /// The TOML text of a built-in scene, or `None`.
 pub fn builtin(name: &str) -> Option<String> {
+    match name {
+        "hamsters" => return Some(hamsters(CREAM, "cream fur")),
+        "hamsters-dark" => return Some(hamsters(DARK, "dark fur: paths are short, level of detail pays less")),
+        "pelt-dense" => return Some(pelt_dense()),
+        _ => {}
+    }
     let (base, large, dense) = if let Some(b) = name.strip_suffix("-large") {
         (b, true, false)
     } else if let Some(b) = name.strip_suffix("-dense").filter(|b| *b == "furball" || *b == "critters") {

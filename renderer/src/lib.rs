@@ -62,6 +62,8 @@ pub struct Stats {
     pub rays_traced: u64,
     pub rays_per_s: f64,
     pub average_bounces_per_path: f64,
+    /// Over the paths whose camera ray meets fur first.
+    pub fur_bounces_per_path: f64,
     pub depth_limited_paths: u64,
     /// Fur method and group size K (absent for `reference`).
     pub method: lod::Method,
@@ -81,6 +83,8 @@ pub struct Stats {
     pub source_strands: u64,
     /// Seconds spent grouping strands and building aggregated strands.
     pub lod_build_s: f64,
+    /// Growing the fur.
+    pub groom_s: f64,
     /// `aggregated`: which network shaded the aggregates.
     pub model: Option<ModelInfo>,
     pub segments: u64,

@@ -151,13 +151,14 @@ struct MethodBenchArgs {
     /// Samples per pixel of the method renders, ascending.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
     spp: Vec<u32>,
-    /// Samples per pixel of the ground truth (reference method).
+    /// Samples per pixel of the ground truth (reference method), even: rendered as two
+    /// independent halves of GT_SPP/2 spp whose difference measures its noise.
     #[arg(long, default_value_t = 256)]
     gt_spp: u32,
-    /// Seed of the ground truth.
+    /// Seed of the ground truth's first half (the second's is derived from it).
     #[arg(long, default_value_t = 0)]
     gt_seed: u64,
-    /// Seed of the method renders (must differ from --gt-seed).
+    /// Seed of the method renders (must differ from the ground truth's seeds).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Maximum scattering events per path.
@@ -181,7 +182,9 @@ struct MethodBenchArgs {
     /// Network evaluation at aggregated hits.
     #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]
     inference: InferenceMode,
-    /// Output folder (the ground truth is cached in its `cache/`) [default: bench/SCENE].
+    /// Output folder: the report, its keyed ground truth (ground-truth.exr, its halves and
+    /// ground-truth.json, reused by a later run with the same settings) and the render cache
+    /// `cache/` [default: bench/SCENE].
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// No progress bar or per-render lines.
@@ -344,16 +347,18 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     let scene_build_s = t_build.elapsed().as_secs_f64();
     if !a.quiet {
         eprintln!(
-            "{} ({:?}): {} strands ({} grown), {} segments, {} triangles; BVH {} nodes, {:.1} MiB, built in {:.3} s",
+            "{} ({:?}): {} strands ({} grown in {:.2} s), {} segments, {} triangles; BVH {} nodes, {:.1} MiB, built in {:.3} s; scene built in {:.2} s",
             loaded.name,
             a.method,
             scene.strand_count(),
             scene.source_strands(),
+            scene.timings().groom_s,
             scene.strands().segments.len(),
             scene.surfaces().triangles.len(),
             scene.bvh().node_count(),
             scene.bvh().bytes() as f64 / (1 << 20) as f64,
-            scene.timings().bvh_s
+            scene.timings().bvh_s,
+            scene_build_s
         );
     }
     if !a.quiet && a.method == Method::Lod {
@@ -404,6 +409,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         rays_traced: rays,
         rays_per_s: if img.render_s > 0.0 { rays as f64 / img.render_s } else { 0.0 },
         average_bounces_per_path: if c.paths > 0 { c.bounces as f64 / c.paths as f64 } else { 0.0 },
+        fur_bounces_per_path: c.fur_bounces_per_path(),
         depth_limited_paths: c.depth_limited_paths,
         method: a.method,
         group_size: matches!(a.method, Method::Naive | Method::Aggregated).then_some(a.group_size),
@@ -417,6 +423,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         strands: scene.strand_count(),
         source_strands: scene.source_strands(),
         lod_build_s: scene.timings().lod_s,
+        groom_s: scene.timings().groom_s,
         model: model_info,
         segments: scene.strands().segments.len() as u64,
         triangles: scene.surfaces().triangles.len() as u64,
@@ -435,11 +442,12 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     output::write_atomic(&json, |tmp| std::fs::write(tmp, &text).with_context(|| format!("cannot write {}", json.display())))?;
     if !a.quiet {
         eprintln!(
-            "{} spp in {:.2} s: {:.2} Mrays/s, {:.1} bounces/path; wrote {}, {}, {}",
+            "{} spp in {:.2} s: {:.2} Mrays/s, {:.1} bounces/path ({:.1} where fur is seen); wrote {}, {}, {}",
             s.spp,
             img.render_s,
             stats.rays_per_s / 1e6,
             stats.average_bounces_per_path,
+            stats.fur_bounces_per_path,
             png.display(),
             exr.display(),
             json.display()
@@ -548,10 +556,17 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
     })?;
     pb.finish_and_clear();
     if !a.quiet {
+        eprintln!(
+            "ground truth noise (two halves): {:.4e} relMSE, {:.3} of the smallest measured relMSE{}",
+            s.ground_truth_noise,
+            s.ground_truth_noise_ratio,
+            if s.ground_truth_noise_high { " (above 1/10: raise --gt-spp)" } else { "" }
+        );
         for m in &s.methods {
-            eprintln!("{:<13} equal quality: {}; equal time: {}", m.method.name(), m.equal_quality_text, m.equal_time_text);
+            let paper = m.paper.last().map_or("–".to_string(), |p| format!("{:.2}× at {} spp", p.speedup, p.spp));
+            eprintln!("{:<13} equal quality (paper): {paper}; equal quality (target): {}; equal time: {}", m.method.name(), m.equal_quality_text, m.equal_time_text);
         }
-        eprintln!("wrote {}/{{bench.csv,bench.svg,summary.json,index.html}}", output.display());
+        eprintln!("wrote {}/{{bench.csv,bench.svg,speedup.svg,summary.json,table.md,index.html,ground-truth.exr}}", output.display());
         eprintln!("reproduce: {}", cfg.command);
     }
     Ok(0)

@@ -423,15 +423,62 @@ fn default_preset() -> String {
     "red-fox".into()
 }
 
+/// How many strands a `[[fur]]` asset grows: a number, or a density per cm² of the surface it
+/// grows on (resolved when the scene is built and the surface's area is known).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StrandCount {
+    Total(u32),
+    PerCm2(f64),
+}
+
+impl StrandCount {
+    /// The strand count on a surface of `area` m² (rounded; at least 1 for any positive area).
+    pub fn on_area(self, area: f64) -> f64 {
+        match self {
+            StrandCount::Total(n) => n as f64,
+            StrandCount::PerCm2(d) => (d * area * 1e4).round().max(1.0),
+        }
+    }
+}
+
+/// Clumping (`[fur.clump]`): strands gather around guide strands, one guide per `size` strands
+/// on average; a strand's nearest guide is its clump. Each vertex at parameter t (0 at the root,
+/// 1 at the tip) moves toward the guide's vertex at the same t by `attraction` · t^`exponent`
+/// (Blender's child clumping, Yeti's tip attraction). Clumped strands copy their guide's shape
+/// from their own root, scaled to their length; a `stray` fraction of them is not attracted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClumpSpec {
+    pub size: u32,
+    pub attraction: f64,
+    pub exponent: f64,
+    pub stray: f64,
+}
+
+/// The second population of a `[[fur]]` asset (`[fur.guard]`): guard hairs, longer and
+/// thicker than the undercoat, with their own material. `fraction` of the asset's strands are
+/// guard hairs; they root among the undercoat and, in a clumped asset, follow the same guides
+/// with their own `attraction` (0 by default: guard hairs stand out of the clumps).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GuardSpec {
+    pub fraction: f64,
+    pub length: f64,
+    pub length_jitter: f64,
+    pub radius: f64,
+    pub attraction: f64,
+    pub material: FiberParams,
+}
+
 /// Fur grown on a named surface (a sphere, a finite plane or a mesh).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, try_from = "RawFur")]
 pub struct FurSpec {
     pub on: String,
-    pub count: u32,
+    /// Strands of both populations together.
+    pub count: StrandCount,
     pub segments: u32,
     pub length: f64,
     pub length_jitter: f64,
+    /// Root radius in metres (from `radius` or `radius_um`).
     pub radius: f64,
     pub taper: f64,
     pub randomness: f64,
@@ -442,19 +489,24 @@ pub struct FurSpec {
     pub droop: f64,
     pub seed: u64,
     pub material: FiberParams,
+    pub clump: Option<ClumpSpec>,
+    pub guard: Option<GuardSpec>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFur {
     on: String,
-    count: Count,
+    count: Option<Count>,
+    /// Strands per cm² of skin.
+    density: Option<Positive>,
     #[serde(default = "default_segments")]
     segments: Count,
     length: Positive,
     #[serde(default = "zero")]
     length_jitter: Unit,
-    radius: Positive,
+    radius: Option<Positive>,
+    radius_um: Option<Positive>,
     #[serde(default = "default_taper")]
     taper: Unit,
     #[serde(default = "default_randomness")]
@@ -475,6 +527,51 @@ struct RawFur {
     preset: String,
     #[serde(default)]
     fiber: FiberOverrides,
+    clump: Option<RawClump>,
+    guard: Option<RawGuard>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawClump {
+    size: Count,
+    #[serde(default = "default_attraction")]
+    attraction: Unit,
+    #[serde(default = "one")]
+    exponent: Positive,
+    #[serde(default = "zero")]
+    stray: Unit,
+}
+
+fn default_attraction() -> Unit {
+    Unit(0.8)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGuard {
+    fraction: Unit,
+    length: Positive,
+    #[serde(default = "zero")]
+    length_jitter: Unit,
+    radius: Option<Positive>,
+    radius_um: Option<Positive>,
+    #[serde(default = "zero")]
+    attraction: Unit,
+    preset: Option<String>,
+    #[serde(default)]
+    fiber: FiberOverrides,
+}
+
+/// `radius` (metres) or `radius_um` (micrometres): exactly one. `what` prefixes the field names
+/// (`` or `guard.`).
+fn one_radius(radius: Option<Positive>, radius_um: Option<Positive>, what: &str) -> Result<f64, String> {
+    match (radius, radius_um) {
+        (Some(r), None) => Ok(r.0),
+        (None, Some(u)) => Ok(u.0 * 1e-6),
+        (Some(_), Some(_)) => Err(format!("give either `{what}radius` (metres) or `{what}radius_um` (micrometres), not both")),
+        (None, None) => Err(format!("missing the fiber radius: give `{what}radius` (metres) or `{what}radius_um` (micrometres)")),
+    }
 }
 
 fn default_segments() -> Count {
@@ -511,17 +608,36 @@ impl TryFrom<RawFur> for FurSpec {
         if r.taper.0 <= 0.0 {
             return Err("`taper` (tip radius / root radius) must be > 0".into());
         }
-        if r.radius.0 * 2.0 >= r.length.0 {
-            return Err(format!("`radius` ({}) must be less than half the `length` ({})", r.radius.0, r.length.0));
+        let count = match (r.count, r.density) {
+            (Some(c), None) => StrandCount::Total(c.0),
+            (None, Some(d)) => StrandCount::PerCm2(d.0),
+            (Some(_), Some(_)) => return Err("give either `count` (strands) or `density` (strands per cm²), not both".into()),
+            (None, None) => return Err("missing the strand count: give `count` (strands) or `density` (strands per cm²)".into()),
+        };
+        let radius = one_radius(r.radius, r.radius_um, "")?;
+        if radius * 2.0 >= r.length.0 {
+            return Err(format!("`radius` ({radius}) must be less than half the `length` ({})", r.length.0));
         }
         let material = fur_material(&r.preset, &r.fiber)?;
+        let clump = r.clump.map(|c| ClumpSpec { size: c.size.0, attraction: c.attraction.0, exponent: c.exponent.0, stray: c.stray.0 });
+        let guard = match r.guard {
+            None => None,
+            Some(g) => {
+                let gr = one_radius(g.radius, g.radius_um, "guard.")?;
+                if gr * 2.0 >= g.length.0 {
+                    return Err(format!("`guard.radius` ({gr}) must be less than half the `guard.length` ({})", g.length.0));
+                }
+                let material = fur_material(g.preset.as_deref().unwrap_or(&r.preset), &g.fiber).map_err(|e| format!("guard: {e}"))?;
+                Some(GuardSpec { fraction: g.fraction.0, length: g.length.0, length_jitter: g.length_jitter.0, radius: gr, attraction: g.attraction.0, material })
+            }
+        };
         Ok(FurSpec {
             on: r.on,
-            count: r.count.0,
+            count,
             segments: r.segments.0,
             length: r.length.0,
             length_jitter: r.length_jitter.0,
-            radius: r.radius.0,
+            radius,
             taper: r.taper.0,
             randomness: r.randomness.0,
             curl_radius: r.curl_radius.0,
@@ -531,6 +647,8 @@ impl TryFrom<RawFur> for FurSpec {
             droop: r.droop.0,
             seed: r.seed,
             material,
+            clump,
+            guard,
         })
     }
 }
@@ -630,7 +748,7 @@ radius = 0.01
     #[test]
     fn good_scene_parses() {
         let s = parse(GOOD, "scene.toml").unwrap();
-        assert_eq!(s.fur[0].count, 100);
+        assert_eq!(s.fur[0].count, StrandCount::Total(100));
         assert_eq!(s.fur[0].segments, 8);
         assert_eq!(s.fur[0].material, FiberParams::preset("red-fox").unwrap());
     }

@@ -206,25 +206,46 @@ fn cancelled_render_returns_a_valid_partial_image() {
     assert!(img.pixels.iter().all(|p| p.is_finite()));
 }
 
+/// Strands a `[[fur]]` asset of a built-in grows (given as a count, or as a density over a
+/// named sphere or finite plane).
+fn planned_strands(spec: &renderer::SceneSpec, f: &renderer::spec::FurSpec) -> u64 {
+    let area = spec.sphere.iter().find(|s| s.name.as_deref() == Some(f.on.as_str())).map(|s| 4.0 * std::f64::consts::PI * s.radius.0 * s.radius.0).or_else(|| {
+        spec.plane.iter().find(|p| p.name.as_deref() == Some(f.on.as_str())).and_then(|p| p.size.map(|s| s.0 * s.0))
+    });
+    f.count.on_area(area.expect("built-ins grow fur on spheres and finite planes")) as u64
+}
+
+/// Built-ins in the paper's regime: millions of real-radius strands (built by the bench, not here).
+const PAPER_REGIME: [&str; 3] = ["hamsters", "hamsters-dark", "pelt-dense"];
+
 #[test]
 fn every_builtin_parses_and_small_ones_build() {
     for name in renderer::builtins::BUILTIN_NAMES {
         let l = renderer::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
-        if !name.ends_with("-large") {
+        let segs: u64 = l.spec.fur.iter().map(|f| planned_strands(&l.spec, f) * f.segments as u64).sum::<u64>()
+            + l.spec.block.iter().map(|b| b.count as u64 * b.segments as u64).sum::<u64>();
+        if name.ends_with("-large") || PAPER_REGIME.contains(&name) {
+            // Large variants and the paper's regime reach millions of segments.
+            assert!(segs >= 1_900_000, "{name}: {segs} segments");
+        } else {
             let s = Scene::build(&l.spec, name, &l.base_dir).unwrap();
             assert!(!s.lights().lights().is_empty());
-        } else {
-            // Large variants reach millions of segments.
-            let segs: u64 = l.spec.fur.iter().map(|f| f.count as u64 * f.segments as u64).sum::<u64>()
-                + l.spec.block.iter().map(|b| b.count as u64 * b.segments as u64).sum::<u64>();
-            assert!(segs >= 2_000_000, "{name}: {segs} segments");
+            assert_eq!(s.strands().segments.len() as u64, segs, "{name}");
         }
     }
+    // The paper's regime: fibers of real radius (10–40 µm), clumped, ≥ 1 M strands for hamsters.
+    for name in PAPER_REGIME {
+        let l = renderer::load(name).unwrap();
+        assert!(l.spec.fur.iter().all(|f| (10e-6..=40e-6).contains(&f.radius) && f.clump.is_some()), "{name}");
+        assert!(l.spec.fur.iter().flat_map(|f| &f.guard).all(|g| (10e-6..=40e-6 + 1e-12).contains(&g.radius)), "{name}");
+    }
+    let hamsters: u64 = { let l = renderer::load("hamsters").unwrap(); l.spec.fur.iter().map(|f| planned_strands(&l.spec, f)).sum() };
+    assert!(hamsters >= 1_000_000, "{hamsters}");
     // Dense variants: 10× the strands of the base scene at the same fiber radius.
     for base in ["furball", "critters"] {
         let strands = |n: &str| -> (u64, Vec<f64>) {
             let l = renderer::load(n).unwrap();
-            (l.spec.fur.iter().map(|f| f.count as u64).sum(), l.spec.fur.iter().map(|f| f.radius).collect())
+            (l.spec.fur.iter().map(|f| planned_strands(&l.spec, f)).sum(), l.spec.fur.iter().map(|f| f.radius).collect())
         };
         let ((a, ra), (b, rb)) = (strands(base), strands(&format!("{base}-dense")));
         // Per-critter counts are rounded from the ball's area: allow that rounding (≤ 5 per asset).

@@ -1,6 +1,7 @@
 //! Cross-section statistics of aggregated strands: where the member fibers of a renderer
 //! aggregate sit inside it. The simulator's bundles must look like these (issue 3), so this
-//! measures, for the grouping of [`renderer::lod::group_by_root`], at every vertex of every group:
+//! measures, for the grouping of [`renderer::lod::group_strands`] (which follows the groom's
+//! clumps where an asset has them), at every vertex of every group:
 //! - the natural density ρ = N r̄² / R², with R the covering radius (largest distance of a member
 //!   from the mean centreline, perpendicular to it, plus the member's radius);
 //! - the radial profile: the members' distances s/R in ten equal-area rings of the covering disk
@@ -59,8 +60,10 @@ pub struct CrossSection {
     pub rho_q10: f64,
     pub rho_median: f64,
     pub rho_q90: f64,
-    /// Fraction of vertices whose natural density is below 0.05 (the network's floor).
+    /// Fraction of vertices whose natural density is below 0.05 (the network's floor) and
+    /// above 0.6 (its ceiling): the renderer clamps those.
     pub below_floor: f64,
+    pub above_ceiling: f64,
     /// Fraction of members per equal-area ring (sums to 1).
     pub rings: [f64; RINGS],
     /// Mean of (s/R)² over members: ½ for a uniform disk, ⅓ for the clumped 1 − (s/R)² profile.
@@ -74,15 +77,22 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Measures the grouping of `assets` (from [`strands`]) into runs of `k` strands.
-pub fn measure(assets: &[Vec<Vec<(Vec3, f64)>>], k: usize) -> CrossSection {
+/// The clump of every grown strand of every fur asset (None for unclumped assets).
+pub fn clumps(scene: &Scene) -> Vec<Option<Vec<u32>>> {
+    scene.fur().iter().map(|a| a.clumps.clone()).collect()
+}
+
+/// Measures the grouping of `assets` (from [`strands`]; their clumps from [`clumps`], or none)
+/// into aggregates of about `k` strands.
+pub fn measure(assets: &[Vec<Vec<(Vec3, f64)>>], clumps: &[Option<Vec<u32>>], k: usize) -> CrossSection {
     let mut rhos = Vec::new();
     let mut rings = [0.0f64; RINGS];
     let (mut s2, mut members) = (0.0, 0usize);
     let mut groups = 0;
-    for strands in assets {
+    for (a, strands) in assets.iter().enumerate() {
         let roots: Vec<Vec3> = strands.iter().map(|s| s.first().map_or(Vec3::ZERO, |v| v.0)).collect();
-        for g in renderer::lod::group_by_root(&roots, k) {
+        let ids = clumps.get(a).and_then(|c| c.as_deref());
+        for g in renderer::lod::group_strands(&roots, ids, k) {
             groups += 1;
             if g.len() < 2 {
                 continue;
@@ -124,6 +134,7 @@ pub fn measure(assets: &[Vec<Vec<(Vec3, f64)>>], k: usize) -> CrossSection {
         rho_median: quantile(&rhos, 0.5),
         rho_q90: quantile(&rhos, 0.9),
         below_floor: rhos.iter().filter(|&&r| r < bcsdf::aggregated::RHO_DOMAIN.0).count() as f64 / rhos.len().max(1) as f64,
+        above_ceiling: rhos.iter().filter(|&&r| r > bcsdf::aggregated::RHO_DOMAIN.1).count() as f64 / rhos.len().max(1) as f64,
         rings: rings.map(|r| r / total.max(1.0)),
         mean_s2: s2 / members.max(1) as f64,
     }
@@ -147,7 +158,7 @@ mod tests {
     #[test]
     fn a_uniform_disk_has_flat_rings_and_its_own_density() {
         let (n, radius, r) = (4000, 0.01, 1e-5);
-        let c = measure(&[disk_strands(n, radius, r, 3)], n);
+        let c = measure(&[disk_strands(n, radius, r, 3)], &[], n);
         assert_eq!((c.groups, c.samples), (1, 4));
         for (i, f) in c.rings.iter().enumerate() {
             assert!((f - 0.1).abs() < 0.015, "ring {i}: {f}");
@@ -161,7 +172,7 @@ mod tests {
 
     #[test]
     fn single_strand_groups_are_not_measured() {
-        let c = measure(&[disk_strands(5, 0.01, 1e-5, 1)], 1);
+        let c = measure(&[disk_strands(5, 0.01, 1e-5, 1)], &[], 1);
         assert_eq!((c.groups, c.samples), (5, 0));
         assert!(c.rho_median.is_nan());
     }

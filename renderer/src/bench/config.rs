@@ -62,6 +62,9 @@ impl BenchMethod {
 pub const DEFAULT_METHODS: [BenchMethod; 5] =
     [BenchMethod::Reference, BenchMethod::Naive, BenchMethod::Aggregated, BenchMethod::LodFootprint, BenchMethod::LodBounce];
 
+/// XORed into `--gt-seed` for the seed of the ground truth's second half.
+pub const GT_HALF_SEED_XOR: u64 = 0x9E37_79B9_7F4A_7C15;
+
 /// Everything a bench run depends on.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchConfig {
@@ -70,9 +73,12 @@ pub struct BenchConfig {
     pub height: u32,
     /// The spp series each method is rendered at (ascending, distinct).
     pub spp: Vec<u32>,
+    /// Samples per pixel of the ground truth in all: two independent halves of `gt_spp / 2`
+    /// (even, at least 2).
     pub gt_spp: u32,
+    /// Seed of the ground truth's first half; the second's is [`BenchConfig::gt_half_seeds`].
     pub gt_seed: u64,
-    /// Seed of the method renders (must differ from `gt_seed`).
+    /// Seed of the method renders (must differ from both halves' seeds).
     pub seed: u64,
     pub max_depth: u32,
     pub threads: usize,
@@ -90,6 +96,16 @@ pub struct BenchConfig {
 }
 
 impl BenchConfig {
+    /// The seeds of the ground truth's two halves: `gt_seed` and `gt_seed ^` [`GT_HALF_SEED_XOR`].
+    pub fn gt_half_seeds(&self) -> [u64; 2] {
+        [self.gt_seed, self.gt_seed ^ GT_HALF_SEED_XOR]
+    }
+
+    /// Samples per pixel of each half of the ground truth.
+    pub fn gt_half_spp(&self) -> u32 {
+        self.gt_spp / 2
+    }
+
     /// Checks the settings; the messages name the flags.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 32768 || self.height > 32768 {
@@ -101,11 +117,14 @@ impl BenchConfig {
         if self.spp.windows(2).any(|w| w[0] >= w[1]) {
             bail!("--spp must be strictly increasing, got {:?}", self.spp);
         }
-        if self.gt_spp == 0 {
-            bail!("--gt-spp must be at least 1");
+        if self.gt_spp < 2 || !self.gt_spp.is_multiple_of(2) {
+            bail!("--gt-spp must be an even number >= 2 (the ground truth is two independent halves of --gt-spp / 2 spp each), got {}", self.gt_spp);
         }
         if self.seed == self.gt_seed {
             bail!("--seed and --gt-seed must differ (the ground truth's noise would be correlated with the methods'), both are {}", self.seed);
+        }
+        if self.seed == self.gt_half_seeds()[1] {
+            bail!("--seed must differ from --gt-seed ^ {GT_HALF_SEED_XOR:#x}, the seed of the ground truth's second half, both are {}", self.seed);
         }
         if self.methods.is_empty() {
             bail!("--methods must name at least one method");

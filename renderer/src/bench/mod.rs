@@ -3,8 +3,11 @@
 //! (seconds, relMSE) curves into speed-ups, `report.rs` writes the CSV, chart, HTML and Markdown,
 //! `traversal.rs` is the BVH throughput bench (`renderer bench-bvh`).
 //!
-//! Invariants: the methods render with another seed than the ground truth (independent noise);
-//! a render counts as done once its EXR exists in `cache/`, so an interrupted run resumes. The
+//! Invariants: the methods render with another seed than either half of the ground truth
+//! (independent noise); the ground truth is two independent halves whose difference measures its
+//! own noise, which is subtracted from every relMSE before any speed-up, fit or plot; a render
+//! counts as done once its EXR exists in `cache/`, so an interrupted run resumes; a report folder
+//! keeps its keyed ground truth (`ground-truth.{exr,json}`, halves `-a`/`-b`) and reuses it. The
 //! definitions of every figure in a report are in `docs/bench.md`.
 
 mod cache;
@@ -15,11 +18,11 @@ mod stats;
 mod summary;
 mod traversal;
 
-pub use cache::{ground_truth_path, interrupted_message, render_cache_paths, total_tiles};
-pub use config::{BenchConfig, BenchMethod, DEFAULT_METHODS};
+pub use cache::{ground_truth_path, ground_truth_stored, interrupted_message, render_cache_paths, scene_hash, total_tiles, GroundTruthFiles, GroundTruthKey, GroundTruthSidecar};
+pub use config::{BenchConfig, BenchMethod, DEFAULT_METHODS, GT_HALF_SEED_XOR};
 pub use report::markdown_table;
 pub use run::run;
-pub use stats::{bias_floor, error_at, floor_fit, projected_reach, reference_time_for, time_to_reach};
+pub use stats::{bias_floor, corrected_floor, corrected_rel_mse, error_at, floor_fit, ground_truth_noise, projected_reach, reference_time_for, time_to_reach};
 pub use summary::{GroundTruth, MethodSummary, PaperPoint, Reach, Row, Summary};
 pub use traversal::{bench_traversal, BenchResult};
 

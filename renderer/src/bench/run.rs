@@ -1,9 +1,9 @@
 //! The bench's orchestration: the ground truth, then every method at every spp, resumable.
 
-use super::cache::{cached_render, ground_truth_path, interrupted_message, render_cache_paths};
+use super::cache::{as_stored, average_of, cached_render, interrupted_message, render_cache_paths, GroundTruthFiles, GroundTruthImages, GroundTruthKey, GroundTruthSidecar};
 use super::config::{BenchConfig, BenchMethod};
 use super::report::write_outputs;
-use super::stats::{bias_floor, error_at, projected_reach, reference_time_for, time_to_reach};
+use super::stats::{bias_floor, corrected_floor, corrected_rel_mse, error_at, ground_truth_noise, projected_reach, reference_time_for, time_to_reach};
 use super::summary::{GroundTruth, MethodSummary, PaperPoint, Reach, Row, Summary};
 use crate::integrator::{render, Image, Settings};
 use crate::lod::{LodRule, Method};
@@ -11,7 +11,7 @@ use crate::network::ModelInfo;
 use crate::output::{self, write_text};
 use crate::scene::Scene;
 use anyhow::{bail, Context, Result};
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Instant;
 
 fn render_on(pool: &rayon::ThreadPool, scene: &Scene, s: &Settings, cancel: &AtomicBool, tick: &(dyn Fn() + Sync)) -> Image {
@@ -36,34 +36,90 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
     std::fs::create_dir_all(&c.output).with_context(|| format!("cannot create folder {}", c.output.display()))?;
     let settings = |spp: u32, seed: u64| Settings { width: c.width, height: c.height, spp, max_depth: c.max_depth, seed, tile: 16, ..Default::default() };
 
-    // Ground truth: read from the cache or render and cache it.
-    let gt_path = ground_truth_path(c, &loaded.name, &loaded.spec);
-    // Its render time sits next to it, so a cached run can still report it.
-    let gt_time_path = gt_path.with_extension("render_s.txt");
-    let (gt, ground_truth) = if gt_path.exists() && !c.fresh {
-        let (w, h, px) = output::read_exr(&gt_path)?;
-        if (w, h) != (c.width, c.height) {
-            bail!("cached ground truth {} is {w}x{h}, expected {}x{}", gt_path.display(), c.width, c.height);
+    // Ground truth: two independent halves and their average, read from the cache, from the
+    // report folder (a committed report's `ground-truth.*`) or rendered.
+    let key = GroundTruthKey::of(c, &loaded.name, &loaded.spec);
+    let in_cache = GroundTruthFiles::in_cache(c, &loaded.name, &loaded.spec);
+    let in_report = GroundTruthFiles::in_report(c);
+    let mut found = None;
+    if !c.fresh {
+        for (files, source) in [(&in_cache, "cache"), (&in_report, "report")] {
+            match files.load(&key) {
+                Ok((side, images)) => {
+                    found = Some((files.clone(), source, side, images));
+                    break;
+                }
+                // A missing set is the normal first run; anything else is worth a line.
+                Err(why) if files.sidecar.exists() || files.average.exists() => log(&format!("ground truth: not reusing the {source} copy: {why}; rendering it unless another copy matches")),
+                Err(_) => {}
+            }
         }
-        let render_s = std::fs::read_to_string(&gt_time_path).ok().and_then(|t| t.trim().parse::<f64>().ok()).filter(|t| t.is_finite());
-        log(&format!("ground truth: cached {}", gt_path.display()));
-        (px, GroundTruth { path: gt_path, cached: true, render_s, spp: c.gt_spp, seed: c.gt_seed })
-    } else {
-        let lod = BenchMethod::Reference.lod(c);
-        let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), lod))?;
-        let img = render_on(&pool, &scene, &settings(c.gt_spp, c.gt_seed), cancel, tick);
-        if img.interrupted {
-            bail!("interrupted while rendering the ground truth (nothing cached yet); run the same command again to start over");
+    }
+    let (files, source, side, images) = match found {
+        Some(hit) => hit,
+        None => {
+            let lod = BenchMethod::Reference.lod(c);
+            let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), lod))?;
+            // The two halves together count as one render's tiles in the progress
+            // ([`super::cache::total_tiles`]): every second tile ticks.
+            let tiles = AtomicU64::new(0);
+            let half_tick = || {
+                if tiles.fetch_add(1, Ordering::Relaxed) % 2 == 1 {
+                    tick();
+                }
+            };
+            let mut halves = Vec::new();
+            let mut seconds = [0.0; 2];
+            for (i, seed) in c.gt_half_seeds().into_iter().enumerate() {
+                let img = render_on(&pool, &scene, &settings(c.gt_half_spp(), seed), cancel, &half_tick);
+                if img.interrupted {
+                    bail!("interrupted while rendering the ground truth (nothing cached yet); run the same command again to start over");
+                }
+                seconds[i] = img.render_s;
+                halves.push(as_stored(&img.pixels));
+            }
+            let halves: [Vec<bcsdf::Rgb>; 2] = halves.try_into().expect("two halves");
+            let average = average_of(&halves[0], &halves[1]);
+            let noise = ground_truth_noise(&halves[0], &halves[1], &average);
+            let side = GroundTruthSidecar { key: key.clone(), render_s: seconds[0] + seconds[1], half_render_s: seconds, noise };
+            let images = GroundTruthImages { average, halves };
+            in_cache.store(c, &side, &images)?;
+            log(&format!(
+                "ground truth: 2 halves of {} spp (seeds {} and {}) in {:.1} s, cached as {}",
+                c.gt_half_spp(),
+                key.half_seeds[0],
+                key.half_seeds[1],
+                side.render_s,
+                in_cache.average.display()
+            ));
+            (in_cache.clone(), "rendered", side, images)
         }
-        // The time first: a cache entry is complete once its EXR exists.
-        write_text(&gt_time_path, &format!("{}\n", img.render_s))?;
-        output::write_exr(&gt_path, img.width, img.height, &img.pixels)?;
-        log(&format!("ground truth: {} spp in {:.1} s, cached as {}", c.gt_spp, img.render_s, gt_path.display()));
-        // Compared as stored (f32), so a run gives the same errors whether its ground truth was
-        // rendered now or read from the cache.
-        let stored: Vec<bcsdf::Rgb> = img.pixels.iter().map(|p| bcsdf::Rgb(p.0.map(|v| v as f32 as f64))).collect();
-        (stored, GroundTruth { path: gt_path, cached: false, render_s: Some(img.render_s), spp: c.gt_spp, seed: c.gt_seed })
     };
+    match source {
+        "cache" => log(&format!("ground truth: cached {}", files.average.display())),
+        "report" => log(&format!("ground truth: reused {} (its ground-truth.json matches this run; not rendered)", files.average.display())),
+        _ => {}
+    }
+    // The report keeps its own keyed copy, so a committed report re-runs without rendering it.
+    if source != "report" && (source == "rendered" || in_report.sidecar_matching(&key).is_err()) {
+        in_report.store(c, &side, &images)?;
+        log(&format!("ground truth: written to {} (with its halves and ground-truth.json)", in_report.average.display()));
+    }
+    // Recomputed from the images read or rendered (the sidecar's value is for readers).
+    let noise = ground_truth_noise(&images.halves[0], &images.halves[1], &images.average);
+    log(&format!("ground truth noise (two halves): {noise:.4e} relMSE, subtracted from every relMSE"));
+    let ground_truth = GroundTruth {
+        path: files.average.clone(),
+        halves: files.halves.clone(),
+        cached: source != "rendered",
+        source: source.to_string(),
+        render_s: Some(side.render_s).filter(|t| t.is_finite()),
+        spp: c.gt_spp,
+        seed: c.gt_seed,
+        half_spp: c.gt_half_spp(),
+        half_seeds: c.gt_half_seeds(),
+    };
+    let gt = images.average;
     output::write_png(&c.output.join("ground-truth.png"), c.width, c.height, &gt, 0.0, output::ToneMap::Aces)?;
 
     let mut rows = Vec::new();
@@ -78,20 +134,25 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
         builds.push((m, build_s, scene.strand_count(), scene.source_strands(), scene.strands().segments.len() as u64, scene.geometry_bytes() as u64, levels));
         for &spp in &c.spp {
             let (json, exr) = render_cache_paths(c, &loaded.name, &loaded.spec, m, spp);
-            let (row, pixels) = match cached_render(c, &json, &exr, spp == top_spp)? {
-                Some(hit) => hit,
+            // A cached render's errors are recomputed from its image: the cached row may have
+            // been measured against another ground truth (the render key does not cover it).
+            let (mut row, pixels) = match cached_render(c, &json, &exr)? {
+                Some((row, px)) => (row, as_stored(&px)),
                 None => {
                     let img = render_on(&pool, &scene, &settings(spp, c.seed), cancel, tick);
                     if img.interrupted {
                         bail!("{}", interrupted_message(c, rows.len()));
                     }
-                    let met = output::metrics(&img.pixels, &gt);
+                    // Compared as stored (f32), like a cached render.
+                    let pixels = as_stored(&img.pixels);
+                    let met = output::metrics(&pixels, &gt);
                     let k = img.counters;
                     let row = Row {
                         method: m,
                         spp,
                         seconds: img.render_s,
                         rel_mse: met.rel_mse,
+                        rel_mse_corrected: corrected_rel_mse(met.rel_mse, noise),
                         mse: met.mse,
                         bounces_per_path: if k.paths > 0 { k.bounces as f64 / k.paths as f64 } else { 0.0 },
                         strands: scene.strand_count(),
@@ -102,22 +163,26 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
                     };
                     // The row first: a cache entry is complete once its EXR exists.
                     write_text(&json, &(serde_json::to_string(&row)? + "\n"))?;
-                    output::write_exr(&exr, img.width, img.height, &img.pixels)?;
-                    (row, Some(img.pixels))
+                    output::write_exr(&exr, img.width, img.height, &pixels)?;
+                    (row, pixels)
                 }
             };
+            let met = output::metrics(&pixels, &gt);
+            (row.rel_mse, row.mse) = (met.rel_mse, met.mse);
+            row.rel_mse_corrected = corrected_rel_mse(row.rel_mse, noise);
             log(&format!(
-                "{:<13} {:>4} spp: {:>7.2} s, relMSE {:.4e}, {:.2} bounces/path{}",
+                "{:<13} {:>4} spp: {:>7.2} s, relMSE {:.4e} measured, {:.4e} corrected, {:.2} bounces/path{}",
                 m.name(),
                 spp,
                 row.seconds,
                 row.rel_mse,
+                row.rel_mse_corrected,
                 row.bounces_per_path,
                 if row.resumed { " (cached)" } else { "" }
             ));
             rows.push(row);
-            if let (true, Some(px)) = (spp == top_spp, pixels) {
-                finals.push((m, px));
+            if spp == top_spp {
+                finals.push((m, pixels));
             }
         }
     }
@@ -134,18 +199,18 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
         output::write_error_png(&c.output.join(format!("{}-diff.png", m.name())), c.width, c.height, map, diff_scale)?;
     }
 
-    // Speed-ups.
-    let curve = |m: BenchMethod| -> Vec<(f64, f64)> { rows.iter().filter(|r| r.method == m).map(|r| (r.seconds, r.rel_mse)).collect() };
+    // Speed-ups, fits and plots: on the corrected errors.
+    let curve = |m: BenchMethod| -> Vec<(f64, f64)> { rows.iter().filter(|r| r.method == m).map(|r| (r.seconds, r.rel_mse_corrected)).collect() };
     let reference = curve(BenchMethod::Reference);
     let target = reference.last().copied();
     let mut methods = Vec::new();
     for (m, build_s, strands, source_strands, segments, geometry_bytes, levels) in builds {
         let pts = curve(m);
-        let spp_err: Vec<(u32, f64)> = rows.iter().filter(|r| r.method == m).map(|r| (r.spp, r.rel_mse)).collect();
+        let spp_err: Vec<(u32, f64)> = rows.iter().filter(|r| r.method == m).map(|r| (r.spp, r.rel_mse_corrected)).collect();
         let floor = bias_floor(&spp_err);
         let (reach, speedup, at_ref, ratio, eq_text, et_text) = match target {
             Some((t_ref, e_ref)) => {
-                let last = rows.iter().filter(|r| r.method == m).next_back().map(|r| (r.spp, r.seconds));
+                let last = rows.iter().rfind(|r| r.method == m).map(|r| (r.spp, r.seconds));
                 let reach = match (time_to_reach(&pts, e_ref), last) {
                     (Reach::NotReached, Some(last)) => match projected_reach(&spp_err, last, e_ref) {
                         Some((spp, seconds)) => Reach::Projected { seconds, spp },
@@ -175,8 +240,8 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
             .iter()
             .filter(|r| r.method == m)
             .filter_map(|r| {
-                let (reference_seconds, reference_fitted) = reference_time_for(&reference, r.rel_mse)?;
-                (r.seconds > 0.0).then(|| PaperPoint { spp: r.spp, seconds: r.seconds, rel_mse: r.rel_mse, reference_seconds, reference_fitted, speedup: reference_seconds / r.seconds })
+                let (reference_seconds, reference_fitted) = reference_time_for(&reference, r.rel_mse_corrected)?;
+                (r.seconds > 0.0).then(|| PaperPoint { spp: r.spp, seconds: r.seconds, rel_mse: r.rel_mse_corrected, reference_seconds, reference_fitted, speedup: reference_seconds / r.seconds })
             })
             .collect();
         methods.push(MethodSummary {
@@ -197,6 +262,14 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
             equal_time_text: et_text,
         });
     }
+    // How much of the smallest measured error is the ground truth's own noise.
+    let smallest = rows.iter().map(|r| r.rel_mse).filter(|e| e.is_finite() && *e > 0.0).fold(f64::INFINITY, f64::min);
+    let noise_ratio = if smallest.is_finite() { noise / smallest } else { 0.0 };
+    if noise_ratio > 0.1 {
+        log(&format!(
+            "WARNING: the ground truth's noise ({noise:.3e}) is {noise_ratio:.2} of the smallest measured relMSE ({smallest:.3e}), above 1/10: raise --gt-spp"
+        ));
+    }
     let summary = Summary {
         config: c.clone(),
         ground_truth,
@@ -204,8 +277,12 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
         target_seconds: target.map(|t| t.0),
         default_lod_rule: LodRule::default(),
         model: ModelInfo::of(&crate::network::default_model(), None),
-        ground_truth_noise: {
-            let spp_err: Vec<(u32, f64)> = rows.iter().filter(|r| r.method == BenchMethod::Reference).map(|r| (r.spp, r.rel_mse)).collect();
+        ground_truth_noise: noise,
+        ground_truth_noise_ratio: noise_ratio,
+        ground_truth_noise_high: noise_ratio > 0.1,
+        corrected_floor: corrected_floor(noise),
+        reference_floor: {
+            let spp_err: Vec<(u32, f64)> = rows.iter().filter(|r| r.method == BenchMethod::Reference).map(|r| (r.spp, r.rel_mse_corrected)).collect();
             (!spp_err.is_empty()).then(|| bias_floor(&spp_err))
         },
         diff_scale,

@@ -2,10 +2,55 @@
 //! error at a given time, its converged error floor (bias) fitted as relMSE = b + v / spp, and
 //! the time the reference needs to reach any error (the paper's equal-quality speed-up).
 //!
+//! The ground truth's own noise, measured from its two independent halves, and the relMSE
+//! corrected for it ([`ground_truth_noise`], [`corrected_rel_mse`]).
+//!
 //! Invariant: every function is total: empty, flat or non-finite inputs give "not reached",
 //! no projection or a floor of 0, never NaN.
 
 use super::summary::Reach;
+use crate::output::REL_MSE_EPS;
+use bcsdf::Rgb;
+
+/// The ground truth's noise as the relMSE it adds to every comparison, from its two independent
+/// halves `a` and `b` (each half the spp, independent seeds) and the ground truth `gt` = (a + b)/2:
+/// mean over pixels and channels of ((a − b)² / 4) / (gt² + ε), ε = [`REL_MSE_EPS`] (the
+/// denominator of [`crate::output::metrics`]). (a − b)²/4 is an unbiased estimate of the variance
+/// of (a + b)/2 in that pixel. Non-finite terms are skipped; 0 for empty images.
+pub fn ground_truth_noise(a: &[Rgb], b: &[Rgb], gt: &[Rgb]) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for ((p, q), g) in a.iter().zip(b).zip(gt) {
+        for c in 0..3 {
+            let d = p.0[c] - q.0[c];
+            let t = d * d / 4.0 / (g.0[c] * g.0[c] + REL_MSE_EPS);
+            if t.is_finite() {
+                sum += t;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+/// The smallest value [`corrected_rel_mse`] returns for ground-truth noise `noise`:
+/// max(10⁻³ · noise, 10⁻¹²), so the log plots and fits keep a positive error.
+pub fn corrected_floor(noise: f64) -> f64 {
+    let n = if noise.is_finite() { noise.max(0.0) } else { 0.0 };
+    (1e-3 * n).max(1e-12)
+}
+
+/// A measured relMSE less the ground truth's noise `noise` ([`ground_truth_noise`]): the relMSE
+/// against the noise-free image, to first order (E[(x − gt)²] = E[(x − true)²] + Var gt for a
+/// ground truth independent of x). Clamped at [`corrected_floor`]; a non-finite `measured` is
+/// returned as is.
+pub fn corrected_rel_mse(measured: f64, noise: f64) -> f64 {
+    if !measured.is_finite() {
+        return measured;
+    }
+    let n = if noise.is_finite() { noise.max(0.0) } else { 0.0 };
+    (measured - n).max(corrected_floor(n))
+}
 
 /// Points (seconds, relMSE) interpolated linearly in log-log at `x` (a time) between `a` and `b`.
 fn loglog(a: (f64, f64), b: (f64, f64), x: f64) -> f64 {
@@ -108,6 +153,22 @@ pub fn reference_time_for(reference: &[(f64, f64)], e: f64) -> Option<(f64, bool
 mod tests {
     use super::*;
     use super::super::summary::Reach;
+
+    #[test]
+    fn ground_truth_noise_is_the_halves_variance_over_the_metric_denominator() {
+        // One pixel, halves 1 and 3 in every channel: gt = 2, (a − b)²/4 = 1, n = 1 / (4 + ε).
+        let (a, b, gt) = ([Rgb::new(1.0, 1.0, 1.0)], [Rgb::new(3.0, 3.0, 3.0)], [Rgb::new(2.0, 2.0, 2.0)]);
+        assert!((ground_truth_noise(&a, &b, &gt) - 1.0 / (4.0 + REL_MSE_EPS)).abs() < 1e-15);
+        // Identical halves: no noise; empty images: 0.
+        assert_eq!(ground_truth_noise(&gt, &gt, &gt), 0.0);
+        assert_eq!(ground_truth_noise(&[], &[], &[]), 0.0);
+        // Corrected = measured − n, clamped at max(1e-3 n, 1e-12); never negative or NaN.
+        assert!((corrected_rel_mse(0.05, 0.01) - 0.04).abs() < 1e-15);
+        assert_eq!(corrected_rel_mse(0.005, 0.01), 1e-5);
+        assert_eq!(corrected_rel_mse(0.0, 0.0), 1e-12);
+        assert_eq!(corrected_rel_mse(0.02, f64::NAN), 0.02);
+        assert!(corrected_rel_mse(f64::NAN, 0.01).is_nan());
+    }
 
     #[test]
     fn reach_interpolates_in_log_log_and_says_not_reached() {

@@ -12,7 +12,12 @@ pub struct Row {
     pub spp: u32,
     /// Render seconds (scene build excluded).
     pub seconds: f64,
+    /// relMSE against the ground truth as measured (its noise included).
     pub rel_mse: f64,
+    /// `rel_mse` less the ground truth's noise ([`super::stats::corrected_rel_mse`]): what the
+    /// speed-ups, fits, plots and tables use. Recomputed every run (not taken from the cache).
+    #[serde(default)]
+    pub rel_mse_corrected: f64,
     pub mse: f64,
     pub bounces_per_path: f64,
     pub strands: u64,
@@ -45,6 +50,7 @@ pub enum Reach {
 pub struct PaperPoint {
     pub spp: u32,
     pub seconds: f64,
+    /// The render's corrected relMSE (the ground truth's noise subtracted).
     pub rel_mse: f64,
     /// The reference's time to reach `rel_mse` ([`super::stats::reference_time_for`]).
     pub reference_seconds: f64,
@@ -81,13 +87,22 @@ pub struct MethodSummary {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct GroundTruth {
+    /// The average image read or rendered (in `cache/`, or the report's `ground-truth.exr`).
     pub path: PathBuf,
-    /// Whether it was read from the cache (no render).
+    /// Its halves, beside it.
+    pub halves: [PathBuf; 2],
+    /// Whether it was read from disk (no render).
     pub cached: bool,
-    /// Its render seconds (when rendered in this run, or recorded next to the cached file).
+    /// Where it came from: "rendered", "cache" or "report" (the report folder's
+    /// `ground-truth.exr`, e.g. a committed one).
+    pub source: String,
+    /// Render seconds of both halves together (recorded in its sidecar when read back).
     pub render_s: Option<f64>,
     pub spp: u32,
     pub seed: u64,
+    /// Each half: spp and seed.
+    pub half_spp: u32,
+    pub half_seeds: [u64; 2],
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -99,10 +114,18 @@ pub struct Summary {
     pub target_seconds: Option<f64>,
     pub default_lod_rule: LodRule,
     pub model: crate::network::ModelInfo,
-    /// The ground truth's own noise as relMSE seen by the comparisons: the reference's fitted
-    /// error floor (the reference is unbiased, so its floor is what the ground truth's noise
-    /// adds to every relMSE). None without a reference.
-    pub ground_truth_noise: Option<f64>,
+    /// The ground truth's own noise as the relMSE it adds to every comparison, measured from
+    /// its two halves ([`super::stats::ground_truth_noise`]); subtracted from every row.
+    pub ground_truth_noise: f64,
+    /// `ground_truth_noise` / the smallest measured relMSE of the run, and whether it is above
+    /// 1/10 (the ground truth is then too noisy for the table: raise `--gt-spp`).
+    pub ground_truth_noise_ratio: f64,
+    pub ground_truth_noise_high: bool,
+    /// The floor corrected relMSEs are clamped at ([`super::stats::corrected_floor`]).
+    pub corrected_floor: f64,
+    /// The reference's fitted error floor on its corrected errors (≈ 0 for an unbiased
+    /// reference once the ground truth's noise is subtracted). None without a reference.
+    pub reference_floor: Option<f64>,
     pub diff_scale: f64,
     pub rows: Vec<Row>,
     pub methods: Vec<MethodSummary>,

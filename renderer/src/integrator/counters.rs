@@ -11,6 +11,10 @@ pub struct Counters {
     pub paths: u64,
     /// Scattering events, summed over paths.
     pub bounces: u64,
+    /// Paths whose camera ray hits fur first (the pixels that see fur), and their scattering
+    /// events: the bounces per path where fur is seen.
+    pub fur_paths: u64,
+    pub fur_path_bounces: u64,
     /// Paths cut by `max_depth`.
     pub depth_limited_paths: u64,
     /// Samples dropped because they were not finite (should stay 0).
@@ -43,6 +47,8 @@ impl Counters {
         self.shadow_rays += o.shadow_rays;
         self.paths += o.paths;
         self.bounces += o.bounces;
+        self.fur_paths += o.fur_paths;
+        self.fur_path_bounces += o.fur_path_bounces;
         self.depth_limited_paths += o.depth_limited_paths;
         self.invalid_samples += o.invalid_samples;
         self.network_calls += o.network_calls;
@@ -55,6 +61,10 @@ impl Counters {
         for l in 0..4 {
             self.level_hits[l] += o.level_hits[l];
         }
+    }
+    /// Mean scattering events per path over the paths that see fur first (0 without them).
+    pub fn fur_bounces_per_path(&self) -> f64 {
+        if self.fur_paths == 0 { 0.0 } else { self.fur_path_bounces as f64 / self.fur_paths as f64 }
     }
     pub fn rays(&self) -> u64 {
         self.camera_rays + self.extension_rays + self.shadow_rays

@@ -30,6 +30,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
     // The `lod` level choice's path state (unused by the other methods).
     let mut cone = ConeState::default();
     let mut coarsest_hit = 0u8;
+    let mut sees_fur = None;
     c.paths += 1;
     c.camera_rays += 1;
     loop {
@@ -55,6 +56,10 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
                 l += beta * *radiance * w;
             }
             break;
+        }
+        // What the camera ray meets first (an aggregate it passes through counts as fur).
+        if sees_fur.is_none() {
+            sees_fur = Some(matches!(hit.kind, HitKind::Fiber { .. }));
         }
         if bounces >= s.max_depth {
             c.depth_limited_paths += 1;
@@ -135,5 +140,9 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
         c.extension_rays += 1;
     }
     c.bounces += bounces as u64;
+    if sees_fur == Some(true) {
+        c.fur_paths += 1;
+        c.fur_path_bounces += bounces as u64;
+    }
     l
 }

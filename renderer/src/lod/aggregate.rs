@@ -1,9 +1,9 @@
 //! Aggregated strands: neighbouring strands of a fur asset grouped into aggregates of about K
-//! strands along a Morton curve over their roots, each drawn as one thick strand along the
-//! group's mean centreline.
+//! strands along a Morton curve over their roots (or over their clumps, when the asset is
+//! clumped), each drawn as one thick strand along the group's mean centreline.
 //!
-//! Invariants: every strand lands in exactly one group; the groups of every K are cut from the
-//! same Morton order, so they nest ([`ancestor_rank`]); every aggregate covers its members' radii
+//! Invariants: every strand lands in exactly one group; without clumps the groups of every K are
+//! cut from the same Morton order, so they nest ([`ancestor_rank`]); every aggregate covers its members' radii
 //! and stores a density ρ inside the network's domain (a group of one is the strand unchanged,
 //! N = 1, ρ = 1). The rules and their reasons: `docs/lod.md`.
 
@@ -61,6 +61,63 @@ pub fn group_by_root(roots: &[Vec3], k: usize) -> Vec<Vec<u32>> {
     keyed.chunks(k).map(|c| c.iter().map(|&(_, i)| i).collect()).collect()
 }
 
+/// Groups strands into aggregates of about `k` that follow the groom (`docs/lod.md`, "Grouping
+/// rule"): without clumps (`clumps` = None), runs of `k` along the Morton curve over the roots
+/// ([`group_by_root`]). With clumps (each strand's clump id), clumps are visited along the
+/// Morton curve over their mean roots and their members along the curve over theirs; a clump
+/// of more than 1.5 `k` strands is cut into round(C / k) near-equal parts, smaller neighbouring
+/// clumps are merged whole while that brings the group closer to `k`. Every strand appears
+/// exactly once; deterministic.
+pub fn group_strands(roots: &[Vec3], clumps: Option<&[u32]>, k: usize) -> Vec<Vec<u32>> {
+    let k = k.max(1);
+    let Some(ids) = clumps.filter(|c| c.len() == roots.len()) else { return group_by_root(roots, k) };
+    if k == 1 {
+        return group_by_root(roots, 1);
+    }
+    // Members per clump, in Morton order of their roots.
+    let mut members: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
+    for (i, &c) in ids.iter().enumerate() {
+        members.entry(c).or_default().push(i as u32);
+    }
+    let clumps: Vec<Vec<u32>> = members
+        .into_values()
+        .map(|m| {
+            let pts: Vec<Vec3> = m.iter().map(|&i| roots[i as usize]).collect();
+            group_by_root(&pts, 1).into_iter().map(|g| m[g[0] as usize]).collect()
+        })
+        .collect();
+    let means: Vec<Vec3> = clumps.iter().map(|m| m.iter().fold(Vec3::ZERO, |a, &i| a + roots[i as usize]) / m.len() as f64).collect();
+    let mut groups = Vec::new();
+    let mut pending: Vec<u32> = Vec::new();
+    let kf = k as f64;
+    for order in group_by_root(&means, 1) {
+        let m = &clumps[order[0] as usize];
+        let c = m.len();
+        if c as f64 > 1.5 * kf {
+            if !pending.is_empty() {
+                groups.push(std::mem::take(&mut pending));
+            }
+            let parts = (c as f64 / kf).round().max(1.0) as usize;
+            for p in 0..parts {
+                groups.push(m[p * c / parts..(p + 1) * c / parts].to_vec());
+            }
+            continue;
+        }
+        let (now, merged) = (pending.len() as f64, (pending.len() + c) as f64);
+        if !pending.is_empty() && (merged - kf).abs() > (now - kf).abs() {
+            groups.push(std::mem::take(&mut pending));
+        }
+        pending.extend_from_slice(m);
+        if pending.len() >= k {
+            groups.push(std::mem::take(&mut pending));
+        }
+    }
+    if !pending.is_empty() {
+        groups.push(pending);
+    }
+    groups
+}
+
 /// The Morton rank of every point (its position in [`group_by_root`]'s order): the groups of
 /// any K are the consecutive runs of K ranks.
 pub fn morton_ranks(roots: &[Vec3]) -> Vec<u32> {
@@ -90,8 +147,9 @@ pub fn median_width(segments: &[Segment]) -> f64 {
 }
 
 /// Aggregates `strands` strands of `per` segments each (stored strand after strand in
-/// `segments`) into groups of about `k` (`docs/lod.md`, "Aggregated strand").
-pub fn aggregate(asset: usize, segments: &[Segment], strands: usize, k: usize) -> Result<Aggregated, LodError> {
+/// `segments`) into groups of about `k` ([`group_strands`]; `clumps`: each strand's clump, when
+/// the asset is clumped) (`docs/lod.md`, "Aggregated strand").
+pub fn aggregate(asset: usize, segments: &[Segment], strands: usize, k: usize, clumps: Option<&[u32]>) -> Result<Aggregated, LodError> {
     if strands == 0 {
         return Ok(Aggregated::default());
     }
@@ -100,7 +158,7 @@ pub fn aggregate(asset: usize, segments: &[Segment], strands: usize, k: usize) -
     }
     let per = segments.len() / strands;
     let roots: Vec<Vec3> = (0..strands).map(|s| v3(segments[s * per].p0)).collect();
-    let groups = group_by_root(&roots, k);
+    let groups = group_strands(&roots, clumps, k);
     // Vertex k of strand s and its radius.
     let vert = |s: usize, k: usize| -> (Vec3, f64) {
         if k == 0 {
@@ -208,7 +266,7 @@ mod tests {
         let (n, per, r) = (1000, 4, 1e-4);
         let segs = strands(n, per, r);
         for k in [1usize, 8, 64] {
-            let a = aggregate(0, &segs, n, k).unwrap();
+            let a = aggregate(0, &segs, n, k, None).unwrap();
             assert_eq!(a.strand_n.iter().map(|&x| x as usize).sum::<usize>(), n);
             assert_eq!(a.segments.len(), a.strand_n.len() * per);
             assert_eq!(a.seg_rho.len(), a.segments.len());
@@ -236,9 +294,49 @@ mod tests {
     #[test]
     fn ragged_assets_are_named_errors() {
         let s = Segment::new(Vec3::ZERO, 0.1, Vec3::X, 0.1);
-        let e = aggregate(2, &[s, s, s], 2, 8).unwrap_err();
+        let e = aggregate(2, &[s, s, s], 2, 8, None).unwrap_err();
         assert_eq!(e.to_string(), "fur asset 2: 3 segments are not 2 strands of equal segment count");
         assert_eq!(LodOptions { method: Method::Naive, group_size: 0, ..Default::default() }.validate().unwrap_err(), LodError::GroupSize(0));
+    }
+
+    #[test]
+    fn clumped_groups_follow_the_clumps() {
+        let mut rng = bcsdf::sampling::Rng::new(8);
+        // 40 clumps of 3..=30 strands around clump centres on a line.
+        let (mut roots, mut ids) = (Vec::new(), Vec::new());
+        for c in 0..40u32 {
+            let size = 3 + (rng.uniform() * 28.0) as usize;
+            for _ in 0..size {
+                roots.push(Vec3::new(c as f64 + 0.1 * rng.uniform(), 0.0, 0.1 * rng.uniform()));
+                ids.push(c);
+            }
+        }
+        let size_of = |c: u32| ids.iter().filter(|&&i| i == c).count();
+        for k in [1usize, 8, 64] {
+            let g = group_strands(&roots, Some(&ids), k);
+            let mut seen = vec![0; roots.len()];
+            g.iter().flatten().for_each(|&i| seen[i as usize] += 1);
+            assert!(seen.iter().all(|&c| c == 1), "K = {k}");
+            for grp in &g {
+                let mut cs: Vec<u32> = grp.iter().map(|&i| ids[i as usize]).collect();
+                cs.dedup();
+                // A group is part of one clump or whole clumps.
+                if cs.len() > 1 {
+                    for c in &cs {
+                        assert_eq!(grp.iter().filter(|&&i| ids[i as usize] == *c).count(), size_of(*c), "K = {k}");
+                    }
+                } else if k > 1 {
+                    assert!(grp.len() as f64 <= 1.5 * k as f64 || grp.len() == size_of(cs[0]), "K = {k}: {}", grp.len());
+                }
+            }
+            if k == 8 {
+                // Big clumps are cut near K, small ones merged toward it.
+                let mean = roots.len() as f64 / g.len() as f64;
+                assert!((6.0..=12.0).contains(&mean), "{mean}");
+            }
+        }
+        // Without clumps, the Morton runs.
+        assert_eq!(group_strands(&roots, None, 8), group_by_root(&roots, 8));
     }
 
     #[test]

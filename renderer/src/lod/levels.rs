@@ -167,12 +167,13 @@ impl Hierarchy {
 /// position, spread angle α, footprint cap distance D): a ray meets the asset's box after a
 /// path of at least the camera's distance d to the box (a path is never shorter than the
 /// straight line), so its footprints lie in [α·min(d, D), α·D]. Level BVHs are built by the
-/// caller.
+/// caller. `clumps`: each strand's clump when the asset is clumped (the grouping follows them).
 #[allow(clippy::too_many_arguments)]
 pub fn add_asset_levels(
     out: &mut Strands,
     asset: Vec<Segment>,
     count: usize,
+    clumps: Option<&[u32]>,
     first_strand: u32,
     index: usize,
     lod: &LodOptions,
@@ -189,7 +190,7 @@ pub fn add_asset_levels(
     let mut coarse = Vec::new();
     for &k in &LEVEL_GROUP_SIZES[1..] {
         let t = Instant::now();
-        let a = aggregate(index, &asset, count, k as usize)?;
+        let a = aggregate(index, &asset, count, k as usize, clumps)?;
         coarse.push((k, t.elapsed().as_secs_f64(), (a.segments, a.seg_rho, a.strand_n)));
     }
     let level0 = (vec![1.0; asset.len()], vec![1; count]);

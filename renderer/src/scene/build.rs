@@ -132,8 +132,14 @@ fn build_surfaces(spec: &SceneSpec, base_dir: &Path, materials: &mut Vec<Materia
     Ok((s, named))
 }
 
-/// One grown fur asset: its segments, strand count and material.
-type Grown = (Vec<Segment>, usize, u32);
+/// One grown fur asset: its segments, strand count, material and (when clumped) each strand's
+/// clump.
+struct Grown {
+    segments: Vec<Segment>,
+    count: usize,
+    material: u32,
+    clumps: Option<Vec<u32>>,
+}
 
 /// Every `[[fur]]` and `[[block]]` asset grown, in spec order.
 fn grow_assets(spec: &SceneSpec, named: &Named, materials: &mut Vec<Material>) -> Result<Vec<Grown>, BuildError> {
@@ -147,16 +153,18 @@ fn grow_assets(spec: &SceneSpec, named: &Named, materials: &mut Vec<Material>) -
             Some((_, None)) => return Err(BuildError::InfinitePlane { index: i, name: fs.on.clone() }),
             Some((_, Some(s))) => s,
         };
-        let material = push_fur_material(materials, fs.material);
-        let segs = grow_fur(fs, surf);
-        check_reach(|| format!("fur[{i}]"), "`length`, `radius`, `curl_radius`, `curl_turns`, `wave_amplitude`, `wave_frequency`, `droop` and the surface it grows on", segs.iter().flat_map(segment_values))?;
-        grown.push((segs, fs.count as usize, material));
+        let populations = grow_fur(fs, surf).map_err(|message| BuildError::Groom { index: i, message })?;
+        for p in populations {
+            check_reach(|| format!("fur[{i}]"), "`length`, `radius`, `curl_radius`, `curl_turns`, `wave_amplitude`, `wave_frequency`, `droop` and the surface it grows on", p.segments.iter().flat_map(segment_values))?;
+            let material = push_fur_material(materials, p.material);
+            grown.push(Grown { segments: p.segments, count: p.strands, material, clumps: p.clumps });
+        }
     }
     for (i, b) in spec.block.iter().enumerate() {
         let material = push_fur_material(materials, b.material);
         let segs = grow_block(b);
         check_reach(|| format!("block[{i}]"), "`center`, `length`, `width`, `height` and `radius`", segs.iter().flat_map(segment_values))?;
-        grown.push((segs, b.count as usize, material));
+        grown.push(Grown { segments: segs, count: b.count as usize, material, clumps: None });
     }
     Ok(grown)
 }
@@ -174,7 +182,8 @@ fn bounds(segs: &[Segment]) -> (Vec3, Vec3) {
 
 /// Appends one fur asset's strands (`count` strands stored one after the other): as they are, or
 /// aggregated into groups of `group` ([`lod::aggregate`]). Returns the strands appended.
-fn add_asset(out: &mut Strands, asset: Vec<Segment>, count: usize, first_strand: u32, group: Option<u32>, index: usize, lod_s: &mut f64) -> Result<u32, BuildError> {
+#[allow(clippy::too_many_arguments)]
+fn add_asset(out: &mut Strands, asset: Vec<Segment>, count: usize, clumps: Option<&[u32]>, first_strand: u32, group: Option<u32>, index: usize, lod_s: &mut f64) -> Result<u32, BuildError> {
     if count == 0 {
         return Ok(0);
     }
@@ -185,7 +194,7 @@ fn add_asset(out: &mut Strands, asset: Vec<Segment>, count: usize, first_strand:
         }
         Some(k) => {
             let t = Instant::now();
-            let a = lod::aggregate(index, &asset, count, k as usize)?;
+            let a = lod::aggregate(index, &asset, count, k as usize, clumps)?;
             let n = a.strand_n.len();
             out.append_aggregated(a.segments, a.seg_rho, a.strand_n, first_strand);
             *lod_s += t.elapsed().as_secs_f64();
@@ -237,7 +246,9 @@ impl Scene {
         lod.validate()?;
         let mut materials: Vec<Material> = Vec::new();
         let (surfaces, named) = build_surfaces(spec, base_dir, &mut materials)?;
+        let t_groom = Instant::now();
         let grown = grow_assets(spec, &named, &mut materials)?;
+        let groom_s = t_groom.elapsed().as_secs_f64();
 
         let cam = &spec.camera;
         let camera = Camera::new(vec(cam.from), vec(cam.to), vec(cam.up), cam.fov);
@@ -246,8 +257,8 @@ impl Scene {
         // bounds: for `lod` the scene's bounds (light selection centre, ray epsilons) come from
         // these, so they do not depend on which levels are built.
         let (mut grown_lo, mut grown_hi) = (splat(f64::INFINITY), splat(f64::NEG_INFINITY));
-        for (asset, _, _) in &grown {
-            let (lo, hi) = bounds(asset);
+        for g in &grown {
+            let (lo, hi) = bounds(&g.segments);
             grown_lo = grown_lo.min(lo);
             grown_hi = grown_hi.max(hi);
             if lo.is_finite() && hi.is_finite() {
@@ -264,24 +275,24 @@ impl Scene {
         let mut strands = Strands::default();
         let mut fur = Vec::new();
         let (mut strand_count, mut source_strands) = (0u64, 0u64);
-        let mut timings = BuildTimings::default();
+        let mut timings = BuildTimings { groom_s, ..Default::default() };
         let group = (lod.method != Method::Reference).then_some(lod.group_size);
-        for (index, (asset, count, material)) in grown.into_iter().enumerate() {
+        for (index, Grown { segments: asset, count, material, clumps }) in grown.into_iter().enumerate() {
             let first_segment = strands.segments.len() as u32;
             let first_strand = strand_count as u32;
             let n = if lod.method == Method::Lod {
                 let reach = (camera.from, levels.spread, levels.max_distance);
-                let a: AssetLevels = add_asset_levels(&mut strands, asset, count, first_strand, index, &lod, reach, levels.bounce_floor.map(|l| l as usize))?;
+                let a: AssetLevels = add_asset_levels(&mut strands, asset, count, clumps.as_deref(), first_strand, index, &lod, reach, levels.bounce_floor.map(|l| l as usize))?;
                 let n = a.levels.iter().map(|l| l.strands).sum();
                 timings.lod_s += a.levels.iter().map(|l| l.aggregate_s).sum::<f64>();
                 levels.assets.push(a);
                 n
             } else {
-                add_asset(&mut strands, asset, count, first_strand, group, index, &mut timings.lod_s)?
+                add_asset(&mut strands, asset, count, clumps.as_deref(), first_strand, group, index, &mut timings.lod_s)?
             };
             source_strands += count as u64;
             strand_count += n as u64;
-            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: strands.segments.len() as u32 - first_segment, material });
+            fur.push(FurAsset { first_segment, first_strand, strands: n, segments: strands.segments.len() as u32 - first_segment, material, clumps });
         }
         let total = strands.segments.len() as u64 + surfaces.triangles.len() as u64 + surfaces.spheres.len() as u64;
         if total >= PLANE_BASE as u64 || strand_count >= NO_PRIM as u64 {

@@ -27,6 +27,9 @@ pub struct FurAsset {
     pub strands: u32,
     pub segments: u32,
     pub material: u32,
+    /// The clump of each grown strand (before aggregation), when the asset is clumped: what
+    /// the grouping follows.
+    pub clumps: Option<Vec<u32>>,
 }
 
 /// What the integrator needs at an intersection.
@@ -91,6 +94,8 @@ impl Skip {
 /// What building the scene cost, in seconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct BuildTimings {
+    /// Growing the fur (guides, clumps and both populations).
+    pub groom_s: f64,
     /// Every BVH (the scene's and the LoD levels').
     pub bvh_s: f64,
     /// Grouping strands and building aggregated strands.
@@ -138,6 +143,8 @@ pub enum BuildError {
     InfinitePlane { index: usize, name: String },
     #[error("field `{field}`: duplicate surface name `{name}`")]
     DuplicateName { field: String, name: String },
+    #[error("field `fur[{index}]`: {message}")]
+    Groom { index: usize, message: String },
     #[error("field `mesh[{index}].obj`: {message}")]
     Obj { index: usize, message: String },
     #[error("the scene has {0} primitives; at most {max} are supported", max = PLANE_BASE)]

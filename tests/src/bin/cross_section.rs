@@ -24,16 +24,18 @@ fn main() -> Result<()> {
         scenes = vec!["furball".into(), "critters".into()];
     }
     let mut out = Vec::new();
-    println!("scene      K    groups  ρ q10     ρ median  ρ q90     <0.05   E[(s/R)²]  rings (equal area, inner → outer)");
+    println!("scene        K    groups  ρ q10     ρ median  ρ q90     <0.05   >0.6    E[(s/R)²]  rings (equal area, inner → outer)");
     for name in &scenes {
         let scene = renderer::build(name)?;
         let assets = tests::cross_section::strands(&scene);
+        let clumps = tests::cross_section::clumps(&scene);
+        drop(scene);
         for &k in &ks {
-            let c = tests::cross_section::measure(&assets, k);
+            let c = tests::cross_section::measure(&assets, &clumps, k);
             let rings: Vec<String> = c.rings.iter().map(|r| format!("{:.3}", r)).collect();
             println!(
-                "{name:<10} {k:<4} {:<7} {:<9.2e} {:<9.2e} {:<9.2e} {:<7.3} {:<10.3} {}",
-                c.groups, c.rho_q10, c.rho_median, c.rho_q90, c.below_floor, c.mean_s2, rings.join(" ")
+                "{name:<12} {k:<4} {:<7} {:<9.2e} {:<9.2e} {:<9.2e} {:<7.3} {:<7.3} {:<10.3} {}",
+                c.groups, c.rho_q10, c.rho_median, c.rho_q90, c.below_floor, c.above_ceiling, c.mean_s2, rings.join(" ")
             );
             out.push(serde_json::json!({ "scene": name, "stats": c }));
         }

@@ -97,6 +97,12 @@ fn shrink_counts(toml: &str) -> String {
                     return format!("count = {}", n.min(24));
                 }
             }
+            // A few strands per cm² of the built-in surfaces (a few cm across).
+            if let Some(v) = t.strip_prefix("density = ") {
+                if let Ok(d) = v.trim().parse::<f64>() {
+                    return format!("density = {}", d.min(2.0));
+                }
+            }
             l.to_string()
         })
         .collect::<Vec<_>>()
@@ -119,11 +125,25 @@ impl SceneReader {
     }
 }
 
+/// Strands a `[[fur]]` asset would grow: its count, or its density times the area of the named
+/// sphere or finite plane it grows on (u64::MAX when the area is unknown here: a mesh).
+fn fur_strands(spec: &renderer::SceneSpec, f: &renderer::spec::FurSpec) -> u64 {
+    use renderer::spec::StrandCount;
+    let area = spec.sphere.iter().find(|s| s.name.as_deref() == Some(f.on.as_str())).map(|s| 4.0 * std::f64::consts::PI * s.radius.0 * s.radius.0).or_else(|| {
+        spec.plane.iter().find(|p| p.name.as_deref() == Some(f.on.as_str())).and_then(|p| p.size.map(|s| s.0 * s.0))
+    });
+    match (f.count, area) {
+        (StrandCount::Total(n), _) => n as u64,
+        (StrandCount::PerCm2(_), Some(a)) => f.count.on_area(a).min(u64::MAX as f64) as u64,
+        (StrandCount::PerCm2(_), None) => u64::MAX,
+    }
+}
+
 /// Segments a scene would grow (fur and blocks).
 pub fn scene_segments(spec: &renderer::SceneSpec) -> u64 {
-    let fur: u64 = spec.fur.iter().map(|f| f.count as u64 * f.segments as u64).sum();
+    let fur: u64 = spec.fur.iter().map(|f| fur_strands(spec, f).saturating_mul(f.segments as u64)).fold(0, u64::saturating_add);
     let blocks: u64 = spec.block.iter().map(|b| b.count as u64 * b.segments as u64).sum();
-    fur + blocks
+    fur.saturating_add(blocks)
 }
 
 /// Parses a scene and, when it grows at most [`SCENE_BUILD_SEGMENTS`], builds it.
