@@ -112,9 +112,13 @@ impl Segment {
         let (r0, r1) = (self.r0 as f64, self.r1 as f64);
         let axis = p1 - p0;
         let len = axis.length();
-        // A zero-length or zero-radius segment has no lateral surface (rounding alone would
-        // make a tangent zero-radius ray "hit").
-        if !(len > 0.0) || !(r0.max(r1) > 0.0) {
+        // A zero-radius segment, or one shorter than a thousandth of its radius, has no lateral
+        // surface: rounding alone would make a tangent zero-radius ray "hit", and a cone that
+        // short is a flat disc without caps, a surface no strand is made of, whose hits depend
+        // on the rounding of its f32 end points (`tests --bin stress`, ray–segment: five in 10⁷
+        // against a brute-force reference). Grown and aggregated strands never come close: their
+        // segments are longer than their radii.
+        if !(len > 1e-3 * r0.max(r1)) || !(r0.max(r1) > 0.0) {
             return None;
         }
         let u = axis / len;

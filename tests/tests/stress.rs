@@ -52,3 +52,24 @@ fn regression_aggregated_direct_lobe_at_u_one_minus_epsilon() {
     stress::run_case(comp.as_ref(), &case, &mut t, false);
     assert_eq!((t.evaluations, t.failures()), (1, 0), "{}", stress::table(comp.as_ref(), &t));
 }
+
+#[test]
+fn regression_ray_segment_flat_disc_cones_have_no_surface() {
+    // The first open ray–segment case of the README: a cone 1e-7 long of radius 5e-3 (a flat
+    // disc) that the renderer hit at t = 39.08 and the reference missed. Segments shorter than a
+    // thousandth of their radius now have no lateral surface on both sides.
+    let (name, case) = stress::decode("ray–segment:3fe5375400000000,3fe8497580000000,3fdef8b800000000,3fe5375420000000,3fe8497560000000,3fdef8b7e0000000,3f74658ce0000000,0000000000000000,c02c08e634468a4b,c03a150df64e8e27,4038ce3ab0569201,3fd80b2abd68efb4,3fe5fa3ecabf7948,bfe3e952d81602da").unwrap();
+    let comps = stress::components();
+    let comp = comps.iter().find(|c| c.name() == name).unwrap();
+    let mut t = stress::Tally::default();
+    stress::run_case(comp.as_ref(), &case, &mut t, false);
+    assert_eq!((t.evaluations, t.failures()), (1, 0), "{}", stress::table(comp.as_ref(), &t));
+    // The rule's edge: 0.9e-3 radii long has no surface, 1.1e-3 radii long is hit head-on.
+    use renderer::geometry::{Ray, Segment};
+    use bcsdf::Vec3;
+    let ray = Ray::new(Vec3::new(0.0, 0.0, -1.0), Vec3::new(0.0, 0.0, 1.0));
+    let disc = |len: f64| Segment::new(Vec3::new(0.0, 0.0, 0.0), 1.0, Vec3::new(0.0, 0.0, len), 0.0).intersect(&ray, 0.0, f64::INFINITY);
+    assert!(disc(0.9e-3).is_none());
+    let h = disc(1.1e-3).expect("a cone 1.1e-3 radii long has a surface");
+    assert!((h.t - 1.0).abs() < 2e-3, "{}", h.t);
+}

@@ -204,10 +204,10 @@ impl Component for SegmentStress {
         let (r0, r1) = (seg.r0 as f64, seg.r1 as f64);
         let axis = p1 - p0;
         let len = axis.length();
-        // An axial error e moves the cone's surface by |k|·e (k = dr/ds, huge for a flat,
-        // near-zero-length cone): the rounding bound scales with 1 + |k|. (The leading term
-        // |d⊥|² − (d·u)²k² also cancels to ε·k² for such cones; a few of them still disagree, see
-        // the README, "Numerical stability".)
+        // An axial error e moves the cone's surface by |k|·e (k = dr/ds, large for a flat, short
+        // cone): the rounding bound scales with 1 + |k|. (The leading term |d⊥|² − (d·u)²k² also
+        // cancels to ε·k² for such cones: five cones shorter than 10⁻⁴ of their radius disagreed
+        // in 10⁷ cases until those were defined to have no surface, below.)
         let slope_k = if len > 0.0 { ((r1 - r0) / len).abs() } else { 0.0 };
         // The quadratic's constant term |w⊥|² − r² has an absolute error of ε·|w⊥|² (w⊥: the
         // re-centred origin's offset normal to the axis), which moves the surface by ε·|w⊥|²/2r:
@@ -219,7 +219,10 @@ impl Component for SegmentStress {
         let r_eff = r0.min(r1).max(0.01 * r0.max(r1));
         let quad = if r_eff > 0.0 { wperp.length_squared() / r_eff } else { 0.0 };
         let scale = ([p0, ray.o].iter().map(|p| p.abs().max_component()).fold(0.0, f64::max) + len) * (1.0 + slope_k) + quad;
-        let verdict = if !(len > 0.0) || !ray.d.is_finite() {
+        // By definition (`Segment::intersect`) a segment shorter than a thousandth of its
+        // radius has no lateral surface: it is a flat disc without caps, which no strand is made
+        // of. The same test on the same f64 values, so both sides agree on which those are.
+        let verdict = if !(len > 1e-3 * r0.max(r1)) || !(r0.max(r1) > 0.0) || !ray.d.is_finite() {
             Verdict::Miss
         } else {
             let u = axis / len;
