@@ -100,9 +100,10 @@ struct RenderArgs {
     /// `lod`: also build the levels no ray can select (to measure what pruning saves).
     #[arg(long, hide = true)]
     lod_build_all: bool,
-    /// Network evaluation at aggregated hits: inline (one call per hit) or cached (tables over
-    /// ρ and θ_i, interpolated).
-    #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]
+    /// Network evaluation at aggregated hits: cached (tables over ρ and θ_i per material and N,
+    /// interpolated; the default: its error is far under the model's bias) or inline (one
+    /// network call per hit).
+    #[arg(long, value_enum, default_value_t = InferenceMode::Cached)]
     inference: InferenceMode,
     /// Network weights (.safetensors from `trainer export`) for `aggregated` [default: the model
     /// embedded in the `inference` crate].
@@ -179,8 +180,8 @@ struct MethodBenchArgs {
     /// K of the lod-bounce floor level after the first bounce (8, 64 or 512).
     #[arg(long, default_value_t = renderer::lod::BOUNCE_LEVEL_K)]
     lod_bounce_k: u32,
-    /// Network evaluation at aggregated hits.
-    #[arg(long, value_enum, default_value_t = InferenceMode::Inline)]
+    /// Network evaluation at aggregated hits (as for `render`; cached by default).
+    #[arg(long, value_enum, default_value_t = InferenceMode::Cached)]
     inference: InferenceMode,
     /// Output folder: the report, its keyed ground truth (ground-truth.exr, its halves and
     /// ground-truth.json, reused by a later run with the same settings) and the render cache
@@ -473,6 +474,9 @@ fn cmd_compare(a: CompareArgs) -> Result<i32> {
     }
     let m = output::metrics(&pa, &pb);
     let err = output::rel_error_map(&pa, &pb);
+    // Mean radiance per channel: a bias shows as a ratio away from 1 that noise does not explain.
+    let mean = |p: &[bcsdf::Rgb]| -> [f64; 3] { std::array::from_fn(|c| p.iter().map(|x| x.0[c]).sum::<f64>() / p.len().max(1) as f64) };
+    let (mean_a, mean_b) = (mean(&pa), mean(&pb));
     let scale = a.scale.unwrap_or_else(|| {
         let mut v = err.clone();
         v.sort_by(f64::total_cmp);
@@ -488,12 +492,15 @@ fn cmd_compare(a: CompareArgs) -> Result<i32> {
             "psnr_db": if m.psnr_db.is_finite() { Some(m.psnr_db) } else { None },
             "rel_mse_eps": m.rel_mse_eps, "diff_scale": scale,
             "diff": a.diff.as_ref().map(|p| p.display().to_string()),
+            "mean_a": mean_a, "mean_b": mean_b,
         });
         emit(&(serde_json::to_string_pretty(&v)? + "\n"))?;
     } else {
         let mut t = format!("relMSE  {:.6e}   (mean of (a-b)^2/(b^2+{}), b = reference)\n", m.rel_mse, m.rel_mse_eps);
         t += &format!("MSE     {:.6e}\n", m.mse);
         t += &format!("PSNR    {:.2} dB (peak 1.0)\n", m.psnr_db);
+        let ratio: Vec<String> = (0..3).map(|c| if mean_b[c] > 0.0 { format!("{:.4}", mean_a[c] / mean_b[c]) } else { "n/a".into() }).collect();
+        t += &format!("mean    a {:.4e} {:.4e} {:.4e}, b {:.4e} {:.4e} {:.4e} (RGB); a / b = {}\n", mean_a[0], mean_a[1], mean_a[2], mean_b[0], mean_b[1], mean_b[2], ratio.join(" "));
         if let Some(d) = &a.diff {
             t += &format!("diff    {}: per-pixel relative squared error, black = 0 to white = {scale:.3e} (colour bar along the bottom)\n", d.display());
         }

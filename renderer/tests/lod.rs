@@ -121,6 +121,9 @@ fn cli_methods_and_named_errors() {
     assert_eq!(json["group_size"], 64);
     assert_eq!(json["source_strands"], 3000);
     assert_eq!(json["strands"], 47);
+    // The command line's default inference is the cached tables (one per material and N).
+    assert_eq!(json["inference"], "cached");
+    assert!(json["inference_tables"].as_u64().unwrap() > 0, "{}", json["inference_tables"]);
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_renderer"))
         .args(["render", "furball", "--method", "naive", "--group-size", "5000", "-q", "-o"])
         .arg(&stem)

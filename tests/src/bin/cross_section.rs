@@ -1,7 +1,10 @@
 //! Prints the cross-section statistics of the renderer's aggregated strands (see
 //! `tests::cross_section`) for built-in scenes and group sizes, as a table and as JSON.
 //!
-//! cargo run --release -p tests --bin cross_section -- [SCENE…] [--k 8,64,512] [--json FILE]
+//! cargo run --release -p tests --bin cross_section -- [SCENE…] [--k 8,64,512] [--json FILE] [--ignore-clumps]
+//!
+//! `--ignore-clumps` groups clumped assets as unclumped ones are (Morton runs over the roots),
+//! to compare with the grouping that follows the groom.
 
 use anyhow::{Context, Result};
 
@@ -9,6 +12,7 @@ fn main() -> Result<()> {
     let mut scenes = Vec::new();
     let mut ks = vec![8usize, 64, 512];
     let mut json = None;
+    let mut ignore_clumps = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -17,6 +21,7 @@ fn main() -> Result<()> {
                 ks = v.split(',').map(|x| x.trim().parse::<usize>().with_context(|| format!("--k: `{x}` is not a group size"))).collect::<Result<_>>()?;
             }
             "--json" => json = Some(args.next().context("--json needs a file name")?),
+            "--ignore-clumps" => ignore_clumps = true,
             _ => scenes.push(a),
         }
     }
@@ -28,7 +33,7 @@ fn main() -> Result<()> {
     for name in &scenes {
         let scene = renderer::build(name)?;
         let assets = tests::cross_section::strands(&scene);
-        let clumps = tests::cross_section::clumps(&scene);
+        let clumps = if ignore_clumps { Vec::new() } else { tests::cross_section::clumps(&scene) };
         drop(scene);
         for &k in &ks {
             let c = tests::cross_section::measure(&assets, &clumps, k);
