@@ -45,7 +45,8 @@ enum Cmd {
 #[derive(clap::Args, Debug)]
 struct RenderArgs {
     /// Scene: path to a .toml file, or a built-in (furball, pelt, block, critters, each also
-    /// as NAME-large; furnace, lambert).
+    /// as NAME-large; furball-dense, critters-dense; the paper-regime hamsters, hamsters-dark,
+    /// pelt-dense; furnace, lambert).
     scene: String,
     /// Image width in pixels [default: scene's, else 256].
     #[arg(long)]

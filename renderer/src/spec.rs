@@ -182,6 +182,17 @@ pub struct SceneSpec {
     pub block: Vec<BlockSpec>,
 }
 
+impl SceneSpec {
+    /// The area (m²) of the named sphere or finite plane `fur` grows on, read from the spec
+    /// alone (None for a mesh, whose area needs its OBJ file, or an unknown name).
+    pub fn growth_area(&self, fur: &FurSpec) -> Option<f64> {
+        let on = Some(fur.on.as_str());
+        self.sphere.iter().find(|s| s.name.as_deref() == on).map(|s| 4.0 * std::f64::consts::PI * s.radius.0 * s.radius.0).or_else(|| {
+            self.plane.iter().find(|p| p.name.as_deref() == on).and_then(|p| p.size.map(|s| s.0 * s.0))
+        })
+    }
+}
+
 /// Default render settings (command-line flags override them).
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]

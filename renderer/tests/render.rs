@@ -209,10 +209,7 @@ fn cancelled_render_returns_a_valid_partial_image() {
 /// Strands a `[[fur]]` asset of a built-in grows (given as a count, or as a density over a
 /// named sphere or finite plane).
 fn planned_strands(spec: &renderer::SceneSpec, f: &renderer::spec::FurSpec) -> u64 {
-    let area = spec.sphere.iter().find(|s| s.name.as_deref() == Some(f.on.as_str())).map(|s| 4.0 * std::f64::consts::PI * s.radius.0 * s.radius.0).or_else(|| {
-        spec.plane.iter().find(|p| p.name.as_deref() == Some(f.on.as_str())).and_then(|p| p.size.map(|s| s.0 * s.0))
-    });
-    f.count.on_area(area.expect("built-ins grow fur on spheres and finite planes")) as u64
+    f.count.on_area(spec.growth_area(f).expect("built-ins grow fur on spheres and finite planes")) as u64
 }
 
 /// Built-ins in the paper's regime: millions of real-radius strands (built by the bench, not here).

@@ -50,7 +50,7 @@ impl GuideGrid {
         };
         // Shells of cells at Chebyshev distance r: every guide in shell r + 1 or beyond is at
         // least r cells away, so once the best is within r cells nothing farther can win.
-        const MAX_SHELL: i64 = 48;
+        const MAX_SHELL: i64 = 8;
         for r in 0..=MAX_SHELL {
             for dx in -r..=r {
                 for dy in -r..=r {
@@ -107,6 +107,17 @@ mod tests {
             assert_eq!((guides[got] - p).length(), (guides[brute] - p).length(), "{p:?}");
         }
         assert_eq!(GuideGrid::new(Vec::new(), 0.1).nearest(Vec3::ZERO), None);
+        // Guides on a line (a thin strip of mesh), with cells as fine as a surface estimate
+        // would make them and as the line's spacing makes them: exact either way.
+        let line: Vec<Vec3> = (0..300).map(|_| Vec3::new(rng.uniform(), 1e-7 * rng.uniform(), 0.0)).collect();
+        for cell in [(1e-7f64 / 300.0).sqrt(), 1.0 / 300.0] {
+            let grid = GuideGrid::new(line.clone(), cell);
+            for _ in 0..300 {
+                let p = Vec3::new(rng.uniform(), 1e-7 * rng.uniform(), 0.0);
+                let brute = line.iter().map(|g| (*g - p).length()).fold(f64::INFINITY, f64::min);
+                assert_eq!((line[grid.nearest(p).unwrap() as usize] - p).length(), brute);
+            }
+        }
     }
 
     #[test]

@@ -163,8 +163,14 @@ pub fn grow_fur(fs: &FurSpec, surf: &GrowSurface) -> Result<Vec<GrownFur>, Strin
                 v
             })
             .collect();
-        let roots = verts.iter().map(|v| v[0].0).collect();
-        (verts, clump::GuideGrid::new(roots, (area / m as f64).sqrt()))
+        let roots: Vec<Vec3> = verts.iter().map(|v| v[0].0).collect();
+        // The cell: the mean guide spacing on the surface, or along its longest extent when that
+        // is larger (a long thin strip of mesh, whose guides lie on a line), so the nearest guide
+        // is always a few cells away.
+        let (lo, hi) = roots.iter().fold((crate::geometry::splat(f64::INFINITY), crate::geometry::splat(f64::NEG_INFINITY)), |(lo, hi), r| (lo.min(*r), hi.max(*r)));
+        let extent = (hi - lo).max_component();
+        let cell = (area / m as f64).sqrt().max(extent / m as f64);
+        (verts, clump::GuideGrid::new(roots, cell))
     });
 
     // One population: strands `first..first + count` of the asset's streams. Clumped strands

@@ -129,10 +129,7 @@ impl SceneReader {
 /// sphere or finite plane it grows on (u64::MAX when the area is unknown here: a mesh).
 fn fur_strands(spec: &renderer::SceneSpec, f: &renderer::spec::FurSpec) -> u64 {
     use renderer::spec::StrandCount;
-    let area = spec.sphere.iter().find(|s| s.name.as_deref() == Some(f.on.as_str())).map(|s| 4.0 * std::f64::consts::PI * s.radius.0 * s.radius.0).or_else(|| {
-        spec.plane.iter().find(|p| p.name.as_deref() == Some(f.on.as_str())).and_then(|p| p.size.map(|s| s.0 * s.0))
-    });
-    match (f.count, area) {
+    match (f.count, spec.growth_area(f)) {
         (StrandCount::Total(n), _) => n as u64,
         (StrandCount::PerCm2(_), Some(a)) => f.count.on_area(a).min(u64::MAX as f64) as u64,
         (StrandCount::PerCm2(_), None) => u64::MAX,
