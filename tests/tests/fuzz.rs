@@ -82,6 +82,22 @@ fn regression_wave_amplitude_1e308() {
     );
 }
 
+/// A fuzz finding (CI seed 1, scene input 7290): a block of 24 fibers × 16 segments of radius
+/// 10⁶ m, all boxes overlapping, built a CWBVH deeper than obvhs's 32-entry traversal stack, which
+/// the builder's debug validation asserted on and release traversal would have truncated. The
+/// renderer now falls back to its own BVH for such a tree: it builds, and rays find the fibers.
+#[test]
+fn regression_overlapping_giant_fibers_fall_back_to_our_bvh() {
+    let src = builtin_with("block", "radius = 0.0002", "radius = 1e6");
+    let src = src.replace("count = 2000", "count = 24").replace("segments = 4", "segments = 16");
+    let spec = renderer::parse(&src, "block.toml").unwrap();
+    let scene = renderer::Scene::build(&spec, "block", Path::new(".")).expect("builds");
+    assert_eq!(scene.bvh().kind(), renderer::accel::BvhKind::Sah4);
+    let s = renderer::Settings { width: 8, height: 8, spp: 1, max_depth: 4, ..Default::default() };
+    let img = renderer::render(&scene, &s, &std::sync::atomic::AtomicBool::new(false), &|| {});
+    assert!(img.pixels.iter().all(|p| p.is_finite()));
+}
+
 /// Fuzz findings of the same root (geometry beyond what the f32 BVH builders can bin): NaN strand
 /// points from `wave_frequency = 1e308` (sin ∞), a plane of size 1e308, a sphere of radius 1e12,
 /// an OBJ vertex at −1e308. All were obvhs panics (ploc index out of bounds, cwbvh index).

@@ -57,6 +57,11 @@ impl Accel {
             .collect();
         let mut core = std::time::Duration::ZERO;
         let mut cw = build_cwbvh(&prims, BvhBuildParams::fast_build(), &mut core);
+        // Boxes that all overlap (fibers far thicker than the scene) can build a tree deeper than
+        // obvhs's fixed traversal stack, which would drop nodes silently: our own BVH then.
+        if !cw.fits_traversal_stack() {
+            return Accel::Sah4(Bvh4::from_binary(Bvh::build(refs)));
+        }
         // obvhs reports leaf slots in `primitive_indices`, indexing `prims`; map them to our ids.
         for p in cw.primitive_indices.iter_mut() {
             *p = refs[*p as usize].id;
