@@ -114,38 +114,15 @@ attraction = 0.6
 /// A flat patch of dense clumped white fur (a tenth of `light`'s absorption and less) lit from
 /// the side: the longest paths.
 fn pelt_dense() -> String {
-    r#"# A flat 4 cm patch of dense clumped white fur (20000 strands per cm², 30 µm fibers) lit from
-# the side by a low sun: paths scatter through the pelt many times.
-[render]
-width = 160
-height = 120
-spp = 16
-
-[camera]
-from = [0.0, 0.035, 0.05]
-to = [0.0, 0.0, 0.0]
-fov = 40
-
-[environment]
-radiance = 0.1
-
-[[directional]]
-direction = [1.0, 0.35, 0.2]
-irradiance = 4.0
-
-[[plane]]
-name = "skin"
-point = [0, 0, 0]
-normal = [0, 1, 0]
-size = 0.04
-albedo = 0.9
-
-[[plane]]
-name = "table"
-point = [0, -0.001, 0]
-normal = [0, 1, 0]
-albedo = 0.3
-
+    let stage = pelt_stage(
+        "# A flat 4 cm patch of dense clumped white fur (20000 strands per cm², 30 µm fibers) lit from\n# the side by a low sun: paths scatter through the pelt many times.",
+        (160, 120),
+        "[0.0, 0.035, 0.05]",
+        "0.04",
+        "0.9",
+    );
+    stage
+        + r#"
 [[fur]]
 on = "skin"
 density = 20000
@@ -169,7 +146,45 @@ attraction = 0.8
 exponent = 0.7
 stray = 0.05
 "#
-    .to_string()
+}
+
+/// What `pelt` and `pelt-dense` share: a square of skin of edge `skin_size` (TOML number) on a
+/// table, a dim sky and a low sun from the side, the camera at `camera_from` looking at the
+/// skin's centre. Ends with the table's block (the caller appends the fur).
+fn pelt_stage(header: &str, (width, height): (u32, u32), camera_from: &str, skin_size: &str, skin_albedo: &str) -> String {
+    format!(
+        r#"{header}
+[render]
+width = {width}
+height = {height}
+spp = 16
+
+[camera]
+from = {camera_from}
+to = [0.0, 0.0, 0.0]
+fov = 40
+
+[environment]
+radiance = 0.1
+
+[[directional]]
+direction = [1.0, 0.35, 0.2]
+irradiance = 4.0
+
+[[plane]]
+name = "skin"
+point = [0, 0, 0]
+normal = [0, 1, 0]
+size = {skin_size}
+albedo = {skin_albedo}
+
+[[plane]]
+name = "table"
+point = [0, -0.001, 0]
+normal = [0, 1, 0]
+albedo = 0.3
+"#
+    )
 }
 
 /// Names accepted by [`builtin`].
@@ -277,38 +292,9 @@ preset = "{preset}"
         "pelt" => {
             let (n, r) = scale(4000, 3e-4, 100);
             let seg = if large { 8 } else { 6 };
-            format!(
-                r#"# A flat patch of fur lit from the side by a low sun.
-[render]
-width = 256
-height = 256
-spp = 16
-
-[camera]
-from = [0.0, 0.07, 0.11]
-to = [0.0, 0.0, 0.0]
-fov = 40
-
-[environment]
-radiance = 0.1
-
-[[directional]]
-direction = [1.0, 0.35, 0.2]
-irradiance = 4.0
-
-[[plane]]
-name = "skin"
-point = [0, 0, 0]
-normal = [0, 1, 0]
-size = 0.1
-albedo = [0.5, 0.35, 0.3]
-
-[[plane]]
-name = "table"
-point = [0, -0.001, 0]
-normal = [0, 1, 0]
-albedo = 0.3
-
+            pelt_stage("# A flat patch of fur lit from the side by a low sun.", (256, 256), "[0.0, 0.07, 0.11]", "0.1", "[0.5, 0.35, 0.3]")
+                + &format!(
+                    r#"
 [[fur]]
 on = "skin"
 count = {n}
@@ -324,7 +310,7 @@ curl_turns = 1.0
 seed = 3
 preset = "example-b"
 "#
-            )
+                )
         }
         "block" => {
             let (n, r) = scale(2000, 2e-4, 100);

@@ -21,18 +21,14 @@ impl GuideGrid {
     pub fn new(roots: Vec<Vec3>, cell: f64) -> Self {
         let cell = if cell.is_finite() && cell > 0.0 { cell } else { 1.0 };
         let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-        let mut g = GuideGrid { roots: Vec::new(), cell, cells: HashMap::new() };
         for (i, r) in roots.iter().enumerate() {
-            cells.entry(g.key(*r)).or_default().push(i as u32);
+            cells.entry(cell_of(*r, cell)).or_default().push(i as u32);
         }
-        g.roots = roots;
-        g.cells = cells;
-        g
+        GuideGrid { roots, cell, cells }
     }
 
     fn key(&self, p: Vec3) -> (i64, i64, i64) {
-        let q = |v: f64| (v / self.cell).floor() as i64;
-        (q(p.x), q(p.y), q(p.z))
+        cell_of(p, self.cell)
     }
 
     /// The index of the guide nearest to `p` (None without guides).
@@ -74,6 +70,12 @@ impl GuideGrid {
         (0..self.roots.len() as u32).for_each(|i| consider(&mut best, i));
         best.map(|b| b.1)
     }
+}
+
+/// The grid cell of `p` for cells of edge `cell`.
+fn cell_of(p: Vec3, cell: f64) -> (i64, i64, i64) {
+    let q = |v: f64| (v / cell).floor() as i64;
+    (q(p.x), q(p.y), q(p.z))
 }
 
 /// Moves the vertices of a strand toward its guide's: vertex k of `n + 1` (t = k / n) goes

@@ -149,10 +149,11 @@ pub fn grow_fur(fs: &FurSpec, surf: &GrowSurface) -> Result<Vec<GrownFur>, Strin
         return Err(format!("{total} strands × {nseg} segments is more than the renderer's {} primitives", crate::scene::PLANE_BASE));
     }
 
+    let undercoat = Shape { length: fs.length, length_jitter: fs.length_jitter, radius: fs.radius };
     // Guides: one per `clump.size` strands, grown like the undercoat.
     let guides: Option<(Vec<Vec<(Vec3, f64)>>, clump::GuideGrid)> = fs.clump.map(|c| {
         let m = total.div_ceil(c.size as usize).max(1);
-        let shape = Shape { length: fs.length, length_jitter: fs.length_jitter, radius: fs.radius };
+        let shape = undercoat;
         let verts: Vec<Vec<(Vec3, f64)>> = (0..m)
             .into_par_iter()
             .map(|j| {
@@ -220,7 +221,7 @@ pub fn grow_fur(fs: &FurSpec, surf: &GrowSurface) -> Result<Vec<GrownFur>, Strin
 
     let mut out = Vec::new();
     let attraction = fs.clump.map_or(0.0, |c| c.attraction);
-    let (segments, clumps) = grow(0, under_count, Shape { length: fs.length, length_jitter: fs.length_jitter, radius: fs.radius }, attraction);
+    let (segments, clumps) = grow(0, under_count, undercoat, attraction);
     out.push(GrownFur { segments, strands: under_count, material: fs.material, clumps });
     if let Some(g) = &fs.guard {
         if guard_count > 0 {
