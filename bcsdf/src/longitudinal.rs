@@ -85,7 +85,7 @@ impl Longitudinal {
         let u1 = u1.max(1e-300);
         let cos_big = (1.0 + self.v * (u1 + (1.0 - u1) * (-2.0 / self.v).exp()).ln()).clamp(-1.0, 1.0);
         let sin_big = safe_sqrt(1.0 - cos_big * cos_big);
-        (cos_big * self.sin_c + sin_big * (TAU * u2).cos() * self.cos_c).clamp(-1.0, 1.0)
+        crate::sampling::off_the_poles(cos_big * self.sin_c + sin_big * (TAU * u2).cos() * self.cos_c)
     }
 }
 
@@ -150,6 +150,21 @@ mod tests {
                 .sum();
             let sd = (p / n as f64).sqrt();
             assert!((h - p).abs() < 5.0 * sd + 1e-4, "bin {b}: {h} vs {p}");
+        }
+    }
+
+    #[test]
+    fn samples_stay_off_the_poles() {
+        // A narrow lobe at a pole, with the uniforms at their edges: sin θ never rounds to ±1
+        // (a direction along the axis loses its azimuth).
+        for sin_c in [1.0, -1.0, 1.0 - 1e-15] {
+            let m = Longitudinal::new(sin_c, crate::params::MIN_ROUGHNESS);
+            for u1 in [0.0, 1e-300, 0.5, crate::sampling::ONE_MINUS_EPSILON] {
+                for u2 in [0.0, 0.25, 0.5] {
+                    let s = m.sample(u1, u2);
+                    assert!(s.abs() < 1.0 && s.is_finite(), "sin_c {sin_c}, u {u1} {u2}: {s}");
+                }
+            }
         }
     }
 }

@@ -580,7 +580,7 @@ impl MedullaProfiles {
         let (k, u, _) = choose(&c.weights, u).unwrap_or((0, u, 1.0));
         let start = c.cells[k];
         let (bin, rem) = invert_cdf(&flat(table)[start..start + n], u);
-        let s = -1.0 + (bin as f64 + rem) * 2.0 / n as f64;
+        let s = crate::sampling::off_the_poles(-1.0 + (bin as f64 + rem) * 2.0 / n as f64);
         if c.mirrored { -s } else { s }
     }
 }

@@ -111,6 +111,16 @@ pub fn uniform_sphere(u0: f64, u1: f64) -> Vec3 {
 /// Largest f64 below 1: where a remapped uniform must stay inside [0, 1).
 pub const ONE_MINUS_EPSILON: f64 = 1.0 - f64::EPSILON / 2.0;
 
+/// A sampled sin θ kept off the fiber's poles: at sin θ = ±1 exactly (rounding of a lobe near a
+/// pole) the direction along the axis has no azimuth left, `pdf(wi)` evaluates it at φ = 0
+/// instead of the φ drawn, and a lobe narrow in φ has density 0 there (found by `stress`: 26
+/// of 10⁸ FurBcsdf cases with the conditioning direction at a pole). One ulp inside, cos θ =
+/// 1.5e-8 keeps the azimuth; the points moved have measure zero.
+#[inline]
+pub fn off_the_poles(sin_theta: f64) -> f64 {
+    sin_theta.clamp(-ONE_MINUS_EPSILON, ONE_MINUS_EPSILON)
+}
+
 /// Where in a segment [0, 1] the mass of the linear density p0 → p1 (in units of the segment's
 /// width) reaches `r` ∈ [0, (p0 + p1)/2]: the root of p0 x + (p1 − p0) x²/2 = r in the form
 /// that is stable for either slope. Inverts the CDF of every piecewise-linear density here.

@@ -25,7 +25,10 @@ const DARK: Coat = Coat { preset: "dark", fiber: "", skin: [0.3, 0.25, 0.22] };
 
 /// The paper's regime (its Fig. 1): two hamster-sized animals filling the frame, about 2.8 M
 /// clumped strands of real radius (30 µm undercoat, 40 µm guard hairs), far thinner than a
-/// pixel at the bench resolution.
+/// pixel at the bench resolution. Clumps of 512 strands make the coarsest level's aggregates
+/// single clumps, and an attraction of 0.6 keeps their tips below the network's ρ ceiling of 0.6
+/// (0.8 packed 30–80 % of the K = 64 tips above it): the natural densities then lie inside the
+/// network's domain at K = 8, 64 and 512 (`renderer/README.md`, "Grouping follows the groom").
 fn hamsters(coat: Coat, what: &str) -> String {
     let animals = [
         Animal { body: ([-0.045, 0.032, -0.005], 0.032), head: ([-0.012, 0.03, 0.03], 0.022) },
@@ -86,10 +89,10 @@ preset = "{preset}"
 [fur.fiber]
 {fiber}
 [fur.clump]
-size = 64
-attraction = 0.8
+size = 512
+attraction = 0.6
 exponent = 0.7
-stray = 0.05
+stray = 0.02
 
 [fur.guard]
 fraction = 0.05
@@ -112,7 +115,8 @@ attraction = 0.6
 }
 
 /// A flat patch of dense clumped white fur (a tenth of `light`'s absorption and less) lit from
-/// the side: the longest paths.
+/// the side: the longest paths. At 20 000 strands per cm² the roots are already dense, so the
+/// clumps attract less than `hamsters`' (0.4: at 0.6, 21 % of the K = 512 vertices lay above ρ = 0.6).
 fn pelt_dense() -> String {
     let stage = pelt_stage(
         "# A flat 4 cm patch of dense clumped white fur (20000 strands per cm², 30 µm fibers) lit from\n# the side by a low sun: paths scatter through the pelt many times.",
@@ -141,10 +145,10 @@ sigma_ca = [0.0005, 0.001, 0.003]
 sigma_ma = 0.0005
 
 [fur.clump]
-size = 64
-attraction = 0.8
+size = 512
+attraction = 0.4
 exponent = 0.7
-stray = 0.05
+stray = 0.02
 "#
 }
 

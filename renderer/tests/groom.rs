@@ -89,6 +89,11 @@ fn full_attraction_gathers_every_tip_of_a_clump_and_leaves_the_roots() {
     // Strays are not attracted.
     let strays = grow("count = 2000\nradius = 1e-5\n[fur.clump]\nsize = 50\nattraction = 1.0\nstray = 1.0");
     assert!(spread(&strays[0]) > 1e-4);
+    // A stray belongs to no clump, so level of detail keeps it a single fiber.
+    assert!(strays[0].clumps.as_ref().unwrap().iter().all(|&c| c == renderer::groom::NO_CLUMP));
+    let some = grow("count = 2000\nradius = 1e-5\n[fur.clump]\nsize = 50\nstray = 0.1");
+    let n = some[0].clumps.as_ref().unwrap().iter().filter(|&&c| c == renderer::groom::NO_CLUMP).count();
+    assert!((150..=250).contains(&n), "{n} strays of 2000 at a fraction of 0.1");
 }
 
 #[test]

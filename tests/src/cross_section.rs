@@ -3,7 +3,8 @@
 //! measures, for the grouping of [`renderer::lod::group_strands`] (which follows the groom's
 //! clumps where an asset has them), at every vertex of every group:
 //! - the natural density ρ = N r̄² / R², with R the covering radius (largest distance of a member
-//!   from the mean centreline, perpendicular to it, plus the member's radius);
+//!   from the mean centreline, perpendicular to it, plus the member's radius), the renderer's own
+//!   ([`renderer::lod::group_vertices`]);
 //! - the radial profile: the members' distances s/R in ten equal-area rings of the covering disk
 //!   (a uniform placement gives 10% per ring; clumping moves weight to the inner rings).
 
@@ -54,6 +55,10 @@ pub fn strands(scene: &Scene) -> Vec<Vec<Vec<(Vec3, f64)>>> {
 pub struct CrossSection {
     pub group_size: usize,
     pub groups: usize,
+    /// Strands left single (groups of one: strays, or a K of 1): rendered as fibers, not measured.
+    pub singles: usize,
+    /// Groups of more than one strand with at least one vertex outside [0.05, 0.6].
+    pub clamped_groups: f64,
     /// Vertices measured (groups of more than one strand × vertices).
     pub samples: usize,
     /// Quantiles 10/50/90% of the natural density.
@@ -68,6 +73,12 @@ pub struct CrossSection {
     pub rings: [f64; RINGS],
     /// Mean of (s/R)² over members: ½ for a uniform disk, ⅓ for the clumped 1 − (s/R)² profile.
     pub mean_s2: f64,
+    /// Per vertex index along the strands (0 = root): (vertices, fraction below 0.05, fraction
+    /// above 0.6). Says where along the strand the clamped vertices sit.
+    pub by_vertex: Vec<(usize, f64, f64)>,
+    /// Per fur asset (undercoat and guard hairs are separate assets): (vertices, fraction below,
+    /// fraction above).
+    pub by_asset: Vec<(usize, f64, f64)>,
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -83,60 +94,81 @@ pub fn clumps(scene: &Scene) -> Vec<Option<Vec<u32>>> {
 }
 
 /// Measures the grouping of `assets` (from [`strands`]; their clumps from [`clumps`], or none)
-/// into aggregates of about `k` strands.
-pub fn measure(assets: &[Vec<Vec<(Vec3, f64)>>], clumps: &[Option<Vec<u32>>], k: usize) -> CrossSection {
+/// into aggregates of about `k` strands; with `split_sparse` the renderer's rule that leaves the
+/// strands of groups too sparse for the model as fibers ([`renderer::lod::split_sparse`]) applies
+/// first to clumped assets, as it does in the renderer.
+pub fn measure(assets: &[Vec<Vec<(Vec3, f64)>>], clumps: &[Option<Vec<u32>>], k: usize, split_sparse: bool) -> CrossSection {
     let mut rhos = Vec::new();
     let mut rings = [0.0f64; RINGS];
     let (mut s2, mut members) = (0.0, 0usize);
-    let mut groups = 0;
-    for (a, strands) in assets.iter().enumerate() {
+    let (mut groups, mut singles, mut multi, mut clamped) = (0, 0, 0usize, 0usize);
+    // (vertices, below, above) per vertex index and per asset.
+    let mut by_vertex: Vec<(usize, usize, usize)> = Vec::new();
+    let mut by_asset: Vec<(usize, usize, usize)> = vec![(0, 0, 0); assets.len()];
+    let (floor, ceiling) = bcsdf::aggregated::RHO_DOMAIN;
+    for (asset, strands) in assets.iter().enumerate() {
         let roots: Vec<Vec3> = strands.iter().map(|s| s.first().map_or(Vec3::ZERO, |v| v.0)).collect();
-        let ids = clumps.get(a).and_then(|c| c.as_deref());
-        for g in renderer::lod::group_strands(&roots, ids, k) {
+        let ids = clumps.get(asset).and_then(|c| c.as_deref());
+        let mut grouping = renderer::lod::group_strands(&roots, ids, k);
+        if split_sparse && ids.is_some() {
+            let vertices = strands.iter().map(Vec::len).min().unwrap_or(0);
+            grouping = renderer::lod::split_sparse(grouping, vertices, |s, v| strands[s][v]);
+        }
+        for g in grouping {
             groups += 1;
             if g.len() < 2 {
+                singles += g.len();
                 continue;
             }
             let per = g.iter().map(|&i| strands[i as usize].len()).min().unwrap_or(0);
-            let centre = |v: usize| g.iter().map(|&i| strands[i as usize][v].0).fold(Vec3::ZERO, |a, b| a + b) / g.len() as f64;
-            for v in 0..per {
-                let c = centre(v);
-                // The centreline's local direction (central difference; one-sided at the ends).
-                let (a, b) = (centre(v.saturating_sub(1)), centre((v + 1).min(per - 1)));
-                let t = (b - a).normalized();
-                let perp = |p: Vec3| {
-                    let d = p - c;
-                    if t.is_finite() { (d - t * d.dot(t)).length() } else { d.length() }
-                };
-                let dist: Vec<(f64, f64)> = g.iter().map(|&i| strands[i as usize][v]).map(|(p, r)| (perp(p), r)).collect();
-                let cover = dist.iter().map(|(s, r)| s + r).fold(0.0f64, f64::max);
-                let rbar = dist.iter().map(|d| d.1).sum::<f64>() / dist.len() as f64;
-                if cover <= 0.0 {
+            let vert = |s: usize, v: usize| strands[s][v];
+            let mut outside = false;
+            for (v, gv) in renderer::lod::group_vertices(&g, per, &vert).iter().enumerate() {
+                if gv.cover <= 0.0 {
                     continue;
                 }
-                rhos.push(g.len() as f64 * rbar * rbar / (cover * cover));
-                for (s, _) in &dist {
-                    let x = (s / cover).min(1.0);
+                let rho = gv.density(g.len());
+                outside |= !(floor..=ceiling).contains(&rho);
+                rhos.push(rho);
+                if by_vertex.len() <= v {
+                    by_vertex.resize(v + 1, (0, 0, 0));
+                }
+                for tally in [&mut by_vertex[v], &mut by_asset[asset]] {
+                    tally.0 += 1;
+                    tally.1 += (rho < floor) as usize;
+                    tally.2 += (rho > ceiling) as usize;
+                }
+                for &i in &g {
+                    let x = (gv.distance(strands[i as usize][v].0) / gv.cover).min(1.0);
                     rings[((x * x * RINGS as f64) as usize).min(RINGS - 1)] += 1.0;
                     s2 += x * x;
                     members += 1;
                 }
             }
+            multi += 1;
+            clamped += outside as usize;
         }
     }
     rhos.sort_by(f64::total_cmp);
+    let fractions = |t: &[(usize, usize, usize)]| -> Vec<(usize, f64, f64)> {
+        t.iter().map(|&(n, b, c)| (n, b as f64 / n.max(1) as f64, c as f64 / n.max(1) as f64)).collect()
+    };
     let total: f64 = rings.iter().sum();
     CrossSection {
         group_size: k,
         groups,
+        singles,
+        clamped_groups: clamped as f64 / multi.max(1) as f64,
         samples: rhos.len(),
         rho_q10: quantile(&rhos, 0.1),
         rho_median: quantile(&rhos, 0.5),
         rho_q90: quantile(&rhos, 0.9),
-        below_floor: rhos.iter().filter(|&&r| r < bcsdf::aggregated::RHO_DOMAIN.0).count() as f64 / rhos.len().max(1) as f64,
-        above_ceiling: rhos.iter().filter(|&&r| r > bcsdf::aggregated::RHO_DOMAIN.1).count() as f64 / rhos.len().max(1) as f64,
+        below_floor: rhos.iter().filter(|&&r| r < floor).count() as f64 / rhos.len().max(1) as f64,
+        above_ceiling: rhos.iter().filter(|&&r| r > ceiling).count() as f64 / rhos.len().max(1) as f64,
         rings: rings.map(|r| r / total.max(1.0)),
         mean_s2: s2 / members.max(1) as f64,
+        by_vertex: fractions(&by_vertex),
+        by_asset: fractions(&by_asset),
     }
 }
 
@@ -158,7 +190,7 @@ mod tests {
     #[test]
     fn a_uniform_disk_has_flat_rings_and_its_own_density() {
         let (n, radius, r) = (4000, 0.01, 1e-5);
-        let c = measure(&[disk_strands(n, radius, r, 3)], &[], n);
+        let c = measure(&[disk_strands(n, radius, r, 3)], &[], n, false);
         assert_eq!((c.groups, c.samples), (1, 4));
         for (i, f) in c.rings.iter().enumerate() {
             assert!((f - 0.1).abs() < 0.015, "ring {i}: {f}");
@@ -168,11 +200,20 @@ mod tests {
         // The covering radius of a finite sample overshoots the disk slightly (centroid offset).
         assert!((c.rho_median / want - 1.0).abs() < 0.03, "{} vs {want}", c.rho_median);
         assert_eq!(c.below_floor, 1.0);
+        assert_eq!(c.by_vertex, vec![(1, 1.0, 0.0); 4]);
+        assert_eq!(c.by_asset, vec![(4, 1.0, 0.0)]);
+        // As one clump the renderer would not aggregate it: below the floor everywhere (at any
+        // part size: a uniform disk's density does not grow as it is cut), so almost all of its
+        // strands stay fibers; what it keeps are the few pairs and triples that happen to lie close.
+        let s = measure(&[disk_strands(n, radius, r, 3)], &[Some(vec![0; n])], n, true);
+        assert!(s.singles > n * 3 / 4, "{} single", s.singles);
+        assert_eq!(s.below_floor, 0.0);
+        assert!(n - s.singles < 3 * (s.groups - s.singles), "the kept groups are pairs and triples");
     }
 
     #[test]
     fn single_strand_groups_are_not_measured() {
-        let c = measure(&[disk_strands(5, 0.01, 1e-5, 1)], &[], 1);
+        let c = measure(&[disk_strands(5, 0.01, 1e-5, 1)], &[], 1, false);
         assert_eq!((c.groups, c.samples), (5, 0));
         assert!(c.rho_median.is_nan());
     }

@@ -11,7 +11,7 @@ fn every_component_passes_the_stress_checks() {
             "FurBcsdf" | "AggregatedBcsdf" => 10_000,
             _ => 50_000,
         };
-        let t = stress::run(comp.as_ref(), n, 7, &|_| {});
+        let t = stress::run(comp.as_ref(), n, 7, 1, &|_| {});
         assert_eq!(t.evaluations, n);
         assert_eq!(t.failures(), 0, "{}", stress::table(comp.as_ref(), &t));
     }
@@ -21,12 +21,38 @@ fn every_component_passes_the_stress_checks() {
 fn runs_are_deterministic_and_cases_replay() {
     let comps = stress::components();
     let comp = comps.iter().find(|c| c.name() == "ray–segment").unwrap();
-    let a = stress::run(comp.as_ref(), 3000, 3, &|_| {});
-    let b = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| stress::run(comp.as_ref(), 3000, 3, &|_| {}));
+    let a = stress::run(comp.as_ref(), 3000, 3, 1, &|_| {});
+    let b = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| stress::run(comp.as_ref(), 3000, 3, 1, &|_| {}));
     assert_eq!(a, b);
     let (name, case) = stress::decode(&stress::encode(comp.name(), &a.worst_case)).unwrap();
     assert_eq!(name, comp.name());
     assert_eq!(case.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), a.worst_case.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+}
+
+#[test]
+fn blocks_of_cases_share_a_material_and_replay_alone() {
+    // `per_material`: the fur components draw one material per block of cases (the way 10⁸
+    // cases fit in a run). The same for any thread count; every case replays alone to the
+    // same tally as in its block (the cached tables change nothing).
+    let comps = stress::components();
+    for name in ["FurBcsdf", "AggregatedBcsdf"] {
+        let comp = comps.iter().find(|c| c.name() == name).unwrap();
+        let a = stress::run(comp.as_ref(), 3000, 5, 500, &|_| {});
+        let b = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| stress::run(comp.as_ref(), 3000, 5, 500, &|_| {}));
+        assert_eq!(a, b, "{name}");
+        assert_eq!(a.failures(), 0, "{}", stress::table(comp.as_ref(), &a));
+        let mut alone = stress::Tally::default();
+        stress::run_case(comp.as_ref(), &a.worst_case, &mut alone, false);
+        assert_eq!(alone.worst.to_bits(), a.worst.to_bits(), "{name}: the worst case replays to its discrepancy");
+        // Blocks really share: a run with blocks draws different cases than one without. Seen
+        // through the worst case, so only where there is one: the aggregated checks compare
+        // exactly (worst 0, no case kept); the block code is the same for both.
+        if name == "FurBcsdf" {
+            assert!(a.worst > 0.0);
+            let c = stress::run(comp.as_ref(), 3000, 5, 1, &|_| {});
+            assert_ne!(a.worst_case, c.worst_case, "{name}");
+        }
+    }
 }
 
 #[test]
@@ -72,4 +98,34 @@ fn regression_ray_segment_flat_disc_cones_have_no_surface() {
     assert!(disc(0.9e-3).is_none());
     let h = disc(1.1e-3).expect("a cone 1.1e-3 radii long has a surface");
     assert!((h.t - 1.0).abs() < 2e-3, "{}", h.t);
+}
+
+#[test]
+fn regression_fur_sample_pdf_at_the_smallest_roughness() {
+    // β_m = 0.02: the sample's pdf and a fresh one at its direction differ by 1.8e-12 relative
+    // (θ_i re-derived from the unit vector, a few ulps off, through a lobe of width 0.01): the
+    // lobe's conditioning, not a bug, so the check's tolerance follows it (`resample_tol`).
+    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3fb5f77f68f11450,400785ab7aeefd79,bfe8fb0dfde51a04,401866b0f57cecbd,3fa0cf8f3629b540,3feca570ca8c4d7c,3fc5b35aaddc5a48,3feebe1fbdd17f44,bfd011b0eb724c64";
+    let (name, v) = stress::decode(case).unwrap();
+    let comps = stress::components();
+    let comp = comps.iter().find(|c| c.name() == name).unwrap();
+    let mut t = stress::Tally::default();
+    stress::run_case(comp.as_ref(), &v, &mut t, false);
+    assert_eq!(t.failures(), 0, "{}", stress::table(comp.as_ref(), &t));
+    // The discrepancy is real and above the same-code tolerance, below the lobe's bound.
+    assert!(t.worst > stress::fur::SAME_CODE_TOL && t.worst < stress::fur::resample_tol(0.02), "{:e}", t.worst);
+}
+
+#[test]
+fn regression_fur_sample_at_a_pole_keeps_its_azimuth() {
+    // `stress --count 1e8 --cases-per-material 1e5 --seed 1`, FurBcsdf's first failure: the
+    // conditioning direction at the pole (sin θ_o = 1), β_n at its minimum; a lobe drew
+    // sin θ_i = 1 exactly, the direction (1, 0, 0) lost the azimuth drawn and its pdf was 0.
+    let case = "FurBcsdf:3fee666666666666,3ff791fc2503f65c,0000000000000000,3fb310738489ee5d,3f947ae147ae147b,400ac485599e0dcb,4052464ae684cc25,4009c593b85b1f29,3f9172853ef7e87e,4000948da7008b31,0000000000000000,3ff5b0f49def4c94,3ff0000000000000,3fdac258814a952e,3feffffffffffff7,3ff5286c71644cf7,3feba1eb10b0bc17,0000000000000000,3fe11e81da7980dc,3fc173ba368b697c,3fe7e54ca2f4e01e";
+    let (name, v) = stress::decode(case).unwrap();
+    let comps = stress::components();
+    let comp = comps.iter().find(|c| c.name() == name).unwrap();
+    let mut t = stress::Tally::default();
+    stress::run_case(comp.as_ref(), &v, &mut t, false);
+    assert_eq!(t.failures(), 0, "{}", stress::table(comp.as_ref(), &t));
 }

@@ -17,6 +17,15 @@ use bcsdf::Rgb;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// A hash of the running executable: method renders are keyed by the code that made them, so a
+/// rebuilt renderer (a changed grouping rule, say) re-renders instead of reusing stale images and
+/// times. 0 when the executable cannot be read (the cache then keys by version only). Ground
+/// truths are not keyed by it: they are the reference method's, reused across builds on purpose.
+fn build_identity() -> u64 {
+    static ID: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *ID.get_or_init(|| std::env::current_exe().and_then(std::fs::read).map(|b| fnv1a(&b)).unwrap_or(0))
+}
+
 fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h = 0xcbf2_9ce4_8422_2325u64;
     for b in bytes {
@@ -210,7 +219,7 @@ pub fn ground_truth_stored(c: &BenchConfig, name: &str, spec: &SceneSpec) -> boo
 pub fn render_cache_paths(c: &BenchConfig, name: &str, spec: &SceneSpec, m: BenchMethod, spp: u32) -> (PathBuf, PathBuf) {
     let meta = inference::default_model().metadata();
     let key = format!(
-        "{spec:?}|{}x{}|seed {}|depth {}|threads {}|group {}|fraction {}|bounce {}|{:?}|{meta:?}|{}",
+        "{spec:?}|{}x{}|seed {}|depth {}|threads {}|group {}|fraction {}|bounce {}|{:?}|{meta:?}|{}|build {:016x}",
         c.width,
         c.height,
         c.seed,
@@ -220,7 +229,8 @@ pub fn render_cache_paths(c: &BenchConfig, name: &str, spec: &SceneSpec, m: Benc
         c.fraction,
         c.bounce_k,
         c.inference,
-        env!("CARGO_PKG_VERSION")
+        env!("CARGO_PKG_VERSION"),
+        build_identity()
     );
     let safe = file_safe(name);
     let stem = format!("run-{safe}-{:016x}-{}-spp{spp}", fnv1a(key.as_bytes()), m.name());

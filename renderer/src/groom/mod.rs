@@ -115,7 +115,7 @@ fn push_segments(v: &[(Vec3, f64)], out: &mut Vec<Segment>) {
 
 /// One population of a grown `[[fur]]` asset: its strands (stored one after the other, root
 /// first, `segments` each), their material and, when clumped, each strand's clump (its guide's
-/// index; both populations of an asset share the guides).
+/// index; both populations of an asset share the guides; a stray's is [`NO_CLUMP`]).
 #[derive(Debug)]
 pub struct GrownFur {
     pub segments: Vec<Segment>,
@@ -123,6 +123,10 @@ pub struct GrownFur {
     pub material: FiberParams,
     pub clumps: Option<Vec<u32>>,
 }
+
+/// The clump id of a stray strand: it follows its guide's shape but belongs to no clump, so
+/// level of detail keeps it a single fiber (`docs/lod.md`, "Grouping rule").
+pub const NO_CLUMP: u32 = u32::MAX;
 
 /// Most strands one `[[fur]]` asset may grow.
 pub const MAX_STRANDS: f64 = 2_147_483_648.0;
@@ -192,9 +196,9 @@ pub fn grow_fur(fs: &FurSpec, surf: &GrowSurface) -> Result<Vec<GrownFur>, Strin
                     match (&guides, fs.clump) {
                         (Some((gv, grid)), Some(cs)) => {
                             let g = grid.nearest(p).unwrap_or(0);
-                            ids.push(g);
                             let guide = &gv[g as usize];
                             let stray = rng.uniform() < cs.stray;
+                            ids.push(if stray { NO_CLUMP } else { g });
                             // Guard hairs are `length / fs.length` times as long as their guide.
                             let scale = (shape.length / fs.length) * (1.0 - shape.length_jitter * rng.uniform());
                             follow_guide(guide, p, scale, fs, shape, &mut v);

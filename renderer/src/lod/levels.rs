@@ -199,7 +199,7 @@ pub fn add_asset_levels(
         levels.push(LodLevel {
             k,
             built: false,
-            width: median_width(&segs),
+            width: median_width(&segs, &n),
             first_segment: 0,
             segments: 0,
             first_strand: 0,

@@ -12,7 +12,7 @@ mod crossing;
 mod levels;
 mod options;
 
-pub use aggregate::{aggregate, ancestor_rank, group_by_root, group_strands, median_width, morton_ranks, Aggregated};
+pub use aggregate::{aggregate, ancestor_rank, group_by_root, group_strands, median_width, morton_ranks, split_sparse, group_vertices, Aggregated, GroupVertex};
 pub use choice::{choose_level, selectable_levels};
 pub use crossing::{crossing_transmission, exit_crossing};
 pub use levels::{add_asset_levels, AssetLevels, ConeState, Hierarchy, LevelReport, LodLevel};

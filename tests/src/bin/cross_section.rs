@@ -1,10 +1,11 @@
 //! Prints the cross-section statistics of the renderer's aggregated strands (see
 //! `tests::cross_section`) for built-in scenes and group sizes, as a table and as JSON.
 //!
-//! cargo run --release -p tests --bin cross_section -- [SCENE…] [--k 8,64,512] [--json FILE] [--ignore-clumps]
+//! cargo run --release -p tests --bin cross_section -- [SCENE…] [--k 8,64,512] [--json FILE] [--ignore-clumps] [--keep-sparse]
 //!
 //! `--ignore-clumps` groups clumped assets as unclumped ones are (Morton runs over the roots),
-//! to compare with the grouping that follows the groom.
+//! to compare with the grouping that follows the groom; `--keep-sparse` measures every group,
+//! also those the renderer leaves as fibers because they are too sparse for the model.
 
 use anyhow::{Context, Result};
 
@@ -13,6 +14,7 @@ fn main() -> Result<()> {
     let mut ks = vec![8usize, 64, 512];
     let mut json = None;
     let mut ignore_clumps = false;
+    let mut keep_sparse = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -22,6 +24,7 @@ fn main() -> Result<()> {
             }
             "--json" => json = Some(args.next().context("--json needs a file name")?),
             "--ignore-clumps" => ignore_clumps = true,
+            "--keep-sparse" => keep_sparse = true,
             _ => scenes.push(a),
         }
     }
@@ -36,12 +39,15 @@ fn main() -> Result<()> {
         let clumps = if ignore_clumps { Vec::new() } else { tests::cross_section::clumps(&scene) };
         drop(scene);
         for &k in &ks {
-            let c = tests::cross_section::measure(&assets, &clumps, k);
+            let c = tests::cross_section::measure(&assets, &clumps, k, !keep_sparse);
             let rings: Vec<String> = c.rings.iter().map(|r| format!("{:.3}", r)).collect();
             println!(
                 "{name:<12} {k:<4} {:<7} {:<9.2e} {:<9.2e} {:<9.2e} {:<7.3} {:<7.3} {:<10.3} {}",
                 c.groups, c.rho_q10, c.rho_median, c.rho_q90, c.below_floor, c.above_ceiling, c.mean_s2, rings.join(" ")
             );
+            let by = |t: &[(usize, f64, f64)]| t.iter().map(|(_, b, a)| format!("{:.2}/{:.2}", b, a)).collect::<Vec<_>>().join(" ");
+            println!("{:<17} below/above by vertex (root → tip): {}", "", by(&c.by_vertex));
+            println!("{:<17} below/above by asset: {}; strands left single: {}; aggregates with a clamped vertex: {:.3}", "", by(&c.by_asset), c.singles, c.clamped_groups);
             out.push(serde_json::json!({ "scene": name, "stats": c }));
         }
     }

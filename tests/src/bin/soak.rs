@@ -44,6 +44,14 @@ fn main() -> anyhow::Result<()> {
         for v in &soak::VARIANTS {
             bar.set_message(format!("{scene} {}", v.name));
             rows.push(soak::soak_one(scene, v, a.size, spp, a.seed, &|| bar.inc(1))?);
+            // Each finished render's row at once, so a run cut short still reports what it did.
+            // (A hidden bar, output not a terminal, prints nothing: then stdout.)
+            let row = soak::table(&rows[rows.len() - 1..]);
+            if bar.is_hidden() {
+                println!("{}", row.trim_end());
+            } else {
+                bar.println(row.trim_end());
+            }
         }
     }
     bar.finish_and_clear();

@@ -20,6 +20,11 @@ struct Args {
     /// Only these components (comma-separated names as in the table headings).
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
+    /// Consecutive cases sharing one material (fiber parameters) in the components that draw
+    /// one (FurBcsdf, AggregatedBcsdf): a material's tables are built once per block, so 10⁸
+    /// cases take minutes instead of a day. 1: a new material every case.
+    #[arg(long, default_value = "1", value_parser = parse_block)]
+    cases_per_material: u64,
     /// Re-run one case printed by a previous run (`NAME:HEX,HEX,...`) with every check shown.
     #[arg(long)]
     replay: Option<String>,
@@ -28,6 +33,13 @@ struct Args {
 fn parse_count(s: &str) -> Result<u64, String> {
     let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
     if v.is_finite() && v >= 0.0 && v < 1e19 { Ok(v as u64) } else { Err(format!("{s} is not a count")) }
+}
+
+fn parse_block(s: &str) -> Result<u64, String> {
+    match parse_count(s)? {
+        0 => Err("a block holds at least 1 case".into()),
+        n => Ok(n),
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -43,7 +55,7 @@ fn main() -> anyhow::Result<()> {
         std::process::exit(if t.failures() > 0 { 1 } else { 0 });
     }
     let t0 = Instant::now();
-    println!("stress: --count {} --seed {} {} ({} threads)\n", args.count, args.seed, args.count_for.iter().map(|c| format!("--count-for {c}")).collect::<Vec<_>>().join(" "), rayon::current_num_threads());
+    println!("stress: --count {} --seed {} --cases-per-material {} {} ({} threads)\n", args.count, args.seed, args.cases_per_material, args.count_for.iter().map(|c| format!("--count-for {c}")).collect::<Vec<_>>().join(" "), rayon::current_num_threads());
     let mut failures = 0;
     for comp in &comps {
         if !args.only.is_empty() && !args.only.iter().any(|o| o == comp.name()) {
@@ -60,7 +72,7 @@ fn main() -> anyhow::Result<()> {
         bar.set_style(ProgressStyle::with_template("{msg:>18} {wide_bar} {pos}/{len} {per_sec} eta {eta}").unwrap());
         bar.set_message(comp.name());
         let t1 = Instant::now();
-        let t = stress::run(comp.as_ref(), count, args.seed, &|n| bar.inc(n));
+        let t = stress::run(comp.as_ref(), count, args.seed, args.cases_per_material, &|n| bar.inc(n));
         bar.finish_and_clear();
         print!("{}", stress::table(comp.as_ref(), &t));
         println!("({:.1} s)\n", t1.elapsed().as_secs_f64());

@@ -2,13 +2,12 @@
 //! (NaN, ±Inf, huge, subnormal, negative): the repaired outputs must be in range, energy ≤ 1, and
 //! eval / pdf / sample consistent.
 
-use super::fur::{draw_fiber, draw_u, fiber_of, ENERGY_EPS, SAME_CODE_TOL};
+use super::fur::{draw_fiber, draw_u, fiber_of, resample_tol, ENERGY_EPS};
 use super::{dir, draw, Check, Component, Kind};
 use bcsdf::aggregated::{direct_transmission, repair, AggregatedFrame, AggregatedOutputs, MAX_EXTENDED_BETA, OUTPUT_COUNT, SKIP_ENERGY};
 use bcsdf::math::{FRAC_PI_2, TAU};
 use bcsdf::params::MIN_ROUGHNESS;
 use bcsdf::sampling::Rng;
-use bcsdf::FurBcsdf;
 
 /// Case: 12 fiber values, ρ, N, sin θ_o, φ_o, sin θ_i, φ_i, u₀..u₃, mode (0 network, 1 wild),
 /// 45 wild outputs (3 channels × 15).
@@ -51,6 +50,9 @@ impl Component for AggregatedStress {
     }
     fn arity(&self) -> usize {
         68
+    }
+    fn material_len(&self) -> usize {
+        12
     }
     fn generate(&self, rng: &mut Rng) -> Vec<f64> {
         let mut v = draw_fiber(rng).to_vec();
@@ -101,7 +103,8 @@ impl Component for AggregatedStress {
         } else {
             std::array::from_fn(|ch| AggregatedOutputs::from_array(std::array::from_fn(|k| v[23 + ch * OUTPUT_COUNT + k])))
         };
-        let f = FurBcsdf::new(p);
+        let pair = super::fur::fur_of(v, p);
+        let f = &pair.0;
         let a_d = direct_transmission(n, rho);
         let e_single = f.prepare(wo).albedo();
         for ch in 0..3 {
@@ -141,11 +144,14 @@ impl Component for AggregatedStress {
                 // Re-evaluate from a fresh frame (same inputs): the deterministic code must agree.
                 let fresh = AggregatedFrame::with_threshold(&f, a_d, wo, &outputs, threshold);
                 let (f2, p2) = fresh.eval_pdf(s.wi);
-                c.relative(Kind::Pdf, "sampled pdf vs pdf", s.pdf, p2, 1e-300, SAME_CODE_TOL);
+                // The extended lobes may be as narrow as the smallest roughness (the repair
+                // rule's floor), narrower than the inherited ones: the bound of the narrowest.
+                let tol = resample_tol(MIN_ROUGHNESS);
+                c.relative(Kind::Pdf, "sampled pdf vs pdf", s.pdf, p2, 1e-300, tol);
                 let w = s.weight();
                 for ch in 0..3 {
                     if c.value("weight", w.0[ch]) {
-                        c.relative(Kind::Weight, "weight vs f·cos/pdf", w.0[ch], f2.0[ch] / p2, 1e-300, SAME_CODE_TOL);
+                        c.relative(Kind::Weight, "weight vs f·cos/pdf", w.0[ch], f2.0[ch] / p2, 1e-300, tol);
                     }
                 }
             }

@@ -15,6 +15,18 @@ pub const ENERGY_EPS: f64 = 1e-12;
 /// any difference beyond rounding noise (there should be none) is a bug.
 pub const SAME_CODE_TOL: f64 = 1e-12;
 
+/// The tolerance between a sample's own pdf (or weight) and a fresh evaluation at its
+/// direction. The fresh one re-derives θ_i from the unit vector `wi`, a few ulps (8 ε) off the
+/// sampled θ, and a longitudinal lobe of width β has a relative sensitivity |∂ ln M / ∂θ| of up
+/// to π / β² (a Gaussian's log-derivative over the whole range of θ); the narrowest lobe (TT) has
+/// width β_m / 2. At the smallest roughness this is 5.6e-11, above [`SAME_CODE_TOL`]: found by
+/// `stress --only FurBcsdf --count 200000 --cases-per-material 10000` (β_m = 0.02, a relative
+/// difference of 1.8e-12; `regression_fur_sample_pdf_at_the_smallest_roughness` replays it).
+pub fn resample_tol(beta_m: f64) -> f64 {
+    let width = 0.5 * beta_m.max(MIN_ROUGHNESS);
+    SAME_CODE_TOL + 8.0 * f64::EPSILON * std::f64::consts::PI / (width * width)
+}
+
 /// Case: κ, η, α, β_m, β_n, σ_c,a (r, g, b), σ_m,a, σ_m,s, g, l, sin θ_o, φ_o, sin θ_i, φ_i, u₀..u₃, h.
 #[derive(Debug)]
 pub struct FurStress;
@@ -62,6 +74,30 @@ pub fn fiber_of(v: &[f64]) -> Result<FiberParams, bcsdf::ParamError> {
     FiberParams::new(v[0], v[1], v[2], v[3], v[4], Rgb::new(v[5], v[6], v[7]), v[8], v[9], v[10], v[11])
 }
 
+/// The fur BCSDF of `p` and of its lossless twin, from `v`'s 12 material values: the last pair
+/// built on this thread when the values are bit-identical (the tables a material builds lazily,
+/// ≈ 1 ms a row, are then shared by a block of cases: [`super::run`]'s `per_material`), else new.
+/// The result is the same either way: a table row is a pure function of the material and θ.
+pub fn fur_of(v: &[f64], p: FiberParams) -> std::rc::Rc<(FurBcsdf, FurBcsdf)> {
+    use std::cell::RefCell;
+    use std::rc::Rc;
+    thread_local! {
+        static LAST: RefCell<Option<([u64; 12], Rc<(FurBcsdf, FurBcsdf)>)>> = const { RefCell::new(None) };
+    }
+    let key: [u64; 12] = std::array::from_fn(|i| v[i].to_bits());
+    LAST.with(|last| {
+        let mut last = last.borrow_mut();
+        match &*last {
+            Some((k, f)) if *k == key => f.clone(),
+            _ => {
+                let f = Rc::new((FurBcsdf::new(p), FurBcsdf::new(p.lossless())));
+                *last = Some((key, f.clone()));
+                f
+            }
+        }
+    })
+}
+
 /// A uniform number with edges 0 and 1 − ε/2.
 pub fn draw_u(rng: &mut Rng) -> f64 {
     draw::pick(rng.uniform(), rng, 0.05, &[0.0, ONE_MINUS_EPSILON, 0.5])
@@ -79,6 +115,9 @@ impl Component for FurStress {
     }
     fn arity(&self) -> usize {
         21
+    }
+    fn material_len(&self) -> usize {
+        12
     }
     fn generate(&self, rng: &mut Rng) -> Vec<f64> {
         let mut v = draw_fiber(rng).to_vec();
@@ -100,7 +139,8 @@ impl Component for FurStress {
                 return;
             }
         };
-        let f = FurBcsdf::new(p);
+        let pair = fur_of(v, p);
+        let (f, lossless) = (&pair.0, &pair.1);
         let (wo, wi) = (dir(v[12], v[13]), dir(v[14], v[15]));
         let u = [v[16], v[17], v[18], v[19]];
         let frame = f.prepare(wo);
@@ -111,7 +151,7 @@ impl Component for FurStress {
             }
         }
         // Lossless: exactly 1 up to rounding (the residual lobe closes the energy).
-        let l = FurBcsdf::new(p.lossless()).prepare(wo).albedo();
+        let l = lossless.prepare(wo).albedo();
         for &x in &l.0 {
             c.discrepancy((x - 1.0).abs());
             c.ensure(Kind::Other, (x - 1.0).abs() <= ENERGY_EPS, || format!("lossless albedo {x:e}"));
@@ -144,13 +184,14 @@ impl Component for FurStress {
                 c.value("sample value", x);
             }
             let pdf2 = f.pdf(s.wi, wo);
-            c.relative(Kind::Pdf, "sampled pdf vs pdf", s.pdf, pdf2, 1e-300, SAME_CODE_TOL);
+            let tol = resample_tol(p.beta_m);
+            c.relative(Kind::Pdf, "sampled pdf vs pdf", s.pdf, pdf2, 1e-300, tol);
             let w = s.weight();
             let f2 = f.eval(s.wi, wo);
             for ch in 0..3 {
                 let want = f2.0[ch] / pdf2;
                 if c.value("weight", w.0[ch]) {
-                    c.relative(Kind::Weight, "weight vs f·cos/pdf", w.0[ch], want, 1e-300, SAME_CODE_TOL);
+                    c.relative(Kind::Weight, "weight vs f·cos/pdf", w.0[ch], want, 1e-300, tol);
                 }
             }
         }

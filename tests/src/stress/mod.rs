@@ -181,6 +181,11 @@ pub trait Component: Sync {
     fn check(&self, case: &[f64], c: &mut Check<'_>);
     /// Number of values in a case.
     fn arity(&self) -> usize;
+    /// How many leading values of a case describe a material (the fiber parameters) that
+    /// [`run`] may share among a block of consecutive cases (`per_material`); 0: none.
+    fn material_len(&self) -> usize {
+        0
+    }
 }
 
 /// All components, in table order.
@@ -201,19 +206,36 @@ fn salt(name: &str) -> u64 {
 }
 
 /// Runs `count` cases of `comp` with `seed` (in parallel on the current rayon pool); `progress`
-/// is called with the number of cases of each finished chunk.
-pub fn run(comp: &dyn Component, count: u64, seed: u64, progress: &(dyn Fn(u64) + Sync)) -> Tally {
+/// is called with the number of cases of each finished chunk. With `per_material` > 1, blocks of
+/// that many consecutive cases share the material values of the block's first draw (its own
+/// random stream, so the cases do not depend on the chunking): a fur material's tables are then
+/// built once per block instead of once per case, and 10⁸ cases fit in a run (over
+/// count / per_material materials). Every case still carries its full input and replays alone.
+pub fn run(comp: &dyn Component, count: u64, seed: u64, per_material: u64, progress: &(dyn Fn(u64) + Sync)) -> Tally {
     use rayon::prelude::*;
     let chunks = count.div_ceil(CHUNK);
     let s = seed ^ salt(comp.name());
+    let m = comp.material_len();
+    let per_material = per_material.max(1);
     let parts: Vec<Tally> = (0..chunks)
         .into_par_iter()
         .map(|k| {
             let mut rng = Rng::for_stream(s, k);
             let mut t = Tally::default();
             let n = CHUNK.min(count - k * CHUNK);
-            for _ in 0..n {
-                let case = comp.generate(&mut rng);
+            let mut material: Option<(u64, Vec<f64>)> = None;
+            for j in 0..n {
+                let mut case = comp.generate(&mut rng);
+                if per_material > 1 && m > 0 {
+                    let block = (k * CHUNK + j) / per_material;
+                    if material.as_ref().is_none_or(|(b, _)| *b != block) {
+                        let mut mrng = Rng::for_stream(s ^ MATERIAL_SALT, block);
+                        material = Some((block, comp.generate(&mut mrng)[..m].to_vec()));
+                    }
+                    if let Some((_, v)) = &material {
+                        case[..m].copy_from_slice(v);
+                    }
+                }
                 run_case(comp, &case, &mut t, false);
             }
             progress(n);
@@ -226,6 +248,9 @@ pub fn run(comp: &dyn Component, count: u64, seed: u64, progress: &(dyn Fn(u64) 
     }
     total
 }
+
+/// Salt of the material streams of [`run`]'s blocks.
+const MATERIAL_SALT: u64 = 0x6d61_7465_7269_616c;
 
 /// Checks one case into `t`.
 pub fn run_case(comp: &dyn Component, case: &[f64], t: &mut Tally, verbose: bool) {
