@@ -30,8 +30,7 @@ pub fn wrapped_gaussian(d: f64, s: f64) -> f64 {
 /// stays inside the 7 widths [`wrapped_gaussian`] evaluates (u = 1 − ε drew 8.1 widths out, a
 /// direction of pdf 0: `tests --bin stress`, AggregatedBcsdf's direct lobe).
 pub fn sample_wrapped_gaussian(u: f64, s: f64) -> f64 {
-    const TAIL: f64 = 1.4e-12;
-    s * inverse_normal_cdf(u.clamp(TAIL, 1.0 - TAIL))
+    s * inverse_normal_cdf(crate::sampling::off_the_tails(u))
 }
 
 #[cfg(test)]

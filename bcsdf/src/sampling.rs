@@ -111,6 +111,17 @@ pub fn uniform_sphere(u0: f64, u1: f64) -> Vec3 {
 /// Largest f64 below 1: where a remapped uniform must stay inside [0, 1).
 pub const ONE_MINUS_EPSILON: f64 = 1.0 - f64::EPSILON / 2.0;
 
+/// How far a sampler keeps its uniform off 0 and 1 where the very ends of an inverse CDF land
+/// where the density evaluates to 0 (an underflowing tail, a segment of subnormal mass): the
+/// points moved carry 1.4e-12 of the probability, far below any estimate's noise.
+pub const UNIFORM_TAIL: f64 = 1.4e-12;
+
+/// `u` kept within [[`UNIFORM_TAIL`], 1 − [`UNIFORM_TAIL`]].
+#[inline]
+pub fn off_the_tails(u: f64) -> f64 {
+    u.clamp(UNIFORM_TAIL, 1.0 - UNIFORM_TAIL)
+}
+
 /// A sampled sin θ kept off the fiber's poles: at sin θ = ±1 exactly (rounding of a lobe near a
 /// pole) the direction along the axis has no azimuth left, `pdf(wi)` evaluates it at φ = 0
 /// instead of the φ drawn, and a lobe narrow in φ has density 0 there (found by `stress`: 26

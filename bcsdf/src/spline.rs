@@ -75,6 +75,10 @@ impl AzimuthalSpline {
 
     /// Draws φ: `u` picks the sign and the segment, the remainder inverts that segment's CDF.
     pub fn sample(&self, u: f64) -> f64 {
+        // Off the tails: u = 0 exactly picked a first segment of subnormal mass (control values
+        // 0 and 3e-313 after scaling to a 1e308 peak), where the lobe's pdf underflows to 0
+        // (`stress`, 26 of 10⁸ AggregatedBcsdf cases).
+        let u = crate::sampling::off_the_tails(u);
         let (sign, u) = if u < 0.5 { (-1.0, 2.0 * u) } else { (1.0, 2.0 * u - 1.0) };
         let target = u * 0.5;
         let mut acc = 0.0;
@@ -123,6 +127,17 @@ mod tests {
     use super::*;
     use crate::math::TAU;
     use crate::sampling::Rng;
+
+    #[test]
+    fn an_edge_uniform_skips_a_segment_of_subnormal_mass() {
+        // The stress case's channel: 1e308 at 3π/4 scales φ = 0 … π/4 to 0 … 3e-313.
+        let s = AzimuthalSpline::new([0.205, 1e308, 1.0, 2.97e-5, 0.0]);
+        for u in [0.0, 1.0, 1.0 - f64::EPSILON / 2.0] {
+            let phi = s.sample(u);
+            // Before: φ = −8e-7 at u = 0, density 0 (at most 3e-313 in that segment).
+            assert!(s.eval(phi) > 1e-12, "u = {u}: φ = {phi:e}, density {:e}", s.eval(phi));
+        }
+    }
 
     #[test]
     fn huge_and_tiny_control_values_stay_finite() {

@@ -135,7 +135,10 @@ impl Component for AggregatedStress {
                 c.value("eval", x);
             }
             c.value("pdf", pdf);
-            if let Some((w, _)) = frame.sample_direction(u) {
+            if let Some((w, lobe)) = frame.sample_direction(u) {
+                if c.verbose {
+                    eprintln!("  sampled {lobe:?}: {w:?}");
+                }
                 let (_, p2) = frame.eval_pdf(w);
                 c.ensure(Kind::Pdf, !w.is_finite() || p2 > 0.0, || format!("sampled direction {w:?} has pdf {p2:e}"));
             }
