@@ -75,11 +75,13 @@ impl AzimuthalSpline {
 
     /// Draws φ: `u` picks the sign and the segment, the remainder inverts that segment's CDF.
     pub fn sample(&self, u: f64) -> f64 {
-        // Off the tails: u = 0 exactly picked a first segment of subnormal mass (control values
-        // 0 and 3e-313 after scaling to a 1e308 peak), where the lobe's pdf underflows to 0
-        // (`stress`, 26 of 10⁸ AggregatedBcsdf cases).
-        let u = crate::sampling::off_the_tails(u);
+        // The half's own uniform is kept off its tails, so the mass sought is never 0 (nor the
+        // whole half): u = 0 picked a first segment of subnormal mass (control values 0 and
+        // 3e-313 after scaling to a 1e308 peak), and u = 1/2, the fold, landed 8e-7 from φ = 0
+        // where the density had underflowed to 0 (`stress`: 26, then 11, of 10⁸ AggregatedBcsdf
+        // cases drew a direction of pdf 0).
         let (sign, u) = if u < 0.5 { (-1.0, 2.0 * u) } else { (1.0, 2.0 * u - 1.0) };
+        let u = crate::sampling::off_the_tails(u);
         let target = u * 0.5;
         let mut acc = 0.0;
         let mut i = SEGMENTS - 1;
@@ -135,6 +137,19 @@ mod tests {
         for u in [0.0, 1.0, 1.0 - f64::EPSILON / 2.0] {
             let phi = s.sample(u);
             // Before: φ = −8e-7 at u = 0, density 0 (at most 3e-313 in that segment).
+            assert!(s.eval(phi) > 1e-12, "u = {u}: φ = {phi:e}, density {:e}", s.eval(phi));
+        }
+    }
+
+    #[test]
+    fn the_fold_at_one_half_skips_a_segment_of_subnormal_mass() {
+        // u = 1/2 is u = 0 of the positive half. A zero at φ = 0 next to a subnormal control
+        // value (wild outputs through the repair rule; `stress`, 11 of 10⁸ AggregatedBcsdf
+        // cases) put the first segment's mass at ~1e-301: the sample landed 8e-7 from φ = 0,
+        // where the density had underflowed to 0.
+        let s = AzimuthalSpline::new([1.0, 0.5, 0.2, 1e-300, 0.0]);
+        for u in [0.5, 0.5 - f64::EPSILON / 4.0, 0.0, 1.0 - f64::EPSILON / 2.0] {
+            let phi = s.sample(u);
             assert!(s.eval(phi) > 1e-12, "u = {u}: φ = {phi:e}, density {:e}", s.eval(phi));
         }
     }

@@ -126,6 +126,16 @@ fn regression_fur_sample_at_a_pole_keeps_its_azimuth() {
 }
 
 #[test]
+fn regression_aggregated_spline_sample_at_the_fold() {
+    // `stress --count 1e8 --cases-per-material 1e5 --seed 1` after the fix below, AggregatedBcsdf's
+    // first failure (11 of 10⁸): the middle lobe's spline (wild outputs: a zero at φ = 0 next to
+    // a subnormal control value) was sampled with u₃ = 1/2, the fold between the two halves, and
+    // the drawn φ = 8e-7 had density 0. The half's own uniform is now kept off its tails.
+    let (t, table) = replay("AggregatedBcsdf:3fc780b714118daf,4006c27fcb5c2678,bfb09487af05cd00,3fbf296fbb6a52e1,3ff2e1f8e01af27b,40795a4430df5eab,3fd70c7aa4283798,0000000000000000,40c1fcfec147fcb3,4024000000000000,3fefae147ae147ae,3fd38f7f3a6b3d6f,3fd56731373ecfbe,3ff0000000000000,bff0000000000000,400292194305b1f7,3fdcaf92ad1cafe8,40049adfd8a6b75f,3fd45e94f2fecc3a,3fe8d758cbec4266,3fd76ba096eea09e,3fe0000000000000,3ff0000000000000,3fa449e67762299f,3ff921fb54442d18,ffe1ccf385ebc8a0,3fe082804a8ec596,c038eecd5b6d34a2,3fe83d5932f91462,4063048ee30e4918,3fde3e14dff6a4af,3fd5b7e8a4f142d5,3eebca2ae6cafaf9,80000000000007e8,0000000000000000,3fe1d1a22757e344,bf943c774033a0a8,0000000000000000,c12e848000000000,407b7751e19356fb,3fdc6a0729359b19,3ff0000000000000,3fcbb1eb7602c5ba,3ff921fb54442d18,bfc2264d6e0cfc40,3ff37b8a83163e6b,40755939c2087164,4064779ba8603dbd,3eb8678222dfb0d0,bfb680d2cbd4be61,3fe6f4f2b520245c,00000000000007e8,bf50624dd2f1a9fc,3eccd5803547ddb6,3ef5b6859084d9cf,3fec7906f7af0240,3fe4ef0138f11cc9,4001b1dd12594738,3ec643670b67b162,3ff1b6691ea6b5ae,c06ccac4174bcd13,bf50624dd2f1a9fc,bfc1b05913627ba5,3ff376024fe18969,3ff171fcd9442f72,3fd408f2df428b33,3f32da3b34bc4010,401e0b5d5c7a0395");
+    assert_eq!((t.evaluations, t.failures()), (1, 0), "{table}");
+}
+
+#[test]
 fn regression_aggregated_spline_sample_at_u_zero() {
     // `stress --count 1e8 --cases-per-material 1e5 --seed 1`, AggregatedBcsdf's first failure
     // (26 of 10⁸): wild outputs put 1e308 in one control value, so after scaling the top lobe's
