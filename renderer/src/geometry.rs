@@ -123,40 +123,46 @@ impl Segment {
         }
         let u = axis / len;
         let k = (r1 - r0) / len;
+        let d = ray.d;
+        let du = d.dot(u);
         // Re-centre the origin at the point of the ray closest to the segment's centre.
         let c = (p0 + p1) * 0.5;
-        let tc = (c - ray.o).dot(ray.d);
-        let o = ray.at(tc);
-        let d = ray.d;
-        let w = o - p0;
-        let du = d.dot(u);
-        let wu = w.dot(u);
-        let rr = r0 + k * wu;
-        // The quadratic from the components normal to the axis: w·w − (w·u)² would cancel
-        // catastrophically for a thin fiber (the error ε·|w|² over 2r put hits near a tapered tip
-        // 10⁻⁴ radii off the surface; `tests --bin stress`, ray–segment).
-        let (wp, dp) = (w - u * wu, d - u * du);
-        let a = dp.dot(dp) - du * du * k * k;
-        let b = 2.0 * (wp.dot(dp) - rr * k * du);
-        let cc = wp.dot(wp) - rr * rr;
+        let mut tc = (c - ray.o).dot(d);
+        let mut q = SegmentQuadratic::at(ray.at(tc) - p0, d, u, du, r0, k);
+        // Near tangency (the two roots closer than rounding can separate: a ray grazing a
+        // tapered tip within 1e-8 of its apex) the terms, of the size of the ray's offset from
+        // the axis at that point, cancel in the discriminant. Solve again from the ray's closest
+        // approach to the axis, where that offset is as small as the ray allows (`tests --bin
+        // stress`, ray–segment: 2 of 10⁸ missed a hit the brute force found at a 1.6e-9 m radius).
+        if q.disc.abs() < 1e-12 * q.b * q.b {
+            let dp2 = q.dp.dot(q.dp);
+            if dp2 > 1e-12 {
+                let dt = -q.wp.dot(q.dp) / dp2;
+                let s = q.wu + dt * du;
+                if (-len..=2.0 * len).contains(&s) {
+                    tc += dt;
+                    q = SegmentQuadratic::at(ray.at(tc) - p0, d, u, du, r0, k);
+                }
+            }
+        }
+        let (w, wu) = (q.w, q.wu);
         let mut roots = [f64::NAN; 2];
         // `a` is accurate to its own magnitude (computed from the normal components), so the
         // quadratic's stable form serves down to a = 0: a near-parallel ray keeps its root cc/q
         // (a fixed threshold here put hits of rays within 1e-7 rad of the axis 1e-4 m off).
-        if a == 0.0 {
+        if q.a == 0.0 {
             // Ray parallel to the cone's generator (or to a cylinder's axis): at most one root.
-            if b.abs() < 1e-300 {
+            if q.b.abs() < 1e-300 {
                 return None;
             }
-            roots[0] = -cc / b;
+            roots[0] = -q.cc / q.b;
         } else {
-            let disc = b * b - 4.0 * a * cc;
-            if disc < 0.0 {
+            if q.disc < 0.0 {
                 return None;
             }
-            let sq = disc.sqrt();
-            let q = -0.5 * (b + sq.copysign(b));
-            let (x0, x1) = if q == 0.0 { (0.0, 0.0) } else { (q / a, cc / q) };
+            let sq = q.disc.sqrt();
+            let h = -0.5 * (q.b + sq.copysign(q.b));
+            let (x0, x1) = if h == 0.0 { (0.0, 0.0) } else { (h / q.a, q.cc / h) };
             roots = if x0 <= x1 { [x0, x1] } else { [x1, x0] };
         }
         for tl in roots {
@@ -182,6 +188,34 @@ impl Segment {
             return Some(FiberHit { t, tangent: u, normal, h, v: s / len });
         }
         None
+    }
+}
+
+/// The ray–cone quadratic a t² + b t + cc = 0 from an origin at `w` (relative to p0), built
+/// from the components normal to the axis: w·w − (w·u)² would cancel catastrophically for a thin
+/// fiber (the error ε·|w|² over 2r put hits near a tapered tip 10⁻⁴ radii off the surface;
+/// `tests --bin stress`, ray–segment).
+struct SegmentQuadratic {
+    w: Vec3,
+    wu: f64,
+    wp: Vec3,
+    dp: Vec3,
+    a: f64,
+    b: f64,
+    cc: f64,
+    disc: f64,
+}
+
+impl SegmentQuadratic {
+    #[inline]
+    fn at(w: Vec3, d: Vec3, u: Vec3, du: f64, r0: f64, k: f64) -> Self {
+        let wu = w.dot(u);
+        let rr = r0 + k * wu;
+        let (wp, dp) = (w - u * wu, d - u * du);
+        let a = dp.dot(dp) - du * du * k * k;
+        let b = 2.0 * (wp.dot(dp) - rr * k * du);
+        let cc = wp.dot(wp) - rr * rr;
+        Self { w, wu, wp, dp, a, b, cc, disc: b * b - 4.0 * a * cc }
     }
 }
 

@@ -87,6 +87,23 @@ fn regression_aggregated_direct_lobe_at_u_one_minus_epsilon() {
 }
 
 #[test]
+fn regression_ray_segment_grazing_a_tapered_tip_near_its_apex() {
+    // `stress --count 1e8 --cases-per-material 1e5 --seed 1`, ray–segment's first failure (2 of
+    // 10⁸): a cone tapering to radius 0, a ray passing 4e-8 m from its apex. The brute force hits
+    // it at t = 1.30144e-3 (radius 1.6e-9 there); the quadratic formed from the centre's closest
+    // point (offset 6e-3 from the axis) lost the discriminant to cancellation and missed.
+    // Near tangency it is now solved again from the ray's closest approach to the axis.
+    let (t, table) = replay("ray–segment:3fe39615c0000000,bfeb42c060000000,3fe8dc59c0000000,3fe3af6a40000000,bfea7bde40000000,3fe92a49e0000000,3f41dbc0a0000000,0000000000000000,3fe3aaa504a2dc55,bfea72903c71d811,3fe92c5de5cc9e43,3fdca2e47a1036d8,bfebee06d7cf36be,bfc8f4188dc55dd0");
+    assert_eq!((t.evaluations, t.failures()), (1, 0), "{table}");
+    use renderer::geometry::{Ray, Segment};
+    use bcsdf::Vec3;
+    let seg = Segment::new(Vec3::new(0.6120709180831909, -0.8518983721733093, 0.7768982648849487), 0.0005449953605420887, Vec3::new(0.6151629686355591, -0.8276206254959106, 0.7864121794700623), 0.0);
+    let ray = Ray::new(Vec3::new(0.6145806398916515, -0.8264847927628144, 0.7866658676402455), Vec3::new(0.4474421684288763, -0.8728059973743354, -0.19494921610269822));
+    let hit = seg.intersect(&ray, 0.0, f64::INFINITY).expect("the ray grazes the tip");
+    assert!((hit.t - 1.3014402341702202e-3).abs() < 1e-12, "t = {:e}", hit.t);
+}
+
+#[test]
 fn regression_ray_segment_flat_disc_cones_have_no_surface() {
     // The first open ray–segment case of the README: a cone 1e-7 long of radius 5e-3 (a flat
     // disc) that the renderer hit at t = 39.08 and the reference missed. Segments shorter than a
