@@ -128,7 +128,8 @@ impl Segment {
         // Re-centre the origin at the point of the ray closest to the segment's centre.
         let c = (p0 + p1) * 0.5;
         let mut tc = (c - ray.o).dot(d);
-        let mut q = SegmentQuadratic::at(ray.at(tc) - p0, d, u, du, r0, k);
+        let from = |tc: f64| SegmentQuadratic::at(ray.at(tc) - p0, d, u, du, r0, k);
+        let mut q = from(tc);
         // Near tangency (the two roots closer than rounding can separate: a ray grazing a
         // tapered tip within 1e-8 of its apex) the terms, of the size of the ray's offset from
         // the axis at that point, cancel in the discriminant. Solve again from the ray's closest
@@ -141,7 +142,7 @@ impl Segment {
                 let s = q.wu + dt * du;
                 if (-len..=2.0 * len).contains(&s) {
                     tc += dt;
-                    q = SegmentQuadratic::at(ray.at(tc) - p0, d, u, du, r0, k);
+                    q = from(tc);
                 }
             }
         }
