@@ -11,6 +11,7 @@
 
 mod accuracy;
 mod directions;
+mod escape;
 mod longitudinal_terms;
 pub mod quadrature;
 mod table;

@@ -14,6 +14,16 @@
 //!   for light entering at longitudinal angle θ ≥ 0 (uniform offset), split by whether it leaves
 //!   backward (|φ| < π/2) or forward; each is normalised on its own.
 //! - **mean path** `path[σ][h][g]`: mean path length after the first scattering event (radii).
+//! - **absorption** `absorption[σ][h][g][s]`: the mean of e^{−s L} over the walks of the
+//!   azimuthal cells, L their path after the first scattering (medulla radii), at n_absorption
+//!   values of s = σ_m,a κ uniform in ln(1 + s) over [0, absorption_max]: the share of the scattered
+//!   light an absorbing medulla lets out, exactly, where e^{−s·mean path} underestimates it
+//!   (Jensen; 2.2× at σ_m,a = 2 against a physical fiber). Read log-linearly in s.
+//! - **exit geometry** `exit[σ][g][θ][b, |z|]`: probability of the bin of the exiting ray's
+//!   projected impact parameter b (its distance from the axis in the cross-section, in medulla
+//!   radii) and of its axial direction cosine |z|, n_exit × n_exit bins uniform over [0, 1]², from
+//!   the same walks as the longitudinal profiles. What happens to the light after it leaves the
+//!   medulla (the cortex and the fiber's boundary, `fur/escape.rs`) depends on these two only.
 //!
 //! Lookups interpolate multilinearly between grid cells. Because a convex combination of normalised
 //! distributions is normalised, sampling picks one corner with its interpolation weight and samples
@@ -34,7 +44,7 @@ use thiserror::Error;
 /// Format identifier stored in the file's metadata.
 pub const FORMAT: &str = "furlod-medulla-profiles";
 /// Bumped whenever the layout or the meaning of a table changes.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// The embedded tables (`data/medulla_profiles.safetensors`).
 pub static EMBEDDED_BYTES: &[u8] = include_bytes!("../../data/medulla_profiles.safetensors");
@@ -68,6 +78,11 @@ pub struct ProfileGrid {
     pub n_phi: usize,
     /// Exit sin θ bins over [−1, 1).
     pub n_theta_out: usize,
+    /// Bins per axis of the exit-geometry table (impact parameter, |axial cosine|), each over [0, 1].
+    pub n_exit: usize,
+    /// Absorption exponents s_j = exp(j · ln(1 + s_max) / (n_absorption − 1)) − 1 of the absorption table.
+    pub n_absorption: usize,
+    pub absorption_max: f64,
 }
 
 impl ProfileGrid {
@@ -82,6 +97,9 @@ impl ProfileGrid {
         theta_max: 85.0 * PI / 180.0,
         n_phi: 96,
         n_theta_out: 32,
+        n_exit: 16,
+        n_absorption: 12,
+        absorption_max: 16.0,
     };
 
     pub fn sigma(&self, j: usize) -> f64 {
@@ -104,6 +122,18 @@ impl ProfileGrid {
     pub fn cm_shape(&self) -> (usize, usize, usize, usize) {
         (self.n_sigma, self.n_g, self.n_theta_in, self.n_theta_out)
     }
+    /// The j-th absorption exponent of the absorption table.
+    pub fn absorption(&self, j: usize) -> f64 {
+        ((j as f64) * (1.0 + self.absorption_max).ln() / (self.n_absorption - 1) as f64).exp() - 1.0
+    }
+    /// Shape of the absorption table: [σ, h, g, s].
+    pub fn absorption_shape(&self) -> (usize, usize, usize, usize) {
+        (self.n_sigma, self.n_h, self.n_g, self.n_absorption)
+    }
+    /// Shape of the exit-geometry table: [σ, g, θ_in, b · n_exit + |z|].
+    pub fn exit_shape(&self) -> (usize, usize, usize, usize) {
+        (self.n_sigma, self.n_g, self.n_theta_in, self.n_exit * self.n_exit)
+    }
     /// Shape of the mean-path table: [σ, h, g].
     pub fn path_shape(&self) -> (usize, usize, usize) {
         (self.n_sigma, self.n_h, self.n_g)
@@ -114,7 +144,7 @@ impl ProfileGrid {
     }
     fn to_json(self) -> String {
         format!(
-            "{{\"n_sigma\":{},\"sigma_max\":{},\"n_h\":{},\"n_g\":{},\"g_max\":{},\"n_theta_in\":{},\"theta_max\":{},\"n_phi\":{},\"n_theta_out\":{}}}",
+            "{{\"n_sigma\":{},\"sigma_max\":{},\"n_h\":{},\"n_g\":{},\"g_max\":{},\"n_theta_in\":{},\"theta_max\":{},\"n_phi\":{},\"n_theta_out\":{},\"n_exit\":{},\"n_absorption\":{},\"absorption_max\":{}}}",
             self.n_sigma,
             self.sigma_max,
             self.n_h,
@@ -123,7 +153,10 @@ impl ProfileGrid {
             self.n_theta_in,
             self.theta_max,
             self.n_phi,
-            self.n_theta_out
+            self.n_theta_out,
+            self.n_exit,
+            self.n_absorption,
+            self.absorption_max
         )
     }
     fn from_json(s: &str) -> Result<Self, ProfileError> {
@@ -158,6 +191,9 @@ impl ProfileGrid {
             theta_max: range("theta_max", 1e-3, PI / 2.0, "an angle range in [1e-3, pi/2]")?,
             n_phi: count("n_phi")?,
             n_theta_out: count("n_theta_out")?,
+            n_exit: count("n_exit")?,
+            n_absorption: count("n_absorption")?,
+            absorption_max: range("absorption_max", 1e-3, 1e6, "a range in [1e-3, 1e6]")?,
         })
     }
 }
@@ -217,6 +253,10 @@ pub struct MedullaProfiles {
     cm_back: Array4<f32>,
     cm_fwd: Array4<f32>,
     path: Array3<f32>,
+    /// Exit geometry [σ, g, θ_in, b · n_exit + |z|].
+    exit: Array4<f32>,
+    /// Mean transmission of the walks [σ, h, g, s] (not normalised: values in [0, 1]).
+    absorption: Array4<f32>,
     /// Provenance metadata from the file (command, seed, paths per cell, time).
     pub metadata: HashMap<String, String>,
     cn_cdf: Array4<f32>,
@@ -310,9 +350,17 @@ impl MedullaProfiles {
         cm_back: Array4<f32>,
         cm_fwd: Array4<f32>,
         path: Array3<f32>,
+        exit: Array4<f32>,
+        absorption: Array4<f32>,
         metadata: HashMap<String, String>,
     ) -> Result<Self, ProfileError> {
-        if cn.dim() != grid.cn_shape() || cm_back.dim() != grid.cm_shape() || cm_fwd.dim() != grid.cm_shape() || path.dim() != grid.path_shape() {
+        if cn.dim() != grid.cn_shape()
+            || cm_back.dim() != grid.cm_shape()
+            || cm_fwd.dim() != grid.cm_shape()
+            || path.dim() != grid.path_shape()
+            || exit.dim() != grid.exit_shape()
+            || absorption.dim() != grid.absorption_shape()
+        {
             return Err(ProfileError::Invalid("table shapes do not match the grid".into()));
         }
         let normalise = |t: Array4<f32>| {
@@ -329,7 +377,11 @@ impl MedullaProfiles {
             }
             t
         };
-        let (cn, cm_back, cm_fwd, path) = (normalise(cn), normalise(cm_back), normalise(cm_fwd), standard(path));
+        if let Some(x) = absorption.iter().find(|x| !(**x >= 0.0 && **x <= 1.0)) {
+            return Err(ProfileError::Invalid(format!("tensor `absorption` holds {x}, a transmission must lie in [0, 1]")));
+        }
+        let (cn, cm_back, cm_fwd, path, exit) = (normalise(cn), normalise(cm_back), normalise(cm_fwd), standard(path), normalise(exit));
+        let absorption = standard(absorption);
         Ok(Self {
             cn_cdf: segment_cdf_of(&cn),
             cm_back_cdf: cdf_of(&cm_back),
@@ -339,6 +391,8 @@ impl MedullaProfiles {
             cm_back,
             cm_fwd,
             path,
+            exit,
+            absorption,
             metadata,
         })
     }
@@ -354,14 +408,19 @@ impl MedullaProfiles {
         }
         let version = md.get("version").ok_or(ProfileError::MissingMetadata("version"))?;
         if version.parse::<u32>().ok() != Some(VERSION) {
-            return Err(ProfileError::Invalid(format!("version is `{version}`, this build reads version {VERSION}")));
+            return Err(ProfileError::Invalid(format!(
+                "version is `{version}`, this build reads version {VERSION} (version 2 added the exit-geometry and absorption tables); \
+                 regenerate with `cargo run --release -p simulator -- medulla` (data/README.md has the shipped command)"
+            )));
         }
         let grid = ProfileGrid::from_json(md.get("grid").ok_or(ProfileError::MissingMetadata("grid"))?)?;
         let cn = tensor_f32(&st, "cn", grid.cn_shape())?;
         let cm_back = tensor_f32(&st, "cm_back", grid.cm_shape())?;
         let cm_fwd = tensor_f32(&st, "cm_fwd", grid.cm_shape())?;
         let path = tensor_f32(&st, "path", grid.path_shape())?;
-        Self::from_tables(grid, cn, cm_back, cm_fwd, path, md)
+        let exit = tensor_f32(&st, "exit", grid.exit_shape())?;
+        let absorption = tensor_f32(&st, "absorption", grid.absorption_shape())?;
+        Self::from_tables(grid, cn, cm_back, cm_fwd, path, exit, absorption, md)
     }
 
     /// Serialises to the safetensors layout read by [`Self::from_bytes`]; `metadata` is added to the
@@ -374,6 +433,8 @@ impl MedullaProfiles {
             ("cm_back", bytes(flat(&self.cm_back)), self.cm_back.shape().to_vec()),
             ("cm_fwd", bytes(flat(&self.cm_fwd)), self.cm_fwd.shape().to_vec()),
             ("path", bytes(flat(&self.path)), self.path.shape().to_vec()),
+            ("exit", bytes(flat(&self.exit)), self.exit.shape().to_vec()),
+            ("absorption", bytes(flat(&self.absorption)), self.absorption.shape().to_vec()),
         ];
         let views: Vec<(String, TensorView)> = tables
             .iter()
@@ -414,6 +475,65 @@ impl MedullaProfiles {
     /// Mean path after the first scattering event (radii), [σ, h, g].
     pub fn path(&self) -> &Array3<f32> {
         &self.path
+    }
+    pub fn exit(&self) -> &Array4<f32> {
+        &self.exit
+    }
+    pub fn absorption(&self) -> &Array4<f32> {
+        &self.absorption
+    }
+
+    /// The share of a walk entering at offset |h| that survives a medulla absorption of `s` =
+    /// σ_m,a κ per medulla radius: the table read linearly in its (σ, h, g) position and linearly in
+    /// ln T between its s nodes (ln T is convex and falls at least as fast as the walks are long, so
+    /// the last segment's slope continues it past `absorption_max`).
+    pub fn transmission_in(&self, sg: &SigmaG, h_abs: f64, s: f64) -> f64 {
+        if !(s > 0.0) {
+            return 1.0;
+        }
+        let gr = &self.grid;
+        let coord = s.ln_1p() / (1.0 + gr.absorption_max).ln() * (gr.n_absorption - 1) as f64;
+        let j = (coord.floor() as usize).min(gr.n_absorption - 2);
+        let (s0, s1) = (gr.absorption(j), gr.absorption(j + 1));
+        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
+        let table = flat(&self.absorption);
+        let (mut t0, mut t1) = (0.0, 0.0);
+        for (si, ws) in sg.s.pairs() {
+            for (h, wh) in lh.pairs() {
+                for (gg, wg) in sg.g.pairs() {
+                    let start = row_offset(&self.absorption, &[si, h, gg]);
+                    let w = ws * wh * wg;
+                    t0 += w * table[start + j] as f64;
+                    t1 += w * table[start + j + 1] as f64;
+                }
+            }
+        }
+        if !(t0 > 0.0 && t1 > 0.0) {
+            return 0.0;
+        }
+        let slope = (t1.ln() - t0.ln()) / (s1 - s0);
+        (t0.ln() + slope * (s - s0)).exp().clamp(0.0, 1.0)
+    }
+
+    /// The exit-geometry distribution (bin probabilities, b-major, summing to 1) for optical radius
+    /// `sigma`, anisotropy `g` and entry angle |θ| inside the fiber, blended multilinearly.
+    pub fn exit_distribution(&self, sigma: f64, g: f64, theta_in: f64) -> Vec<f64> {
+        let gr = &self.grid;
+        let (ls, lg) = self.sg_lerps(sigma, g);
+        let lt = Lerp::at(theta_in.abs() / gr.theta_max * (gr.n_theta_in - 1) as f64, gr.n_theta_in);
+        let n = gr.n_exit * gr.n_exit;
+        let table = flat(&self.exit);
+        let mut out = vec![0.0; n];
+        for (s, ws) in ls.pairs() {
+            for (gg, wg) in lg.pairs() {
+                for (t, wt) in lt.pairs() {
+                    let start = row_offset(&self.exit, &[s, gg, t]);
+                    let w = ws * wg * wt;
+                    out.iter_mut().zip(&table[start..start + n]).for_each(|(o, &v)| *o += w * v as f64);
+                }
+            }
+        }
+        out
     }
 
     fn sg_lerps(&self, sigma: f64, g: f64) -> (Lerp, Lerp) {

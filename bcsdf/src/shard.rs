@@ -1,6 +1,8 @@
 //! Dataset shards: the file layout of the training pairs (13 inputs → 15 outputs) that the
-//! simulator writes and the trainer reads (`furlod-aggregated-dataset`, version 1; tensors and
-//! metadata are specified in `docs/formats.md`).
+//! simulator writes and the trainer reads (`furlod-aggregated-dataset`; tensors and metadata are
+//! specified in `docs/formats.md`). Version 2 adds, per pair, the simulated map the pair's fit was
+//! made to (φ-symmetrised, the φ ≥ 0 half, f16), which a loss in RDM space needs; version 1 files
+//! (no maps) are still read, with [`Shard::maps`] absent.
 //!
 //! Invariant: [`read_shard`] refuses a shard with a message naming the problem (a missing tensor,
 //! a wrong dtype or shape, a non-finite value, an input outside the domain, a target outside its
@@ -17,8 +19,8 @@ use thiserror::Error;
 
 /// `format` metadata value of a shard.
 pub const FORMAT_NAME: &str = "furlod-aggregated-dataset";
-/// `version` metadata value this code reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// `version` metadata value of shards with maps (version 1: without; both are read).
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Relative slack allowed when checking that an input lies in its domain (f32 rounding of the bounds).
 const DOMAIN_SLACK: f64 = 1e-6;
@@ -34,8 +36,10 @@ pub enum ShardError {
     Metadata { path: PathBuf, message: String },
     #[error("dataset shard {path}: tensor `{name}` is missing")]
     MissingTensor { path: PathBuf, name: &'static str },
-    #[error("dataset shard {path}: tensor `{name}` has dtype {found}, expected F32")]
-    Dtype { path: PathBuf, name: &'static str, found: String },
+    #[error("dataset shard {path}: tensor `{name}` has dtype {found}, expected {expected}")]
+    Dtype { path: PathBuf, name: &'static str, found: String, expected: &'static str },
+    #[error("dataset shard {path}: map of row {row}, bin {bin} is {value}, not a finite non-negative radiance")]
+    BadMap { path: PathBuf, row: usize, bin: usize, value: f32 },
     #[error("dataset shard {path}: tensor `{name}` has shape {found:?}, expected {expected}")]
     Shape { path: PathBuf, name: &'static str, found: Vec<usize>, expected: String },
     #[error("dataset shard {path}: tensor `{name}` row {row} column `{column}` is {value}, which is not finite")]
@@ -64,12 +68,46 @@ pub struct ShardInfo {
     pub generated_at: u64,
 }
 
+/// The simulated maps of a shard's pairs: per pair, the map of its colour channel, symmetrised
+/// in φ (the fit's target), kept on the φ ≥ 0 half (the other half mirrors it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShardMaps {
+    /// θ_r bins over [−π/2, π/2] of the simulated map.
+    pub n_theta: usize,
+    /// φ bins over [−π, π) of the simulated map (even); `n_phi / 2` are stored per row.
+    pub n_phi: usize,
+    /// [pair][θ][φ ≥ 0 half], row-major, values as stored (f16, widened).
+    pub data: Vec<f32>,
+}
+
+impl ShardMaps {
+    /// Values per pair.
+    pub fn bins(&self) -> usize {
+        self.n_theta * self.n_phi / 2
+    }
+    /// The map of pair `row`.
+    pub fn row(&self, row: usize) -> &[f32] {
+        &self.data[row * self.bins()..(row + 1) * self.bins()]
+    }
+    /// The stored half of a full symmetrised [θ][φ] map (φ bins over [−π, π); bin j mirrors
+    /// n_phi − 1 − j, so the half is bins n_phi/2 … n_phi − 1), rounded to f16 as a shard stores it.
+    pub fn half_of(n_theta: usize, n_phi: usize, full: &[f64]) -> Vec<f32> {
+        debug_assert_eq!(full.len(), n_theta * n_phi);
+        (0..n_theta)
+            .flat_map(|t| (n_phi / 2..n_phi).map(move |p| (t, p)))
+            .map(|(t, p)| half::f16::from_f64(full[t * n_phi + p]).to_f32())
+            .collect()
+    }
+}
+
 /// One shard of training pairs, validated.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Shard {
     pub inputs: Vec<[f32; INPUT_COUNT]>,
     pub targets: Vec<[f32; OUTPUT_COUNT]>,
     pub fit_error: Vec<f32>,
+    /// The pairs' simulated maps (version 2 shards; None in version 1).
+    pub maps: Option<ShardMaps>,
     pub info: ShardInfo,
 }
 
@@ -98,17 +136,37 @@ pub fn write_shard(path: &Path, shard: &Shard) -> Result<(), ShardError> {
             shard.fit_error.len()
         )));
     }
+    if let Some(m) = &shard.maps {
+        if m.n_phi % 2 != 0 || m.n_theta == 0 || m.n_phi == 0 || m.data.len() != n * m.bins() {
+            return Err(werr(format!(
+                "maps of {} values for {n} pairs on a {} × {} grid (even φ bins, n_theta · n_phi / 2 per pair)",
+                m.data.len(),
+                m.n_theta,
+                m.n_phi
+            )));
+        }
+    }
     let inputs = f32_bytes(shard.inputs.iter().flatten().copied());
     let targets = f32_bytes(shard.targets.iter().flatten().copied());
     let fit = f32_bytes(shard.fit_error.iter().copied());
-    let tensors = vec![
+    let maps: Option<Vec<u8>> =
+        shard.maps.as_ref().map(|m| m.data.iter().flat_map(|&x| half::f16::from_f32(x).to_le_bytes()).collect());
+    let mut tensors = vec![
         ("inputs", TensorView::new(Dtype::F32, vec![n, INPUT_COUNT], &inputs).map_err(|e| werr(e.to_string()))?),
         ("targets", TensorView::new(Dtype::F32, vec![n, OUTPUT_COUNT], &targets).map_err(|e| werr(e.to_string()))?),
         ("fit_error", TensorView::new(Dtype::F32, vec![n], &fit).map_err(|e| werr(e.to_string()))?),
     ];
     let mut meta = HashMap::new();
+    if let (Some(m), Some(bytes)) = (&shard.maps, &maps) {
+        tensors.push((
+            "maps",
+            TensorView::new(Dtype::F16, vec![n, m.n_theta, m.n_phi / 2], bytes).map_err(|e| werr(e.to_string()))?,
+        ));
+        meta.insert("map_grid".to_string(), format!("{{\"n_theta\":{},\"n_phi\":{}}}", m.n_theta, m.n_phi));
+    }
     meta.insert("format".to_string(), FORMAT_NAME.to_string());
-    meta.insert("version".to_string(), FORMAT_VERSION.to_string());
+    let version = if shard.maps.is_some() { FORMAT_VERSION } else { 1 };
+    meta.insert("version".to_string(), version.to_string());
     meta.insert("input_names".to_string(), serde_json::to_string(&INPUT_NAMES).expect("names serialise"));
     meta.insert("output_names".to_string(), serde_json::to_string(&OUTPUT_NAMES).expect("names serialise"));
     let domain: Vec<[f64; 2]> = input_domain().iter().map(|&(a, b)| [a, b]).collect();
@@ -137,6 +195,14 @@ pub fn read_shards(paths: &[PathBuf]) -> Result<Shard, ShardError> {
         all.inputs.extend(s.inputs);
         all.targets.extend(s.targets);
         all.fit_error.extend(s.fit_error);
+        // Maps only where every shard has them on one grid (a loss in RDM space needs them all).
+        all.maps = match (all.maps.take(), s.maps) {
+            (Some(mut a), Some(b)) if a.n_theta == b.n_theta && a.n_phi == b.n_phi => {
+                a.data.extend(b.data);
+                Some(a)
+            }
+            _ => None,
+        };
     }
     Ok(all)
 }
@@ -157,9 +223,10 @@ pub fn parse_shard(path: &Path, bytes: &[u8]) -> Result<Shard, ShardError> {
         return Err(merr(format!("format is `{format}`, expected `{FORMAT_NAME}`")));
     }
     let version = get("version")?;
-    if version.parse::<u32>().ok() != Some(FORMAT_VERSION) {
-        return Err(merr(format!("version is `{version}`, this reader understands version {FORMAT_VERSION}")));
-    }
+    let version = match version.parse::<u32>() {
+        Ok(v @ (1 | FORMAT_VERSION)) => v,
+        _ => return Err(merr(format!("version is `{version}`, this reader understands versions 1 and {FORMAT_VERSION}"))),
+    };
     let names: Vec<String> = serde_json::from_str(get("input_names")?)
         .map_err(|e| merr(format!("`input_names` is not a JSON array of strings: {e}")))?;
     if names != INPUT_NAMES {
@@ -260,13 +327,52 @@ pub fn parse_shard(path: &Path, bytes: &[u8]) -> Result<Shard, ShardError> {
             return Err(ShardError::NegativeFitError { path: p(), row, value: v });
         }
     }
-    Ok(Shard { inputs: rows_in, targets: rows_out, fit_error, info })
+    let maps = if version >= 2 { Some(read_maps(path, &st, meta, n)?) } else { None };
+    Ok(Shard { inputs: rows_in, targets: rows_out, fit_error, maps, info })
+}
+
+/// The `maps` tensor of a version 2 shard and its `map_grid` metadata, validated.
+fn read_maps(path: &Path, st: &SafeTensors<'_>, meta: &HashMap<String, String>, n: usize) -> Result<ShardMaps, ShardError> {
+    let p = || path.to_path_buf();
+    let merr = |message: String| ShardError::Metadata { path: p(), message };
+    let grid = meta.get("map_grid").ok_or_else(|| merr("key `map_grid` is missing (a version 2 shard has maps)".into()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(grid).map_err(|e| merr(format!("`map_grid` is not JSON: {e}")))?;
+    let count = |k: &str| -> Result<usize, ShardError> {
+        v.get(k)
+            .and_then(|x| x.as_u64())
+            .filter(|&x| (1..=4096).contains(&x))
+            .map(|x| x as usize)
+            .ok_or_else(|| merr(format!("`map_grid` needs `{k}`, a count in [1, 4096]")))
+    };
+    let (n_theta, n_phi) = (count("n_theta")?, count("n_phi")?);
+    if n_phi % 2 != 0 {
+        return Err(merr(format!("`map_grid` n_phi = {n_phi} is odd; the stored half needs an even count")));
+    }
+    let t = st.tensor("maps").map_err(|_| ShardError::MissingTensor { path: p(), name: "maps" })?;
+    if t.dtype() != Dtype::F16 {
+        return Err(ShardError::Dtype { path: p(), name: "maps", found: format!("{:?}", t.dtype()), expected: "F16" });
+    }
+    if t.shape() != [n, n_theta, n_phi / 2] {
+        return Err(ShardError::Shape {
+            path: p(),
+            name: "maps",
+            found: t.shape().to_vec(),
+            expected: format!("[{n}, {n_theta}, {}] (one half map per row of `inputs`, as `map_grid` says)", n_phi / 2),
+        });
+    }
+    let data: Vec<f32> = t.data().chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect();
+    let bins = n_theta * n_phi / 2;
+    if let Some(i) = data.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+        return Err(ShardError::BadMap { path: p(), row: i / bins, bin: i % bins, value: data[i] });
+    }
+    Ok(ShardMaps { n_theta, n_phi, data })
 }
 
 fn read_f32(path: &Path, st: &SafeTensors<'_>, name: &'static str, cols: Option<usize>) -> Result<Vec<f32>, ShardError> {
     let t = st.tensor(name).map_err(|_| ShardError::MissingTensor { path: path.to_path_buf(), name })?;
     if t.dtype() != Dtype::F32 {
-        return Err(ShardError::Dtype { path: path.to_path_buf(), name, found: format!("{:?}", t.dtype()) });
+        return Err(ShardError::Dtype { path: path.to_path_buf(), name, found: format!("{:?}", t.dtype()), expected: "F32" });
     }
     let shape = t.shape().to_vec();
     let ok = match cols {
@@ -315,7 +421,7 @@ mod tests {
             }));
         }
         let info = ShardInfo { source: "shard-test".to_string(), seed, command: command.to_string(), generated_at: 1 };
-        Shard { inputs, targets, fit_error: (0..n).map(|i| i as f32 * 1e-3).collect(), info }
+        Shard { inputs, targets, fit_error: (0..n).map(|i| i as f32 * 1e-3).collect(), maps: None, info }
     }
 
     #[test]
@@ -345,6 +451,114 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
     }
 
+    /// A version 2 shard: `test_shard` with a map per pair on an 18 × 36 grid.
+    fn test_shard_with_maps(n: usize, seed: u64) -> Shard {
+        let mut s = test_shard(n, seed, "maps");
+        let (n_theta, n_phi) = (18, 36);
+        let mut rng = Rng::new(seed ^ 99);
+        let data = (0..n)
+            .flat_map(|_| {
+                let full: Vec<f64> = (0..n_theta * n_phi).map(|_| rng.uniform().powi(4) * 3.0).collect();
+                ShardMaps::half_of(n_theta, n_phi, &full)
+            })
+            .collect();
+        s.maps = Some(ShardMaps { n_theta, n_phi, data });
+        s
+    }
+
+    #[test]
+    fn maps_round_trip_in_f16_and_version_1_is_still_read() {
+        let path = tmp("maps.safetensors");
+        let s = test_shard_with_maps(10, 5);
+        write_shard(&path, &s).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let (_, h) = SafeTensors::read_metadata(&bytes).unwrap();
+        assert_eq!(h.metadata().as_ref().unwrap()["version"], "2");
+        // Values were already f16-rounded by `half_of`, so they come back bit for bit.
+        let r = read_shard(&path).unwrap();
+        assert_eq!(r, s);
+        assert_eq!(r.maps.as_ref().unwrap().row(3).len(), 18 * 18);
+        // Concatenation keeps maps only where every shard has them.
+        let v1 = tmp("maps-v1.safetensors");
+        write_shard(&v1, &test_shard(4, 1, "v1")).unwrap();
+        assert!(read_shard(&v1).unwrap().maps.is_none());
+        assert_eq!(read_shards(&[path.clone(), path.clone()]).unwrap().maps.unwrap().data.len(), 2 * 10 * 18 * 18);
+        assert!(read_shards(&[path.clone(), v1.clone()]).unwrap().maps.is_none());
+        // half_of keeps the φ ≥ 0 half and rounds to f16 (relative 2⁻¹¹ at most in the normal range).
+        let full: Vec<f64> = (0..2 * 4).map(|k| 0.1 + k as f64 / 3.0).collect();
+        let h = ShardMaps::half_of(2, 4, &full);
+        for (i, &(t, p)) in [(0, 2), (0, 3), (1, 2), (1, 3)].iter().enumerate() {
+            let x = full[t * 4 + p];
+            assert!(((h[i] as f64 - x) / x).abs() <= 1.0 / 2048.0, "{} vs {x}", h[i]);
+        }
+        std::fs::remove_file(&path).unwrap();
+        std::fs::remove_file(&v1).unwrap();
+    }
+
+    #[test]
+    fn bad_maps_are_refused_with_a_clear_message() {
+        let path = tmp("bad-maps.safetensors");
+        let shown = path.display().to_string();
+        let s = test_shard_with_maps(3, 2);
+        let base = || -> (Vec<(&str, Dtype, Vec<usize>, Vec<u8>)>, HashMap<String, String>) {
+            let t = vec![
+                ("inputs", Dtype::F32, vec![3, 13], f32_bytes(s.inputs.iter().flatten().copied())),
+                ("targets", Dtype::F32, vec![3, 15], f32_bytes(s.targets.iter().flatten().copied())),
+                ("fit_error", Dtype::F32, vec![3], f32_bytes(s.fit_error.iter().copied())),
+            ];
+            let mut m = good_meta();
+            m.insert("version".into(), "2".into());
+            m.insert("map_grid".into(), r#"{"n_theta":18,"n_phi":36}"#.into());
+            (t, m)
+        };
+        let f16s = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|&x| half::f16::from_f32(x).to_le_bytes()).collect() };
+        let maps = s.maps.as_ref().unwrap().data.clone();
+        let (mut t, m) = base();
+        write_raw(&path, t.clone(), m.clone());
+        assert_eq!(read_shard(&path).unwrap_err().to_string(), format!("dataset shard {shown}: tensor `maps` is missing"));
+        t.push(("maps", Dtype::F32, vec![3, 18, 18], f32_bytes(maps.iter().copied())));
+        write_raw(&path, t, m.clone());
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: tensor `maps` has dtype F32, expected F16")
+        );
+        let (mut t, _) = base();
+        t.push(("maps", Dtype::F16, vec![3, 18, 18], f16s(&maps)));
+        let (_, mut odd) = base();
+        odd.insert("map_grid".into(), r#"{"n_theta":18,"n_phi":35}"#.into());
+        write_raw(&path, t.clone(), odd);
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: metadata: `map_grid` n_phi = 35 is odd; the stored half needs an even count")
+        );
+        let (_, mut other) = base();
+        other.insert("map_grid".into(), r#"{"n_theta":9,"n_phi":36}"#.into());
+        write_raw(&path, t, other);
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!(
+                "dataset shard {shown}: tensor `maps` has shape [3, 18, 18], expected [3, 9, 18] (one half map per row of `inputs`, as `map_grid` says)"
+            )
+        );
+        let mut nan = maps.clone();
+        nan[18 * 18 + 5] = f32::NAN;
+        let (mut t, m) = base();
+        t.push(("maps", Dtype::F16, vec![3, 18, 18], f16s(&nan)));
+        write_raw(&path, t, m);
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: map of row 1, bin 5 is NaN, not a finite non-negative radiance")
+        );
+        let (t, mut m) = base();
+        m.insert("version".into(), "3".into());
+        write_raw(&path, t, m);
+        assert_eq!(
+            read_shard(&path).unwrap_err().to_string(),
+            format!("dataset shard {shown}: metadata: version is `3`, this reader understands versions 1 and 2")
+        );
+        std::fs::remove_file(&path).unwrap();
+    }
+
     fn write_raw(path: &Path, tensors: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)>, meta: HashMap<String, String>) {
         let views: Vec<(&str, TensorView<'_>)> =
             tensors.iter().map(|(n, d, s, b)| (*n, TensorView::new(*d, s.clone(), b).unwrap())).collect();
@@ -352,7 +566,11 @@ mod tests {
     }
 
     fn good_meta() -> HashMap<String, String> {
-        let path = tmp("meta.safetensors");
+        // A file of its own per call: tests run in parallel threads of one process, and the
+        // atomic write's temporary name is per process.
+        static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let k = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path = tmp(&format!("meta-{k}.safetensors"));
         write_shard(&path, &test_shard(2, 1, "m")).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         let (_, h) = SafeTensors::read_metadata(&bytes).unwrap();
@@ -434,7 +652,7 @@ mod tests {
         write_raw(&path, vec![("inputs", Dtype::F32, vec![4, 13], inp.clone())], meta);
         assert_eq!(
             read_shard(&path).unwrap_err().to_string(),
-            format!("dataset shard {shown}: metadata: version is `9`, this reader understands version 1")
+            format!("dataset shard {shown}: metadata: version is `9`, this reader understands versions 1 and 2")
         );
 
         std::fs::write(&path, b"not a safetensors file").unwrap();

@@ -17,7 +17,7 @@ use crate::fit::fit;
 use crate::rdm::{Rdm, RdmSettings, simulate};
 use bcsdf::aggregated::{N_DOMAIN, RHO_DOMAIN, THETA_I_DOMAIN};
 use bcsdf::aggregated::domain::check_outputs;
-use bcsdf::shard::{Shard, ShardInfo, write_shard};
+use bcsdf::shard::{Shard, ShardInfo, ShardMaps, write_shard};
 use bcsdf::params::PARAM_SPECS;
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, FurBcsdf, Rgb};
@@ -145,12 +145,19 @@ pub fn is_validation(k: u64) -> bool {
     k % 10 == 9
 }
 
-/// Training pairs of one sample, and its RDM.
+/// One training pair: inputs, targets, the fit's relative L2 error, and the colour channel of the
+/// sample's map it was fitted to.
+pub type Pair = ([f32; 13], [f32; 15], f32, usize);
+
+/// Training pairs of one sample, its RDM, and where its time went.
 #[derive(Debug)]
 pub struct SampleResult {
-    pub pairs: Vec<([f32; 13], [f32; 15], f32)>,
+    pub pairs: Vec<Pair>,
     pub rdm: Rdm,
     pub dropped: u32,
+    /// Seconds spent in the bundle random walk and in the three channels' fits (one thread).
+    pub simulation_seconds: f64,
+    pub fit_seconds: f64,
 }
 
 /// Simulates and fits sample `k`.
@@ -170,8 +177,11 @@ pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleErr
         seed: s.seed.wrapping_add(k),
         ..Default::default()
     };
+    let clock = std::time::Instant::now();
     let rdm = simulate(&fiber, &bundles, p.theta_i, &settings, |_, _| {});
+    let simulation_seconds = clock.elapsed().as_secs_f64();
     let f = fit(&fiber, &rdm);
+    let fit_seconds = clock.elapsed().as_secs_f64() - simulation_seconds;
     let mut pairs = Vec::new();
     let mut dropped = 0;
     for c in 0..3 {
@@ -190,9 +200,9 @@ pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleErr
         let h = std::f64::consts::FRAC_PI_2;
         let target: [f32; 15] =
             std::array::from_fn(|k| if (1..=3).contains(&k) { f32_within(arr[k], -h, h) } else { arr[k] as f32 });
-        pairs.push((input, target, f.rel_l2[c] as f32));
+        pairs.push((input, target, f.rel_l2[c] as f32, c));
     }
-    Ok(SampleResult { pairs, rdm, dropped })
+    Ok(SampleResult { pairs, rdm, dropped, simulation_seconds, fit_seconds })
 }
 
 /// File names of shard `j`.
@@ -206,6 +216,24 @@ pub struct ShardStats {
     pub pairs: usize,
     pub dropped: u32,
     pub failed_samples: u32,
+    /// Samples simulated, their fiber interactions, and their thread-seconds in the walk and the fit.
+    pub samples: u64,
+    pub interactions: u64,
+    pub simulation_seconds: f64,
+    pub fit_seconds: f64,
+}
+
+impl ShardStats {
+    /// Adds another run's counts.
+    pub fn add(&mut self, o: &ShardStats) {
+        self.pairs += o.pairs;
+        self.dropped += o.dropped;
+        self.failed_samples += o.failed_samples;
+        self.samples += o.samples;
+        self.interactions += o.interactions;
+        self.simulation_seconds += o.simulation_seconds;
+        self.fit_seconds += o.fit_seconds;
+    }
 }
 
 /// Simulates shard `j` (unless both files exist) and writes it.
@@ -217,8 +245,9 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
     std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
     let first = j * s.shard_size;
     let last = ((j + 1) * s.shard_size).min(s.samples);
-    let mut train = Vec::new();
-    let mut val = Vec::new();
+    // Pairs, each with the φ ≥ 0 half of its channel's symmetrised map (what its fit was made to).
+    let mut train: Vec<(Pair, Vec<f32>)> = Vec::new();
+    let mut val: Vec<(Pair, Vec<f32>)> = Vec::new();
     let mut stats = ShardStats::default();
     // Samples in parallel (fits are single-threaded), results kept in sample order.
     let results: Vec<(u64, Result<SampleResult, BundleError>)> = {
@@ -236,6 +265,21 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
         match result {
             Ok(r) => {
                 stats.dropped += r.dropped;
+                stats.samples += 1;
+                stats.interactions += r.rdm.interactions;
+                stats.simulation_seconds += r.simulation_seconds;
+                stats.fit_seconds += r.fit_seconds;
+                let symmetric = r.rdm.symmetrised();
+                let (nt, np) = (r.rdm.n_theta(), r.rdm.n_phi());
+                let with_maps = |pairs: Vec<Pair>| -> Vec<(Pair, Vec<f32>)> {
+                    pairs
+                        .into_iter()
+                        .map(|pair| {
+                            let full: Vec<f64> = symmetric.data.index_axis(ndarray::Axis(0), pair.3).iter().copied().collect();
+                            (pair, ShardMaps::half_of(nt, np, &full))
+                        })
+                        .collect()
+                };
                 if is_validation(k) {
                     let point = map_point_with(&sequence(k, s.seed), s.absorption);
                     let meta = serde_json::json!({
@@ -244,24 +288,25 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
                         "absorption": s.absorption.name(),
                     });
                     crate::rdm::write(&dir.join("validation-rdm").join(format!("sample-{k:06}.safetensors")), &r.rdm, &meta)?;
-                    val.extend(r.pairs);
+                    val.extend(with_maps(r.pairs));
                 } else {
-                    train.extend(r.pairs);
+                    train.extend(with_maps(r.pairs));
                 }
             }
             Err(_) => stats.failed_samples += 1,
         }
     }
     let info = ShardInfo {
-        source: format!("simulator dataset v1 (shard {j})"),
+        source: format!("simulator dataset v2 (shard {j})"),
         seed: s.seed,
         command: s.command.clone(),
         generated_at: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
     };
-    let to_shard = |v: &Vec<([f32; 13], [f32; 15], f32)>| Shard {
-        inputs: v.iter().map(|p| p.0).collect(),
-        targets: v.iter().map(|p| p.1).collect(),
-        fit_error: v.iter().map(|p| p.2).collect(),
+    let to_shard = |v: &Vec<(Pair, Vec<f32>)>| Shard {
+        inputs: v.iter().map(|(p, _)| p.0).collect(),
+        targets: v.iter().map(|(p, _)| p.1).collect(),
+        fit_error: v.iter().map(|(p, _)| p.2).collect(),
+        maps: Some(ShardMaps { n_theta: s.n_theta, n_phi: s.n_phi, data: v.iter().flat_map(|(_, m)| m.iter().copied()).collect() }),
         info: info.clone(),
     };
     stats.pairs = train.len() + val.len();
@@ -289,6 +334,28 @@ mod tests {
         assert_eq!(t.len() + v.len(), st.pairs);
         assert!(st.pairs + st.dropped as usize + 3 * st.failed_samples as usize == 30);
         assert!(dir.join("validation-rdm").join("sample-000009.safetensors").exists() || st.failed_samples > 0);
+        // Every pair carries its channel's symmetrised map, the φ ≥ 0 half, in f16: the held-out
+        // sample 9 re-simulated (deterministic) gives the same map within f16 rounding.
+        let maps = v.maps.as_ref().expect("version 2 shards carry maps");
+        assert_eq!((maps.n_theta, maps.n_phi, maps.data.len()), (8, 16, v.len() * 8 * 8));
+        assert!(t.maps.as_ref().is_some_and(|m| m.data.len() == t.len() * 64));
+        if st.failed_samples == 0 {
+            let again = run_sample(9, &s).unwrap();
+            let sym = again.rdm.symmetrised();
+            for (row, pair) in again.pairs.iter().enumerate() {
+                let (stored, exact) = (maps.row(row), sym.data.index_axis(ndarray::Axis(0), pair.3));
+                let (mut diff, mut norm) = (0.0, 0.0);
+                for it in 0..8 {
+                    for (k, ip) in (8..16).enumerate() {
+                        let x = exact[[it, ip]];
+                        diff += (stored[it * 8 + k] as f64 - x).powi(2);
+                        norm += x * x;
+                        assert!((stored[it * 8 + k] as f64 - x).abs() <= x.abs() / 2048.0 + 6e-8, "bin {it},{ip}: {} vs {x}", stored[it * 8 + k]);
+                    }
+                }
+                assert!((diff / norm.max(1e-300)).sqrt() < 1e-3, "channel {}: f16 relative L2 {}", pair.3, (diff / norm).sqrt());
+            }
+        }
         // Resume: a complete shard is skipped.
         assert!(run_shard(&dir, 0, &s, &|| {}).unwrap().is_none());
         let _ = std::fs::remove_dir_all(&dir);

@@ -438,19 +438,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{} of {} shards to do ({} already complete), {todo_samples} samples", todo.len(), shards.len(), shards.len() - todo.len());
             let bar = indicatif::ProgressBar::new(todo_samples);
             bar.set_style(indicatif::ProgressStyle::with_template("dataset [{elapsed_precise}] {wide_bar} {pos}/{len} samples (ETA {eta}) {msg}").expect("template"));
+            if n_phi % 2 != 0 {
+                bail!("--n-phi must be even (shards store the φ ≥ 0 half of each symmetrised map), got {n_phi}");
+            }
             let start = Instant::now();
-            let (mut pairs, mut dropped, mut failed) = (0usize, 0u32, 0u32);
+            let mut total = simulator::dataset::ShardStats::default();
             for j in todo {
                 if let Some(st) = simulator::dataset::run_shard(&out, j, &settings, &|| bar.inc(1))? {
-                    pairs += st.pairs;
-                    dropped += st.dropped;
-                    failed += st.failed_samples;
-                    bar.set_message(format!("{pairs} pairs, {dropped} fits dropped"));
+                    total.add(&st);
+                    bar.set_message(format!("{} pairs, {} fits dropped", total.pairs, total.dropped));
                 }
             }
             bar.finish();
             let secs = start.elapsed().as_secs_f64();
-            println!("wrote {pairs} pairs in {secs:.0} s ({dropped} fits dropped, {failed} samples failed to place)");
+            let t = &total;
+            println!(
+                "wrote {} pairs in {secs:.0} s ({} fits dropped, {} samples failed to place)",
+                t.pairs, t.dropped, t.failed_samples
+            );
+            if t.samples > 0 {
+                let per = |x: f64| x / t.samples as f64;
+                println!(
+                    "throughput: {} samples on {} threads; per sample {:.2} s simulating ({:.0} fiber interactions, {:.2} M interactions/s per thread) + {:.2} s fitting ({:.0} % of the thread time)",
+                    t.samples,
+                    rayon::current_num_threads(),
+                    per(t.simulation_seconds),
+                    per(t.interactions as f64),
+                    t.interactions as f64 / t.simulation_seconds.max(1e-9) / 1e6,
+                    per(t.fit_seconds),
+                    100.0 * t.fit_seconds / (t.simulation_seconds + t.fit_seconds).max(1e-9)
+                );
+            }
         }
         Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, seed, threads, out } => {
             use simulator::fiber::{FiberSettings, compare};

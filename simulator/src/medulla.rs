@@ -24,6 +24,8 @@ const MAX_EVENTS: u32 = 1_000_000;
 pub struct Exit {
     /// Exit direction (unit).
     pub dir: Vec3,
+    /// Exit point, on the unit cylinder.
+    pub pos: Vec3,
     /// Path length after the first scattering event.
     pub path: f64,
     pub events: u32,
@@ -80,7 +82,7 @@ pub fn walk(sigma: f64, g: f64, h: f64, theta_e: f64, rng: &mut Rng) -> Option<E
         let free = if sigma > 0.0 { -(1.0 - rng.uniform()).ln() / sigma } else { f64::INFINITY };
         if free >= wall {
             path += wall;
-            return Some(Exit { dir: d, path, events });
+            return Some(Exit { dir: d, pos: p + d * wall, path, events });
         }
         p += d * free;
         path += free;
@@ -90,6 +92,16 @@ pub fn walk(sigma: f64, g: f64, h: f64, theta_e: f64, rng: &mut Rng) -> Option<E
 /// Relative exit azimuth in the fiber convention (0 = back toward the source, ±π = through).
 pub fn exit_azimuth(dir: Vec3) -> f64 {
     wrap_angle(dir.y.atan2(dir.x) - PI)
+}
+
+/// The exit-geometry bin of a ray leaving at `pos` along `dir`: its projected impact parameter
+/// (distance of the line from the axis in the cross-section) and its |axial cosine|, each in
+/// `n` bins over [0, 1] (b-major).
+pub fn exit_bin(pos: Vec3, dir: Vec3, n: usize) -> usize {
+    let planar = (dir.x * dir.x + dir.y * dir.y).sqrt();
+    let b = if planar > 0.0 { ((pos.x * dir.y - pos.y * dir.x) / planar).abs() } else { 0.0 };
+    let bin = |x: f64| ((x * n as f64) as usize).min(n - 1);
+    bin(b) * n + bin(dir.z.abs())
 }
 
 /// Settings of one profile computation.
@@ -108,34 +120,43 @@ fn cell_stream(shape: &[usize], cell: &[usize]) -> u64 {
     cell.iter().zip(shape).fold(0, |acc, (&i, &n)| acc * n as u64 + i as u64)
 }
 
-/// The azimuthal histogram and mean path of one (σ, h, g) cell.
-pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u64, seed: u64) -> (Vec<f64>, f64) {
+/// The azimuthal histogram, mean path and mean transmission per absorption exponent of one
+/// (σ, h, g) cell.
+pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u64, seed: u64) -> (Vec<f64>, f64, Vec<f64>) {
     let cell = cell_stream(&[grid.n_sigma, grid.n_h, grid.n_g], &[s, h, g]);
     let mut rng = Rng::for_stream(seed, cell);
     let (sigma, hv, gv) = (grid.sigma(s), grid.h(h), grid.g(g));
     let mut hist = vec![0.0; grid.n_phi];
     let (mut path, mut kept) = (0.0, 0u64);
+    let exponents: Vec<f64> = (0..grid.n_absorption).map(|j| grid.absorption(j)).collect();
+    let mut transmitted = vec![0.0; grid.n_absorption];
     for _ in 0..paths {
         if let Some(e) = walk(sigma, gv, hv, 0.0, &mut rng) {
             let x = (exit_azimuth(e.dir) + PI) / TAU * grid.n_phi as f64;
             hist[(x as usize).min(grid.n_phi - 1)] += 1.0;
             path += e.path;
             kept += 1;
+            transmitted.iter_mut().zip(&exponents).for_each(|(t, s)| *t += (-s * e.path).exp());
         }
     }
-    (hist.iter().map(|c| c / paths as f64).collect(), if kept > 0 { path / kept as f64 } else { 0.0 })
+    let mean = |x: f64| if kept > 0 { x / kept as f64 } else { 0.0 };
+    let transmission = transmitted.iter().map(|&t| if kept > 0 { t / kept as f64 } else { 1.0 }).collect();
+    (hist.iter().map(|c| c / paths as f64).collect(), mean(path), transmission)
 }
 
-/// The backward and forward sin θ histograms of one (σ, g, θ_in) cell (offsets uniform).
-pub fn longitudinal_cell(grid: &ProfileGrid, s: usize, g: usize, t: usize, paths: u64, seed: u64) -> (Vec<f64>, Vec<f64>) {
+/// The backward and forward sin θ histograms and the exit-geometry histogram of one (σ, g, θ_in)
+/// cell (offsets uniform).
+pub fn longitudinal_cell(grid: &ProfileGrid, s: usize, g: usize, t: usize, paths: u64, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let cell = cell_stream(&[grid.n_sigma, grid.n_g, grid.n_theta_in], &[s, g, t]);
     let mut rng = Rng::for_stream(seed ^ 0x5EED_C0DE, cell);
     let (sigma, gv, theta) = (grid.sigma(s), grid.g(g), grid.theta_in(t));
     let n = grid.n_theta_out;
     let (mut back, mut fwd) = (vec![0.0; n], vec![0.0; n]);
+    let mut exit = vec![0.0; grid.n_exit * grid.n_exit];
     for _ in 0..paths {
         let h = 2.0 * rng.uniform() - 1.0;
         if let Some(e) = walk(sigma, gv, h, theta, &mut rng) {
+            exit[exit_bin(e.pos, e.dir, grid.n_exit)] += 1.0;
             let bin = (((e.dir.z + 1.0) * 0.5 * n as f64) as usize).min(n - 1);
             if exit_azimuth(e.dir).abs() < 0.5 * PI {
                 back[bin] += 1.0;
@@ -144,7 +165,7 @@ pub fn longitudinal_cell(grid: &ProfileGrid, s: usize, g: usize, t: usize, paths
             }
         }
     }
-    (back, fwd)
+    (back, fwd, exit)
 }
 
 /// Runs every cell (in parallel, deterministic per cell) and assembles the tables.
@@ -164,7 +185,7 @@ pub fn compute(settings: &MedullaSettings, metadata: HashMap<String, String>, pr
     bar.set_message("medulla profiles");
     let done = AtomicU64::new(0);
     // Largest σ first: those cells take longest, so the pool balances better.
-    let cn: Vec<(Vec<f64>, f64)> = cn_cells
+    let cn: Vec<(Vec<f64>, f64, Vec<f64>)> = cn_cells
         .par_iter()
         .map(|&(s, h, g)| {
             let r = azimuthal_cell(&gr, s, h, g, settings.paths, settings.seed);
@@ -172,7 +193,7 @@ pub fn compute(settings: &MedullaSettings, metadata: HashMap<String, String>, pr
             r
         })
         .collect();
-    let cm: Vec<(Vec<f64>, Vec<f64>)> = cm_cells
+    let cm: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = cm_cells
         .par_iter()
         .map(|&(s, g, t)| {
             let r = longitudinal_cell(&gr, s, g, t, settings.paths, settings.seed);
@@ -184,16 +205,20 @@ pub fn compute(settings: &MedullaSettings, metadata: HashMap<String, String>, pr
     let fill = |row: ndarray::ArrayViewMut1<f32>, hist: &[f64]| row.into_iter().zip(hist).for_each(|(t, &x)| *t = x as f32);
     let mut cn_table = Array4::zeros(gr.cn_shape());
     let mut path = Array3::zeros(gr.path_shape());
-    for (&(si, h, g), (hist, p)) in cn_cells.iter().zip(&cn) {
+    let mut absorption = Array4::zeros(gr.absorption_shape());
+    for (&(si, h, g), (hist, p, t)) in cn_cells.iter().zip(&cn) {
         fill(cn_table.slice_mut(s![si, h, g, ..]), hist);
         path[[si, h, g]] = *p as f32;
+        fill(absorption.slice_mut(s![si, h, g, ..]), t);
     }
     let (mut cm_back, mut cm_fwd) = (Array4::zeros(gr.cm_shape()), Array4::zeros(gr.cm_shape()));
-    for (&(si, g, t), (back, fwd)) in cm_cells.iter().zip(&cm) {
+    let mut exit = Array4::zeros(gr.exit_shape());
+    for (&(si, g, t), (back, fwd, ex)) in cm_cells.iter().zip(&cm) {
         fill(cm_back.slice_mut(s![si, g, t, ..]), back);
         fill(cm_fwd.slice_mut(s![si, g, t, ..]), fwd);
+        fill(exit.slice_mut(s![si, g, t, ..]), ex);
     }
-    Ok(MedullaProfiles::from_tables(gr, cn_table, cm_back, cm_fwd, path, metadata)?)
+    Ok(MedullaProfiles::from_tables(gr, cn_table, cm_back, cm_fwd, path, exit, absorption, metadata)?)
 }
 
 #[cfg(test)]

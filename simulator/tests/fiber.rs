@@ -1,19 +1,20 @@
 //! The fur BCSDF against the brute-force physical fiber (`simulator::fiber`), small: one preset,
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
-//! Tolerances come from measurements at exactly these settings (seeds 1–3, `red-fox`, the model
-//! at commits 3b2209d and a18a08b alike): the relative L2 error was 0.387–0.391 at θ_i = 0° and 0.442–0.446 at 30°
-//! with a Monte Carlo noise of 0.046–0.053, nearly all of it beyond noise (the model's scattered
-//! lobes are ~30 % too bright, `docs/single-fiber-model.md`, "Checked against a physical fiber").
-//! So the bound is the measured model error rounded up plus three times the noise this run
-//! measures: it fails when the model gets worse than it is, or the simulator drifts, not on noise;
-//! a model that gets better passes.
+//! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-21, the model
+//! with the escape factor and the medulla's transmission table): the relative L2 error was
+//! 0.135–0.138 at θ_i = 0° and 0.166–0.172 at 30° with a Monte Carlo noise of 0.046–0.053 (before
+//! the escape factor, when scattered light left at its first boundary hit: 0.387–0.391 and
+//! 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical fiber"). So the bound is
+//! the measured model error rounded up plus three times the noise this run measures: it fails when
+//! the model gets worse than it is, or the simulator drifts, not on noise; a model that gets better
+//! passes.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, measured model error beyond noise, rounded up).
-const CASES: [(f64, f64); 2] = [(0.0, 0.40), (std::f64::consts::FRAC_PI_6, 0.46)];
+const CASES: [(f64, f64); 2] = [(0.0, 0.14), (std::f64::consts::FRAC_PI_6, 0.18)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
@@ -28,11 +29,15 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
         let bound = model_error + 3.0 * c.noise.0[g];
         assert!(c.noise.0[g] > 0.02 && c.noise.0[g] < 0.08, "θ {theta}: noise {}", c.noise.0[g]);
         assert!(c.rel_l2.0[g] <= bound, "θ {theta}: rel-L2 {} > {bound}", c.rel_l2.0[g]);
-        // Total energy: the model was 31.5 % (0°) and 31.8 % (30°) above the simulation (its
-        // scattered light escapes at the first boundary hit); allow up to 40 %, and not darker
-        // than the fiber by more than 10 %.
+        // Total energy: the model is 1.3 % (0°) and 2.1 % (30°) above the simulation (31.5 % and
+        // 31.8 % before the escape factor); allow 4 % either way.
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
-        assert!((0.9..=1.4).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
+        assert!((0.96..=1.04).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
+        // The scattered lobe itself, where the escape factor acts: 1.6 % (0°) and 1.2 % (30°)
+        // apart at 2²¹ photons; 5 % plus 4 binomial standard errors.
+        let (s_sim, s_model) = (c.lobes_sim[Lobe::TTs as usize].0[g], c.lobes_model[Lobe::TTs as usize].0[g]);
+        let se = (s_sim * (1.0 - s_sim) / s.photons as f64).sqrt();
+        assert!((s_sim - s_model).abs() <= 0.05 * s_model + 4.0 * se, "θ {theta}: TT^s {s_sim} vs {s_model}");
         // R is the part both describe the same way: measured 0.2 % apart at 0° and 6.6 % at 30°
         // (the model's Fresnel term ignores the scale tilt); 4 binomial standard errors on top.
         let (r_sim, r_model) = (c.lobes_sim[Lobe::R as usize].0[g], c.lobes_model[Lobe::R as usize].0[g]);

@@ -32,11 +32,15 @@ fn azimuthal_cells_resimulate() {
     let g = *p.grid();
     let n_table = table_paths(p);
     for (si, h, gg) in [(2, 3, 1), (6, 0, 4), (9, 7, 7), (13, 11, 0)] {
-        let (hist, path) = azimuthal_cell(&g, si, h, gg, PATHS, 987_654);
+        let (hist, path, transmission) = azimuthal_cell(&g, si, h, gg, PATHS, 987_654);
         let z = max_z(&hist, p.cn().slice(s![si, h, gg, ..]), n_table);
         assert!(z < 5.0, "cell σ{si} h{h} g{gg}: max |z| = {z:.2}");
         let shipped = p.path()[[si, h, gg]] as f64;
         assert!((path - shipped).abs() < 0.05 * shipped + 1e-3, "mean path {path} vs {shipped}");
+        for (j, &t) in transmission.iter().enumerate() {
+            let shipped = p.absorption()[[si, h, gg, j]] as f64;
+            assert!((t - shipped).abs() < 0.03 * shipped + 2e-3, "transmission at s = {}: {t} vs {shipped}", g.absorption(j));
+        }
     }
 }
 
@@ -46,10 +50,11 @@ fn longitudinal_cells_resimulate() {
     let g = *p.grid();
     let n_table = table_paths(p);
     for (si, gg, t) in [(3, 2, 0), (8, 5, 6), (12, 7, 9)] {
-        let (back, fwd) = longitudinal_cell(&g, si, gg, t, PATHS, 55);
+        let (back, fwd, exit) = longitudinal_cell(&g, si, gg, t, PATHS, 55);
         let zb = max_z(&back, p.cm_back().slice(s![si, gg, t, ..]), n_table);
         let zf = max_z(&fwd, p.cm_fwd().slice(s![si, gg, t, ..]), n_table);
-        assert!(zb < 5.0 && zf < 5.0, "cell σ{si} g{gg} θ{t}: max |z| back {zb:.2} fwd {zf:.2}");
+        let ze = max_z(&exit, p.exit().slice(s![si, gg, t, ..]), n_table);
+        assert!(zb < 5.0 && zf < 5.0 && ze < 5.0, "cell σ{si} g{gg} θ{t}: max |z| back {zb:.2} fwd {zf:.2} exit {ze:.2}");
     }
 }
 
@@ -58,6 +63,6 @@ fn the_check_detects_a_wrong_cell() {
     // Power check: a neighbouring cell (different g) is rejected by the same criterion.
     let p = MedullaProfiles::embedded();
     let g = *p.grid();
-    let (hist, _) = azimuthal_cell(&g, 6, 0, 7, PATHS, 987_654);
+    let (hist, _, _) = azimuthal_cell(&g, 6, 0, 7, PATHS, 987_654);
     assert!(max_z(&hist, p.cn().slice(s![6, 0, 4, ..]), table_paths(p)) > 5.0);
 }

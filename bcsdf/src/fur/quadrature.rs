@@ -22,6 +22,7 @@ use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
 use crate::medulla::{AzimuthalCorners, MedullaProfiles};
 use crate::sampling::choose;
 use super::directions::{self, Conditioning, LobeSum};
+use super::escape::EscapeFactor;
 use super::{LOBE_COUNT, LobeBreakdown};
 use crate::{BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 
@@ -36,6 +37,8 @@ pub struct Quadrature {
     /// (h, weight) per quadrature node.
     nodes: Vec<(f64, f64)>,
     shape: LongitudinalShape,
+    /// Share of the medulla's scattered light that leaves the fiber ([`super::escape`]).
+    escape: EscapeFactor,
 }
 
 /// Per-direction projected quantities (docs/model.md §1.2: σ' = σ / cos θ_t).
@@ -47,6 +50,8 @@ struct Projection {
     sigma_ma: f64,
     sigma_ms: f64,
     slice: crate::medulla::SigmaG,
+    /// Share of the scattered light that gets out, at this θ_t.
+    escape: Rgb,
 }
 
 /// Per-node data for one conditioning direction.
@@ -109,7 +114,8 @@ impl Quadrature {
             .collect();
         let total: f64 = raw.iter().map(|r| r.1).sum();
         let nodes = raw.into_iter().map(|(h, w)| (h, w / total)).collect();
-        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params) }
+        let escape = EscapeFactor::new(&params, profiles);
+        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params), escape }
     }
 
     pub fn params(&self) -> &FiberParams {
@@ -153,6 +159,7 @@ impl Quadrature {
             sigma_ma: p.sigma_ma / cos_t,
             sigma_ms,
             slice: self.profiles.slice(self.optical_radius(sin_o), p.g),
+            escape: self.escape.at(sin_t.clamp(-1.0, 1.0).asin()),
         }
     }
 
@@ -179,12 +186,14 @@ impl Quadrature {
             let prof = self.profiles;
             let hm = (hp / p.kappa).clamp(-1.0, 1.0);
             let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
-            let path = p.kappa * prof.mean_path_in(&pr.slice, hm.abs());
-            // The tables' mean path is a 3D length (their walk is 3D), so it takes the unprojected
+            // The walks' paths are 3D lengths (their walk is 3D), so they take the unprojected
             // σ_m,a; σ′ here counted the obliquity twice (docs/single-fiber-model.md, "Checked
             // against a physical fiber": TT^s −7.6 % / −12 % at 60° / 80° before, +0.2 % / −0.5 % after).
-            let att = (pr.sigma_ca * -(d1 + 1.0 - p.kappa) - Rgb::splat(path * p.sigma_ma)).exp();
-            (att * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
+            // The mean of e^{−σ L} over the walks, not e^{−σ · mean L}; the way out, cortex and
+            // boundary with every internal reflection, is the escape factor.
+            let medulla = prof.transmission_in(&pr.slice, hm.abs(), p.sigma_ma * p.kappa);
+            let att = (pr.sigma_ca * -d1).exp() * medulla;
+            (att * pr.escape * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
         } else {
             (Rgb::ZERO, None)
         };

@@ -303,7 +303,8 @@ impl Reader for WeightsReader {
 
 // ---------------------------------------------------------------------------------------------
 
-/// Dataset shards: a small synthetic shard and the smallest shipped one.
+/// Dataset shards: a small synthetic shard without maps (version 1), the same with maps
+/// (version 2), and the smallest shipped one.
 #[derive(Debug)]
 pub struct ShardReader {
     seeds: Vec<Vec<u8>>,
@@ -315,6 +316,12 @@ impl ShardReader {
         let path = dir.join("synthetic.safetensors");
         bcsdf::shard::write_shard(&path, &bcsdf::synthetic::synthetic_shard(6, 1, "fuzz seed")).expect("write a synthetic shard");
         let mut seeds = vec![std::fs::read(&path).expect("read it back")];
+        let mut with_maps = bcsdf::synthetic::synthetic_shard(6, 2, "fuzz seed with maps");
+        let mut rng = Rng::new(5);
+        let data = (0..6 * 4 * 4).map(|_| rng.uniform() as f32).collect();
+        with_maps.maps = Some(bcsdf::shard::ShardMaps { n_theta: 4, n_phi: 8, data });
+        bcsdf::shard::write_shard(&path, &with_maps).expect("write a shard with maps");
+        seeds.push(std::fs::read(&path).expect("read it back"));
         let _ = std::fs::remove_dir_all(&dir);
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dataset/train-00000.safetensors");
         if let Ok(b) = std::fs::read(shipped) {
@@ -343,6 +350,9 @@ impl Reader for ShardReader {
         match bcsdf::shard::parse_shard(Path::new("fuzz.safetensors"), input) {
             Ok(s) => {
                 assert!(s.len() == s.targets.len() && s.len() == s.fit_error.len() && !s.is_empty(), "accepted shard is inconsistent");
+                if let Some(m) = &s.maps {
+                    assert!(m.data.len() == s.len() * m.bins() && m.data.iter().all(|x| x.is_finite() && *x >= 0.0), "accepted maps are inconsistent");
+                }
                 Verdict::Accepted
             }
             Err(e) => Verdict::Rejected(e.to_string()),
@@ -353,20 +363,27 @@ impl Reader for ShardReader {
 // ---------------------------------------------------------------------------------------------
 
 /// Medulla tables: a small-grid table file (fast to mutate and parse) and, for one input in 64,
-/// the shipped 800 KB file; an accepted table must give finite, non-negative lookups.
+/// the shipped 2 MB file; an accepted table must give finite, non-negative lookups.
 #[derive(Debug)]
 pub struct MedullaReader {
     small: Vec<u8>,
     full: &'static [u8],
 }
 
-/// A valid medulla table file on a 3 × 3 × 2 × 2 grid with 8 φ and 4 sin θ bins.
+/// A valid medulla table file on a 3 × 3 × 2 × 2 grid with 8 φ, 4 sin θ and 2 × 2 exit bins.
 pub fn small_medulla_file() -> Vec<u8> {
     let full = mutate::Safetensors::parse(bcsdf::medulla::EMBEDDED_BYTES).expect("the embedded tables parse");
     let mut meta = full.header.get("__metadata__").cloned().expect("metadata");
-    let grid = r#"{"n_sigma":3,"sigma_max":32,"n_h":3,"n_g":2,"g_max":0.95,"n_theta_in":2,"theta_max":1.4835298641951802,"n_phi":8,"n_theta_out":4}"#;
+    let grid = r#"{"n_sigma":3,"sigma_max":32,"n_h":3,"n_g":2,"g_max":0.95,"n_theta_in":2,"theta_max":1.4835298641951802,"n_phi":8,"n_theta_out":4,"n_exit":2,"n_absorption":3,"absorption_max":16}"#;
     meta["grid"] = serde_json::Value::from(grid);
-    let shapes: [(&str, Vec<usize>); 4] = [("cn", vec![3, 3, 2, 8]), ("cm_back", vec![3, 2, 2, 4]), ("cm_fwd", vec![3, 2, 2, 4]), ("path", vec![3, 3, 2])];
+    let shapes: [(&str, Vec<usize>); 6] = [
+        ("cn", vec![3, 3, 2, 8]),
+        ("cm_back", vec![3, 2, 2, 4]),
+        ("cm_fwd", vec![3, 2, 2, 4]),
+        ("path", vec![3, 3, 2]),
+        ("exit", vec![3, 2, 2, 4]),
+        ("absorption", vec![3, 3, 2, 3]),
+    ];
     let mut header = serde_json::Map::new();
     header.insert("__metadata__".into(), meta);
     let mut data = Vec::new();
@@ -375,7 +392,9 @@ pub fn small_medulla_file() -> Vec<u8> {
         let n: usize = shape.iter().product();
         let start = data.len();
         for _ in 0..n {
-            data.extend_from_slice(&(rng.uniform() as f32 + 0.01).to_le_bytes());
+            // Transmissions must lie in [0, 1]; the other tables take any non-negative value.
+            let x = rng.uniform() as f32 * if name == "absorption" { 0.99 } else { 1.0 } + 0.01;
+            data.extend_from_slice(&x.to_le_bytes());
         }
         header.insert(name.into(), serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [start, data.len()]}));
     }
@@ -401,6 +420,13 @@ pub fn probe_medulla(p: &bcsdf::MedullaProfiles) {
         let l = p.longitudinal_corners(sigma, g, theta);
         let path = p.mean_path(sigma, h, g);
         assert!(path.is_finite() && path >= 0.0, "mean path {path} at σ {sigma}, h {h}, g {g}");
+        for s in [0.0, 0.5, 1e3, f64::NAN] {
+            let t = p.transmission_in(&p.slice(sigma, g), h, s);
+            assert!((0.0..=1.0).contains(&t), "transmission {t} at σ {sigma}, h {h}, g {g}, s {s}");
+        }
+        let exits = p.exit_distribution(sigma, g, theta);
+        let total: f64 = exits.iter().sum();
+        assert!(exits.iter().all(|x| x.is_finite() && *x >= 0.0) && (total - 1.0).abs() < 1e-5, "exit distribution sums to {total}");
         for u in [0.0, 0.3, 0.999_999] {
             for mirrored in [false, true] {
                 let phi = p.sample_azimuthal(&c, u, mirrored);

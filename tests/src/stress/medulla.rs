@@ -60,6 +60,17 @@ impl Component for MedullaStress {
             c.ensure(Kind::Pdf, d > 0.0, || format!("sampled φ {p} has density {d:e}"));
         }
         c.value("mean path", m.mean_path(sigma, h, g));
+        // The medulla's absorption exponent σ_m,a κ, drawn from the same σ (any non-negative value).
+        let t = m.transmission_in(&m.slice(sigma, g), h, sigma * u1);
+        if c.value("medulla transmission", t) {
+            c.ensure(Kind::Energy, t <= 1.0, || format!("medulla transmission {t:e} > 1"));
+        }
+        let exits = m.exit_distribution(sigma, g, theta_in);
+        c.value("smallest exit bin", exits.iter().copied().fold(f64::INFINITY, f64::min));
+        let total: f64 = exits.iter().sum();
+        c.discrepancy((total - 1.0).abs());
+        c.ensure(Kind::Energy, total <= 1.0 + NORM_TOL, || format!("Σ exit distribution = {total:e}"));
+        c.ensure(Kind::Pdf, total >= 1.0 - NORM_TOL, || format!("Σ exit distribution = {total:e} < 1"));
         let lc = m.longitudinal_corners(sigma, g, theta_in);
         c.value("longitudinal pdf", m.longitudinal_pdf(&lc, sin_t, wb));
         let n = gr.n_theta_out;
