@@ -23,8 +23,9 @@ use crate::linalg::solve;
 use bcsdf::FurBcsdf;
 use ndarray::{Array1, Array2, Array3, Axis, Zip};
 
-const SUB_F: usize = 4;
-const SUB_G: usize = 4;
+/// Sub-samples per bin and axis of the single fiber's and the extended lobes' bin averages.
+pub const SUB_F: usize = 4;
+pub const SUB_G: usize = 4;
 const NP: usize = 10;
 
 /// Result of fitting one RDM.
@@ -47,9 +48,9 @@ fn to_local(d: Vec3) -> Vec3 {
     Vec3::new(d.z, d.x, d.y)
 }
 
-fn sub_points(rdm: &Rdm, it: usize, ip: usize, k: usize) -> impl Iterator<Item = (f64, f64)> + '_ {
-    let dt = std::f64::consts::PI / rdm.n_theta() as f64;
-    let dp = std::f64::consts::TAU / rdm.n_phi() as f64;
+fn sub_points(n_theta: usize, n_phi: usize, it: usize, ip: usize, k: usize) -> impl Iterator<Item = (f64, f64)> {
+    let dt = std::f64::consts::PI / n_theta as f64;
+    let dp = std::f64::consts::TAU / n_phi as f64;
     (0..k * k).map(move |s| {
         let (a, b) = (s / k, s % k);
         (-FRAC_PI_2 + (it as f64 + (a as f64 + 0.5) / k as f64) * dt, -std::f64::consts::PI + (ip as f64 + (b as f64 + 0.5) / k as f64) * dp)
@@ -64,9 +65,8 @@ struct Problem<'a> {
     w: Array2<f64>,
     /// Bin-averaged single-fiber eval, [channel, θ, φ].
     f: Array3<f64>,
-    /// Sub-sample (sin θ, cos θ) per θ row and φ per φ column, for the extended shapes.
-    sub_theta: Vec<[(f64, f64); SUB_G]>,
-    sub_phi: Vec<[f64; SUB_G]>,
+    /// Sub-sample positions for the extended shapes.
+    sub: SubGrid,
 }
 
 /// Weight of the Tikhonov term on the shape parameters, relative to the map's squared norm.
@@ -103,27 +103,92 @@ fn flat_map(a: &Array3<f64>, k: usize) -> &[f64] {
     a.index_axis(Axis(0), k).to_slice().expect("fit maps are in standard layout")
 }
 
-impl Problem<'_> {
-    /// The extended lobe shapes (t, m, b) bin-averaged, [lobe, θ, φ].
-    fn shapes(&self, p: &[f64; NP]) -> Array3<f64> {
-        let (th, be, y) = decode(p);
+/// Sub-sample positions of the extended lobes' bin averages: (sin θ, cos θ) per θ row and φ per φ
+/// column of an `n_theta` × `n_phi` map.
+#[derive(Clone, Debug)]
+pub struct SubGrid {
+    pub theta: Vec<[(f64, f64); SUB_G]>,
+    pub phi: Vec<[f64; SUB_G]>,
+}
+
+impl SubGrid {
+    pub fn new(n_theta: usize, n_phi: usize) -> Self {
+        let dt = std::f64::consts::PI / n_theta as f64;
+        let dp = std::f64::consts::TAU / n_phi as f64;
+        let theta = (0..n_theta)
+            .map(|it| {
+                std::array::from_fn(|a| {
+                    let t = -FRAC_PI_2 + (it as f64 + (a as f64 + 0.5) / SUB_G as f64) * dt;
+                    (t.sin(), t.cos())
+                })
+            })
+            .collect();
+        let phi = (0..n_phi)
+            .map(|ip| std::array::from_fn(|b| -std::f64::consts::PI + (ip as f64 + (b as f64 + 0.5) / SUB_G as f64) * dp))
+            .collect();
+        Self { theta, phi }
+    }
+
+    /// Bin averages of the spline N(φ) with control values `y`, per column.
+    pub fn columns(&self, y: [f64; 5]) -> Array1<f64> {
         let spline = AzimuthalSpline::new(y);
-        // The extended lobes are products M(θ)·N(φ), so their bin averages factor into a row
-        // average of M and a column average of N: O(rows + columns) evaluations per shape.
-        let cols: Array1<f64> =
-            self.sub_phi.iter().map(|ps| ps.iter().map(|&phi| spline.eval(phi)).sum::<f64>() / ps.len() as f64).collect();
-        let mut g = Array3::zeros((3, self.sub_theta.len(), cols.len()));
+        self.phi.iter().map(|ps| ps.iter().map(|&phi| spline.eval(phi)).sum::<f64>() / ps.len() as f64).collect()
+    }
+
+    /// Bin averages of the longitudinal lobe M(θ) centred at `theta` of width `beta`, per row.
+    pub fn rows(&self, theta: f64, beta: f64) -> Array1<f64> {
+        let m = Longitudinal::new(theta.sin(), beta);
+        self.theta.iter().map(|ts| ts.iter().map(|&(s, c)| m.eval(s, c)).sum::<f64>() / ts.len() as f64).collect()
+    }
+
+    /// The extended lobe shapes (t, m, b) bin-averaged, [lobe, θ, φ]. The lobes are products
+    /// M(θ)·N(φ), so their bin averages factor into a row average of M and a column average of N:
+    /// O(rows + columns) evaluations per shape.
+    pub fn shapes(&self, theta: [f64; 3], beta: [f64; 3], y: [f64; 5]) -> Array3<f64> {
+        let cols = self.columns(y);
+        let mut g = Array3::zeros((3, self.theta.len(), cols.len()));
         for (x, gx) in g.outer_iter_mut().enumerate() {
-            let m = Longitudinal::new(th[x].sin(), be[x]);
-            let rows: Array1<f64> =
-                self.sub_theta.iter().map(|ts| ts.iter().map(|&(s, c)| m.eval(s, c)).sum::<f64>() / ts.len() as f64).collect();
-            // Outer product rows ⊗ cols.
+            let rows = self.rows(theta[x], beta[x]);
             Zip::from(gx)
                 .and_broadcast(rows.view().insert_axis(Axis(1)))
                 .and_broadcast(cols.view().insert_axis(Axis(0)))
                 .for_each(|g, &r, &c| *g = r * c);
         }
         g
+    }
+}
+
+/// The single fiber's eval averaged over each bin (SUB_F² sub-samples) of an `n_theta` × `n_phi`
+/// map for light from θ_i, [channel, θ, φ]: the F of the aggregated model's u·F.
+pub fn single_fiber_map(fiber: &FurBcsdf, theta_i: f64, n_theta: usize, n_phi: usize) -> Array3<f64> {
+    let w_src = Vec3::new(theta_i.cos(), 0.0, theta_i.sin());
+    let frame = fiber.prepare(to_local(w_src));
+    bin_averages(n_theta, n_phi, |wi| frame.eval(wi))
+}
+
+/// `eval` (of a direction in the fiber frame) averaged over each bin of an `n_theta` × `n_phi`
+/// map with SUB_F² sub-samples, [channel, θ, φ].
+fn bin_averages(n_theta: usize, n_phi: usize, eval: impl Fn(Vec3) -> bcsdf::Rgb) -> Array3<f64> {
+    let mut f = Array3::zeros((3, n_theta, n_phi));
+    for it in 0..n_theta {
+        for ip in 0..n_phi {
+            let mut acc = bcsdf::Rgb::ZERO;
+            for (t, p) in sub_points(n_theta, n_phi, it, ip, SUB_F) {
+                acc += eval(to_local(world_dir(t, p)));
+            }
+            for c in 0..3 {
+                f[[c, it, ip]] = acc.0[c] / (SUB_F * SUB_F) as f64;
+            }
+        }
+    }
+    f
+}
+
+impl Problem<'_> {
+    /// The extended lobe shapes (t, m, b) bin-averaged, [lobe, θ, φ].
+    fn shapes(&self, p: &[f64; NP]) -> Array3<f64> {
+        let (th, be, y) = decode(p);
+        self.sub.shapes(th, be, y)
     }
 
     /// Weighted NNLS for (u, A_t, A_m, A_b) by enumerating active sets; returns amplitudes and cost.
@@ -265,35 +330,9 @@ pub fn fit(fiber: &FurBcsdf, rdm: &Rdm) -> Fit {
     let symmetric = rdm.symmetrised();
     let rdm = &symmetric;
     let (nt, np) = (rdm.n_theta(), rdm.n_phi());
-    let w_src = Vec3::new(rdm.theta_i.cos(), 0.0, rdm.theta_i.sin());
-    let frame = fiber.prepare(to_local(w_src));
-    let mut f = Array3::zeros((3, nt, np));
+    let f = single_fiber_map(fiber, rdm.theta_i, nt, np);
     let w = Array2::from_shape_fn((nt, np), |(it, _)| rdm.bin_solid_angle(it).sqrt());
-    for it in 0..nt {
-        for ip in 0..np {
-            let mut acc = bcsdf::Rgb::ZERO;
-            for (t, p) in sub_points(rdm, it, ip, SUB_F) {
-                acc += frame.eval(to_local(world_dir(t, p)));
-            }
-            for c in 0..3 {
-                f[[c, it, ip]] = acc.0[c] / (SUB_F * SUB_F) as f64;
-            }
-        }
-    }
-    let dt = std::f64::consts::PI / nt as f64;
-    let dp = std::f64::consts::TAU / np as f64;
-    let sub_theta = (0..nt)
-        .map(|it| {
-            std::array::from_fn(|a| {
-                let t = -FRAC_PI_2 + (it as f64 + (a as f64 + 0.5) / SUB_G as f64) * dt;
-                (t.sin(), t.cos())
-            })
-        })
-        .collect();
-    let sub_phi = (0..np)
-        .map(|ip| std::array::from_fn(|b| -std::f64::consts::PI + (ip as f64 + (b as f64 + 0.5) / SUB_G as f64) * dp))
-        .collect();
-    let prob = Problem { rdm, w, f, sub_theta, sub_phi };
+    let prob = Problem { rdm, w, f, sub: SubGrid::new(nt, np) };
     // The canonical point (every parameter mid-range) and one with narrow t/b lobes near the poles,
     // a wide middle lobe and a spline falling towards the front.
     let starts = [[0.0; NP], [1.5, 0.0, 1.5, -1.0, 1.0, -1.0, -1.0, -0.6, -0.3, -0.1]];
@@ -389,18 +428,7 @@ mod tests {
         let w_src = Vec3::new(theta_i.cos(), 0.0, theta_i.sin());
         let frame = agg.prepare(to_local(w_src), &[truth; 3]);
         let (nt, np) = (24, 48);
-        let mut rdm = Rdm { rays: 1, ..Rdm::zeros(nt, np, theta_i) };
-        for it in 0..nt {
-            for ip in 0..np {
-                let mut acc = bcsdf::Rgb::ZERO;
-                for (t, p) in sub_points(&rdm, it, ip, SUB_F) {
-                    acc += frame.eval(to_local(world_dir(t, p)));
-                }
-                for c in 0..3 {
-                    rdm.data[[c, it, ip]] = acc.0[c] / (SUB_F * SUB_F) as f64;
-                }
-            }
-        }
+        let rdm = Rdm { rays: 1, data: bin_averages(nt, np, |wi| frame.eval(wi)), ..Rdm::zeros(nt, np, theta_i) };
         let fit = fit(&fiber, &rdm);
         assert!(fit.rel_l2.iter().all(|&e| e < 0.05), "{:?}", fit.rel_l2);
     }

@@ -19,6 +19,7 @@ pub mod direct;
 pub mod fiber;
 pub mod fit;
 pub mod linalg;
+pub mod map_loss;
 pub mod medulla;
 pub mod rdm;
 pub mod validation;

@@ -50,6 +50,14 @@ impl Default for RdmSettings {
     }
 }
 
+/// Solid angle of a bin of row `it` of an `n_theta` × `n_phi` map (θ uniform over [−π/2, π/2],
+/// φ over [−π, π)).
+pub fn bin_solid_angle(n_theta: usize, n_phi: usize, it: usize) -> f64 {
+    let dt = PI / n_theta as f64;
+    let (a, b) = (-0.5 * PI + it as f64 * dt, -0.5 * PI + (it + 1) as f64 * dt);
+    (b.sin() - a.sin()) * TAU / n_phi as f64
+}
+
 /// A simulated map.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rdm {
@@ -90,9 +98,7 @@ impl Rdm {
     }
     /// Solid angle of bin row `it`.
     pub fn bin_solid_angle(&self, it: usize) -> f64 {
-        let dt = PI / self.n_theta() as f64;
-        let (a, b) = (-0.5 * PI + it as f64 * dt, -0.5 * PI + (it + 1) as f64 * dt);
-        (b.sin() - a.sin()) * TAU / self.n_phi() as f64
+        bin_solid_angle(self.n_theta(), self.n_phi(), it)
     }
     /// Centre (θ, φ) of bin (it, ip).
     pub fn bin_centre(&self, it: usize, ip: usize) -> (f64, f64) {
