@@ -4,7 +4,7 @@
 use bcsdf::aggregated::AggregatedOutputs;
 use bcsdf::{FiberParams, FurBcsdf};
 use criterion::{Criterion, criterion_group, criterion_main};
-use simulator::map_loss::PairLoss;
+use simulator::map_loss::{HalfGrid, PairLoss};
 
 fn bench(c: &mut Criterion) {
     let p = FiberParams::preset("red-fox").unwrap();
@@ -13,11 +13,12 @@ fn bench(c: &mut Criterion) {
         u: 0.4, theta_t: 0.6, theta_m: 0.05, theta_b: -0.7, beta_t: 0.2, beta_m: 0.4, beta_b: 0.25,
         a_t: 0.05, a_m: 0.12, a_b: 0.03, y: [1.3, 1.1, 0.9, 0.8, 0.9],
     };
+    let grid = HalfGrid::new(18, 36);
     let mut g = c.benchmark_group("map_loss red-fox 18x36");
-    g.bench_function("fiber tables + F (once per pair)", |b| b.iter(|| PairLoss::new(&FurBcsdf::new(p), 1, 0.3, 18, 36, &target)));
+    g.bench_function("fiber tables + F (once per pair)", |b| b.iter(|| PairLoss::new(&FurBcsdf::new(p), 1, 0.3, &grid, &target)));
     let fiber = FurBcsdf::new(p);
-    g.bench_function("F alone (fiber built)", |b| b.iter(|| PairLoss::new(&fiber, 1, 0.3, 18, 36, &target)));
-    let l = PairLoss::new(&fiber, 1, 0.3, 18, 36, &target);
+    g.bench_function("F alone (fiber built)", |b| b.iter(|| PairLoss::new(&fiber, 1, 0.3, &grid, &target)));
+    let l = PairLoss::new(&fiber, 1, 0.3, &grid, &target);
     g.bench_function("loss", |b| b.iter(|| l.loss(&o)));
     g.bench_function("loss + gradient (per step)", |b| b.iter(|| l.gradient(&o)));
     g.finish();

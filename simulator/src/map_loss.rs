@@ -16,60 +16,73 @@ use crate::fit::{SubGrid, single_fiber_map};
 use bcsdf::aggregated::{AggregatedOutputs, OUTPUT_COUNT};
 use bcsdf::FurBcsdf;
 use ndarray::Array1;
+use std::sync::Arc;
 
 /// Relative step of the central differences (absolute for centres, relative to the value for
 /// widths and spline values).
 const STEP: f64 = 1e-5;
 
-/// One pair's target map and the parts of its predicted map that do not depend on the outputs.
+/// What every pair on one map grid shares: its size, the bins' solid angles and the sub-samples
+/// of the extended lobes on the stored half.
 #[derive(Clone, Debug)]
-pub struct PairLoss {
+pub struct HalfGrid {
     n_theta: usize,
+    n_phi: usize,
     /// Stored columns (the φ ≥ 0 half).
     half: usize,
-    /// Solid angle per stored bin (row-major [θ][half]).
-    weight: Vec<f64>,
-    /// The single fiber's bin averages for the pair's channel, same layout.
-    fiber: Vec<f64>,
-    target: Vec<f64>,
+    /// Solid angle of a bin, per θ row.
+    row_weight: Vec<f64>,
+    sub: SubGrid,
+}
+
+impl HalfGrid {
+    /// The φ ≥ 0 half of an `n_theta` × `n_phi` grid (`n_phi` even).
+    pub fn new(n_theta: usize, n_phi: usize) -> Arc<Self> {
+        let half = n_phi / 2;
+        let full = SubGrid::new(n_theta, n_phi);
+        let sub = SubGrid { theta: full.theta, phi: full.phi[half..].to_vec() };
+        let row_weight = (0..n_theta).map(|it| crate::rdm::bin_solid_angle(n_theta, n_phi, it)).collect();
+        Arc::new(Self { n_theta, n_phi, half, row_weight, sub })
+    }
+
+    /// Bins of a stored half map.
+    pub fn bins(&self) -> usize {
+        self.n_theta * self.half
+    }
+
+    fn weight(&self, b: usize) -> f64 {
+        self.row_weight[b / self.half]
+    }
+}
+
+/// One pair's target map and the part of its predicted map that does not depend on the outputs
+/// (f32, as the shards store maps: ≈ 2.6 KB per pair on the 18 × 36 grid).
+#[derive(Clone, Debug)]
+pub struct PairLoss {
+    grid: Arc<HalfGrid>,
+    /// The single fiber's bin averages for the pair's channel, row-major [θ][half].
+    fiber: Vec<f32>,
+    target: Vec<f32>,
     /// Σ weight · target², the loss's normalisation.
     norm2: f64,
-    sub: SubGrid,
 }
 
 impl PairLoss {
     /// The loss of a pair: `fiber` is its fiber (the pair's channel is `channel`), `theta_i` its
-    /// incidence, `target` its stored half map on an `n_theta` × `n_phi` grid.
-    pub fn new(fiber: &FurBcsdf, channel: usize, theta_i: f64, n_theta: usize, n_phi: usize, target: &[f32]) -> Self {
-        let half = n_phi / 2;
-        assert_eq!(target.len(), n_theta * half, "a half map of {n_theta} × {half} bins");
+    /// incidence, `target` its stored half map on `grid`.
+    pub fn new(fiber: &FurBcsdf, channel: usize, theta_i: f64, grid: &Arc<HalfGrid>, target: &[f32]) -> Self {
+        let (n_theta, n_phi, half) = (grid.n_theta, grid.n_phi, grid.half);
+        assert_eq!(target.len(), grid.bins(), "a half map of {n_theta} × {half} bins");
         let f = single_fiber_map(fiber, theta_i, n_theta, n_phi);
-        let mut weight = Vec::with_capacity(n_theta * half);
-        let mut fiber_half = Vec::with_capacity(n_theta * half);
-        for it in 0..n_theta {
-            let sa = crate::rdm::bin_solid_angle(n_theta, n_phi, it);
-            for ip in half..n_phi {
-                weight.push(sa);
-                fiber_half.push(f[[channel, it, ip]]);
-            }
-        }
-        let target: Vec<f64> = target.iter().map(|&v| v as f64).collect();
-        let norm2 = weight.iter().zip(&target).map(|(w, t)| w * t * t).sum::<f64>();
-        let full = SubGrid::new(n_theta, n_phi);
-        let sub = SubGrid { theta: full.theta, phi: full.phi[half..].to_vec() };
-        Self { n_theta, half, weight, fiber: fiber_half, target, norm2, sub }
+        let fiber_half = (0..n_theta).flat_map(|it| (half..n_phi).map(move |ip| (it, ip))).map(|(it, ip)| f[[channel, it, ip]] as f32).collect();
+        let norm2 = target.iter().enumerate().map(|(b, &t)| grid.weight(b) * (t as f64).powi(2)).sum::<f64>();
+        Self { grid: grid.clone(), fiber: fiber_half, target: target.to_vec(), norm2 }
     }
 
     /// The half map the outputs predict (row-major [θ][half]).
     pub fn predicted(&self, o: &AggregatedOutputs) -> Vec<f64> {
-        let g = self.sub.shapes([o.theta_t, o.theta_m, o.theta_b], [o.beta_t, o.beta_m, o.beta_b], o.y);
-        let a = [o.a_t, o.a_m, o.a_b];
-        (0..self.n_theta * self.half)
-            .map(|b| {
-                let (it, ip) = (b / self.half, b % self.half);
-                o.u * self.fiber[b] + (0..3).map(|x| a[x] * g[[x, it, ip]]).sum::<f64>()
-            })
-            .collect()
+        let rows: [Array1<f64>; 3] = [(o.theta_t, o.beta_t), (o.theta_m, o.beta_m), (o.theta_b, o.beta_b)].map(|(t, b)| self.grid.sub.rows(t, b));
+        self.predict_from(o.u, [o.a_t, o.a_m, o.a_b], &rows, &self.grid.sub.columns(o.y))
     }
 
     /// Relative L2 error squared of the predicted map (0 for a map of no energy predicted as none).
@@ -78,7 +91,7 @@ impl PairLoss {
     }
 
     fn loss_of(&self, pred: &[f64]) -> f64 {
-        let e: f64 = pred.iter().zip(&self.target).zip(&self.weight).map(|((p, t), w)| w * (p - t) * (p - t)).sum();
+        let e: f64 = pred.iter().zip(&self.target).enumerate().map(|(b, (p, &t))| self.grid.weight(b) * (p - t as f64).powi(2)).sum();
         e / self.norm2.max(1e-300)
     }
 
@@ -88,26 +101,26 @@ impl PairLoss {
         let th = [o.theta_t, o.theta_m, o.theta_b];
         let be = [o.beta_t, o.beta_m, o.beta_b];
         let a = [o.a_t, o.a_m, o.a_b];
-        let rows: [Array1<f64>; 3] = std::array::from_fn(|x| self.sub.rows(th[x], be[x]));
-        let cols = self.sub.columns(o.y);
+        let sub = &self.grid.sub;
+        let half = self.grid.half;
+        let rows: [Array1<f64>; 3] = std::array::from_fn(|x| sub.rows(th[x], be[x]));
+        let cols = sub.columns(o.y);
         let pred = self.predict_from(o.u, a, &rows, &cols);
         let loss = self.loss_of(&pred);
         // d loss / d pred per bin.
         let scale = 2.0 / self.norm2.max(1e-300);
-        let r: Vec<f64> = pred.iter().zip(&self.target).zip(&self.weight).map(|((p, t), w)| scale * w * (p - t)).collect();
-        let dot = |v: &dyn Fn(usize, usize) -> f64| -> f64 {
-            r.iter().enumerate().map(|(b, rb)| rb * v(b / self.half, b % self.half)).sum()
-        };
+        let r: Vec<f64> = pred.iter().zip(&self.target).enumerate().map(|(b, (p, &t))| scale * self.grid.weight(b) * (p - t as f64)).collect();
+        let dot = |v: &dyn Fn(usize, usize) -> f64| -> f64 { r.iter().enumerate().map(|(b, rb)| rb * v(b / half, b % half)).sum() };
         let mut grad = [0.0; OUTPUT_COUNT];
-        grad[0] = r.iter().zip(&self.fiber).map(|(rb, f)| rb * f).sum();
+        grad[0] = r.iter().zip(&self.fiber).map(|(rb, &f)| rb * f as f64).sum();
         for x in 0..3 {
             grad[7 + x] = dot(&|it, ip| rows[x][it] * cols[ip]);
             // Centre and width move lobe x's rows only.
             let h = STEP;
-            let dr_theta = (self.sub.rows(th[x] + h, be[x]) - self.sub.rows(th[x] - h, be[x])) / (2.0 * h);
+            let dr_theta = (sub.rows(th[x] + h, be[x]) - sub.rows(th[x] - h, be[x])) / (2.0 * h);
             grad[1 + x] = a[x] * dot(&|it, ip| dr_theta[it] * cols[ip]);
             let h = STEP * be[x].abs().max(1e-3);
-            let dr_beta = (self.sub.rows(th[x], be[x] + h) - self.sub.rows(th[x], be[x] - h)) / (2.0 * h);
+            let dr_beta = (sub.rows(th[x], be[x] + h) - sub.rows(th[x], be[x] - h)) / (2.0 * h);
             grad[4 + x] = a[x] * dot(&|it, ip| dr_beta[it] * cols[ip]);
         }
         // Spline values move the shared columns of all three lobes.
@@ -116,17 +129,18 @@ impl PairLoss {
             let (mut up, mut down) = (o.y, o.y);
             up[k] += h;
             down[k] -= h;
-            let dc = (self.sub.columns(up) - self.sub.columns(down)) / (2.0 * h);
+            let dc = (sub.columns(up) - sub.columns(down)) / (2.0 * h);
             grad[10 + k] = dot(&|it, ip| (0..3).map(|x| a[x] * rows[x][it]).sum::<f64>() * dc[ip]);
         }
         (loss, grad)
     }
 
     fn predict_from(&self, u: f64, a: [f64; 3], rows: &[Array1<f64>; 3], cols: &Array1<f64>) -> Vec<f64> {
-        (0..self.n_theta * self.half)
+        let half = self.grid.half;
+        (0..self.grid.bins())
             .map(|b| {
-                let (it, ip) = (b / self.half, b % self.half);
-                u * self.fiber[b] + (0..3).map(|x| a[x] * rows[x][it] * cols[ip]).sum::<f64>()
+                let (it, ip) = (b / half, b % half);
+                u * self.fiber[b] as f64 + (0..3).map(|x| a[x] * rows[x][it] * cols[ip]).sum::<f64>()
             })
             .collect()
     }
@@ -175,7 +189,7 @@ mod tests {
     #[test]
     fn the_outputs_that_made_a_map_predict_it_up_to_f16() {
         let o = outputs();
-        let l = PairLoss::new(&fiber(), 1, 0.3, 18, 36, &target_of(&o, 0.3));
+        let l = PairLoss::new(&fiber(), 1, 0.3, &HalfGrid::new(18, 36), &target_of(&o, 0.3));
         // f16 rounds each bin by ≤ 2⁻¹¹ relative: the loss (an L2² error) is ≤ 2⁻²².
         assert!(l.loss(&o) < 3e-7, "{}", l.loss(&o));
         let mut off = o;
@@ -186,7 +200,7 @@ mod tests {
     #[test]
     fn the_gradient_matches_finite_differences_of_the_loss() {
         let truth = outputs();
-        let l = PairLoss::new(&fiber(), 1, -0.5, 18, 36, &target_of(&truth, -0.5));
+        let l = PairLoss::new(&fiber(), 1, -0.5, &HalfGrid::new(18, 36), &target_of(&truth, -0.5));
         // Away from the minimum, so every component is well above rounding.
         let mut o = truth.to_array();
         for (k, v) in o.iter_mut().enumerate() {
@@ -209,11 +223,11 @@ mod tests {
     #[test]
     fn edges_give_finite_losses() {
         let o = outputs();
-        let l = PairLoss::new(&fiber(), 0, std::f64::consts::FRAC_PI_2, 18, 36, &target_of(&o, std::f64::consts::FRAC_PI_2));
+        let l = PairLoss::new(&fiber(), 0, std::f64::consts::FRAC_PI_2, &HalfGrid::new(18, 36), &target_of(&o, std::f64::consts::FRAC_PI_2));
         let (loss, grad) = l.gradient(&o);
         assert!(loss.is_finite() && grad.iter().all(|g| g.is_finite()));
         // An empty target: the loss is the predicted energy over nothing, finite.
-        let empty = PairLoss::new(&fiber(), 0, 0.0, 18, 36, &vec![0.0; 18 * 18]);
+        let empty = PairLoss::new(&fiber(), 0, 0.0, &HalfGrid::new(18, 36), &vec![0.0; 18 * 18]);
         let (loss, grad) = empty.gradient(&o);
         assert!(loss.is_finite() && grad.iter().all(|g| g.is_finite()));
     }

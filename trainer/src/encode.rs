@@ -43,6 +43,20 @@ pub fn decode(k: usize, t: f64) -> f64 {
     }
 }
 
+/// d decode(k, t) / dt: the slope the RDM-space term's gradient is carried back through (0 where
+/// the decode clamps, as its value does not move there).
+pub fn decode_slope(k: usize, t: f64) -> f64 {
+    match OUTPUT_ENCODING[k] {
+        Encoding::Logit if t.abs() < LOGIT_LIMIT => {
+            let s = 1.0 / (1.0 + (-t).exp());
+            s * (1.0 - s)
+        }
+        Encoding::Angle if t.abs() < 1.0 => std::f64::consts::FRAC_PI_2,
+        Encoding::Log if t > LOG_FLOOR.ln() && t < LOG_MAX => t.exp(),
+        _ => 0.0,
+    }
+}
+
 /// Output standardisation: encoded = raw · std + mean.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OutputNorm {

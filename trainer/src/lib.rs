@@ -9,6 +9,7 @@
 pub mod backend;
 pub mod encode;
 pub mod eval;
+pub mod map_term;
 pub mod model;
 pub mod parity;
 pub mod plot;
@@ -47,7 +48,10 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     m.insert("optimizer".into(), format!("adam(beta1=0.9, beta2=0.999, eps=1e-8, weight_decay={})", cfg.weight_decay));
     m.insert(
         "loss".into(),
-        format!("mse of standardised encoded outputs + {} x decoded-energy term (u, A_t, A_m, A_b; trainer::train)", cfg.energy_weight),
+        format!(
+            "mse of standardised encoded outputs + {} x decoded-energy term (u, A_t, A_m, A_b; trainer::train) + {} x RDM-space term (trainer::map_term)",
+            cfg.energy_weight, cfg.map_weight
+        ),
     );
     m.insert("epochs_run".into(), res.history.len().to_string());
     m.insert("best_epoch".into(), res.best_epoch.to_string());

@@ -39,11 +39,13 @@ pub struct TrainConfig {
     pub weight_decay: f64,
     /// Weight of the decoded-energy term (see the module documentation; 0: encoded MSE only).
     pub energy_weight: f64,
+    /// Weight of the RDM-space term ([`crate::map_term`]; 0: off). Needs shards with maps.
+    pub map_weight: f64,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0, energy_weight: 1.0 }
+        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0, energy_weight: 1.0, map_weight: 0.0 }
     }
 }
 
@@ -166,6 +168,17 @@ pub fn mse(
     sum / (n * OUTPUT_COUNT as f64) + energy.map_or(0.0, |(t, _)| t.weight * esum / n)
 }
 
+/// The raw network outputs of `rows`, row-major.
+pub fn raw_outputs(model: &Mlp, rows: &[usize], x: &[[f32; INPUT_COUNT]], device: &Device) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows.len() * OUTPUT_COUNT);
+    for chunk in rows.chunks(4096) {
+        let xb: Vec<f32> = chunk.iter().flat_map(|&r| x[r]).collect();
+        let o = model.forward(Tensor::from_data(TensorData::new(xb, [chunk.len(), INPUT_COUNT]), device));
+        out.extend(o.into_data().try_to_vec::<f32>().expect("f32 tensor"));
+    }
+    out
+}
+
 /// Assembles a weights file body from host layers and the normalisation.
 pub fn weights_from(layers: [Vec<f32>; 6], norm: &OutputNorm) -> Weights {
     let [l1_weight, l1_bias, l2_weight, l2_bias, l3_weight, l3_bias] = layers;
@@ -204,6 +217,10 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
     if !(cfg.energy_weight.is_finite() && cfg.energy_weight >= 0.0) {
         bail!("energy weight {} must be finite and >= 0", cfg.energy_weight);
     }
+    if !(cfg.map_weight.is_finite() && cfg.map_weight >= 0.0) {
+        bail!("map weight {} must be finite and >= 0", cfg.map_weight);
+    }
+    let map = if cfg.map_weight > 0.0 { Some(crate::map_term::MapTerm::new(cfg.map_weight, data)?) } else { None };
     let start = std::time::Instant::now();
     let (train_rows, val_rows) = split(data.len(), cfg.val_fraction, cfg.seed);
     let norm = OutputNorm::fit(&data.targets, &train_rows);
@@ -246,9 +263,17 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
             let mut loss = (out.clone() - yt).square().mean();
             if let Some(term) = &energy {
                 let tt = Tensor::<2>::from_data(TensorData::new(EnergyTerm::targets(batch, &data.targets), [batch.len(), OUTPUT_COUNT]), &device);
-                loss = loss + term.tensor(out, tt, batch.len(), &device).mul_scalar(term.weight);
+                loss = loss + term.tensor(out.clone(), tt, batch.len(), &device).mul_scalar(term.weight);
             }
-            let lv = loss.clone().into_scalar::<f32>() as f64;
+            let mut lv = loss.clone().into_scalar::<f32>() as f64;
+            if let Some(term) = &map {
+                // The map's gradient from the host, entered as a constant upstream gradient.
+                let raw = out.clone().into_data().try_to_vec::<f32>().expect("f32 tensor");
+                let (ml, g) = term.batch(&norm, batch, &raw);
+                let gt = Tensor::<2>::from_data(TensorData::new(g, [batch.len(), OUTPUT_COUNT]), &device);
+                loss = loss + (out * gt).sum().mul_scalar(term.weight);
+                lv += term.weight * ml;
+            }
             if !lv.is_finite() {
                 bail!("training diverged at epoch {epoch}: loss is {lv}; lower --lr");
             }
@@ -259,7 +284,10 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
         }
         let train_loss = train_sum / order.len() as f64;
         let valid = model.valid();
-        let val_loss = mse(&valid, &val_rows, &x, &y, energy.as_ref().map(|t| (t, data.targets.as_slice())), &valid_device);
+        let mut val_loss = mse(&valid, &val_rows, &x, &y, energy.as_ref().map(|t| (t, data.targets.as_slice())), &valid_device);
+        if let Some(term) = &map {
+            val_loss += term.weight * term.mean(&norm, &val_rows, &raw_outputs(&valid, &val_rows, &x, &valid_device));
+        }
         history.push(EpochRecord { epoch, train_loss, val_loss, lr });
         bar.set_message(format!("epoch {epoch} train {train_loss:.3e} val {val_loss:.3e} best {:.3e}", best.0.min(val_loss)));
         if val_loss < best.0 * (1.0 - 1e-4) {
