@@ -13,7 +13,9 @@
 //! - **longitudinal profiles** `cm_back[σ][g][θ][s]`, `cm_fwd[…]`: probability of the exit sin θ bin
 //!   for light entering at longitudinal angle θ ≥ 0 (uniform offset), split by whether it leaves
 //!   backward (|φ| < π/2) or forward; each is normalised on its own.
-//! - **mean path** `path[σ][h][g]`: mean path length after the first scattering event (radii).
+//! - **mean path** `path[σ][h][g]`: mean path length after the first scattering event (radii);
+//!   since version 2 the model absorbs with the `absorption` table instead, and this one stays as
+//!   a summary of the walks (the re-simulation test checks it).
 //! - **absorption** `absorption[σ][h][g][s]`: the mean of e^{−s L} over the walks of the
 //!   azimuthal cells, L their path after the first scattering (medulla radii), at n_absorption
 //!   values of s = σ_m,a κ uniform in ln(1 + s) over [0, absorption_max]: the share of the scattered
