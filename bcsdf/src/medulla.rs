@@ -497,18 +497,12 @@ impl MedullaProfiles {
         let coord = s.ln_1p() / (1.0 + gr.absorption_max).ln() * (gr.n_absorption - 1) as f64;
         let j = (coord.floor() as usize).min(gr.n_absorption - 2);
         let (s0, s1) = (gr.absorption(j), gr.absorption(j + 1));
-        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
         let table = flat(&self.absorption);
         let (mut t0, mut t1) = (0.0, 0.0);
-        for (si, ws) in sg.s.pairs() {
-            for (h, wh) in lh.pairs() {
-                for (gg, wg) in sg.g.pairs() {
-                    let start = row_offset(&self.absorption, &[si, h, gg]);
-                    let w = ws * wh * wg;
-                    t0 += w * table[start + j] as f64;
-                    t1 += w * table[start + j + 1] as f64;
-                }
-            }
+        for (i, w) in self.shg_corners(sg, h_abs) {
+            let start = row_offset(&self.absorption, &i);
+            t0 += w * table[start + j] as f64;
+            t1 += w * table[start + j + 1] as f64;
         }
         if !(t0 > 0.0 && t1 > 0.0) {
             return 0.0;
@@ -520,20 +514,12 @@ impl MedullaProfiles {
     /// The exit-geometry distribution (bin probabilities, b-major, summing to 1) for optical radius
     /// `sigma`, anisotropy `g` and entry angle |θ| inside the fiber, blended multilinearly.
     pub fn exit_distribution(&self, sigma: f64, g: f64, theta_in: f64) -> Vec<f64> {
-        let gr = &self.grid;
-        let (ls, lg) = self.sg_lerps(sigma, g);
-        let lt = Lerp::at(theta_in.abs() / gr.theta_max * (gr.n_theta_in - 1) as f64, gr.n_theta_in);
-        let n = gr.n_exit * gr.n_exit;
+        let n = self.grid.n_exit * self.grid.n_exit;
         let table = flat(&self.exit);
         let mut out = vec![0.0; n];
-        for (s, ws) in ls.pairs() {
-            for (gg, wg) in lg.pairs() {
-                for (t, wt) in lt.pairs() {
-                    let start = row_offset(&self.exit, &[s, gg, t]);
-                    let w = ws * wg * wt;
-                    out.iter_mut().zip(&table[start..start + n]).for_each(|(o, &v)| *o += w * v as f64);
-                }
-            }
+        for (i, w) in self.sgt_corners(sigma, g, theta_in) {
+            let start = row_offset(&self.exit, &i);
+            out.iter_mut().zip(&table[start..start + n]).for_each(|(o, &v)| *o += w * v as f64);
         }
         out
     }
@@ -549,6 +535,43 @@ impl MedullaProfiles {
         SigmaG { s, g }
     }
 
+    /// The 8 interpolation corners ([σ, h, g] indices, weight) of the tables indexed by the entry
+    /// offset, in σ, h, g order.
+    fn shg_corners(&self, sg: &SigmaG, h_abs: f64) -> [([usize; 3], f64); 8] {
+        let gr = &self.grid;
+        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
+        let mut out = [([0; 3], 0.0); 8];
+        let mut k = 0;
+        for (s, ws) in sg.s.pairs() {
+            for (h, wh) in lh.pairs() {
+                for (gg, wg) in sg.g.pairs() {
+                    out[k] = ([s, h, gg], ws * wh * wg);
+                    k += 1;
+                }
+            }
+        }
+        out
+    }
+
+    /// The 8 interpolation corners ([σ, g, θ] indices, weight) of the tables indexed by the entry
+    /// angle |θ|, in σ, g, θ order.
+    fn sgt_corners(&self, sigma: f64, g: f64, theta_in: f64) -> [([usize; 3], f64); 8] {
+        let gr = &self.grid;
+        let (ls, lg) = self.sg_lerps(sigma, g);
+        let lt = Lerp::at(theta_in.abs() / gr.theta_max * (gr.n_theta_in - 1) as f64, gr.n_theta_in);
+        let mut out = [([0; 3], 0.0); 8];
+        let mut k = 0;
+        for (s, ws) in ls.pairs() {
+            for (gg, wg) in lg.pairs() {
+                for (t, wt) in lt.pairs() {
+                    out[k] = ([s, gg, t], ws * wg * wt);
+                    k += 1;
+                }
+            }
+        }
+        out
+    }
+
     /// Corners of the azimuthal profile for optical radius `sigma`, offset |h| and anisotropy `g`.
     pub fn azimuthal_corners(&self, sigma: f64, h_abs: f64, g: f64) -> AzimuthalCorners {
         self.azimuthal_corners_in(&self.slice(sigma, g), h_abs)
@@ -556,22 +579,8 @@ impl MedullaProfiles {
 
     /// [`Self::azimuthal_corners`] at a precomputed (σ, g) position.
     pub fn azimuthal_corners_in(&self, sg: &SigmaG, h_abs: f64) -> AzimuthalCorners {
-        let gr = &self.grid;
-        let (ls, lg) = (sg.s, sg.g);
-        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
-        let mut cells = [0; 8];
-        let mut weights = [0.0; 8];
-        let mut k = 0;
-        for (s, ws) in ls.pairs() {
-            for (h, wh) in lh.pairs() {
-                for (gg, wg) in lg.pairs() {
-                    cells[k] = row_offset(&self.cn, &[s, h, gg]);
-                    weights[k] = ws * wh * wg;
-                    k += 1;
-                }
-            }
-        }
-        AzimuthalCorners { cells, weights }
+        let corners = self.shg_corners(sg, h_abs);
+        AzimuthalCorners { cells: corners.map(|(i, _)| row_offset(&self.cn, &i)), weights: corners.map(|c| c.1) }
     }
 
     /// Mean path length after the first scattering event, in cylinder radii.
@@ -581,18 +590,7 @@ impl MedullaProfiles {
 
     /// [`Self::mean_path`] at a precomputed (σ, g) position.
     pub fn mean_path_in(&self, sg: &SigmaG, h_abs: f64) -> f64 {
-        let gr = &self.grid;
-        let (ls, lg) = (sg.s, sg.g);
-        let lh = Lerp::at(h_abs * (gr.n_h - 1) as f64, gr.n_h);
-        let mut acc = 0.0;
-        for (s, ws) in ls.pairs() {
-            for (h, wh) in lh.pairs() {
-                for (gg, wg) in lg.pairs() {
-                    acc += ws * wh * wg * self.path[[s, h, gg]] as f64;
-                }
-            }
-        }
-        acc
+        self.shg_corners(sg, h_abs).iter().fold(0.0, |acc, &(i, w)| acc + w * self.path[i] as f64)
     }
 
     /// Density over φ (per radian) of the azimuthal profile; `phi` in the fiber convention,
@@ -658,22 +656,12 @@ impl MedullaProfiles {
 
     /// Corners of the longitudinal profiles for entry angle `theta_in` (sign handled by mirroring).
     pub fn longitudinal_corners(&self, sigma: f64, g: f64, theta_in: f64) -> LongitudinalCorners {
-        let gr = &self.grid;
-        let (ls, lg) = self.sg_lerps(sigma, g);
-        let lt = Lerp::at(theta_in.abs() / gr.theta_max * (gr.n_theta_in - 1) as f64, gr.n_theta_in);
-        let mut cells = [0; 8];
-        let mut weights = [0.0; 8];
-        let mut k = 0;
-        for (s, ws) in ls.pairs() {
-            for (gg, wg) in lg.pairs() {
-                for (t, wt) in lt.pairs() {
-                    cells[k] = row_offset(&self.cm_back, &[s, gg, t]);
-                    weights[k] = ws * wg * wt;
-                    k += 1;
-                }
-            }
+        let corners = self.sgt_corners(sigma, g, theta_in);
+        LongitudinalCorners {
+            cells: corners.map(|(i, _)| row_offset(&self.cm_back, &i)),
+            weights: corners.map(|c| c.1),
+            mirrored: theta_in < 0.0,
         }
-        LongitudinalCorners { cells, weights, mirrored: theta_in < 0.0 }
     }
 
     /// Density w.r.t. cos θ dθ (= d sin θ) of the blended longitudinal profile at `sin_t`, with

@@ -6,7 +6,7 @@
 //! standardisation, and enters the graph as a constant upstream gradient: the surrogate
 //! Σ raw ⊙ g has exactly that gradient with respect to the network's raw outputs.
 
-use crate::encode::{OutputNorm, decode, decode_slope};
+use crate::encode::{OutputNorm, decode_slope};
 use anyhow::{Result, bail};
 use bcsdf::aggregated::{AggregatedOutputs, INPUT_COUNT, OUTPUT_COUNT};
 use bcsdf::shard::Shard;
@@ -45,10 +45,8 @@ impl MapTerm {
 
     /// Decoded outputs of one row of raw network outputs, and the slope of each decode.
     fn decoded(norm: &OutputNorm, raw: &[f32]) -> (AggregatedOutputs, [f64; OUTPUT_COUNT]) {
-        let enc: [f64; OUTPUT_COUNT] = std::array::from_fn(|k| raw[k] as f64 * norm.std[k] as f64 + norm.mean[k] as f64);
-        let phys = std::array::from_fn(|k| decode(k, enc[k]));
-        let slope = std::array::from_fn(|k| decode_slope(k, enc[k]) * norm.std[k] as f64);
-        (AggregatedOutputs::from_array(phys), slope)
+        let slope = std::array::from_fn(|k| decode_slope(k, raw[k] as f64 * norm.std[k] as f64 + norm.mean[k] as f64) * norm.std[k] as f64);
+        (AggregatedOutputs::from_array(norm.decode(raw)), slope)
     }
 
     /// Mean loss over `rows` of a batch of raw outputs (`raw[i]` for `rows[i]`) and the gradient of
