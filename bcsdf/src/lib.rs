@@ -26,6 +26,7 @@ pub mod sampling;
 pub mod spline;
 pub mod aggregated;
 pub mod io;
+pub mod fit_table;
 pub mod shard;
 pub mod synthetic;
 pub mod azimuthal;

@@ -1,8 +1,9 @@
 //! Dataset shards: the file layout of the training pairs (13 inputs → 15 outputs) that the
 //! simulator writes and the trainer reads (`furlod-aggregated-dataset`; tensors and metadata are
 //! specified in `docs/formats.md`). Version 2 adds, per pair, the simulated map the pair's fit was
-//! made to (φ-symmetrised, the φ ≥ 0 half, f16), which a loss in RDM space needs; version 1 files
-//! (no maps) are still read, with [`Shard::maps`] absent.
+//! made to (φ-symmetrised, the φ ≥ 0 half, f16), which a loss in RDM space needs. The maps are
+//! optional ([`Shard::maps`]; synthetic shards have none, nothing was simulated). Version 1 files are
+//! refused: they were simulated on the fiber model before its escape factor, and carry no maps.
 //!
 //! Invariant: [`read_shard`] refuses a shard with a message naming the problem (a missing tensor,
 //! a wrong dtype or shape, a non-finite value, an input outside the domain, a target outside its
@@ -19,7 +20,7 @@ use thiserror::Error;
 
 /// `format` metadata value of a shard.
 pub const FORMAT_NAME: &str = "furlod-aggregated-dataset";
-/// `version` metadata value of shards with maps (version 1: without; both are read).
+/// `version` metadata value this code writes and reads (version 1 is refused, see the module docs).
 pub const FORMAT_VERSION: u32 = 2;
 
 /// Relative slack allowed when checking that an input lies in its domain (f32 rounding of the bounds).
@@ -106,7 +107,7 @@ pub struct Shard {
     pub inputs: Vec<[f32; INPUT_COUNT]>,
     pub targets: Vec<[f32; OUTPUT_COUNT]>,
     pub fit_error: Vec<f32>,
-    /// The pairs' simulated maps (version 2 shards; None in version 1).
+    /// The pairs' simulated maps (simulator shards; None in synthetic ones).
     pub maps: Option<ShardMaps>,
     pub info: ShardInfo,
 }
@@ -165,8 +166,7 @@ pub fn write_shard(path: &Path, shard: &Shard) -> Result<(), ShardError> {
         meta.insert("map_grid".to_string(), format!("{{\"n_theta\":{},\"n_phi\":{}}}", m.n_theta, m.n_phi));
     }
     meta.insert("format".to_string(), FORMAT_NAME.to_string());
-    let version = if shard.maps.is_some() { FORMAT_VERSION } else { 1 };
-    meta.insert("version".to_string(), version.to_string());
+    meta.insert("version".to_string(), FORMAT_VERSION.to_string());
     meta.insert("input_names".to_string(), serde_json::to_string(&INPUT_NAMES).expect("names serialise"));
     meta.insert("output_names".to_string(), serde_json::to_string(&OUTPUT_NAMES).expect("names serialise"));
     let domain: Vec<[f64; 2]> = input_domain().iter().map(|&(a, b)| [a, b]).collect();
@@ -223,10 +223,17 @@ pub fn parse_shard(path: &Path, bytes: &[u8]) -> Result<Shard, ShardError> {
         return Err(merr(format!("format is `{format}`, expected `{FORMAT_NAME}`")));
     }
     let version = get("version")?;
-    let version = match version.parse::<u32>() {
-        Ok(v @ (1 | FORMAT_VERSION)) => v,
-        _ => return Err(merr(format!("version is `{version}`, this reader understands versions 1 and {FORMAT_VERSION}"))),
-    };
+    match version.parse::<u32>() {
+        Ok(FORMAT_VERSION) => {}
+        Ok(1) => {
+            return Err(merr(
+                "version 1 shards are no longer read: they were simulated on the fiber model before its escape factor \
+                 and carry no maps; regenerate the dataset with `cargo run --release -p simulator -- dataset` (data/README.md)"
+                    .to_string(),
+            ))
+        }
+        _ => return Err(merr(format!("version is `{version}`, this reader understands version {FORMAT_VERSION}"))),
+    }
     let names: Vec<String> = serde_json::from_str(get("input_names")?)
         .map_err(|e| merr(format!("`input_names` is not a JSON array of strings: {e}")))?;
     if names != INPUT_NAMES {
@@ -327,15 +334,15 @@ pub fn parse_shard(path: &Path, bytes: &[u8]) -> Result<Shard, ShardError> {
             return Err(ShardError::NegativeFitError { path: p(), row, value: v });
         }
     }
-    let maps = if version >= 2 { Some(read_maps(path, &st, meta, n)?) } else { None };
+    let maps = if meta.contains_key("map_grid") || st.names().iter().any(|t| *t == "maps") { Some(read_maps(path, &st, meta, n)?) } else { None };
     Ok(Shard { inputs: rows_in, targets: rows_out, fit_error, maps, info })
 }
 
-/// The `maps` tensor of a version 2 shard and its `map_grid` metadata, validated.
+/// The `maps` tensor of a shard and its `map_grid` metadata, validated.
 fn read_maps(path: &Path, st: &SafeTensors<'_>, meta: &HashMap<String, String>, n: usize) -> Result<ShardMaps, ShardError> {
     let p = || path.to_path_buf();
     let merr = |message: String| ShardError::Metadata { path: p(), message };
-    let grid = meta.get("map_grid").ok_or_else(|| merr("key `map_grid` is missing (a version 2 shard has maps)".into()))?;
+    let grid = meta.get("map_grid").ok_or_else(|| merr("key `map_grid` is missing (a shard with maps names their grid)".into()))?;
     let v: serde_json::Value =
         serde_json::from_str(grid).map_err(|e| merr(format!("`map_grid` is not JSON: {e}")))?;
     let count = |k: &str| -> Result<usize, ShardError> {
@@ -467,7 +474,7 @@ mod tests {
     }
 
     #[test]
-    fn maps_round_trip_in_f16_and_version_1_is_still_read() {
+    fn maps_round_trip_in_f16_and_version_1_is_refused() {
         let path = tmp("maps.safetensors");
         let s = test_shard_with_maps(10, 5);
         write_shard(&path, &s).unwrap();
@@ -479,11 +486,30 @@ mod tests {
         assert_eq!(r, s);
         assert_eq!(r.maps.as_ref().unwrap().row(3).len(), 18 * 18);
         // Concatenation keeps maps only where every shard has them.
-        let v1 = tmp("maps-v1.safetensors");
-        write_shard(&v1, &test_shard(4, 1, "v1")).unwrap();
-        assert!(read_shard(&v1).unwrap().maps.is_none());
+        let mapless = tmp("mapless.safetensors");
+        write_shard(&mapless, &test_shard(4, 1, "no maps")).unwrap();
+        assert!(read_shard(&mapless).unwrap().maps.is_none());
         assert_eq!(read_shards(&[path.clone(), path.clone()]).unwrap().maps.unwrap().data.len(), 2 * 10 * 18 * 18);
-        assert!(read_shards(&[path.clone(), v1.clone()]).unwrap().maps.is_none());
+        assert!(read_shards(&[path.clone(), mapless.clone()]).unwrap().maps.is_none());
+        // A version 1 file says how to regenerate it.
+        let v1 = tmp("v1.safetensors");
+        let mut m = good_meta();
+        m.insert("version".into(), "1".into());
+        let t = test_shard(2, 1, "v1");
+        write_raw(&v1, vec![
+            ("inputs", Dtype::F32, vec![2, 13], f32_bytes(t.inputs.iter().flatten().copied())),
+            ("targets", Dtype::F32, vec![2, 15], f32_bytes(t.targets.iter().flatten().copied())),
+            ("fit_error", Dtype::F32, vec![2], f32_bytes(t.fit_error.iter().copied())),
+        ], m);
+        assert_eq!(
+            read_shard(&v1).unwrap_err().to_string(),
+            format!(
+                "dataset shard {}: metadata: version 1 shards are no longer read: they were simulated on the fiber model before \
+                 its escape factor and carry no maps; regenerate the dataset with `cargo run --release -p simulator -- dataset` (data/README.md)",
+                v1.display()
+            )
+        );
+        std::fs::remove_file(&mapless).unwrap();
         // half_of keeps the φ ≥ 0 half and rounds to f16 (relative 2⁻¹¹ at most in the normal range).
         let full: Vec<f64> = (0..2 * 4).map(|k| 0.1 + k as f64 / 3.0).collect();
         let h = ShardMaps::half_of(2, 4, &full);
@@ -554,7 +580,7 @@ mod tests {
         write_raw(&path, t, m);
         assert_eq!(
             read_shard(&path).unwrap_err().to_string(),
-            format!("dataset shard {shown}: metadata: version is `3`, this reader understands versions 1 and 2")
+            format!("dataset shard {shown}: metadata: version is `3`, this reader understands version 2")
         );
         std::fs::remove_file(&path).unwrap();
     }
@@ -652,7 +678,7 @@ mod tests {
         write_raw(&path, vec![("inputs", Dtype::F32, vec![4, 13], inp.clone())], meta);
         assert_eq!(
             read_shard(&path).unwrap_err().to_string(),
-            format!("dataset shard {shown}: metadata: version is `9`, this reader understands versions 1 and 2")
+            format!("dataset shard {shown}: metadata: version is `9`, this reader understands version 2")
         );
 
         std::fs::write(&path, b"not a safetensors file").unwrap();

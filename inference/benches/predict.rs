@@ -1,6 +1,9 @@
 //! ns per `Mlp::predict_rgb` call (one aggregated hit's three channels): the 3-lane path against
-//! the 8-lane pass it replaced, rebuilt here from the public API, on the detected and the
-//! portable path.
+//! the 8-lane pass it replaced, rebuilt here from the public API, and the prepared-fiber call the
+//! renderer makes (`predict_rgb_prepared`: the fiber's share of the first layer once per
+//! material), on the detected and the portable path.
+//!
+//! `cargo bench -p inference --bench predict`
 use bcsdf::aggregated::{AggregatedOutputs, INPUT_COUNT};
 use bcsdf::FiberParams;
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -51,6 +54,15 @@ fn bench(c: &mut Criterion) {
                 black_box(m.predict_rgb(black_box(&fiber), rho, n, theta))
             })
         });
+        let prepared = m.prepare_fiber(&fiber).unwrap();
+        g.bench_function("prepared fiber: 3 lanes", |b| {
+            b.iter(|| {
+                k = (k + 1) % hits.len();
+                let (rho, n, theta) = hits[k];
+                black_box(m.predict_rgb_prepared(black_box(&prepared), rho, n, theta))
+            })
+        });
+        g.bench_function("prepare_fiber (once per material)", |b| b.iter(|| black_box(m.prepare_fiber(black_box(&fiber)))));
         g.finish();
     }
 }

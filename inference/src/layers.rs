@@ -84,15 +84,22 @@ impl Layers {
     /// step of every kernel path.
     #[inline(always)]
     pub(crate) fn normalise(&self, x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
+        self.normalise_from::<0>(x)
+    }
+
+    /// [`Self::normalise`] of the inputs `FROM..` only (the others are left 0): a prepared fiber
+    /// ([`FiberPrefix`]) needs only ρ, N and θ_i per call.
+    #[inline(always)]
+    pub(crate) fn normalise_from<const FROM: usize>(&self, x: &[f32; INPUT_COUNT]) -> [f32; INPUT_COUNT] {
         // Three separate loops so the clamp and the affine map vectorise.
         let mut v = [0f32; INPUT_COUNT];
-        for k in 0..INPUT_COUNT {
+        for k in FROM..INPUT_COUNT {
             // max/min (not clamp): NaN becomes the lower bound, ±inf the bounds.
             v[k] = x[k].max(self.in_min[k]).min(self.in_max[k]);
         }
-        // Scalar, once per inference (13 values): negligible next to the 3 900 multiply-adds.
+        // Scalar, once per inference (13 values; a cube root or log each for four of them).
         // Clamped first, so ln sees a positive and cbrt a non-negative value (checked at load).
-        for k in 0..INPUT_COUNT {
+        for k in FROM..INPUT_COUNT {
             v[k] = match self.in_kind[k] {
                 InputScale::Linear => v[k],
                 InputScale::Log => v[k].ln(),
@@ -100,9 +107,36 @@ impl Layers {
             };
         }
         let mut z = [0f32; INPUT_COUNT];
-        for k in 0..INPUT_COUNT {
+        for k in FROM..INPUT_COUNT {
             z[k] = v[k] * self.in_scale[k] + self.in_offset[k];
         }
         z
     }
+
+    /// The first layer's accumulators after the fiber's inputs `0..FIBER_INPUTS`: b1 + Σ z_k W1[k]
+    /// in the order every kernel sums them (one chain per output, k ascending), so the kernels
+    /// continue the same chains from here and give the same bits as from the bias.
+    pub(crate) fn first_layer_prefix<const FMA: bool>(&self, x: &[f32; INPUT_COUNT]) -> [f32; HP] {
+        let z = self.normalise(x);
+        let mut a = self.b1;
+        for k in 0..FIBER_INPUTS {
+            for j in 0..HP {
+                a[j] = crate::kernel::madd::<FMA>(z[k], self.w1[k][j], a[j]);
+            }
+        }
+        a
+    }
+}
+
+/// Inputs fixed per fiber and channel (the ten fiber parameters): their share of the first layer
+/// is computed once per material ([`crate::Mlp::prepare_fiber`]).
+pub(crate) const FIBER_INPUTS: usize = 10;
+
+/// A fiber prepared for [`crate::Mlp::predict_rgb_prepared`]: per colour channel, the first
+/// layer's accumulators after the ten fiber inputs, for the kernel path of the model that made it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FiberPrefix {
+    pub(crate) h: [[f32; HP]; 3],
+    /// The model's path when the prefix was made (FMA or not changes the bits).
+    pub(crate) fma: bool,
 }

@@ -27,7 +27,7 @@ mod model;
 pub mod weights;
 
 pub use decode::{decode_value, to_outputs, HALF_PI_BELOW};
-pub use layers::LANES;
+pub use layers::{FiberPrefix, LANES};
 pub use model::{default_model, shared_default_model, InferenceError, Mlp, DEFAULT_MODEL_BYTES, MULTIPLY_ADDS};
 pub use weights::{Encoding, InputScale, Weights, WeightsError, HIDDEN, OUTPUT_ENCODING};
 

@@ -3,7 +3,7 @@
 
 use crate::decode::to_outputs;
 use crate::kernel::{Kernel, Path};
-use crate::layers::{Layers, LANES};
+use crate::layers::{FiberPrefix, Layers, FIBER_INPUTS, LANES};
 use crate::weights::{Weights, WeightsError, HIDDEN};
 use bcsdf::aggregated::{AggregatedOutputs, AggregatedParams, INPUT_COUNT, INPUT_NAMES, OUTPUT_COUNT};
 use bcsdf::FiberParams;
@@ -169,6 +169,39 @@ impl Mlp {
 }
 
 impl Mlp {
+    /// A fiber's ten parameters normalised and through the first layer once, per channel: what
+    /// [`Self::predict_rgb_prepared`] continues from. For a renderer, once per material. NaN or
+    /// infinite parameters are refused with the input's name, as by [`Self::predict_rgb`].
+    pub fn prepare_fiber(&self, fiber: &FiberParams) -> Result<FiberPrefix, InferenceError> {
+        let fma = self.kernel.fma();
+        let mut h = [[0f32; crate::layers::HP]; 3];
+        for (c, hc) in h.iter_mut().enumerate() {
+            let mut x = [0f64; INPUT_COUNT];
+            x[..FIBER_INPUTS].copy_from_slice(&fiber.to_array(c));
+            // ρ, N and θ_i are not used by the prefix; any finite value passes the check.
+            x[FIBER_INPUTS..].copy_from_slice(&[0.1, 8.0, 0.0]);
+            let xf = check_inputs(&x)?;
+            *hc = if fma { self.layers.first_layer_prefix::<true>(&xf) } else { self.layers.first_layer_prefix::<false>(&xf) };
+        }
+        Ok(FiberPrefix { h, fma })
+    }
+
+    /// [`Self::predict_rgb`] for a fiber prepared by [`Self::prepare_fiber`] of this model: the
+    /// same bits, with only ρ, N and θ_i checked and normalised per call and the first layer's
+    /// fiber share (10 of its 13 inputs) taken from the prefix.
+    pub fn predict_rgb_prepared(&self, fiber: &FiberPrefix, rho: f64, n_fibers: f64, theta_i: f64) -> Result<[AggregatedOutputs; 3], InferenceError> {
+        debug_assert_eq!(fiber.fma, self.kernel.fma(), "a prefix from a model on another kernel path");
+        let mut x = [0f32; INPUT_COUNT];
+        for (k, v) in [(10, rho), (11, n_fibers), (12, theta_i)] {
+            if !v.is_finite() {
+                return Err(InferenceError::NotFinite { name: INPUT_NAMES[k], value: v });
+            }
+            x[k] = v as f32;
+        }
+        let out = self.kernel.forward_lanes3_prefixed(&self.layers, fiber, &[x, x, x]);
+        Ok(out.each_ref().map(to_outputs))
+    }
+
     /// [`Self::predict_rgb`] packed as [`AggregatedParams`]. The direct transmission `a_d` is not a
     /// network output (it comes from the fitted A_d(N, ρ) curve, see `docs/model.md`), so the caller
     /// passes it; it must be finite.

@@ -240,9 +240,9 @@ fn weights_round_trip_and_errors_name_the_problem() {
     );
     assert_eq!(
         edit("", None, &|m| {
-            m.insert("version".into(), "3".into());
+            m.insert("version".into(), "4".into());
         }),
-        "weights file: metadata `version` is `3`, expected `2`"
+        "weights file: metadata `version` is `4`, expected `3`"
     );
     // A version-1 file (boolean `norm.input_log`) is refused with what to do about it, before its
     // tensor set is looked at.
@@ -251,8 +251,16 @@ fn weights_round_trip_and_errors_name_the_problem() {
         edit("norm.input_scale", Some(("norm.input_log", safetensors::Dtype::F32, vec![13], scale_bytes)), &|m| {
             m.insert("version".into(), "1".into());
         }),
-        "weights file: format version 1 is no longer supported (this build reads version 2, whose `norm.input_scale` \
-         replaces `norm.input_log`); retrain the model or re-export it with the current trainer"
+        "weights file: format version 1 is no longer supported (this build reads version 3; its `norm.input_scale` \
+         replaces `norm.input_log`); retrain the model with the current trainer (trainer/README.md)"
+    );
+    // A version-2 file has today's layout but learned the previous fiber model.
+    assert_eq!(
+        edit("", None, &|m| {
+            m.insert("version".into(), "2".into());
+        }),
+        "weights file: format version 2 is no longer supported (this build reads version 3; version 2 models learned \
+         bundles of the fiber model before its escape factor (medulla tables version 1)); retrain the model with the current trainer (trainer/README.md)"
     );
     let scales = |k: usize, v: f32| {
         let mut c: Vec<f32> = w.input_scale.iter().map(|s| s.code()).collect();
@@ -464,4 +472,57 @@ fn rgb_lanes_are_bit_identical_to_the_8_lane_pass_on_every_path() {
             assert_eq!(got[c], to_outputs(&want[c]), "{name} channel {c}");
         }
     }
+}
+
+#[test]
+fn prepared_fibers_give_the_bits_of_predict_rgb_on_every_path() {
+    let d = input_domain();
+    let mut rng = Rng::new(23);
+    // Random fibers over the whole valid range (in and out of the training domain: clamped alike)
+    // and the presets, each at random and edge (ρ, N, θ_i).
+    let mut fibers: Vec<FiberParams> = bcsdf::params::PRESET_NAMES.iter().map(|n| FiberParams::preset(n).unwrap()).collect();
+    for _ in 0..200 {
+        let x = sample_input(&mut rng);
+        let mut a: [f64; 10] = std::array::from_fn(|k| x[k]);
+        a[5] *= 3.0 * rng.uniform();
+        let f = FiberParams::from_array(a).unwrap();
+        fibers.push(FiberParams { sigma_ca: bcsdf::Rgb::new(a[5], 0.5 * a[5], 2.0 * a[5] + 9e3 * rng.uniform().powi(8)), ..f });
+    }
+    let edges = |k: usize| [d[k].0, d[k].1, d[k].0 - 1.0, d[k].1 * 2.0 + 1.0, 0.0];
+    let models = [Mlp::from_weights(&random_weights(43)), Mlp::from_bytes(DEFAULT_MODEL_BYTES).unwrap()];
+    for mut m in models {
+        for path in available_paths() {
+            m.kernel = Kernel::new(path).unwrap();
+            for f in &fibers {
+                let p = m.prepare_fiber(f).unwrap();
+                let mut points: Vec<[f64; 3]> = (0..8).map(|_| {
+                    let x = sample_input(&mut rng);
+                    [x[10], x[11], x[12]]
+                }).collect();
+                for (i, k) in (10..13).enumerate() {
+                    for e in edges(k) {
+                        let mut q = [0.3, 20.0, 0.1];
+                        q[i] = e;
+                        points.push(q);
+                    }
+                }
+                for [rho, n, theta] in points {
+                    let want = m.predict_rgb(f, rho, n, theta).unwrap();
+                    let got = m.predict_rgb_prepared(&p, rho, n, theta).unwrap();
+                    for c in 0..3 {
+                        for (k, (a, b)) in got[c].to_array().iter().zip(want[c].to_array()).enumerate() {
+                            assert_eq!(a.to_bits(), b.to_bits(), "{path:?} channel {c} {}: {a} vs {b} at ρ {rho}, N {n}, θ {theta}, {f:?}", OUTPUT_NAMES[k]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let m = default_model();
+    let p = m.prepare_fiber(&FiberParams::preset("red-fox").unwrap()).unwrap();
+    assert_eq!(m.predict_rgb_prepared(&p, f64::NAN, 8.0, 0.0).unwrap_err().to_string(), "network input `rho` is NaN, which is not a finite number");
+    assert_eq!(
+        m.predict_rgb_prepared(&p, 0.2, 8.0, f64::INFINITY).unwrap_err().to_string(),
+        "network input `theta_i` is inf, which is not a finite number"
+    );
 }

@@ -17,11 +17,14 @@ use thiserror::Error;
 pub const HIDDEN: usize = 50;
 /// `format` metadata value.
 pub const FORMAT_NAME: &str = "furlod-aggregated-mlp";
-/// `version` metadata value this code reads and writes. Version 1 had a boolean `norm.input_log`
-/// tensor instead of `norm.input_scale`; it is refused, not converted, because a network trained on
-/// linear absorption inputs would be fed cube-rooted ones if the trainer's current scales were
-/// assumed ([`WeightsError::UnsupportedVersion`]).
-pub const FORMAT_VERSION: u32 = 2;
+/// `version` metadata value this code reads and writes. Older versions are refused, not converted
+/// ([`WeightsError::UnsupportedVersion`]): version 1 had a boolean `norm.input_log` tensor instead
+/// of `norm.input_scale` (a network trained on linear absorption inputs would be fed cube-rooted
+/// ones); version 2 has this version's layout, but its networks learned bundles of the fiber model
+/// before the escape factor and the mean medulla absorption (medulla tables version 1), whose
+/// scattered lobes are up to a third brighter, so their predictions no longer match the fibers
+/// they are rendered with.
+pub const FORMAT_VERSION: u32 = 3;
 /// `architecture` metadata value.
 pub const ARCHITECTURE: &str = "13-50-50-15";
 /// `weight_layout` metadata value.
@@ -97,11 +100,8 @@ pub enum WeightsError {
     NotFinite { name: &'static str, index: usize, value: f32 },
     #[error("weights file: {0}")]
     Invalid(String),
-    #[error(
-        "weights file: format version {0} is no longer supported (this build reads version {FORMAT_VERSION}, \
-         whose `norm.input_scale` replaces `norm.input_log`); retrain the model or re-export it with the current trainer"
-    )]
-    UnsupportedVersion(String),
+    #[error("weights file: format version {version} is no longer supported (this build reads version {FORMAT_VERSION}; {why}); retrain the model with the current trainer (trainer/README.md)")]
+    UnsupportedVersion { version: String, why: &'static str },
     #[error("weights file: cannot serialise: {0}")]
     Serialise(String),
 }
@@ -165,8 +165,13 @@ impl Weights {
             Ok(())
         };
         expect("format", FORMAT_NAME)?;
-        if get("version")? == "1" {
-            return Err(WeightsError::UnsupportedVersion("1".into()));
+        let why = match get("version")?.as_str() {
+            "1" => Some("its `norm.input_scale` replaces `norm.input_log`"),
+            "2" => Some("version 2 models learned bundles of the fiber model before its escape factor (medulla tables version 1)"),
+            _ => None,
+        };
+        if let Some(why) = why {
+            return Err(WeightsError::UnsupportedVersion { version: get("version")?.clone(), why });
         }
         expect("version", &FORMAT_VERSION.to_string())?;
         expect("architecture", ARCHITECTURE)?;

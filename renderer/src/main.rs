@@ -101,11 +101,12 @@ struct RenderArgs {
     /// `lod`: also build the levels no ray can select (to measure what pruning saves).
     #[arg(long, hide = true)]
     lod_build_all: bool,
-    /// Network evaluation at aggregated hits: cached (tables over ρ and θ_i per material and N,
-    /// interpolated; the default: its error is far under the model's bias) or inline (one
-    /// network call per hit).
-    #[arg(long, value_enum, default_value_t = InferenceMode::Cached)]
-    inference: InferenceMode,
+    /// Network evaluation at aggregated hits: `cached` (tables over ρ and θ_i per material and
+    /// N, interpolated; the default: its error is far under the model's bias), `inline` (one
+    /// network call per hit), or `table:FILE`: no network, fits of simulated bundles from FILE
+    /// (the oracle; a missing FILE or missing pairs write FILE's request and say how to fill it).
+    #[arg(long, default_value = "cached", value_parser = parse_inference)]
+    inference: InferenceArg,
     /// Network weights (.safetensors from `trainer export`) for `aggregated` [default: the model
     /// embedded in the `inference` crate].
     #[arg(long)]
@@ -181,9 +182,10 @@ struct MethodBenchArgs {
     /// K of the lod-bounce floor level after the first bounce (8, 64 or 512).
     #[arg(long, default_value_t = renderer::lod::BOUNCE_LEVEL_K)]
     lod_bounce_k: u32,
-    /// Network evaluation at aggregated hits (as for `render`; cached by default).
-    #[arg(long, value_enum, default_value_t = InferenceMode::Cached)]
-    inference: InferenceMode,
+    /// Network evaluation at aggregated hits (as for `render`: cached, inline or table:FILE;
+    /// cached by default).
+    #[arg(long, default_value = "cached", value_parser = parse_inference)]
+    inference: InferenceArg,
     /// Output folder: the report, its keyed ground truth (ground-truth.exr, its halves and
     /// ground-truth.json, reused by a later run with the same settings) and the render cache
     /// `cache/` [default: bench/SCENE].
@@ -329,7 +331,8 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         image_height: s.height,
         build_all_levels: a.lod_build_all,
         bounce_k: a.lod_bounce_k,
-        inference: a.inference,
+        // A fit table replaces the network after the build: nothing to tabulate before.
+        inference: if a.inference.table.is_some() { InferenceMode::Inline } else { a.inference.mode },
     };
     lod.validate()?;
     let model: Option<Arc<inference::Mlp>> = match &a.model {
@@ -339,6 +342,10 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     let mut scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, a.bvh, lod))?;
     if let Some(m) = &model {
         pool.install(|| scene.set_model(m.clone()))?;
+    }
+    if let Some(t) = &a.inference.table {
+        let table = renderer::network::read_fit_table(t)?;
+        scene.set_fit_table(&table).map_err(|req| renderer::network::missing_fits(t, &req))?;
     }
     let model_info = a.method.uses_network().then(|| renderer::ModelInfo::of(scene.network().model(), a.model.as_deref()));
     if let Some(mi) = &model_info {
@@ -418,7 +425,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         lod_rule: (a.method == Method::Lod).then_some(a.lod_rule),
         lod_fraction: (a.method == Method::Lod).then_some(a.lod_fraction),
         lod_levels: (a.method == Method::Lod).then(|| scene.levels().report()),
-        inference: a.inference,
+        inference: scene.network().mode(),
         inference_tables: scene.network().tables().len(),
         inference_table_bytes: scene.network().tables().bytes() as u64,
         inference_table_build_s: scene.network().tables().build_s,
@@ -510,6 +517,33 @@ fn cmd_compare(a: CompareArgs) -> Result<i32> {
     Ok(0)
 }
 
+/// `--inference`: a mode, and for `table:FILE` the fit table's path.
+#[derive(Clone, Debug)]
+struct InferenceArg {
+    mode: InferenceMode,
+    table: Option<PathBuf>,
+}
+
+impl InferenceArg {
+    fn text(&self) -> String {
+        match &self.table {
+            Some(p) => format!("table:{}", p.display()),
+            None => self.mode.name().to_string(),
+        }
+    }
+}
+
+fn parse_inference(s: &str) -> std::result::Result<InferenceArg, String> {
+    match s {
+        "inline" => Ok(InferenceArg { mode: InferenceMode::Inline, table: None }),
+        "cached" => Ok(InferenceArg { mode: InferenceMode::Cached, table: None }),
+        _ => match s.strip_prefix("table:") {
+            Some(p) if !p.is_empty() => Ok(InferenceArg { mode: InferenceMode::Table, table: Some(PathBuf::from(p)) }),
+            _ => Err(format!("`{s}` is not inline, cached or table:FILE")),
+        },
+    }
+}
+
 fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
     let threads = pool(a.threads)?.current_num_threads();
     let name = renderer::load(&a.scene)?.name;
@@ -519,7 +553,7 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
     let command = format!(
         "renderer bench {} --width {} --height {} --spp {} --gt-spp {} --gt-seed {} --seed {} --max-depth {} --threads {threads} --methods {} --group-size {} --lod-fraction {} --lod-bounce-k {} --inference {} -o {}",
         a.scene, a.width, a.height, list(&a.spp), a.gt_spp, a.gt_seed, a.seed, a.max_depth, methods.join(","), a.group_size, a.lod_fraction, a.lod_bounce_k,
-        match a.inference { InferenceMode::Inline => "inline", InferenceMode::Cached => "cached" },
+        a.inference.text(),
         output.display()
     );
     let cfg = renderer::bench::BenchConfig {
@@ -535,7 +569,8 @@ fn cmd_method_bench(a: MethodBenchArgs) -> Result<i32> {
         group_size: a.group_size,
         fraction: a.lod_fraction,
         bounce_k: a.lod_bounce_k,
-        inference: a.inference,
+        inference: a.inference.mode,
+        fit_table: a.inference.table.clone(),
         methods: a.methods.clone(),
         output: output.clone(),
         fresh: a.fresh,

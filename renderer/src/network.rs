@@ -1,5 +1,7 @@
 //! The network that shades aggregated hits, and how it is evaluated: inline (one call for the
-//! three colour channels per hit) or `--inference cached` (tabulated once per scene).
+//! three colour channels per hit) or `--inference cached` (tabulated once per scene); or, with
+//! `--inference table:FILE`, no network at all: outputs fitted to simulated bundles
+//! ([`bcsdf::fit_table`]), interpolated the same way, the oracle that isolates the network's error.
 //!
 //! Cached tables: for every (fur material, N > 1) of the scene's strands, the 15 decoded outputs
 //! of the three channels on [`RHO_NODES`] densities, log-spaced over the network's ρ domain, by
@@ -11,6 +13,7 @@
 use crate::lod::InferenceMode;
 use crate::material::Material;
 use bcsdf::aggregated::{AggregatedOutputs, OUTPUT_COUNT, RHO_DOMAIN};
+use bcsdf::fit_table::{FitRequest, FitTable};
 use bcsdf::FurBcsdf;
 use inference::Mlp;
 use std::path::Path;
@@ -23,10 +26,13 @@ pub const RHO_NODES: usize = 16;
 
 const VALUES: usize = 3 * OUTPUT_COUNT;
 
-/// One (material, N) table: `values[rho_node * THETA_NODES + theta_node]`, three channels of
-/// 15 outputs each.
+/// One (material, N) table: `values[rho_node * n_theta + theta_node]`, three channels of 15
+/// outputs each, on `n_rho` × `n_theta` nodes placed by [`bcsdf::fit_table::rho_node`] and
+/// [`bcsdf::fit_table::theta_node`].
 #[derive(Clone, Debug)]
 struct Table {
+    n_rho: usize,
+    n_theta: usize,
     values: Vec<[f32; VALUES]>,
 }
 
@@ -40,13 +46,21 @@ pub struct Tables {
 }
 
 fn theta_node(j: usize) -> f64 {
-    let (a, b) = bcsdf::aggregated::THETA_I_DOMAIN;
-    a + (b - a) * j as f64 / (THETA_NODES - 1) as f64
+    bcsdf::fit_table::theta_node(j, THETA_NODES)
 }
 
 fn rho_node(i: usize) -> f64 {
-    let (a, b) = (RHO_DOMAIN.0.ln(), RHO_DOMAIN.1.ln());
-    (a + (b - a) * i as f64 / (RHO_NODES - 1) as f64).exp()
+    bcsdf::fit_table::rho_node(i, RHO_NODES)
+}
+
+fn pack(o: &[AggregatedOutputs; 3]) -> [f32; VALUES] {
+    let mut v = [0f32; VALUES];
+    for c in 0..3 {
+        for (j, x) in o[c].to_array().iter().enumerate() {
+            v[c * OUTPUT_COUNT + j] = *x as f32;
+        }
+    }
+    v
 }
 
 /// Cell index and weight of `x` on `n` unit-spaced nodes (clamped).
@@ -72,20 +86,40 @@ impl Tables {
             let params = f.params();
             let values: Vec<[f32; VALUES]> = (0..RHO_NODES * THETA_NODES)
                 .into_par_iter()
-                .map(|k| {
-                    let o = model.predict_rgb(params, rho_node(k / THETA_NODES), n as f64, theta_node(k % THETA_NODES))?;
-                    let mut v = [0f32; VALUES];
-                    for c in 0..3 {
-                        for (j, x) in o[c].to_array().iter().enumerate() {
-                            v[c * OUTPUT_COUNT + j] = *x as f32;
-                        }
-                    }
-                    Ok(v)
-                })
+                .map(|k| Ok(pack(&model.predict_rgb(params, rho_node(k / THETA_NODES), n as f64, theta_node(k % THETA_NODES))?)))
                 .collect::<Result<_, inference::InferenceError>>()?;
-            tables.push(Table { values });
+            tables.push(Table { n_rho: RHO_NODES, n_theta: THETA_NODES, values });
         }
         keys.retain(|&(m, _)| matches!(materials.get(m as usize), Some(Material::Fur(_))));
+        Ok(Tables { keys, tables, build_s: t0.elapsed().as_secs_f64() })
+    }
+
+    /// Tables for the `(material, N)` pairs from the fits of `table`; the pairs it lacks, as a
+    /// request for `simulator fit-table`, if any.
+    pub fn from_fit_table(table: &FitTable, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Tables, FitRequest> {
+        let t0 = std::time::Instant::now();
+        let mut keys: Vec<(u32, u32)> = pairs
+            .into_iter()
+            .filter(|&(m, n)| n > 1 && matches!(materials.get(m as usize), Some(Material::Fur(_))))
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let mut tables = Vec::with_capacity(keys.len());
+        let mut missing = Vec::new();
+        for &(m, n) in &keys {
+            let Some(Material::Fur(f)) = materials.get(m as usize) else { continue };
+            match table.entry(f.params(), n) {
+                Some(e) => tables.push(Table {
+                    n_rho: table.rho_nodes,
+                    n_theta: table.theta_nodes,
+                    values: (0..e.outputs.len()).map(|k| pack(&FitTable::node(e, k))).collect(),
+                }),
+                None => missing.push((*f.params(), n)),
+            }
+        }
+        if !missing.is_empty() {
+            return Err(FitRequest::new(missing));
+        }
         Ok(Tables { keys, tables, build_s: t0.elapsed().as_secs_f64() })
     }
 
@@ -109,10 +143,10 @@ impl Tables {
         let k = self.keys.binary_search(&(material, n)).ok()?;
         let t = &self.tables[k];
         let (l0, l1) = (RHO_DOMAIN.0.ln(), RHO_DOMAIN.1.ln());
-        let (ri, rw) = cell((rho.max(1e-300).ln() - l0) / (l1 - l0) * (RHO_NODES - 1) as f64, RHO_NODES);
+        let (ri, rw) = cell((rho.max(1e-300).ln() - l0) / (l1 - l0) * (t.n_rho - 1) as f64, t.n_rho);
         let (a, b) = bcsdf::aggregated::THETA_I_DOMAIN;
-        let (ti, tw) = cell((theta_i - a) / (b - a) * (THETA_NODES - 1) as f64, THETA_NODES);
-        let at = |i: usize, j: usize| &t.values[i * THETA_NODES + j];
+        let (ti, tw) = cell((theta_i - a) / (b - a) * (t.n_theta - 1) as f64, t.n_theta);
+        let at = |i: usize, j: usize| &t.values[i * t.n_theta + j];
         let (v00, v01, v10, v11) = (at(ri, ti), at(ri, ti + 1), at(ri + 1, ti), at(ri + 1, ti + 1));
         let w = [(1.0 - rw) * (1.0 - tw), (1.0 - rw) * tw, rw * (1.0 - tw), rw * tw];
         let mut out = [[0f64; OUTPUT_COUNT]; 3];
@@ -123,6 +157,52 @@ impl Tables {
             }
         }
         Some(out.map(AggregatedOutputs::from_array))
+    }
+}
+
+/// The fit table of `--inference table:FILE`: FILE parsed and validated, or an empty table when
+/// it does not exist yet (so the first render writes the request for all of the scene's pairs).
+pub fn read_fit_table(path: &Path) -> anyhow::Result<FitTable> {
+    if !path.exists() {
+        return Ok(FitTable {
+            format: bcsdf::fit_table::TABLE_FORMAT.into(),
+            version: bcsdf::fit_table::VERSION,
+            rho_nodes: 2,
+            theta_nodes: 2,
+            command: String::new(),
+            seed: 0,
+            generated_at: 0,
+            generation_seconds: 0.0,
+            entries: Vec::new(),
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("--inference table:{}: cannot read it: {e}", path.display()))?;
+    FitTable::parse(&text, &format!("--inference table:{}", path.display())).map_err(anyhow::Error::msg)
+}
+
+/// Where the request for a fit table's missing pairs is written: `T.request.json` next to `T.json`.
+pub fn request_path(table: &Path) -> std::path::PathBuf {
+    let stem = table.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "fit-table".into());
+    table.with_file_name(format!("{stem}.request.json"))
+}
+
+/// Writes `request` next to `table` and returns the error that tells the user how to make the fits.
+pub fn missing_fits(table: &Path, request: &FitRequest) -> anyhow::Error {
+    let req = request_path(table);
+    let written = serde_json::to_string_pretty(request)
+        .map_err(std::io::Error::other)
+        .and_then(|t| bcsdf::io::write_atomic(&req, t.as_bytes()));
+    match written {
+        Ok(()) => anyhow::anyhow!(
+            "--inference table:{}: {} the fits of {} (fiber, N) pair(s) of this scene; wrote them to {}: make the table with\n    cargo run --release -p simulator -- fit-table --request {} --out {}",
+            table.display(),
+            if table.exists() { "the table lacks" } else { "there is no table yet, it needs" },
+            request.entries.len(),
+            req.display(),
+            req.display(),
+            table.display()
+        ),
+        Err(e) => anyhow::anyhow!("--inference table:{}: the table lacks fits for {} (fiber, N) pair(s) of this scene, and the request could not be written: {e}", table.display(), request.entries.len()),
     }
 }
 
@@ -172,6 +252,15 @@ pub struct Network {
     model: Arc<Mlp>,
     mode: InferenceMode,
     tables: Tables,
+    /// Per material index, the fur fiber prepared for `model` (its share of the first layer,
+    /// computed once: `Mlp::prepare_fiber`); None for other materials.
+    prepared: Vec<Option<inference::FiberPrefix>>,
+}
+
+/// Every fur material prepared for `model` (fiber parameters are validated finite, so this never
+/// fails for a built scene; a refused one is left unprepared and its hits use `predict_rgb`).
+fn prepare(model: &Mlp, materials: &[Material]) -> Vec<Option<inference::FiberPrefix>> {
+    materials.iter().map(|m| if let Material::Fur(f) = m { model.prepare_fiber(f.params()).ok() } else { None }).collect()
 }
 
 impl Network {
@@ -179,9 +268,25 @@ impl Network {
     pub fn new(model: Arc<Mlp>, mode: InferenceMode, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Network, inference::InferenceError> {
         let tables = match mode {
             InferenceMode::Cached => Tables::build(&model, materials, pairs)?,
-            InferenceMode::Inline => Tables::default(),
+            // A fit table comes through `from_fit_table`; without one the network shades inline.
+            InferenceMode::Inline | InferenceMode::Table => Tables::default(),
         };
-        Ok(Network { model, mode, tables })
+        Ok(Network { prepared: prepare(&model, materials), model, mode, tables })
+    }
+
+    /// `model` (kept for what the statistics report) with every aggregated hit shaded from the
+    /// fits of `table` instead; the pairs `table` lacks, if any, as a request.
+    pub fn from_fit_table(model: Arc<Mlp>, table: &FitTable, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Network, FitRequest> {
+        let tables = Tables::from_fit_table(table, materials, pairs)?;
+        Ok(Network { prepared: prepare(&model, materials), model, mode: InferenceMode::Table, tables })
+    }
+
+    pub fn mode(&self) -> InferenceMode {
+        self.mode
+    }
+
+    pub fn model_arc(&self) -> Arc<Mlp> {
+        self.model.clone()
     }
 
     pub fn model(&self) -> &Mlp {
@@ -196,12 +301,16 @@ impl Network {
     /// `n` fibers at density `rho`, seen at incidence `theta_i`.
     #[inline]
     pub fn outputs(&self, fur: &FurBcsdf, material: u32, n: u32, rho: f64, theta_i: f64) -> Outputs {
-        if self.mode == InferenceMode::Cached {
+        if self.mode != InferenceMode::Inline {
             if let Some(o) = self.tables.lookup(material, n, rho, theta_i) {
                 return Outputs::Table(o);
             }
         }
-        match self.model.predict_rgb(fur.params(), rho, n as f64, theta_i) {
+        let o = match self.prepared.get(material as usize) {
+            Some(Some(p)) => self.model.predict_rgb_prepared(p, rho, n as f64, theta_i),
+            _ => self.model.predict_rgb(fur.params(), rho, n as f64, theta_i),
+        };
+        match o {
             Ok(o) => Outputs::Network(o),
             Err(_) => Outputs::Refused,
         }

@@ -114,6 +114,28 @@ fn bad_bench_flags_are_named_errors() {
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(String::from_utf8_lossy(&out.stderr), "error: --lod-fraction must be a finite number > 0, got -1\n");
     assert!(!dir.join("bench.csv").exists());
+    let out = bin().args(["render", "furball", "--method", "aggregated", "--inference", "table:", "-q"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`table:` is not inline, cached or table:FILE"), "{}", String::from_utf8_lossy(&out.stderr));
+    // A fit table that does not exist yet: the request for the scene's pairs is written next to
+    // it and the error says how to make the table.
+    std::fs::create_dir_all(&dir).unwrap();
+    let table = dir.join("t.json");
+    let out = bin().args(["render", "furball", "--method", "aggregated", "--width", "8", "--height", "8", "--spp", "1", "-q", "--inference"]).arg(format!("table:{}", table.display())).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let req = dir.join("t.request.json");
+    assert_eq!(
+        String::from_utf8_lossy(&out.stderr),
+        format!(
+            "error: --inference table:{}: there is no table yet, it needs the fits of 1 (fiber, N) pair(s) of this scene; wrote them to {}: make the table with\n    cargo run --release -p simulator -- fit-table --request {} --out {}\n",
+            table.display(),
+            req.display(),
+            req.display(),
+            table.display()
+        )
+    );
+    let pairs = bcsdf::fit_table::FitRequest::parse(&std::fs::read_to_string(&req).unwrap(), "request").unwrap();
+    assert_eq!(pairs, vec![(bcsdf::FiberParams::preset("red-fox").unwrap(), 8)]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -139,6 +161,7 @@ fn interrupted_bench_resumes_from_its_cached_renders() {
         fraction: 1.0,
         bounce_k: 64,
         inference: renderer::lod::InferenceMode::Inline,
+        fit_table: None,
         methods: vec![BenchMethod::Reference, BenchMethod::Naive],
         output: dir.clone(),
         fresh: false,

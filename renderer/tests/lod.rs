@@ -251,6 +251,48 @@ fn cached_inference_is_close_to_inline() {
     assert!(m.rel_mse.is_finite() && m.rel_mse < 0.05, "{m:?}");
 }
 
+/// `--inference table:FILE` with a fit table that holds the network's own outputs at the cached
+/// tables' nodes renders exactly what `cached` renders (same values, same interpolation), and a
+/// table that lacks the scene's pairs is refused with exactly those pairs as the request.
+#[test]
+fn a_fit_table_of_the_networks_outputs_renders_like_cached() {
+    use bcsdf::fit_table::{fiber_to_array, rho_node, theta_node, FitTable, TableEntry, TABLE_FORMAT, VERSION};
+    use renderer::network::{RHO_NODES, THETA_NODES};
+    let opts = LodOptions { method: Method::Aggregated, group_size: 8, ..Default::default() };
+    let cached = build_opts("furball", LodOptions { inference: InferenceMode::Cached, ..opts });
+    let mut table_scene = build_opts("furball", opts);
+    let mut table = FitTable {
+        format: TABLE_FORMAT.into(),
+        version: VERSION,
+        rho_nodes: RHO_NODES,
+        theta_nodes: THETA_NODES,
+        command: "test".into(),
+        seed: 0,
+        generated_at: 0,
+        generation_seconds: 0.0,
+        entries: Vec::new(),
+    };
+    let request = table_scene.set_fit_table(&table).unwrap_err();
+    assert!(!request.entries.is_empty());
+    let model = inference::default_model();
+    for e in &request.entries {
+        let fiber = bcsdf::fit_table::fiber_from_array(&e.fiber).unwrap();
+        let outputs = (0..RHO_NODES * THETA_NODES)
+            .map(|k| model.predict_rgb(&fiber, rho_node(k / THETA_NODES, RHO_NODES), e.n as f64, theta_node(k % THETA_NODES, THETA_NODES)).unwrap().map(|o| o.to_array()))
+            .collect();
+        assert_eq!(e.fiber, fiber_to_array(&fiber).to_vec());
+        table.entries.push(TableEntry { fiber: e.fiber.clone(), n: e.n, outputs, fit_error: vec![[0.0; 3]; RHO_NODES * THETA_NODES], borrowed: vec![] });
+    }
+    table_scene.set_fit_table(&table).unwrap();
+    assert_eq!(table_scene.network().mode(), InferenceMode::Table);
+    assert_eq!(table_scene.network().tables().len(), cached.network().tables().len());
+    let s = Settings { width: 16, height: 16, spp: 2, max_depth: 32, seed: 3, tile: 8, ..Default::default() };
+    let a = run(&cached, &s, 2);
+    let b = run(&table_scene, &s, 2);
+    assert!(b.counters.table_lookups > 0);
+    assert_eq!(a.pixels, b.pixels);
+}
+
 /// Prints the largest difference between the cached tables and inline inference over random
 /// (ρ, θ_i), per output, for the `red-fox` fiber (README, "Cached inference").
 /// `cargo test -p renderer --release --test lod cache_probe -- --ignored --nocapture`

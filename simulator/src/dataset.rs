@@ -160,6 +160,12 @@ pub struct SampleResult {
     pub fit_seconds: f64,
 }
 
+/// The RDM settings of a dataset sample (and of a fit-table node): a fixed photon and interaction
+/// budget on an `n_theta` × `n_phi` map, no noise target, so every sample costs about the same.
+pub fn fixed_budget(n_theta: usize, n_phi: usize, rays: u64, max_interactions: u64, seed: u64) -> RdmSettings {
+    RdmSettings { n_theta, n_phi, max_rays: rays, noise_target: 0.0, batch: rays.min(8192), max_interactions, seed, ..Default::default() }
+}
+
 /// Simulates and fits sample `k`.
 pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleError> {
     let p = map_point_with(&sequence(k, s.seed), s.absorption);
@@ -167,16 +173,7 @@ pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleErr
         .map(|r| Bundle::generate(p.n, p.rho, s.placement, s.seed ^ (k * 1_000_003 + r)))
         .collect::<Result<_, _>>()?;
     let fiber = FurBcsdf::new(p.fiber);
-    let settings = RdmSettings {
-        n_theta: s.n_theta,
-        n_phi: s.n_phi,
-        max_rays: s.rays,
-        noise_target: 0.0,
-        batch: s.rays.min(8192),
-        max_interactions: s.max_interactions,
-        seed: s.seed.wrapping_add(k),
-        ..Default::default()
-    };
+    let settings = fixed_budget(s.n_theta, s.n_phi, s.rays, s.max_interactions, s.seed.wrapping_add(k));
     let clock = std::time::Instant::now();
     let rdm = simulate(&fiber, &bundles, p.theta_i, &settings, |_, _| {});
     let simulation_seconds = clock.elapsed().as_secs_f64();

@@ -18,6 +18,7 @@ pub mod dataset;
 pub mod direct;
 pub mod fiber;
 pub mod fit;
+pub mod fit_table;
 pub mod linalg;
 pub mod map_loss;
 pub mod medulla;

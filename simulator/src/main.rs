@@ -171,10 +171,10 @@ enum Command {
     /// Generate the training set: sample the input domain, simulate, fit, write shards (resumable).
     Dataset {
         /// Output folder.
-        #[arg(long, default_value = "data/dataset")]
+        #[arg(long, default_value = "data/dataset-v2")]
         out: PathBuf,
         /// Bundle simulations (each gives three pairs, one per colour channel).
-        #[arg(long, default_value_t = 1850)]
+        #[arg(long, default_value_t = 20_000)]
         samples: u64,
         /// Samples per shard file.
         #[arg(long, default_value_t = 50)]
@@ -205,11 +205,39 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Fit simulated bundles over a (ρ, θ_i) grid for the (fiber, N) pairs of a request (which
+    /// `renderer --inference table:FILE` writes when FILE lacks them): the oracle table that shades
+    /// aggregated hits without the network (docs/formats.md, "Fit tables").
+    FitTable {
+        /// The request (JSON, `furlod-fit-table-request`).
+        #[arg(long)]
+        request: PathBuf,
+        /// The table to write (JSON, `furlod-fit-table`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Density nodes, log-spaced over the network's ρ domain [0.05, 0.6].
+        #[arg(long, default_value_t = 6)]
+        rho_nodes: usize,
+        /// Incidence nodes, uniform over [−π/2, π/2].
+        #[arg(long, default_value_t = 13)]
+        theta_nodes: usize,
+        /// Photons per node (the dataset's budget).
+        #[arg(long, default_value_t = 65_536)]
+        rays: u64,
+        #[arg(long, default_value_t = 200_000)]
+        max_interactions: u64,
+        #[arg(long, default_value_t = 8)]
+        realisations: u64,
+        #[arg(long, value_enum, default_value_t = Placement::Clumped)]
+        placement: Placement,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Refit the held-out validation RDMs of a dataset with the current fitter (no simulation):
     /// prints the median fit error and the Monte Carlo noise floor, writes a JSON per sample.
     Refit {
         /// Folder of `sample-*.safetensors` RDMs (a dataset's `validation-rdm/`).
-        #[arg(long, default_value = "data/dataset/validation-rdm")]
+        #[arg(long, default_value = "data/dataset-v2/validation-rdm")]
         rdm_dir: PathBuf,
         /// The dataset's seed (re-creates each sample's inputs; checked against the file).
         #[arg(long, default_value_t = 1)]
@@ -469,6 +497,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     100.0 * t.fit_seconds / (t.simulation_seconds + t.fit_seconds).max(1e-9)
                 );
             }
+        }
+        Command::FitTable { request, out, rho_nodes, theta_nodes, rays, max_interactions, realisations, placement, seed } => {
+            if rays == 0 || realisations == 0 {
+                bail!("--rays and --realisations must be at least 1");
+            }
+            let text = std::fs::read_to_string(&request).with_context(|| format!("cannot read {}", request.display()))?;
+            let pairs = bcsdf::fit_table::FitRequest::parse(&text, &request.display().to_string()).map_err(anyhow::Error::msg)?;
+            let s = simulator::fit_table::FitTableSettings { rho_nodes, theta_nodes, rays, max_interactions, realisations, placement, seed, ..Default::default() };
+            let command = format!(
+                "simulator fit-table --request {} --out {} --rho-nodes {rho_nodes} --theta-nodes {theta_nodes} --rays {rays} --max-interactions {max_interactions} --realisations {realisations} --placement {} --seed {seed}",
+                request.display(),
+                out.display(),
+                format!("{placement:?}").to_lowercase()
+            );
+            let total = (pairs.len() * rho_nodes * theta_nodes) as u64;
+            println!("{} (fiber, N) pairs × {rho_nodes} × {theta_nodes} nodes: {total} bundles to simulate and fit", pairs.len());
+            let bar = indicatif::ProgressBar::new(total);
+            bar.set_style(indicatif::ProgressStyle::with_template("fit-table [{elapsed_precise}] {wide_bar} {pos}/{len} nodes (ETA {eta})").expect("template"));
+            let table = simulator::fit_table::make_table(&pairs, &s, &command, &|| bar.inc(1))?;
+            bar.finish();
+            let borrowed: usize = table.entries.iter().map(|e| e.borrowed.len()).sum();
+            let mut errs: Vec<f64> = table.entries.iter().flat_map(|e| e.fit_error.iter().flatten().copied()).collect();
+            errs.sort_by(f64::total_cmp);
+            write_atomic(&out, serde_json::to_string(&table)?.as_bytes())?;
+            println!(
+                "wrote {} in {:.0} s: fit error median {:.3}, max {:.3}; {borrowed} nodes could not be simulated and hold their nearest ρ neighbour's fit",
+                out.display(),
+                table.generation_seconds,
+                errs.get(errs.len() / 2).copied().unwrap_or(0.0),
+                errs.last().copied().unwrap_or(0.0)
+            );
         }
         Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, seed, threads, out } => {
             use simulator::fiber::{FiberSettings, compare};

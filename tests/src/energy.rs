@@ -51,3 +51,29 @@ pub fn summary(v: &[HitEnergy], c: usize) -> (f64, f64, f64) {
     let mean = e.iter().sum::<f64>() / e.len().max(1) as f64;
     (mean, e.iter().copied().fold(f64::INFINITY, f64::min), e.iter().copied().fold(f64::NEG_INFINITY, f64::max))
 }
+
+/// Per-hit energy before the repair rule, u·E_single + A_t + A_m + A_b + A_d, of `count` lossless
+/// inputs drawn over the whole network domain (both absorptions zero, every other input uniform
+/// on the network's input scale, from `seed`): the condition the trainer's lossless term imposes,
+/// checked on draws it never saw. Returns (inputs, energy) per point; lossless fibers are grey, so
+/// one channel is enough.
+pub fn domain_lossless(model: &Mlp, count: usize, seed: u64) -> anyhow::Result<Vec<([f64; bcsdf::aggregated::INPUT_COUNT], f64)>> {
+    use bcsdf::aggregated::domain::sample_input;
+    use bcsdf::params::PARAM_SPECS;
+    let mut rng = bcsdf::sampling::Rng::new(seed);
+    let mut v = Vec::with_capacity(count);
+    for _ in 0..count {
+        let mut x = sample_input(&mut rng);
+        for (k, spec) in PARAM_SPECS.iter().enumerate() {
+            if spec.name == "sigma_ca" || spec.name == "sigma_ma" {
+                x[k] = 0.0;
+            }
+        }
+        let fiber = FiberParams::from_array(std::array::from_fn(|k| x[k]))?;
+        let (rho, n, theta) = (x[10], x[11], x[12]);
+        let o = model.predict(&x)?;
+        let single = FurBcsdf::new(fiber).prepare(Vec3::new(theta.sin(), theta.cos(), 0.0)).albedo().0[0];
+        v.push((x, o.u * single + o.a_t + o.a_m + o.a_b + direct_transmission(n, rho)));
+    }
+    Ok(v)
+}

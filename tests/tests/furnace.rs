@@ -29,11 +29,30 @@ fn lossless_hits_conserve_energy() {
     }
     let (mean, min, _) = tests::energy::summary(&v, 1);
     let raw_max = v.iter().map(|h| h.raw[1]).fold(f64::NEG_INFINITY, f64::max);
-    eprintln!("lossless per-hit energy over {} (N, ρ, θ_i): mean {mean:.4}, min {min:.4}; before repair max {raw_max:.4}; threshold loses at most {skip_loss:.2e}", v.len());
-    // The shipped model gives 1.0000 / 1.0000 after repair; before repair it overshoots (mean 1.19,
-    // max 1.52 on this grid, printed above): the repair rule's scaling of the extended lobes is part
-    // of what closes the furnace (documented in trainer/README.md).
+    let raw_min = v.iter().map(|h| h.raw[1]).fold(f64::INFINITY, f64::min);
+    eprintln!("lossless per-hit energy over {} (N, ρ, θ_i): mean {mean:.4}, min {min:.4}; before repair {raw_min:.4} … {raw_max:.4}; threshold loses at most {skip_loss:.2e}", v.len());
     assert!(mean >= 0.98 && min >= 0.95, "lossless per-hit energy: mean {mean:.4}, min {min:.4}");
+    // The network itself conserves energy here, before the repair rule (trained with the lossless
+    // term: 0.9945 … 1.0174 for the shipped model); the rule is a safety net, not the physics.
+    for h in &v {
+        for c in 0..3 {
+            assert!((h.raw[c] - 1.0).abs() <= 0.02, "before repair, channel {c}: {h:?}");
+        }
+    }
+}
+
+/// Over the whole input domain, not only the lossless preset: lossless inputs drawn uniformly on
+/// the network's input scales (draws the trainer's lossless term never saw) keep their per-hit
+/// energy within 2 % before the repair rule for all but a sliver of the domain, and never stray far.
+#[test]
+fn lossless_inputs_over_the_domain_conserve_energy() {
+    let v = tests::energy::domain_lossless(inference::default_model(), 2048, 7).unwrap();
+    let within = v.iter().filter(|p| (p.1 - 1.0).abs() <= 0.02).count();
+    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    eprintln!("lossless inputs over the domain: {within} of {} within 1 ± 0.02, range {lo:.4} … {hi:.4}", v.len());
+    assert!(v.iter().all(|p| p.1.is_finite()));
+    assert!(within as f64 >= 0.99 * v.len() as f64, "{within} of {} within 1 ± 0.02", v.len());
+    assert!(lo >= 0.9 && hi <= 1.1, "range {lo} … {hi}");
 }
 
 /// Lossless fur on a white ball under a white sky renders 1 with aggregates of 8 and 64 strands

@@ -42,7 +42,7 @@ fn simulate_fit_train_export_parity_render() {
     assert!(data.fit_error.iter().all(|e| e.is_finite() && *e <= 0.9));
 
     // 2. Train a few epochs: the validation loss must fall below its starting value.
-    let cfg = TrainConfig { max_epochs: 40, batch_size: 8, lr: 3e-3, lr_min: 1e-4, val_fraction: 0.2, patience: 1000, seed: 2, progress: false, weight_decay: 0.0, energy_weight: 1.0, map_weight: 0.0 };
+    let cfg = TrainConfig { max_epochs: 40, batch_size: 8, lr: 3e-3, lr_min: 1e-4, val_fraction: 0.2, patience: 1000, seed: 2, progress: false, weight_decay: 0.0, energy_weight: 1.0, map_weight: 0.0, lossless_weight: 0.0 };
     let res = train(&data, &cfg).unwrap();
     assert!(res.history.iter().all(|h| h.train_loss.is_finite() && h.val_loss.is_finite()));
     assert!(res.best_val_loss < res.history[0].val_loss, "{:?}", &res.history[..3]);

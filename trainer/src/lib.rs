@@ -9,6 +9,7 @@
 pub mod backend;
 pub mod encode;
 pub mod eval;
+pub mod lossless_term;
 pub mod map_term;
 pub mod model;
 pub mod parity;
@@ -49,8 +50,8 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     m.insert(
         "loss".into(),
         format!(
-            "mse of standardised encoded outputs + {} x decoded-energy term (u, A_t, A_m, A_b; trainer::train) + {} x RDM-space term (trainer::map_term)",
-            cfg.energy_weight, cfg.map_weight
+            "mse of standardised encoded outputs + {} x decoded-energy term (u, A_t, A_m, A_b; trainer::train) + {} x RDM-space term (trainer::map_term) + {} x lossless-energy term (trainer::lossless_term)",
+            cfg.energy_weight, cfg.map_weight, cfg.lossless_weight
         ),
     );
     m.insert("epochs_run".into(), res.history.len().to_string());

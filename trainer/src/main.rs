@@ -27,7 +27,7 @@ enum Cmd {
     },
     /// Trains a model on dataset shards and writes the weights file, loss CSV and PNG.
     Train {
-        /// Dataset shards (safetensors, `furlod-aggregated-dataset` v1).
+        /// Dataset shards (safetensors, `furlod-aggregated-dataset` v1 or v2).
         #[arg(long, num_args = 1.., required = true)]
         data: Vec<PathBuf>,
         /// Output weights file, e.g. models/default.safetensors.
@@ -55,10 +55,15 @@ enum Cmd {
         #[arg(long, default_value_t = 1.0)]
         energy_weight: f64,
         /// Weight of the RDM-space term: each pair's predicted map against its simulated one
-        /// (relative L2 squared; needs version 2 shards, which carry the maps; 0: off). See
+        /// (relative L2 squared; needs the maps simulator shards carry; 0: off). See
         /// `trainer::map_term`.
         #[arg(long, default_value_t = 0.0)]
         map_weight: f64,
+        /// Weight of the lossless-energy term: for fibers without absorption, the per-hit energy
+        /// u·E_single + A_t + A_m + A_b + A_d pushed to 1 on inputs drawn over the whole domain
+        /// (0: off). See `trainer::lossless_term`.
+        #[arg(long, default_value_t = 0.0)]
+        lossless_weight: f64,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -145,12 +150,12 @@ fn run(cli: Cli) -> Result<()> {
             write_shard(&out, &shard)?;
             println!("wrote {} synthetic rows to {}", count, out.display());
         }
-        Cmd::Train { data, out, epochs, batch_size, lr, lr_min, val_fraction, patience, seed, weight_decay, energy_weight, map_weight, quiet } => {
+        Cmd::Train { data, out, epochs, batch_size, lr, lr_min, val_fraction, patience, seed, weight_decay, energy_weight, map_weight, lossless_weight, quiet } => {
             let shard = read_shards(&data)?;
             if !(weight_decay >= 0.0 && weight_decay.is_finite()) {
                 bail!("--weight-decay {weight_decay} must be finite and >= 0");
             }
-            let cfg = TrainConfig { max_epochs: epochs, batch_size, lr, lr_min, val_fraction, patience, seed, weight_decay, energy_weight, map_weight, progress: !quiet };
+            let cfg = TrainConfig { max_epochs: epochs, batch_size, lr, lr_min, val_fraction, patience, seed, weight_decay, energy_weight, map_weight, lossless_weight, progress: !quiet };
             println!("training on {} rows ({}), seed {seed}", shard.len(), shard.info.source);
             let res = train(&shard, &cfg)?;
             trainer::save(&out, &shard, &cfg, &res, &command_line())?;

@@ -22,12 +22,12 @@ pub struct MapTerm {
 }
 
 impl MapTerm {
-    /// The term for every row of `data`, which must carry maps (version 2 shards).
+    /// The term for every row of `data`, which must carry maps (simulator shards).
     pub fn new(weight: f64, data: &Shard) -> Result<Self> {
         let Some(maps) = &data.maps else {
             bail!(
-                "--map-weight needs the simulated maps of version 2 dataset shards, and these shards have none; \
-                 regenerate them with `simulator dataset` (data/README.md)"
+                "--map-weight needs the simulated maps that `simulator dataset` stores in its shards, and these shards \
+                 have none (synthetic shards never do); make them with `simulator dataset` (data/README.md)"
             );
         };
         let grid = HalfGrid::new(maps.n_theta, maps.n_phi);
@@ -106,8 +106,8 @@ mod tests {
         let err = MapTerm::new(1.0, &synthetic_shard(8, 1, "no maps")).unwrap_err().to_string();
         assert_eq!(
             err,
-            "--map-weight needs the simulated maps of version 2 dataset shards, and these shards have none; \
-             regenerate them with `simulator dataset` (data/README.md)"
+            "--map-weight needs the simulated maps that `simulator dataset` stores in its shards, and these shards \
+             have none (synthetic shards never do); make them with `simulator dataset` (data/README.md)"
         );
     }
 

@@ -9,6 +9,7 @@
 //! over k ∈ {u, A_t, A_m, A_b}, w = `energy_weight`. The network and the kernel are unchanged.
 
 use crate::encode::{network_inputs, shuffle, split, OutputNorm};
+use crate::lossless_term::LosslessTerm;
 use crate::model::{Mlp, LEAKY_RELU_SLOPE};
 use anyhow::{bail, Result};
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
@@ -41,13 +42,20 @@ pub struct TrainConfig {
     pub energy_weight: f64,
     /// Weight of the RDM-space term ([`crate::map_term`]; 0: off). Needs shards with maps.
     pub map_weight: f64,
+    /// Weight of the lossless-energy term ([`crate::lossless_term`]; 0: off).
+    pub lossless_weight: f64,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0, energy_weight: 1.0, map_weight: 0.0 }
+        Self { max_epochs: 200, batch_size: 256, lr: 3e-3, lr_min: 3e-5, val_fraction: 0.1, patience: 20, seed: 1, progress: true, weight_decay: 0.0, energy_weight: 1.0, map_weight: 0.0, lossless_weight: 0.0 }
     }
 }
+
+/// Lossless points the term draws from during training, and the disjoint ones it is validated on
+/// (a few seconds to build: one fiber's tables each).
+pub const LOSSLESS_TRAIN_POINTS: usize = 16384;
+pub const LOSSLESS_VALID_POINTS: usize = 2048;
 
 /// One row of the loss curve.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -220,6 +228,14 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
     if !(cfg.map_weight.is_finite() && cfg.map_weight >= 0.0) {
         bail!("map weight {} must be finite and >= 0", cfg.map_weight);
     }
+    if !(cfg.lossless_weight.is_finite() && cfg.lossless_weight >= 0.0) {
+        bail!("lossless weight {} must be finite and >= 0", cfg.lossless_weight);
+    }
+    let mut lossless = if cfg.lossless_weight > 0.0 {
+        Some(LosslessTerm::new(cfg.lossless_weight, LOSSLESS_TRAIN_POINTS, LOSSLESS_VALID_POINTS, (cfg.batch_size / 4).max(1), cfg.seed)?)
+    } else {
+        None
+    };
     let map = if cfg.map_weight > 0.0 { Some(crate::map_term::MapTerm::new(cfg.map_weight, data)?) } else { None };
     let start = std::time::Instant::now();
     let (train_rows, val_rows) = split(data.len(), cfg.val_fraction, cfg.seed);
@@ -274,6 +290,16 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
                 loss = loss + (out * gt).sum().mul_scalar(term.weight);
                 lv += term.weight * ml;
             }
+            if let Some(term) = &mut lossless {
+                let points = term.next_batch();
+                let xl = Tensor::<2>::from_data(TensorData::new(LosslessTerm::inputs(&points), [points.len(), INPUT_COUNT]), &device);
+                let out = model.forward(xl);
+                let raw = out.clone().into_data().try_to_vec::<f32>().expect("f32 tensor");
+                let (ll, g) = LosslessTerm::batch(&norm, &points, &raw);
+                let gt = Tensor::<2>::from_data(TensorData::new(g, [points.len(), OUTPUT_COUNT]), &device);
+                loss = loss + (out * gt).sum().mul_scalar(term.weight);
+                lv += term.weight * ll;
+            }
             if !lv.is_finite() {
                 bail!("training diverged at epoch {epoch}: loss is {lv}; lower --lr");
             }
@@ -287,6 +313,12 @@ pub fn train(data: &Shard, cfg: &TrainConfig) -> Result<TrainResult> {
         let mut val_loss = mse(&valid, &val_rows, &x, &y, energy.as_ref().map(|t| (t, data.targets.as_slice())), &valid_device);
         if let Some(term) = &map {
             val_loss += term.weight * term.mean(&norm, &val_rows, &raw_outputs(&valid, &val_rows, &x, &valid_device));
+        }
+        if let Some(term) = &lossless {
+            let xl = LosslessTerm::inputs(&term.valid);
+            let out = valid.forward(Tensor::from_data(TensorData::new(xl, [term.valid.len(), INPUT_COUNT]), &valid_device));
+            let raw = out.into_data().try_to_vec::<f32>().expect("f32 tensor");
+            val_loss += term.weight * LosslessTerm::batch(&norm, &term.valid, &raw).0;
         }
         history.push(EpochRecord { epoch, train_loss, val_loss, lr });
         bar.set_message(format!("epoch {epoch} train {train_loss:.3e} val {val_loss:.3e} best {:.3e}", best.0.min(val_loss)));

@@ -14,7 +14,7 @@
 //! A [`Kernel`] is one path's table of entry points; [`Kernel::new`] is the only code that maps a
 //! [`Path`] to its functions, so adding a path means adding a variant, its table and one arm there.
 
-use crate::layers::{Layers, LANES, OP};
+use crate::layers::{FiberPrefix, Layers, LANES, OP};
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
 mod portable;
@@ -59,6 +59,9 @@ pub(crate) struct Kernel {
     forward_lanes: unsafe fn(&Layers, &Inputs) -> [[f32; OUTPUT_COUNT]; LANES],
     /// 3 inferences (`predict_rgb`'s channels), decoded, each lane bit-identical to `forward_lanes`.
     forward_lanes3: unsafe fn(&Layers, &Inputs3) -> [[f32; OUTPUT_COUNT]; 3],
+    /// `forward_lanes3` from a prepared fiber (inputs `..FIBER_INPUTS` are not read), each lane
+    /// bit-identical to `forward_lanes3` on the full inputs.
+    forward_lanes3_prefixed: unsafe fn(&Layers, &FiberPrefix, &Inputs3) -> [[f32; OUTPUT_COUNT]; 3],
 }
 
 impl Kernel {
@@ -122,5 +125,16 @@ impl Kernel {
     pub(crate) fn forward_lanes3(&self, m: &Layers, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
         // SAFETY: as in `raw`.
         unsafe { (self.forward_lanes3)(m, x) }
+    }
+
+    #[inline]
+    pub(crate) fn forward_lanes3_prefixed(&self, m: &Layers, p: &FiberPrefix, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
+        // SAFETY: as in `raw`.
+        unsafe { (self.forward_lanes3_prefixed)(m, p, x) }
+    }
+
+    /// Whether this path fuses its multiply-adds (the prefix of a prepared fiber must match).
+    pub(crate) fn fma(&self) -> bool {
+        self.path != Path::Portable
     }
 }

@@ -3,12 +3,12 @@
 //! hardware FMA, `mul_add` is a library call.
 
 use super::{madd, Input, Inputs, Inputs3, Kernel, Path};
-use crate::layers::{Layers, HP, LANES, OP};
+use crate::layers::{FiberPrefix, Layers, FIBER_INPUTS, HP, LANES, OP};
 use crate::weights::HIDDEN;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
 pub(super) const KERNEL: Kernel =
-    Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes, forward_lanes3 };
+    Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes, forward_lanes3, forward_lanes3_prefixed };
 
 fn raw(m: &Layers, x: &Input) -> [f32; OP] {
     raw_row::<false>(m, x)
@@ -39,6 +39,14 @@ fn forward_lanes3(m: &Layers, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
     std::array::from_fn(|l| m.decode_row::<false>(&r[l]))
 }
 
+/// [`forward_lanes3`] from a prepared fiber: lanes as there, the first layer continued from the
+/// prefix after the fiber inputs (same chains, same bits).
+fn forward_lanes3_prefixed(m: &Layers, p: &FiberPrefix, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
+    let init = [p.h[0], p.h[1], p.h[2], p.h[0]];
+    let r = raw_lanes_from::<4, false, FIBER_INPUTS>(m, &[x[0], x[1], x[2], x[0]], &init);
+    std::array::from_fn(|l| m.decode_row::<false>(&std::array::from_fn(|k| r[k][l])))
+}
+
 /// One inference, raw and padded.
 #[inline(always)]
 fn raw_row<const FMA: bool>(m: &Layers, x: &Input) -> [f32; OP] {
@@ -56,14 +64,21 @@ fn raw_row<const FMA: bool>(m: &Layers, x: &Input) -> [f32; OP] {
 /// so every width gives the same bits per lane.
 #[inline(always)]
 fn raw_lanes<const L: usize, const FMA: bool>(m: &Layers, x: &[Input; L]) -> [[f32; L]; OP] {
+    raw_lanes_from::<L, FMA, 0>(m, x, &[m.b1; L])
+}
+
+/// [`raw_lanes`] with the first layer's accumulators starting at `init` (per lane) after the
+/// inputs `..FROM`, which are not read.
+#[inline(always)]
+fn raw_lanes_from<const L: usize, const FMA: bool, const FROM: usize>(m: &Layers, x: &[Input; L], init: &[[f32; HP]; L]) -> [[f32; L]; OP] {
     let mut z = [[0f32; L]; INPUT_COUNT];
     for (l, xl) in x.iter().enumerate() {
-        let zl = m.normalise(xl);
-        for k in 0..INPUT_COUNT {
+        let zl = m.normalise_from::<FROM>(xl);
+        for k in FROM..INPUT_COUNT {
             z[k][l] = zl[k];
         }
     }
-    let mut h1 = dense_lanes::<INPUT_COUNT, HP, L, FMA>(&z, &m.w1, &m.b1);
+    let mut h1 = dense_lanes_from::<INPUT_COUNT, HP, L, FMA, FROM>(&z, &m.w1, init);
     for row in h1.iter_mut() {
         leaky(row, m.slope);
     }
@@ -121,15 +136,25 @@ fn dense_lanes<const NI: usize, const NO: usize, const L: usize, const FMA: bool
     w: &[[f32; NO]; NI],
     b: &[f32; NO],
 ) -> [[f32; L]; NO] {
+    dense_lanes_from::<NI, NO, L, FMA, 0>(x, w, &[*b; L])
+}
+
+/// [`dense_lanes`] from per-lane accumulators `init` that already hold the inputs `..FROM`.
+#[inline(always)]
+fn dense_lanes_from<const NI: usize, const NO: usize, const L: usize, const FMA: bool, const FROM: usize>(
+    x: &[[f32; L]; NI],
+    w: &[[f32; NO]; NI],
+    init: &[[f32; NO]; L],
+) -> [[f32; L]; NO] {
     let mut out = [[0f32; L]; NO];
     // Blocks of 8 outputs: 8 independent accumulators of `L` lanes.
     let mut j0 = 0;
     while j0 < NO {
         let mut acc = [[0f32; L]; 8];
         for (jj, a) in acc.iter_mut().enumerate() {
-            *a = [b[j0 + jj]; L];
+            *a = std::array::from_fn(|l| init[l][j0 + jj]);
         }
-        for i in 0..NI {
+        for i in FROM..NI {
             let xi = &x[i];
             for (jj, a) in acc.iter_mut().enumerate() {
                 let wij = w[i][j0 + jj];

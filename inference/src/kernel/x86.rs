@@ -4,7 +4,7 @@
 //! either has `target_feature` or is inlined into one that has.
 
 use super::{Kernel, Path};
-use crate::layers::{Layers, HP, LANES, OP};
+use crate::layers::{FiberPrefix, Layers, FIBER_INPUTS, HP, LANES, OP};
 use crate::weights::HIDDEN;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 use std::arch::is_x86_feature_detected as has;
@@ -12,7 +12,7 @@ use std::arch::x86_64::*;
 
 /// AVX2+FMA: 16 ymm registers.
 pub(super) const AVX2: Kernel =
-    Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes, forward_lanes3 };
+    Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes, forward_lanes3, forward_lanes3_prefixed };
 
 /// AVX2+FMA instructions with AVX-512VL's 32 ymm registers.
 pub(super) const AVX512: Kernel = Kernel {
@@ -23,6 +23,7 @@ pub(super) const AVX512: Kernel = Kernel {
     lanes: lanes512,
     forward_lanes: forward_lanes512,
     forward_lanes3: forward_lanes3_512,
+    forward_lanes3_prefixed: forward_lanes3_prefixed_512,
 };
 
 /// The features [`AVX2`]'s functions are compiled for.
@@ -170,16 +171,24 @@ fn forward512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
 /// lanes, so any grouping gives the same bits per lane.
 #[inline(always)]
 unsafe fn raw_multi<const L: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
+    // SAFETY: the caller's target features.
+    unsafe { raw_multi_from::<L, 0>(m, x, &[m.b1; L]) }
+}
+
+/// [`raw_multi`] with the first layer's accumulators starting at `init` (per lane) after the
+/// inputs `..FROM`, which are not read (a prepared fiber: same chains, same bits).
+#[inline(always)]
+unsafe fn raw_multi_from<const L: usize, const FROM: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]], init: &[[f32; HP]; L]) -> [[f32; OP]; L] {
     unsafe {
         let slope = _mm256_set1_ps(m.slope);
         let mut z = [[0f32; INPUT_COUNT]; L];
         for l in 0..L {
-            z[l] = m.normalise(&x[l]);
+            z[l] = m.normalise_from::<FROM>(&x[l]);
         }
         let mut h1 = [[0f32; HP]; L];
-        hidden_multi::<INPUT_COUNT, INPUT_COUNT, L>(&z, &m.w1, &m.b1, slope, &mut h1);
+        hidden_multi::<INPUT_COUNT, INPUT_COUNT, L, FROM>(&z, &m.w1, init, slope, &mut h1);
         let mut h = [[0f32; HP]; L];
-        hidden_multi::<HIDDEN, HP, L>(&h1, &m.w2, &m.b2, slope, &mut h);
+        hidden_multi::<HIDDEN, HP, L, 0>(&h1, &m.w2, &[m.b2; L], slope, &mut h);
         let mut c = [[_mm256_setzero_ps(); 2]; L];
         for cl in c.iter_mut() {
             *cl = [ld(&m.b3, 0), ld(&m.b3, 8)];
@@ -203,21 +212,21 @@ unsafe fn raw_multi<const L: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]]) -> [[f
 }
 
 #[inline(always)]
-unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize>(
+unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize, const FROM: usize>(
     x: &[[f32; XW]; L],
     w: &[[f32; HP]; NI],
-    b: &[f32; HP],
+    init: &[[f32; HP]; L],
     slope: __m256,
     out: &mut [[f32; HP]; L],
 ) {
     unsafe {
         let mut a = [[_mm256_setzero_ps(); 7]; L];
-        for al in a.iter_mut() {
+        for (al, il) in a.iter_mut().zip(init) {
             for (j, aj) in al.iter_mut().enumerate() {
-                *aj = ld(b, 8 * j);
+                *aj = ld(il, 8 * j);
             }
         }
-        for i in 0..NI {
+        for i in FROM..NI {
             for (l, al) in a.iter_mut().enumerate() {
                 let xb = _mm256_set1_ps(x[l][i]);
                 for (j, aj) in al.iter_mut().enumerate() {
@@ -302,5 +311,23 @@ fn forward_lanes3(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUN
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn forward_lanes3_512(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
     let r = lanes3_512(m, x);
+    [m.decode_row::<true>(&r[0]), m.decode_row::<true>(&r[1]), m.decode_row::<true>(&r[2])]
+}
+
+/// [`forward_lanes3`] from a prepared fiber (the same 2 + 1 grouping).
+#[target_feature(enable = "avx2,fma")]
+fn forward_lanes3_prefixed(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
+    // SAFETY: AVX2+FMA are enabled for this function.
+    let (a, b) = unsafe {
+        (raw_multi_from::<2, FIBER_INPUTS>(m, &x[..2], &[p.h[0], p.h[1]]), raw_multi_from::<1, FIBER_INPUTS>(m, &x[2..], &[p.h[2]]))
+    };
+    [m.decode_row::<true>(&a[0]), m.decode_row::<true>(&a[1]), m.decode_row::<true>(&b[0])]
+}
+
+/// [`forward_lanes3_512`] from a prepared fiber (one group of 3).
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn forward_lanes3_prefixed_512(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
+    // SAFETY: AVX2+FMA are enabled for this function.
+    let r = unsafe { raw_multi_from::<3, FIBER_INPUTS>(m, x, &p.h) };
     [m.decode_row::<true>(&r[0]), m.decode_row::<true>(&r[1]), m.decode_row::<true>(&r[2])]
 }

@@ -218,8 +218,10 @@ pub fn ground_truth_stored(c: &BenchConfig, name: &str, spec: &SceneSpec) -> boo
 /// The cache files (row JSON, image EXR) of one method render for `c` and scene `spec`.
 pub fn render_cache_paths(c: &BenchConfig, name: &str, spec: &SceneSpec, m: BenchMethod, spp: u32) -> (PathBuf, PathBuf) {
     let meta = inference::default_model().metadata();
+    // A fit table keys the renders by its content (a refilled table must not reuse them).
+    let table = c.fit_table.as_ref().map(|p| std::fs::read(p).map(|b| fnv1a(&b)).unwrap_or(0));
     let key = format!(
-        "{spec:?}|{}x{}|seed {}|depth {}|threads {}|group {}|fraction {}|bounce {}|{:?}|{meta:?}|{}|build {:016x}",
+        "{spec:?}|{}x{}|seed {}|depth {}|threads {}|group {}|fraction {}|bounce {}|{:?}|{table:?}|{meta:?}|{}|build {:016x}",
         c.width,
         c.height,
         c.seed,

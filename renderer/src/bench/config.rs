@@ -53,7 +53,8 @@ impl BenchMethod {
             image_height: c.height,
             build_all_levels: false,
             bounce_k: c.bounce_k,
-            inference: c.inference,
+            // A fit table replaces the network after the build: nothing to tabulate before.
+            inference: if c.fit_table.is_some() { InferenceMode::Inline } else { c.inference },
         }
     }
 }
@@ -87,6 +88,8 @@ pub struct BenchConfig {
     /// K of the `lod-bounce` floor level.
     pub bounce_k: u32,
     pub inference: InferenceMode,
+    /// `--inference table:FILE`: the methods that use the network are shaded from this fit table.
+    pub fit_table: Option<PathBuf>,
     pub methods: Vec<BenchMethod>,
     pub output: PathBuf,
     /// Re-render everything, ignoring (and overwriting) the cached renders.

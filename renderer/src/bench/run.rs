@@ -128,7 +128,11 @@ pub fn run(c: &BenchConfig, cancel: &AtomicBool, tick: &(dyn Fn() + Sync), log: 
     let top_spp = *c.spp.last().expect("validated: --spp is not empty");
     for &m in &c.methods {
         let t = Instant::now();
-        let scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), m.lod(c)))?;
+        let mut scene = pool.install(|| Scene::build_lod(&loaded.spec, &loaded.name, &loaded.base_dir, Default::default(), m.lod(c)))?;
+        if let Some(path) = &c.fit_table {
+            let table = crate::network::read_fit_table(path)?;
+            scene.set_fit_table(&table).map_err(|req| crate::network::missing_fits(path, &req))?;
+        }
         let build_s = t.elapsed().as_secs_f64();
         let levels = (m.lod(c).method == Method::Lod).then(|| scene.levels().report());
         builds.push((m, build_s, scene.strand_count(), scene.source_strands(), scene.strands().segments.len() as u64, scene.geometry_bytes() as u64, levels));

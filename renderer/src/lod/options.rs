@@ -47,6 +47,20 @@ pub enum InferenceMode {
     /// Tables over (ρ, θ_i) per (material, N), built once per scene, interpolated bilinearly
     /// ([`crate::network`]).
     Cached,
+    /// No network: fits of simulated bundles from a fit table (`--inference table:FILE`, set
+    /// with `Scene::set_fit_table`), interpolated like `cached`.
+    #[value(skip)]
+    Table,
+}
+
+impl InferenceMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            InferenceMode::Inline => "inline",
+            InferenceMode::Cached => "cached",
+            InferenceMode::Table => "table",
+        }
+    }
 }
 
 /// Strands per aggregate of the LoD levels: level 0 is every strand.

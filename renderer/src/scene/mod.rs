@@ -209,6 +209,19 @@ impl Scene {
 
     /// Replaces the network the aggregated BCSDF reads and, for `--inference cached`,
     /// tabulates it for every (material, N > 1) of the scene's strands.
+    /// Shades every aggregated hit from the fits of `table` (no network; `--inference
+    /// table:FILE`). Fails with the (fiber, N) pairs of this scene that `table` lacks, as a request
+    /// for `simulator fit-table`.
+    pub fn set_fit_table(&mut self, table: &bcsdf::fit_table::FitTable) -> Result<(), bcsdf::fit_table::FitRequest> {
+        if !self.lod.method.uses_network() {
+            return Ok(());
+        }
+        let pairs = fur_pairs(&self.fur, &self.strands);
+        self.network = Network::from_fit_table(self.network.model_arc(), table, &self.materials, pairs)?;
+        self.lod.inference = lod::InferenceMode::Table;
+        Ok(())
+    }
+
     pub fn set_model(&mut self, model: std::sync::Arc<inference::Mlp>) -> Result<(), inference::InferenceError> {
         self.network = network_for(model, &self.lod, &self.fur, &self.strands, &self.materials)?;
         Ok(())
@@ -240,9 +253,12 @@ impl Scene {
 /// `cached` over every (material, N) of the fur's strands.
 fn network_for(model: std::sync::Arc<inference::Mlp>, lod: &LodOptions, fur: &[FurAsset], strands: &Strands, materials: &[Material]) -> Result<Network, inference::InferenceError> {
     let mode = if lod.method.uses_network() { lod.inference } else { lod::InferenceMode::Inline };
-    let pairs: Vec<(u32, u32)> = fur
-        .iter()
+    Network::new(model, mode, materials, fur_pairs(fur, strands))
+}
+
+/// Every (material, N) of the fur's strands.
+fn fur_pairs(fur: &[FurAsset], strands: &Strands) -> Vec<(u32, u32)> {
+    fur.iter()
         .flat_map(|a| (a.first_strand..a.first_strand + a.strands).filter_map(|s| strands.strand_n.get(s as usize).map(|&n| (a.material, n))))
-        .collect();
-    Network::new(model, mode, materials, pairs)
+        .collect()
 }

@@ -323,9 +323,9 @@ impl ShardReader {
         bcsdf::shard::write_shard(&path, &with_maps).expect("write a shard with maps");
         seeds.push(std::fs::read(&path).expect("read it back"));
         let _ = std::fs::remove_dir_all(&dir);
-        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dataset/train-00000.safetensors");
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dataset-v2/train-00000.safetensors");
         if let Ok(b) = std::fs::read(shipped) {
-            if b.len() < 64 << 10 {
+            if b.len() < 128 << 10 {
                 seeds.push(b);
             }
         }
