@@ -68,6 +68,13 @@ pub struct AggregatedOutputs {
 }
 
 impl AggregatedOutputs {
+    /// Per-hit energy of these outputs before the repair rule: u·E_single + A_t + A_m + A_b + A_d,
+    /// for the single fiber's albedo `single` and the direct transmission `a_d` (1 for a bundle
+    /// that absorbs nothing).
+    pub fn hit_energy(&self, single: f64, a_d: f64) -> f64 {
+        self.u * single + self.a_t + self.a_m + self.a_b + a_d
+    }
+
     pub fn to_array(&self) -> [f64; OUTPUT_COUNT] {
         let y = self.y;
         [

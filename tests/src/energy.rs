@@ -37,7 +37,7 @@ pub fn grid(model: &Mlp, fiber: &FiberParams) -> anyhow::Result<Vec<HitEnergy>> 
                 let energy = AggregatedFrame::with_threshold(&f, a_d, wo, &o, SKIP_ENERGY).albedo().0;
                 let exact = AggregatedFrame::with_threshold(&f, a_d, wo, &o, 0.0).albedo().0;
                 let single = f.prepare(wo).albedo().0;
-                let raw = std::array::from_fn(|c| o[c].u * single[c] + o[c].a_t + o[c].a_m + o[c].a_b + a_d);
+                let raw = std::array::from_fn(|c| o[c].hit_energy(single[c], a_d));
                 v.push(HitEnergy { n, rho, theta, energy, exact, raw });
             }
         }
@@ -58,22 +58,15 @@ pub fn summary(v: &[HitEnergy], c: usize) -> (f64, f64, f64) {
 /// checked on draws it never saw. Returns (inputs, energy) per point; lossless fibers are grey, so
 /// one channel is enough.
 pub fn domain_lossless(model: &Mlp, count: usize, seed: u64) -> anyhow::Result<Vec<([f64; bcsdf::aggregated::INPUT_COUNT], f64)>> {
-    use bcsdf::aggregated::domain::sample_input;
-    use bcsdf::params::PARAM_SPECS;
     let mut rng = bcsdf::sampling::Rng::new(seed);
     let mut v = Vec::with_capacity(count);
     for _ in 0..count {
-        let mut x = sample_input(&mut rng);
-        for (k, spec) in PARAM_SPECS.iter().enumerate() {
-            if spec.name == "sigma_ca" || spec.name == "sigma_ma" {
-                x[k] = 0.0;
-            }
-        }
+        let x = bcsdf::aggregated::domain::sample_lossless_input(&mut rng);
         let fiber = FiberParams::from_array(std::array::from_fn(|k| x[k]))?;
         let (rho, n, theta) = (x[10], x[11], x[12]);
         let o = model.predict(&x)?;
         let single = FurBcsdf::new(fiber).prepare(Vec3::new(theta.sin(), theta.cos(), 0.0)).albedo().0[0];
-        v.push((x, o.u * single + o.a_t + o.a_m + o.a_b + direct_transmission(n, rho)));
+        v.push((x, o.hit_energy(single, direct_transmission(n, rho))));
     }
     Ok(v)
 }

@@ -14,7 +14,7 @@
 
 use crate::encode::{decode_slope, network_inputs, OutputNorm};
 use anyhow::{bail, Result};
-use bcsdf::aggregated::domain::sample_input;
+use bcsdf::aggregated::domain::sample_lossless_input;
 use bcsdf::aggregated::{direct_transmission, INPUT_COUNT, OUTPUT_COUNT};
 use bcsdf::params::PARAM_SPECS;
 use bcsdf::sampling::Rng;
@@ -42,12 +42,7 @@ pub struct LosslessPoint {
 impl LosslessPoint {
     /// Draws inputs uniformly on the network's input scales, then zeroes both absorptions.
     pub fn draw(rng: &mut Rng) -> Result<Self> {
-        let mut x = sample_input(rng);
-        for (k, spec) in PARAM_SPECS.iter().enumerate() {
-            if spec.name == "sigma_ca" || spec.name == "sigma_ma" {
-                x[k] = 0.0;
-            }
-        }
+        let x = sample_lossless_input(rng);
         let fiber = FiberParams::from_array(std::array::from_fn(|k| x[k]))?;
         let (rho, n, theta) = (x[INPUT_COUNT - 3], x[INPUT_COUNT - 2], x[INPUT_COUNT - 1]);
         let single = FurBcsdf::new(fiber).prepare(Vec3::new(theta.sin(), theta.cos(), 0.0)).albedo().0[0];
@@ -56,6 +51,8 @@ impl LosslessPoint {
 
     /// Per-hit energy of decoded outputs (the renderer's sum before its repair rule).
     pub fn energy(&self, decoded: &[f64; OUTPUT_COUNT]) -> f64 {
+        // Summed in this order (not via `AggregatedOutputs::hit_energy`) because the shipped model
+        // was trained with it: another rounding would not reproduce its weights bit for bit.
         decoded[U] * self.single + EXTENDED_ENERGIES.iter().map(|&k| decoded[k]).sum::<f64>() + self.direct
     }
 }

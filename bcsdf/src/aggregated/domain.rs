@@ -153,6 +153,18 @@ pub fn sample_input(rng: &mut Rng) -> [f64; INPUT_COUNT] {
     x
 }
 
+/// [`sample_input`] with both absorption coefficients (σ_c,a, σ_m,a) set to 0: a lossless fiber
+/// anywhere else in the domain, whose bundle must return every photon.
+pub fn sample_lossless_input(rng: &mut Rng) -> [f64; INPUT_COUNT] {
+    let mut x = sample_input(rng);
+    for (k, spec) in PARAM_SPECS.iter().enumerate() {
+        if spec.name == "sigma_ca" || spec.name == "sigma_ma" {
+            x[k] = 0.0;
+        }
+    }
+    x
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
