@@ -115,7 +115,9 @@ impl Layers {
 
     /// The first layer's accumulators after the fiber's inputs `0..FIBER_INPUTS`: b1 + Σ z_k W1[k]
     /// in the order every kernel sums them (one chain per output, k ascending), so the kernels
-    /// continue the same chains from here and give the same bits as from the bias.
+    /// continue the same chains from here and give the same bits as from the bias. Inlined into
+    /// each kernel path's `prefix`, so the FMA paths fuse in hardware.
+    #[inline(always)]
     pub(crate) fn first_layer_prefix<const FMA: bool>(&self, x: &[f32; INPUT_COUNT]) -> [f32; HP] {
         let z = self.normalise(x);
         let mut a = self.b1;

@@ -181,7 +181,7 @@ impl Mlp {
             // ρ, N and θ_i are not used by the prefix; any finite value passes the check.
             x[FIBER_INPUTS..].copy_from_slice(&[0.1, 8.0, 0.0]);
             let xf = check_inputs(&x)?;
-            *hc = if fma { self.layers.first_layer_prefix::<true>(&xf) } else { self.layers.first_layer_prefix::<false>(&xf) };
+            *hc = self.kernel.prefix(&self.layers, &xf);
         }
         Ok(FiberPrefix { h, fma })
     }

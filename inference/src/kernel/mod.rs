@@ -14,7 +14,7 @@
 //! A [`Kernel`] is one path's table of entry points; [`Kernel::new`] is the only code that maps a
 //! [`Path`] to its functions, so adding a path means adding a variant, its table and one arm there.
 
-use crate::layers::{FiberPrefix, Layers, LANES, OP};
+use crate::layers::{FiberPrefix, Layers, HP, LANES, OP};
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
 mod portable;
@@ -62,6 +62,9 @@ pub(crate) struct Kernel {
     /// `forward_lanes3` from a prepared fiber (inputs `..FIBER_INPUTS` are not read), each lane
     /// bit-identical to `forward_lanes3` on the full inputs.
     forward_lanes3_prefixed: unsafe fn(&Layers, &FiberPrefix, &Inputs3) -> [[f32; OUTPUT_COUNT]; 3],
+    /// The first layer's accumulators after the fiber inputs of one input row (what
+    /// `forward_lanes3_prefixed` continues from), summed as this path sums them.
+    prefix: unsafe fn(&Layers, &Input) -> [f32; HP],
 }
 
 impl Kernel {
@@ -136,5 +139,11 @@ impl Kernel {
     /// Whether this path fuses its multiply-adds (the prefix of a prepared fiber must match).
     pub(crate) fn fma(&self) -> bool {
         self.path != Path::Portable
+    }
+
+    #[inline]
+    pub(crate) fn prefix(&self, m: &Layers, x: &Input) -> [f32; HP] {
+        // SAFETY: as in `raw`.
+        unsafe { (self.prefix)(m, x) }
     }
 }

@@ -8,7 +8,11 @@ use crate::weights::HIDDEN;
 use bcsdf::aggregated::{INPUT_COUNT, OUTPUT_COUNT};
 
 pub(super) const KERNEL: Kernel =
-    Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes, forward_lanes3, forward_lanes3_prefixed };
+    Kernel { path: Path::Portable, name: "portable", raw, forward, lanes, forward_lanes, forward_lanes3, forward_lanes3_prefixed, prefix };
+
+fn prefix(m: &Layers, x: &Input) -> [f32; HP] {
+    m.first_layer_prefix::<false>(x)
+}
 
 fn raw(m: &Layers, x: &Input) -> [f32; OP] {
     raw_row::<false>(m, x)

@@ -12,7 +12,7 @@ use std::arch::x86_64::*;
 
 /// AVX2+FMA: 16 ymm registers.
 pub(super) const AVX2: Kernel =
-    Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes, forward_lanes3, forward_lanes3_prefixed };
+    Kernel { path: Path::Avx2, name: "avx2+fma", raw, forward, lanes, forward_lanes, forward_lanes3, forward_lanes3_prefixed, prefix };
 
 /// AVX2+FMA instructions with AVX-512VL's 32 ymm registers.
 pub(super) const AVX512: Kernel = Kernel {
@@ -24,7 +24,14 @@ pub(super) const AVX512: Kernel = Kernel {
     forward_lanes: forward_lanes512,
     forward_lanes3: forward_lanes3_512,
     forward_lanes3_prefixed: forward_lanes3_prefixed_512,
+    prefix,
 };
+
+/// A prepared fiber's first-layer prefix with hardware FMA (both FMA paths sum it alike).
+#[target_feature(enable = "avx2,fma")]
+fn prefix(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; HP] {
+    m.first_layer_prefix::<true>(x)
+}
 
 /// The features [`AVX2`]'s functions are compiled for.
 pub(super) fn has_avx2() -> bool {
