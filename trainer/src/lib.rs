@@ -76,6 +76,27 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     m
 }
 
+/// A command line for a model's `training_command`: the arguments joined by spaces, except that a
+/// run of more than four values after `--data` (a glob the shell expanded into hundreds of shard
+/// paths) is written as its first and last path and a count; the shards themselves are identified
+/// by `training_data_hash`.
+pub fn compact_command(args: &[String]) -> String {
+    let mut out: Vec<String> = Vec::with_capacity(args.len());
+    let mut i = 0;
+    while i < args.len() {
+        out.push(args[i].clone());
+        if args[i] == "--data" {
+            let run = args[i + 1..].iter().take_while(|a| !a.starts_with("--")).count();
+            if run > 4 {
+                out.push(format!("{} … {} ({run} shard files)", args[i + 1], args[i + run]));
+                i += run;
+            }
+        }
+        i += 1;
+    }
+    out.join(" ")
+}
+
 /// Paths of the loss curve files next to a model: `<stem>.loss.csv` and `<stem>.loss.png`.
 pub fn curve_paths(model: &Path) -> (PathBuf, PathBuf) {
     let stem = model.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
@@ -94,4 +115,26 @@ pub fn save(out: &Path, data: &Shard, cfg: &TrainConfig, res: &TrainResult, comm
     write_atomic(&csv, train::history_csv(&res.history).as_bytes())?;
     write_atomic(&png, &plot::loss_plot_png(&res.history, res.best_epoch)?)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn long_shard_lists_are_compacted_in_the_command() {
+        let args = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let mut long = args(&["trainer", "train", "--data"]);
+        long.extend((0..7).map(|k| format!("d/train-{k}.safetensors")));
+        long.extend(args(&["--out", "m.safetensors", "--seed", "1"]));
+        assert_eq!(
+            super::compact_command(&long),
+            "trainer train --data d/train-0.safetensors … d/train-6.safetensors (7 shard files) --out m.safetensors --seed 1"
+        );
+        let short = args(&["trainer", "train", "--data", "a", "b", "--out", "m"]);
+        assert_eq!(super::compact_command(&short), "trainer train --data a b --out m");
+        // A trailing run is compacted too, and an empty one is left alone.
+        let mut tail = args(&["t", "--data"]);
+        tail.extend((0..5).map(|k| k.to_string()));
+        assert_eq!(super::compact_command(&tail), "t --data 0 … 4 (5 shard files)");
+        assert_eq!(super::compact_command(&args(&["t", "--data"])), "t --data");
+    }
 }

@@ -117,7 +117,7 @@ enum Cmd {
 }
 
 fn command_line() -> String {
-    std::env::args().collect::<Vec<_>>().join(" ")
+    trainer::compact_command(&std::env::args().collect::<Vec<_>>())
 }
 
 fn load(model: &Option<PathBuf>) -> Result<(Weights, Box<Mlp>)> {
