@@ -135,6 +135,22 @@ pub struct FitTable {
 }
 
 impl FitTable {
+    /// A table with no entries on `rho_nodes` × `theta_nodes` nodes and empty provenance (what a
+    /// renderer reads when the file does not exist yet, and what tests fill).
+    pub fn empty(rho_nodes: usize, theta_nodes: usize) -> FitTable {
+        FitTable {
+            format: TABLE_FORMAT.into(),
+            version: VERSION,
+            rho_nodes,
+            theta_nodes,
+            command: String::new(),
+            seed: 0,
+            generated_at: 0,
+            generation_seconds: 0.0,
+            entries: Vec::new(),
+        }
+    }
+
     /// Parses and validates a table (`what` names the file in messages).
     pub fn parse(text: &str, what: &str) -> Result<FitTable, String> {
         let t: FitTable = serde_json::from_str(text).map_err(|e| format!("{what}: not a fit table: {e}"))?;
@@ -199,15 +215,10 @@ mod tests {
         let f = FiberParams::preset("red-fox").unwrap();
         let o = AggregatedOutputs::from_array([0.3, 0.1, -0.2, 0.0, 0.2, 0.3, 0.25, 0.05, 0.04, 0.03, 0.2, 0.1, 0.05, 0.02, 0.01]);
         FitTable {
-            format: TABLE_FORMAT.into(),
-            version: VERSION,
-            rho_nodes: 2,
-            theta_nodes: 3,
             command: "test".into(),
             seed: 1,
-            generated_at: 0,
-            generation_seconds: 0.0,
             entries: vec![TableEntry { fiber: fiber_to_array(&f).to_vec(), n: 8, outputs: vec![[o.to_array(); 3]; 6], fit_error: vec![[0.1; 3]; 6], borrowed: vec![] }],
+            ..FitTable::empty(2, 3)
         }
     }
 

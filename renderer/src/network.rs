@@ -53,6 +53,14 @@ fn rho_node(i: usize) -> f64 {
     bcsdf::fit_table::rho_node(i, RHO_NODES)
 }
 
+/// The distinct (material, N) pairs that get a table: fur materials, N > 1, sorted.
+fn table_keys(materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Vec<(u32, u32)> {
+    let mut keys: Vec<(u32, u32)> = pairs.into_iter().filter(|&(m, n)| n > 1 && matches!(materials.get(m as usize), Some(Material::Fur(_)))).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys
+}
+
 fn pack(o: &[AggregatedOutputs; 3]) -> [f32; VALUES] {
     let mut v = [0f32; VALUES];
     for c in 0..3 {
@@ -77,9 +85,7 @@ impl Tables {
     pub fn build(model: &Mlp, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Tables, inference::InferenceError> {
         use rayon::prelude::*;
         let t0 = std::time::Instant::now();
-        let mut keys: Vec<(u32, u32)> = pairs.into_iter().filter(|&(_, n)| n > 1).collect();
-        keys.sort_unstable();
-        keys.dedup();
+        let keys = table_keys(materials, pairs);
         let mut tables = Vec::with_capacity(keys.len());
         for &(m, n) in &keys {
             let Some(Material::Fur(f)) = materials.get(m as usize) else { continue };
@@ -90,7 +96,6 @@ impl Tables {
                 .collect::<Result<_, inference::InferenceError>>()?;
             tables.push(Table { n_rho: RHO_NODES, n_theta: THETA_NODES, values });
         }
-        keys.retain(|&(m, _)| matches!(materials.get(m as usize), Some(Material::Fur(_))));
         Ok(Tables { keys, tables, build_s: t0.elapsed().as_secs_f64() })
     }
 
@@ -98,12 +103,7 @@ impl Tables {
     /// request for `simulator fit-table`, if any.
     pub fn from_fit_table(table: &FitTable, materials: &[Material], pairs: impl IntoIterator<Item = (u32, u32)>) -> Result<Tables, FitRequest> {
         let t0 = std::time::Instant::now();
-        let mut keys: Vec<(u32, u32)> = pairs
-            .into_iter()
-            .filter(|&(m, n)| n > 1 && matches!(materials.get(m as usize), Some(Material::Fur(_))))
-            .collect();
-        keys.sort_unstable();
-        keys.dedup();
+        let keys = table_keys(materials, pairs);
         let mut tables = Vec::with_capacity(keys.len());
         let mut missing = Vec::new();
         for &(m, n) in &keys {
@@ -164,17 +164,7 @@ impl Tables {
 /// it does not exist yet (so the first render writes the request for all of the scene's pairs).
 pub fn read_fit_table(path: &Path) -> anyhow::Result<FitTable> {
     if !path.exists() {
-        return Ok(FitTable {
-            format: bcsdf::fit_table::TABLE_FORMAT.into(),
-            version: bcsdf::fit_table::VERSION,
-            rho_nodes: 2,
-            theta_nodes: 2,
-            command: String::new(),
-            seed: 0,
-            generated_at: 0,
-            generation_seconds: 0.0,
-            entries: Vec::new(),
-        });
+        return Ok(FitTable::empty(2, 2));
     }
     let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("--inference table:{}: cannot read it: {e}", path.display()))?;
     FitTable::parse(&text, &format!("--inference table:{}", path.display())).map_err(anyhow::Error::msg)

@@ -256,22 +256,12 @@ fn cached_inference_is_close_to_inline() {
 /// table that lacks the scene's pairs is refused with exactly those pairs as the request.
 #[test]
 fn a_fit_table_of_the_networks_outputs_renders_like_cached() {
-    use bcsdf::fit_table::{fiber_to_array, rho_node, theta_node, FitTable, TableEntry, TABLE_FORMAT, VERSION};
+    use bcsdf::fit_table::{fiber_to_array, rho_node, theta_node, FitTable, TableEntry};
     use renderer::network::{RHO_NODES, THETA_NODES};
     let opts = LodOptions { method: Method::Aggregated, group_size: 8, ..Default::default() };
     let cached = build_opts("furball", LodOptions { inference: InferenceMode::Cached, ..opts });
     let mut table_scene = build_opts("furball", opts);
-    let mut table = FitTable {
-        format: TABLE_FORMAT.into(),
-        version: VERSION,
-        rho_nodes: RHO_NODES,
-        theta_nodes: THETA_NODES,
-        command: "test".into(),
-        seed: 0,
-        generated_at: 0,
-        generation_seconds: 0.0,
-        entries: Vec::new(),
-    };
+    let mut table = FitTable::empty(RHO_NODES, THETA_NODES);
     let request = table_scene.set_fit_table(&table).unwrap_err();
     assert!(!request.entries.is_empty());
     let model = inference::default_model();

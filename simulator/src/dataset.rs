@@ -31,13 +31,7 @@ pub const DIMS: usize = 15;
 pub struct DatasetSettings {
     pub samples: u64,
     pub shard_size: u64,
-    pub rays: u64,
-    /// Interaction budget per sample (see [`RdmSettings::max_interactions`]).
-    pub max_interactions: u64,
-    pub n_theta: usize,
-    pub n_phi: usize,
-    pub realisations: u64,
-    pub placement: Placement,
+    pub budget: SampleBudget,
     pub absorption: Absorption,
     pub seed: u64,
     /// Fits with a relative L2 error above this are dropped (counted).
@@ -160,20 +154,51 @@ pub struct SampleResult {
     pub fit_seconds: f64,
 }
 
-/// The RDM settings of a dataset sample (and of a fit-table node): a fixed photon and interaction
-/// budget on an `n_theta` × `n_phi` map, no noise target, so every sample costs about the same.
-pub fn fixed_budget(n_theta: usize, n_phi: usize, rays: u64, max_interactions: u64, seed: u64) -> RdmSettings {
-    RdmSettings { n_theta, n_phi, max_rays: rays, noise_target: 0.0, batch: rays.min(8192), max_interactions, seed, ..Default::default() }
+/// How one bundle is simulated for a training pair (and for a fit-table node): a fixed photon and
+/// interaction budget on an `n_theta` × `n_phi` map, no noise target (so every sample costs about
+/// the same), over `realisations` placements.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleBudget {
+    pub rays: u64,
+    /// Interaction budget per sample (see [`RdmSettings::max_interactions`]).
+    pub max_interactions: u64,
+    pub n_theta: usize,
+    pub n_phi: usize,
+    pub realisations: u64,
+    pub placement: Placement,
+}
+
+impl SampleBudget {
+    /// The settings `data/dataset-v2` was made with (data/README.md).
+    pub const SHIPPED: SampleBudget =
+        SampleBudget { rays: 65_536, max_interactions: 200_000, n_theta: 18, n_phi: 36, realisations: 8, placement: Placement::Clumped };
+
+    /// The RDM settings of one simulation with random stream `seed`.
+    pub fn rdm_settings(&self, seed: u64) -> RdmSettings {
+        RdmSettings {
+            n_theta: self.n_theta,
+            n_phi: self.n_phi,
+            max_rays: self.rays,
+            noise_target: 0.0,
+            batch: self.rays.min(8192),
+            max_interactions: self.max_interactions,
+            seed,
+            ..Default::default()
+        }
+    }
+
+    /// The `realisations` placements of `n` fibers at density `rho`, realisation r from seed `seed_of(r)`.
+    pub fn bundles(&self, n: usize, rho: f64, seed_of: impl Fn(u64) -> u64) -> Result<Vec<Bundle>, BundleError> {
+        (0..self.realisations).map(|r| Bundle::generate(n, rho, self.placement, seed_of(r))).collect()
+    }
 }
 
 /// Simulates and fits sample `k`.
 pub fn run_sample(k: u64, s: &DatasetSettings) -> Result<SampleResult, BundleError> {
     let p = map_point_with(&sequence(k, s.seed), s.absorption);
-    let bundles: Vec<Bundle> = (0..s.realisations)
-        .map(|r| Bundle::generate(p.n, p.rho, s.placement, s.seed ^ (k * 1_000_003 + r)))
-        .collect::<Result<_, _>>()?;
+    let bundles = s.budget.bundles(p.n, p.rho, |r| s.seed ^ (k * 1_000_003 + r))?;
     let fiber = FurBcsdf::new(p.fiber);
-    let settings = fixed_budget(s.n_theta, s.n_phi, s.rays, s.max_interactions, s.seed.wrapping_add(k));
+    let settings = s.budget.rdm_settings(s.seed.wrapping_add(k));
     let clock = std::time::Instant::now();
     let rdm = simulate(&fiber, &bundles, p.theta_i, &settings, |_, _| {});
     let simulation_seconds = clock.elapsed().as_secs_f64();
@@ -303,7 +328,7 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
         inputs: v.iter().map(|(p, _)| p.0).collect(),
         targets: v.iter().map(|(p, _)| p.1).collect(),
         fit_error: v.iter().map(|(p, _)| p.2).collect(),
-        maps: Some(ShardMaps { n_theta: s.n_theta, n_phi: s.n_phi, data: v.iter().flat_map(|(_, m)| m.iter().copied()).collect() }),
+        maps: Some(ShardMaps { n_theta: s.budget.n_theta, n_phi: s.budget.n_phi, data: v.iter().flat_map(|(_, m)| m.iter().copied()).collect() }),
         info: info.clone(),
     };
     stats.pairs = train.len() + val.len();
@@ -321,8 +346,9 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("furlod-dataset-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let s = DatasetSettings {
-            samples: 10, shard_size: 10, rays: 3000, max_interactions: 30_000, n_theta: 8, n_phi: 16, realisations: 2,
-            placement: Placement::Uniform, absorption: Absorption::Uniform, seed: 4, max_fit_error: 10.0, command: "test".into(),
+            samples: 10, shard_size: 10,
+            budget: SampleBudget { rays: 3000, max_interactions: 30_000, n_theta: 8, n_phi: 16, realisations: 2, placement: Placement::Uniform },
+            absorption: Absorption::Uniform, seed: 4, max_fit_error: 10.0, command: "test".into(),
         };
         let st = run_shard(&dir, 0, &s, &|| {}).unwrap().expect("first run does the shard");
         let (train, val) = shard_paths(&dir, 0);

@@ -6,33 +6,28 @@
 //! an output rule takes the outputs of the nearest valid ρ node at the same θ_i; such nodes are
 //! listed per entry (`borrowed`) and counted in the summary.
 
-use crate::bundle::{Bundle, Placement};
+use crate::dataset::SampleBudget;
 use crate::fit::fit;
 use crate::rdm::simulate;
 use anyhow::{bail, Result};
 use bcsdf::aggregated::domain::check_outputs;
-use bcsdf::fit_table::{fiber_to_array, rho_node, theta_node, FitTable, TableEntry, TABLE_FORMAT, VERSION};
+use bcsdf::fit_table::{fiber_to_array, rho_node, theta_node, FitTable, TableEntry};
 use bcsdf::aggregated::OUTPUT_COUNT;
 use bcsdf::{FiberParams, FurBcsdf};
 use rayon::prelude::*;
 
-/// How each node is simulated and fitted (defaults: the dataset's settings of `data/README.md`).
+/// The grid, and how each node is simulated (default: the shipped dataset's budget).
 #[derive(Clone, Debug)]
 pub struct FitTableSettings {
     pub rho_nodes: usize,
     pub theta_nodes: usize,
-    pub rays: u64,
-    pub max_interactions: u64,
-    pub n_theta: usize,
-    pub n_phi: usize,
-    pub realisations: u64,
-    pub placement: Placement,
+    pub budget: SampleBudget,
     pub seed: u64,
 }
 
 impl Default for FitTableSettings {
     fn default() -> Self {
-        Self { rho_nodes: 6, theta_nodes: 13, rays: 65_536, max_interactions: 200_000, n_theta: 18, n_phi: 36, realisations: 8, placement: Placement::Clumped, seed: 1 }
+        Self { rho_nodes: 6, theta_nodes: 13, budget: SampleBudget::SHIPPED, seed: 1 }
     }
 }
 
@@ -40,11 +35,8 @@ type NodeFit = Option<([[f64; OUTPUT_COUNT]; 3], [f64; 3])>;
 
 /// Simulates and fits one node; `None` where the bundle cannot be placed or a fit breaks a rule.
 fn fit_node(fiber: &FurBcsdf, n: u32, rho: f64, theta_i: f64, s: &FitTableSettings, stream: u64) -> NodeFit {
-    let bundles: Vec<Bundle> = (0..s.realisations)
-        .map(|r| Bundle::generate(n as usize, rho, s.placement, stream.wrapping_mul(1_000_003).wrapping_add(r)))
-        .collect::<Result<_, _>>()
-        .ok()?;
-    let settings = crate::dataset::fixed_budget(s.n_theta, s.n_phi, s.rays, s.max_interactions, stream);
+    let bundles = s.budget.bundles(n as usize, rho, |r| stream.wrapping_mul(1_000_003).wrapping_add(r)).ok()?;
+    let settings = s.budget.rdm_settings(stream);
     let rdm = simulate(fiber, &bundles, theta_i, &settings, |_, _| {});
     let f = fit(fiber, &rdm);
     let mut out = [[0.0; OUTPUT_COUNT]; 3];
@@ -101,27 +93,19 @@ pub fn make_table(request: &[(FiberParams, u32)], s: &FitTableSettings, command:
         entries.push(TableEntry { fiber: fiber_to_array(&fiber).to_vec(), n, outputs, fit_error, borrowed });
     }
     let generated_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    Ok(FitTable {
-        format: TABLE_FORMAT.into(),
-        version: VERSION,
-        rho_nodes: s.rho_nodes,
-        theta_nodes: s.theta_nodes,
-        command: command.into(),
-        seed: s.seed,
-        generated_at,
-        generation_seconds: start.elapsed().as_secs_f64(),
-        entries,
-    })
+    Ok(FitTable { command: command.into(), seed: s.seed, generated_at, generation_seconds: start.elapsed().as_secs_f64(), entries, ..FitTable::empty(s.rho_nodes, s.theta_nodes) })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bundle::{Bundle, Placement};
 
     #[test]
     fn a_small_table_is_valid_deterministic_and_close_to_the_dataset_fits() {
         let fiber = FiberParams::preset("dark").unwrap();
-        let s = FitTableSettings { rho_nodes: 2, theta_nodes: 2, rays: 4096, max_interactions: 20_000, realisations: 2, ..Default::default() };
+        let budget = SampleBudget { rays: 4096, max_interactions: 20_000, realisations: 2, ..SampleBudget::SHIPPED };
+        let s = FitTableSettings { rho_nodes: 2, theta_nodes: 2, budget, seed: 1 };
         let a = make_table(&[(fiber, 8)], &s, "test", &|| {}).unwrap();
         let text = serde_json::to_string(&a).unwrap();
         let back = FitTable::parse(&text, "test").unwrap();

@@ -456,7 +456,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 format!("{placement:?}").to_lowercase(),
                 absorption.name()
             );
-            let settings = simulator::dataset::DatasetSettings { samples, shard_size, rays, max_interactions, n_theta, n_phi, realisations, placement, absorption, seed, max_fit_error, command };
+            let budget = simulator::dataset::SampleBudget { rays, max_interactions, n_theta, n_phi, realisations, placement };
+            let settings = simulator::dataset::DatasetSettings { samples, shard_size, budget, absorption, seed, max_fit_error, command };
             let shards: Vec<u64> = (0..samples.div_ceil(shard_size)).filter(|j| j % n == i).collect();
             let todo: Vec<u64> = shards.iter().copied().filter(|&j| {
                 let (a, b) = simulator::dataset::shard_paths(&out, j);
@@ -504,7 +505,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             let text = std::fs::read_to_string(&request).with_context(|| format!("cannot read {}", request.display()))?;
             let pairs = bcsdf::fit_table::FitRequest::parse(&text, &request.display().to_string()).map_err(anyhow::Error::msg)?;
-            let s = simulator::fit_table::FitTableSettings { rho_nodes, theta_nodes, rays, max_interactions, realisations, placement, seed, ..Default::default() };
+            let budget = simulator::dataset::SampleBudget { rays, max_interactions, realisations, placement, ..simulator::dataset::SampleBudget::SHIPPED };
+            let s = simulator::fit_table::FitTableSettings { rho_nodes, theta_nodes, budget, seed };
             let command = format!(
                 "simulator fit-table --request {} --out {} --rho-nodes {rho_nodes} --theta-nodes {theta_nodes} --rays {rays} --max-interactions {max_interactions} --realisations {realisations} --placement {} --seed {seed}",
                 request.display(),

@@ -169,15 +169,16 @@ pub fn refit_dir(dir: &Path, seed: u64, limit: usize, on_done: &(dyn Fn() + Sync
 mod tests {
     use super::*;
     use crate::bundle::Placement;
-    use crate::dataset::{run_shard, DatasetSettings};
+    use crate::dataset::{run_shard, DatasetSettings, SampleBudget};
 
     #[test]
     fn validation_rdms_are_refit_with_their_absorption_mode() {
         let dir = std::env::temp_dir().join(format!("furlod-refit-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let s = DatasetSettings {
-            samples: 20, shard_size: 20, rays: 3000, max_interactions: 30_000, n_theta: 8, n_phi: 16, realisations: 2,
-            placement: Placement::Clumped, absorption: Absorption::Cubic, seed: 6, max_fit_error: 10.0, command: "test".into(),
+            samples: 20, shard_size: 20,
+            budget: SampleBudget { rays: 3000, max_interactions: 30_000, n_theta: 8, n_phi: 16, realisations: 2, placement: Placement::Clumped },
+            absorption: Absorption::Cubic, seed: 6, max_fit_error: 10.0, command: "test".into(),
         };
         run_shard(&dir, 0, &s, &|| {}).unwrap();
         let rdms = dir.join("validation-rdm");

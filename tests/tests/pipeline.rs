@@ -7,7 +7,7 @@ use renderer::lod::{LodOptions, Method};
 use renderer::{render, Settings};
 use renderer::scene::Scene;
 use simulator::bundle::Placement;
-use simulator::dataset::{run_shard, shard_paths, Absorption, DatasetSettings};
+use simulator::dataset::{run_shard, shard_paths, Absorption, DatasetSettings, SampleBudget};
 use std::sync::atomic::AtomicBool;
 use trainer::train::{train, TrainConfig};
 
@@ -20,12 +20,7 @@ fn simulate_fit_train_export_parity_render() {
     let s = DatasetSettings {
         samples: 20,
         shard_size: 10,
-        rays: 4000,
-        max_interactions: 40_000,
-        n_theta: 8,
-        n_phi: 16,
-        realisations: 2,
-        placement: Placement::Clumped,
+        budget: SampleBudget { rays: 4000, max_interactions: 40_000, n_theta: 8, n_phi: 16, realisations: 2, placement: Placement::Clumped },
         absorption: Absorption::Cubic,
         seed: 5,
         max_fit_error: 0.9,

@@ -16,7 +16,6 @@ use crate::encode::{decode_slope, network_inputs, OutputNorm};
 use anyhow::{bail, Result};
 use bcsdf::aggregated::domain::sample_lossless_input;
 use bcsdf::aggregated::{direct_transmission, INPUT_COUNT, OUTPUT_COUNT};
-use bcsdf::params::PARAM_SPECS;
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, FurBcsdf, Vec3};
 use rayon::prelude::*;
@@ -117,6 +116,7 @@ impl LosslessTerm {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bcsdf::params::PARAM_SPECS;
     use bcsdf::synthetic::synthetic_shard;
 
     #[test]

@@ -46,8 +46,7 @@ fn forward_lanes3(m: &Layers, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
 /// [`forward_lanes3`] from a prepared fiber: lanes as there, the first layer continued from the
 /// prefix after the fiber inputs (same chains, same bits).
 fn forward_lanes3_prefixed(m: &Layers, p: &FiberPrefix, x: &Inputs3) -> [[f32; OUTPUT_COUNT]; 3] {
-    let init = [p.h[0], p.h[1], p.h[2], p.h[0]];
-    let r = raw_lanes_from::<4, false, FIBER_INPUTS>(m, &[x[0], x[1], x[2], x[0]], &init);
+    let r = raw_lanes_from::<4, false, FIBER_INPUTS>(m, &[x[0], x[1], x[2], x[0]], [&p.h[0], &p.h[1], &p.h[2], &p.h[0]]);
     std::array::from_fn(|l| m.decode_row::<false>(&std::array::from_fn(|k| r[k][l])))
 }
 
@@ -68,13 +67,13 @@ fn raw_row<const FMA: bool>(m: &Layers, x: &Input) -> [f32; OP] {
 /// so every width gives the same bits per lane.
 #[inline(always)]
 fn raw_lanes<const L: usize, const FMA: bool>(m: &Layers, x: &[Input; L]) -> [[f32; L]; OP] {
-    raw_lanes_from::<L, FMA, 0>(m, x, &[m.b1; L])
+    raw_lanes_from::<L, FMA, 0>(m, x, [&m.b1; L])
 }
 
 /// [`raw_lanes`] with the first layer's accumulators starting at `init` (per lane) after the
 /// inputs `..FROM`, which are not read.
 #[inline(always)]
-fn raw_lanes_from<const L: usize, const FMA: bool, const FROM: usize>(m: &Layers, x: &[Input; L], init: &[[f32; HP]; L]) -> [[f32; L]; OP] {
+fn raw_lanes_from<const L: usize, const FMA: bool, const FROM: usize>(m: &Layers, x: &[Input; L], init: [&[f32; HP]; L]) -> [[f32; L]; OP] {
     let mut z = [[0f32; L]; INPUT_COUNT];
     for (l, xl) in x.iter().enumerate() {
         let zl = m.normalise_from::<FROM>(xl);
@@ -140,7 +139,7 @@ fn dense_lanes<const NI: usize, const NO: usize, const L: usize, const FMA: bool
     w: &[[f32; NO]; NI],
     b: &[f32; NO],
 ) -> [[f32; L]; NO] {
-    dense_lanes_from::<NI, NO, L, FMA, 0>(x, w, &[*b; L])
+    dense_lanes_from::<NI, NO, L, FMA, 0>(x, w, [b; L])
 }
 
 /// [`dense_lanes`] from per-lane accumulators `init` that already hold the inputs `..FROM`.
@@ -148,7 +147,7 @@ fn dense_lanes<const NI: usize, const NO: usize, const L: usize, const FMA: bool
 fn dense_lanes_from<const NI: usize, const NO: usize, const L: usize, const FMA: bool, const FROM: usize>(
     x: &[[f32; L]; NI],
     w: &[[f32; NO]; NI],
-    init: &[[f32; NO]; L],
+    init: [&[f32; NO]; L],
 ) -> [[f32; L]; NO] {
     let mut out = [[0f32; L]; NO];
     // Blocks of 8 outputs: 8 independent accumulators of `L` lanes.

@@ -179,13 +179,13 @@ fn forward512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
 #[inline(always)]
 unsafe fn raw_multi<const L: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]]) -> [[f32; OP]; L] {
     // SAFETY: the caller's target features.
-    unsafe { raw_multi_from::<L, 0>(m, x, &[m.b1; L]) }
+    unsafe { raw_multi_from::<L, 0>(m, x, [&m.b1; L]) }
 }
 
 /// [`raw_multi`] with the first layer's accumulators starting at `init` (per lane) after the
 /// inputs `..FROM`, which are not read (a prepared fiber: same chains, same bits).
 #[inline(always)]
-unsafe fn raw_multi_from<const L: usize, const FROM: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]], init: &[[f32; HP]; L]) -> [[f32; OP]; L] {
+unsafe fn raw_multi_from<const L: usize, const FROM: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]], init: [&[f32; HP]; L]) -> [[f32; OP]; L] {
     unsafe {
         let slope = _mm256_set1_ps(m.slope);
         let mut z = [[0f32; INPUT_COUNT]; L];
@@ -195,7 +195,7 @@ unsafe fn raw_multi_from<const L: usize, const FROM: usize>(m: &Layers, x: &[[f3
         let mut h1 = [[0f32; HP]; L];
         hidden_multi::<INPUT_COUNT, INPUT_COUNT, L, FROM>(&z, &m.w1, init, slope, &mut h1);
         let mut h = [[0f32; HP]; L];
-        hidden_multi::<HIDDEN, HP, L, 0>(&h1, &m.w2, &[m.b2; L], slope, &mut h);
+        hidden_multi::<HIDDEN, HP, L, 0>(&h1, &m.w2, [&m.b2; L], slope, &mut h);
         let mut c = [[_mm256_setzero_ps(); 2]; L];
         for cl in c.iter_mut() {
             *cl = [ld(&m.b3, 0), ld(&m.b3, 8)];
@@ -222,7 +222,7 @@ unsafe fn raw_multi_from<const L: usize, const FROM: usize>(m: &Layers, x: &[[f3
 unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize, const FROM: usize>(
     x: &[[f32; XW]; L],
     w: &[[f32; HP]; NI],
-    init: &[[f32; HP]; L],
+    init: [&[f32; HP]; L],
     slope: __m256,
     out: &mut [[f32; HP]; L],
 ) {
@@ -326,7 +326,7 @@ fn forward_lanes3_512(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_
 fn forward_lanes3_prefixed(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
     // SAFETY: AVX2+FMA are enabled for this function.
     let (a, b) = unsafe {
-        (raw_multi_from::<2, FIBER_INPUTS>(m, &x[..2], &[p.h[0], p.h[1]]), raw_multi_from::<1, FIBER_INPUTS>(m, &x[2..], &[p.h[2]]))
+        (raw_multi_from::<2, FIBER_INPUTS>(m, &x[..2], [&p.h[0], &p.h[1]]), raw_multi_from::<1, FIBER_INPUTS>(m, &x[2..], [&p.h[2]]))
     };
     [m.decode_row::<true>(&a[0]), m.decode_row::<true>(&a[1]), m.decode_row::<true>(&b[0])]
 }
@@ -335,6 +335,6 @@ fn forward_lanes3_prefixed(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT];
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn forward_lanes3_prefixed_512(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
     // SAFETY: AVX2+FMA are enabled for this function.
-    let r = unsafe { raw_multi_from::<3, FIBER_INPUTS>(m, x, &p.h) };
+    let r = unsafe { raw_multi_from::<3, FIBER_INPUTS>(m, x, [&p.h[0], &p.h[1], &p.h[2]]) };
     [m.decode_row::<true>(&r[0]), m.decode_row::<true>(&r[1]), m.decode_row::<true>(&r[2])]
 }
