@@ -6,8 +6,9 @@
 //! - `single fiber`: prepare, eval and sample of the fur BCSDF at the aggregated scene's hits;
 //! - `aggregated`: the network (three channels), the frame and its repair, eval and sample of the
 //!   aggregated BCSDF at the same hits;
-//! - `shadow`: the NEE shadow ray (any-hit on the reference, the transmittance walk through
-//!   aggregates on the aggregated scene) toward the scene's lamp;
+//! - `shadow`: the NEE shadow ray (any-hit on the reference; through aggregates on the aggregated
+//!   scene, the one-traversal walk and, for comparison, the closest-hit steps it replaced) toward
+//!   the scene's lamp;
 //! - `pass-through`: the re-traced ray of a null collision (closest hit from the hit, onward).
 //!
 //! Each figure is per vertex; compare within one run (the machine's load moves absolute times).
@@ -148,10 +149,15 @@ fn bench(c: &mut Criterion) {
         let (r, d, sk) = shadow(&reference, v);
         black_box(reference.occluded(&r, d, &sk))
     }));
-    g.bench_function("shadow/aggregated (transmittance walk)", |b| b.iter(|| {
+    g.bench_function("shadow/aggregated (one walk)", |b| b.iter(|| {
         let v = &agg_vertices[next(agg_vertices.len())];
         let (r, d, sk) = shadow(&aggregated, v);
         black_box(renderer::integrator::transmittance(&aggregated, &r, d, &sk, ConeState::default(), &mut rng))
+    }));
+    g.bench_function("shadow/aggregated (stepped)", |b| b.iter(|| {
+        let v = &agg_vertices[next(agg_vertices.len())];
+        let (r, d, sk) = shadow(&aggregated, v);
+        black_box(renderer::integrator::transmittance_stepped(&aggregated, &r, d, &sk, ConeState::default(), &mut rng))
     }));
     g.bench_function("pass-through/aggregated", |b| b.iter(|| {
         let v = &agg_vertices[next(agg_vertices.len())];

@@ -106,7 +106,22 @@ impl Segment {
     }
 
     /// Nearest intersection of the lateral surface with `t ∈ (tmin, tmax)`.
+    #[inline]
     pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<FiberHit> {
+        self.roots::<false>(ray, tmin, tmax)[0]
+    }
+
+    /// Both intersections of the lateral surface with `t ∈ (tmin, tmax)`, nearest first (a ray
+    /// meets a cone's side at most twice); one solve instead of two calls to
+    /// [`Self::intersect`].
+    #[inline]
+    pub fn intersect_both(&self, ray: &Ray, tmin: f64, tmax: f64) -> [Option<FiberHit>; 2] {
+        self.roots::<true>(ray, tmin, tmax)
+    }
+
+    #[inline(always)]
+    fn roots<const BOTH: bool>(&self, ray: &Ray, tmin: f64, tmax: f64) -> [Option<FiberHit>; 2] {
+        let mut found = [None; 2];
         let p0 = v3(self.p0);
         let p1 = v3(self.p1);
         let (r0, r1) = (self.r0 as f64, self.r1 as f64);
@@ -119,7 +134,7 @@ impl Segment {
         // against a brute-force reference). Grown and aggregated strands never come close: their
         // segments are longer than their radii.
         if !(len > 1e-3 * r0.max(r1)) || !(r0.max(r1) > 0.0) {
-            return None;
+            return found;
         }
         let u = axis / len;
         let k = (r1 - r0) / len;
@@ -154,12 +169,12 @@ impl Segment {
         if q.a == 0.0 {
             // Ray parallel to the cone's generator (or to a cylinder's axis): at most one root.
             if q.b.abs() < 1e-300 {
-                return None;
+                return found;
             }
             roots[0] = -q.cc / q.b;
         } else {
             if q.disc < 0.0 {
-                return None;
+                return found;
             }
             let sq = q.disc.sqrt();
             let h = -0.5 * (q.b + sq.copysign(q.b));
@@ -186,9 +201,13 @@ impl Segment {
             let side = d.cross(u);
             let sl = side.length();
             let h = if sl > 1e-12 { (radial.dot(side / sl)).clamp(-1.0, 1.0) } else { 0.0 };
-            return Some(FiberHit { t, tangent: u, normal, h, v: s / len });
+            let hit = Some(FiberHit { t, tangent: u, normal, h, v: s / len });
+            if !BOTH {
+                return [hit, None];
+            }
+            found[found[0].is_some() as usize] = hit;
         }
-        None
+        found
     }
 }
 
@@ -395,6 +414,36 @@ mod tests {
         let ray = Ray::new(Vec3::new(0.0, 0.0, 5.0), Vec3::new(0.0, 0.0, -1.0));
         assert!(s.intersect(&ray, 0.0, 4.0).is_none());
         assert!(close(s.intersect(&ray, 0.0, 4.6).unwrap().t, 4.5, 1e-6));
+    }
+
+    #[test]
+    fn both_roots_in_one_solve() {
+        let s = Segment::new(Vec3::new(-1.0, 0.0, 0.0), 0.5, Vec3::new(1.0, 0.0, 0.0), 0.3);
+        let mut rng = bcsdf::sampling::Rng::new(8);
+        let (mut two, mut one) = (0, 0);
+        for _ in 0..20_000 {
+            let o = Vec3::new(3.0 * rng.uniform() - 1.5, 2.0 * rng.uniform() - 1.0, 2.0 * rng.uniform() - 1.0);
+            let ray = Ray::new(o, bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform()));
+            let tmax = if rng.uniform() < 0.5 { f64::INFINITY } else { 2.0 * rng.uniform() };
+            let [first, second] = s.intersect_both(&ray, 0.0, tmax);
+            // The first is `intersect`'s hit bit for bit; the second is the next root after it.
+            assert_eq!(first.map(|h| h.t), s.intersect(&ray, 0.0, tmax).map(|h| h.t));
+            if let (Some(a), Some(b)) = (first, second) {
+                two += 1;
+                assert!(a.t < b.t && b.t < tmax);
+                let next = s.intersect(&ray, a.t * (1.0 + 1e-9) + 1e-12, tmax).unwrap();
+                assert!(close(next.t, b.t, 1e-9), "{} vs {}", next.t, b.t);
+                // A ray that enters the cone leaves it on the other side.
+                assert!(a.normal.dot(ray.d) < 0.0 && b.normal.dot(ray.d) > 0.0);
+            } else {
+                assert!(second.is_none());
+                one += first.is_some() as usize;
+                if let Some(a) = first {
+                    assert!(s.intersect(&ray, a.t * (1.0 + 1e-9) + 1e-12, tmax).is_none());
+                }
+            }
+        }
+        assert!(two > 500 && one > 500, "{two} rays with two roots, {one} with one");
     }
 
     #[test]

@@ -119,6 +119,10 @@ struct RenderArgs {
     /// any-hit query (what skipping shading work on shadow rays saves).
     #[arg(long, hide_short_help = true)]
     measure_shadow_closest: bool,
+    /// Measurement only: shadow rays through aggregates step from crossing to crossing with one
+    /// closest-hit query each instead of one any-hit walk (what the walk saves).
+    #[arg(long, hide_short_help = true)]
+    measure_shadow_stepped: bool,
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
@@ -302,7 +306,7 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
         max_depth: a.max_depth.or(r.max_depth.map(|c| c.0)).unwrap_or(256),
         seed: a.seed.or(r.seed).unwrap_or(0),
         tile: a.tile,
-        measure: MeasureSwitches { network_at_n1: a.measure_network_at_n1, shadow_closest: a.measure_shadow_closest },
+        measure: MeasureSwitches { network_at_n1: a.measure_network_at_n1, shadow_closest: a.measure_shadow_closest, shadow_stepped: a.measure_shadow_stepped },
     };
     let exposure = a.exposure.or(r.exposure.map(|e| e.0)).unwrap_or(0.0);
     if s.width == 0 || s.height == 0 || s.width > 32768 || s.height > 32768 {

@@ -450,3 +450,43 @@ fn shadow_transmittance_estimates_are_unbiased() {
     }
     assert!(several > 3, "only {several} rays cross enough fur to test the product");
 }
+
+/// Per-pixel and whole-image agreement of two renders of one scene within their noise: the
+/// largest pixel z-score (each pixel's noise floored at the median pixel's, a few-sample variance
+/// being unreliable) and the z-score of the mean radiance.
+fn agreement(a: &Image, b: &Image) -> (f64, f64) {
+    let var = |img: &Image| {
+        let mut v: Vec<f64> = img.variance.iter().copied().filter(|v| *v > 0.0).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let floor = var(a) + var(b);
+    let mut worst = 0.0f64;
+    let (mut diff, mut total_var) = (0.0, 0.0);
+    for ((pa, pb), (va, vb)) in a.pixels.iter().zip(&b.pixels).zip(a.variance.iter().zip(&b.variance)) {
+        let v = (va + vb).max(floor);
+        for (ca, cb) in pa.0.iter().zip(pb.0) {
+            worst = worst.max((ca - cb).abs() / v.sqrt());
+            diff += ca - cb;
+            total_var += va + vb;
+        }
+    }
+    (worst, diff.abs() / total_var.sqrt())
+}
+
+#[test]
+fn one_walk_shadow_rays_render_like_the_closest_hit_steps() {
+    use renderer::integrator::MeasureSwitches;
+    // Deep aggregated fur (shadow rays cross several aggregates) and lod levels.
+    for (name, scene) in [("furball-dense aggregated", build("furball-dense", Method::Aggregated, 8)), ("critters lod", build_opts("critters", lod(LodRule::Bounce, 20, false)))] {
+        let s = Settings { width: 20, height: 20, spp: 16, max_depth: 64, seed: 5, tile: 8, ..Default::default() };
+        let walk = run(&scene, &s, 2);
+        let stepped = run(&scene, &Settings { seed: 6, measure: MeasureSwitches { shadow_stepped: true, ..Default::default() }, ..s.clone() }, 2);
+        assert!(walk.counters.shadow_rays > 1000, "{name}: {:?}", walk.counters);
+        assert_eq!(walk.counters.invalid_samples + stepped.counters.invalid_samples, 0);
+        let (worst, mean_z) = agreement(&walk, &stepped);
+        eprintln!("{name}: worst pixel {worst:.2} sigma, mean radiance {mean_z:.2} sigma apart");
+        assert!(worst < 5.5 && mean_z < 4.0, "{name}: worst pixel {worst:.2} sigma, mean {mean_z:.2} sigma");
+    }
+}
+

@@ -16,7 +16,7 @@ mod settings;
 mod tiles;
 
 pub use counters::Counters;
-pub use nee::transmittance;
+pub use nee::{transmittance, transmittance_stepped};
 pub use path::trace;
 pub use settings::{MeasureSwitches, Settings};
 pub use tiles::{render, Image};

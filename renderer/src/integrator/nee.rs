@@ -39,7 +39,9 @@ pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from:
     c.shadow_rays += 1;
     let sray = Ray::new((from.origin)(ls.wi), ls.wi);
     let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-9) } else { f64::INFINITY };
-    let visible = if network {
+    let visible = if network && measure.shadow_stepped {
+        transmittance_stepped(scene, &sray, tmax, &from.spawn_skip, from.cone, rng)
+    } else if network {
         transmittance(scene, &sray, tmax, &from.spawn_skip, from.cone, rng)
     } else if measure.shadow_closest {
         let blocked = scene.intersect_cone(&sray, &from.spawn_skip, from.cone).is_some_and(|h| h.t < tmax && !matches!(h.kind, HitKind::Light(_)));
@@ -57,16 +59,23 @@ pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from:
     Some(beta * f * ls.radiance * (visible * w / lpdf))
 }
 
-/// An estimate of the fraction of light that crosses `ray` up to `tmax`: 0 at an opaque hit,
-/// else the product of A_d(N, ρ) over the aggregated strands crossed (their direct transport; see
-/// [`super::trace`]), estimated by delta tracking: each crossing lets the ray through with
-/// probability A_d and the estimate is 1 if it passes them all, else 0 — unbiased, and the walk
-/// ends at the first crossing that stops it, instead of stepping on until the product is small
-/// (the previous product-then-roulette walk took 1.52× the render time of `aggregated` on
-/// `furball-dense` for 0.0269 against 0.0276 relMSE at 32 spp: renderer README, "Cost of a path
-/// vertex"). Closest-hit steps instead of one any-hit query, so only the methods with aggregated
-/// strands use it.
+/// An estimate (0 or 1) of the fraction of light that crosses `ray` up to `tmax`: 0 at an opaque
+/// hit, else the product of A_d(N, ρ)^c over the aggregated strands crossed (their direct
+/// transport; see [`super::trace`]), by delta tracking: each crossing lets the ray through with
+/// probability A_d^c. One any-hit walk per BVH ([`Scene::transmittance_walk`]), so only the
+/// methods with aggregated strands need it; [`transmittance_stepped`] is the same estimate by one
+/// closest-hit query per crossing, kept to measure what the walk saves (renderer README,
+/// "Cost of a path vertex").
 pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
+    scene.transmittance_walk(ray, tmax, skip, cone, rng)
+}
+
+/// [`transmittance`] by closest-hit steps from crossing to crossing (the walk before the
+/// one-traversal walk; `--measure-shadow-stepped`). Delta tracking ends at the first crossing that
+/// stops the ray, instead of stepping on until the product is small (the product-then-roulette
+/// walk before it took 1.52× the render time of `aggregated` on `furball-dense` for 0.0269 against
+/// 0.0276 relMSE at 32 spp).
+pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
     let mut travelled = 0.0;
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
     loop {

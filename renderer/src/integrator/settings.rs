@@ -28,5 +28,8 @@ pub struct MeasureSwitches {
     /// Shadow rays find the closest hit and build its hit record (what shading work on shadow
     /// rays would start with) instead of an any-hit query.
     pub shadow_closest: bool,
+    /// Shadow rays through aggregates step from crossing to crossing with one closest-hit query
+    /// each, instead of one any-hit walk (the estimate is the same in expectation).
+    pub shadow_stepped: bool,
 }
 

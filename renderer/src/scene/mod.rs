@@ -1,5 +1,5 @@
 //! The built scene: what a ray can meet and what it is made of. The build lives in `build.rs`,
-//! the ray queries in `query.rs`.
+//! the ray queries in `query.rs`, the shadow rays' walk through aggregates in `transmittance.rs`.
 //!
 //! Primitive ids: the BVH numbers fur segments first, then triangles, then spheres; infinite
 //! planes live outside it from [`PLANE_BASE`] on. Invariant: a built scene has at least one light
@@ -7,6 +7,7 @@
 
 mod build;
 mod query;
+mod transmittance;
 
 use crate::accel::Accel;
 use crate::camera::Camera;

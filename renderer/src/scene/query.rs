@@ -7,7 +7,7 @@ use crate::lod::ConeState;
 
 /// A primitive id (BVH id space, or `PLANE_BASE + i`) decoded into its array and index.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Prim {
+pub(super) enum Prim {
     Segment(usize),
     Triangle(usize),
     Sphere(usize),
@@ -16,7 +16,7 @@ enum Prim {
 
 impl Scene {
     #[inline]
-    fn prim(&self, id: u32) -> Prim {
+    pub(super) fn prim(&self, id: u32) -> Prim {
         let nseg = self.strands.segments.len() as u32;
         let ntri = self.surfaces.triangles.len() as u32;
         if id >= PLANE_BASE {
@@ -50,6 +50,17 @@ impl Scene {
         }
     }
 
+    /// The `lod` level of primitive `id` of the scene's BVH: a fur segment there belongs to an
+    /// asset with one built level (0 for everything else).
+    pub(super) fn scene_bvh_level(&self, id: u32) -> u8 {
+        if !self.levels.assets.is_empty() && (id as usize) < self.strands.segments.len() {
+            let ai = self.fur_asset(self.strands.seg_strand[id as usize]);
+            self.levels.assets[ai].single_level.unwrap_or(0)
+        } else {
+            0
+        }
+    }
+
     /// The [`Skip`] for rays leaving the fiber of `hit`.
     pub fn fiber_skip(&self, hit: &Hit) -> Skip {
         let HitKind::Fiber { strand, radius } = hit.kind else {
@@ -67,14 +78,7 @@ impl Scene {
     pub fn intersect_cone(&self, ray: &Ray, skip: &Skip, cone: ConeState) -> Option<Hit> {
         let mut tmax = f64::INFINITY;
         let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip));
-        let mut best_level = 0u8;
-        if let Some(id) = best {
-            // A fur hit in the scene's BVH belongs to an asset with one built level.
-            if !self.levels.assets.is_empty() && (id as usize) < self.strands.segments.len() {
-                let ai = self.fur_asset(self.strands.seg_strand[id as usize]);
-                best_level = self.levels.assets[ai].single_level.unwrap_or(0);
-            }
-        }
+        let mut best_level = best.map_or(0, |id| self.scene_bvh_level(id));
         for a in self.levels.multi_level() {
             let Some((l, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
             if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip)) {
