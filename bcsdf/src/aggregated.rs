@@ -411,6 +411,10 @@ impl AggregatedFrame<'_> {
             }
             let n = e.spline.eval(phi);
             for x in 0..3 {
+                // A lobe below the threshold adds nothing (and is never sampled).
+                if e.a[x] == 0.0 {
+                    continue;
+                }
                 let shape = e.m[x].eval(s, c) * n;
                 v[1 + x].0[ch] = e.a[x] * shape;
                 pdf += self.select[1 + 3 * x + ch] * shape;

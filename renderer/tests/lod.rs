@@ -401,6 +401,7 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
 fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, skip: &renderer::scene::Skip) -> f64 {
     use renderer::scene::HitKind;
     let (mut tr, mut travelled, mut r, mut sk) = (1.0, 0.0, *ray, *skip);
+    let mut entered = renderer::lod::Entered::default();
     loop {
         let Some(h) = scene.intersect(&r, &sk) else { return tr };
         if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
@@ -411,7 +412,8 @@ fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, 
         if n <= 1 {
             return 0.0;
         }
-        tr *= renderer::lod::crossing_transmission(bcsdf::aggregated::direct_transmission(n as f64, rho), h.crossing);
+        tr *= entered.pass_probability(strand, h.exit, bcsdf::aggregated::direct_transmission(n as f64, rho), h.crossing);
+        entered.passed(strand, h.exit);
         travelled += h.t;
         sk = scene.fiber_skip(&h);
         r = renderer::geometry::Ray::new(h.p, r.d);

@@ -6,7 +6,7 @@ use super::counters::Counters;
 use super::mis::power_heuristic;
 use super::settings::MeasureSwitches;
 use crate::geometry::Ray;
-use crate::lod::ConeState;
+use crate::lod::{ConeState, Entered};
 use crate::scene::{Hit, HitKind, Scene, Skip};
 use bcsdf::aggregated::direct_transmission;
 use bcsdf::sampling::Rng;
@@ -76,6 +76,11 @@ pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: Con
 /// walk before it took 1.52× the render time of `aggregated` on `furball-dense` for 0.0269 against
 /// 0.0276 relMSE at 32 spp).
 pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
+    stepped_from(scene, ray, tmax, skip, cone, Entered::default(), rng)
+}
+
+/// [`transmittance_stepped`] for a ray that has already entered (and passed) `entered`.
+pub(crate) fn stepped_from(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, mut entered: Entered, rng: &mut Rng) -> f64 {
     let mut travelled = 0.0;
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
     loop {
@@ -88,14 +93,13 @@ pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, c
         if n <= 1 {
             return 0.0;
         }
-        if rng.uniform() >= crate::lod::crossing_transmission(direct_transmission(n as f64, rho), h.crossing) {
+        if rng.uniform() >= entered.pass_probability(strand, h.exit, direct_transmission(n as f64, rho), h.crossing) {
             return 0.0;
         }
+        entered.passed(strand, h.exit);
         travelled += h.t;
         cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
         sk = scene.fiber_skip(&h);
         r = Ray::new(h.p, r.d);
     }
 }
-
-

@@ -8,7 +8,7 @@ use super::counters::Counters;
 use super::settings::Settings;
 use crate::geometry::Ray;
 use crate::light::{sphere_cone, Light};
-use crate::lod::ConeState;
+use crate::lod::{ConeState, Entered};
 use crate::scene::{HitKind, Scene, Skip};
 use bcsdf::math::PI;
 use bcsdf::sampling::Rng;
@@ -31,6 +31,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
     let mut cone = ConeState::default();
     let mut coarsest_hit = 0u8;
     let mut sees_fur = None;
+    // Aggregates entered on the current straight line (their far walls are no second crossing).
+    let mut entered = Entered::default();
     c.paths += 1;
     c.camera_rays += 1;
     loop {
@@ -82,9 +84,12 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
         let bundle = Bundle::of(scene, &hit, network);
         let mut scatter_scale = 1.0;
         if bundle.n_fibers > 1 {
-            // A ray leaving a bundle it started in crosses only part of it.
-            let pass = crate::lod::crossing_transmission(bundle.a_d, hit.crossing);
+            // A ray leaving a bundle it started in crosses only part of it; one leaving a bundle
+            // it entered on this line has crossed it already.
+            let HitKind::Fiber { strand, .. } = hit.kind else { unreachable!("bundles are fibers") };
+            let pass = entered.pass_probability(strand, hit.exit, bundle.a_d, hit.crossing);
             if rng.uniform() < pass {
+                entered.passed(strand, hit.exit);
                 bounces -= 1;
                 c.pass_throughs += 1;
                 c.extension_rays += 1;
@@ -95,6 +100,7 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
             }
             scatter_scale = 1.0 / (1.0 - bundle.a_d);
         }
+        entered.clear();
         let bsdf = bsdf::at_hit(scene, &hit, -ray.d, bundle, network, &s.measure, c);
         let (origin_for, spawn_skip) = match hit.kind {
             HitKind::Fiber { .. } => (None, scene.fiber_skip(&hit)),

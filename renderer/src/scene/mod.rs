@@ -54,6 +54,10 @@ pub struct Hit {
     /// (ℓ = the distance from its origin, ℓ̄ = the mean chord of a crossing at its inclination;
     /// see [`crate::lod::exit_crossing`]). 1 for everything else.
     pub crossing: f64,
+    /// Aggregated strands: the ray leaves the strand here (its outward-facing wall). A path that
+    /// entered the strand on the same straight line has already been through it: see
+    /// [`crate::lod::Entered`].
+    pub exit: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -107,7 +107,7 @@ impl Scene {
         }
         let t = tmax;
         let p = ray.at(t);
-        let surface = |n, material, prim| Hit { t, p, n, kind: HitKind::Surface, material, h: 0.0, prim, level: 0, crossing: 1.0 };
+        let surface = |n, material, prim| Hit { t, p, n, kind: HitKind::Surface, material, h: 0.0, prim, level: 0, crossing: 1.0, exit: false };
         if let Some((li, centre)) = light_hit {
             return Some(Hit { kind: HitKind::Light(li), ..surface((p - centre).normalized(), 0, NO_PRIM) });
         }
@@ -123,12 +123,12 @@ impl Scene {
                 let fh = seg.intersect(ray, 0.0, f64::INFINITY).filter(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
                 let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
                 let strand = self.strands.seg_strand[i];
-                let crossing = match fh {
+                let (crossing, exit) = match fh {
                     Some(f) if f.normal.dot(ray.d) > 0.0 && self.strands.strand_n.get(strand as usize).is_some_and(|&n| n > 1) => {
                         let radius = seg.r0 as f64 + (seg.r1 as f64 - seg.r0 as f64) * f.v.clamp(0.0, 1.0);
-                        crate::lod::exit_crossing(t, radius, ray.d.dot(f.tangent))
+                        (crate::lod::exit_crossing(t, radius, ray.d.dot(f.tangent)), true)
                     }
-                    _ => 1.0,
+                    _ => (1.0, false),
                 };
                 Hit {
                     t,
@@ -140,6 +140,7 @@ impl Scene {
                     prim: id,
                     level: best_level,
                     crossing,
+                    exit,
                 }
             }
             Prim::Triangle(i) => surface(self.surfaces.triangles[i].normal(), self.surfaces.tri_material[i], id),

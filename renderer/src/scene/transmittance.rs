@@ -21,7 +21,7 @@ use super::query::Prim;
 use super::{Scene, Skip, PLANE_BASE};
 use crate::geometry::Ray;
 use crate::light::Light;
-use crate::lod::{crossing_transmission, exit_crossing, ConeState};
+use crate::lod::{exit_crossing, ConeState, Entered};
 use bcsdf::aggregated::direct_transmission;
 use bcsdf::sampling::Rng;
 
@@ -97,6 +97,7 @@ struct Chain {
     t: f64,
     skip: Skip,
     cone: ConeState,
+    entered: Entered,
 }
 
 enum Verdict {
@@ -124,7 +125,7 @@ impl Scene {
                 }
             }
         }
-        let (mut ray, mut chain) = (*ray, Chain { t: 0.0, skip: *skip, cone });
+        let (mut ray, mut chain) = (*ray, Chain { t: 0.0, skip: *skip, cone, entered: Entered::default() });
         loop {
             let nearest = self.nearest_roots(&ray, tmax, &chain);
             let before = chain.t;
@@ -137,7 +138,7 @@ impl Scene {
                     chain.t = 0.0;
                 }
                 // A full buffer with no crossing in it (every root skipped): step on instead.
-                Verdict::Continue => return crate::integrator::transmittance_stepped(self, &ray, tmax, &chain.skip, chain.cone, rng),
+                Verdict::Continue => return crate::integrator::stepped_from(self, &ray, tmax, &chain.skip, chain.cone, chain.entered, rng),
             }
         }
     }
@@ -207,9 +208,10 @@ fn replay(nearest: &Nearest, chain: &mut Chain, rng: &mut Rng) -> Verdict {
             return Verdict::Stopped;
         }
         let c = if r.outward { exit_crossing(d, r.radius, r.along) } else { 1.0 };
-        if rng.uniform() >= crossing_transmission(direct_transmission(r.n as f64, r.rho), c) {
+        if rng.uniform() >= chain.entered.pass_probability(r.strand, r.outward, direct_transmission(r.n as f64, r.rho), c) {
             return Verdict::Stopped;
         }
+        chain.entered.passed(r.strand, r.outward);
         chain.cone = ConeState { path_len: chain.cone.path_len + d, floor: chain.cone.floor.max(r.level) };
         chain.t = r.t;
         chain.skip = Skip { prim: r.prim, strand: r.strand, strand_t: r.reach };
