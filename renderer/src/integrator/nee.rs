@@ -62,8 +62,9 @@ pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from:
 /// An estimate (0 or 1) of the fraction of light that crosses `ray` up to `tmax`: 0 at an opaque
 /// hit, else the product of A_d(N, ρ)^c over the aggregated strands crossed (their direct
 /// transport; see [`super::trace`]), by delta tracking: each crossing lets the ray through with
-/// probability A_d^c. One any-hit walk per BVH ([`Scene::transmittance_walk`]), so only the
-/// methods with aggregated strands need it; [`transmittance_stepped`] is the same estimate by one
+/// probability A_d^c (1 at the far wall of a strand entered on the way: [`Entered`]). One walk per
+/// BVH ([`Scene::transmittance_walk`]), so only the methods with aggregated strands need it;
+/// [`transmittance_stepped`] is the same estimate by one
 /// closest-hit query per crossing, kept to measure what the walk saves (renderer README,
 /// "Cost of a path vertex").
 pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {

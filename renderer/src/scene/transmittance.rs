@@ -11,8 +11,9 @@
 //! opaque root, so it visits little more than one closest-hit query does. The roots are then
 //! replayed under exactly the rules of a closest-hit step from crossing to crossing
 //! (`integrator::transmittance_stepped`, which one traversal per crossing used to take): the
-//! first trial that fails, or an opaque root, ends the estimate. A ray that passes all its
-//! buffered roots goes on from its last crossing with another walk.
+//! first trial that fails, or an opaque root, ends the estimate; the far wall of a strand the
+//! ray entered on the way passes for certain ([`Entered`], as on a path). A ray that passes all
+//! its buffered roots goes on from its last crossing with another walk.
 //!
 //! The one difference from the steps: with `lod`, each asset's level is chosen once per walk from
 //! the cone state at the walk's origin, where a step chooses again after every crossing.
