@@ -105,6 +105,11 @@ impl Segment {
         self.r0.max(self.r1) as f64
     }
 
+    /// The radius at position `v` ∈ [0, 1] along the segment (clamped there).
+    pub fn radius_at(&self, v: f64) -> f64 {
+        self.r0 as f64 + (self.r1 as f64 - self.r0 as f64) * v.clamp(0.0, 1.0)
+    }
+
     /// Nearest intersection of the lateral surface with `t ∈ (tmin, tmax)`.
     #[inline]
     pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<FiberHit> {

@@ -125,8 +125,7 @@ impl Scene {
                 let strand = self.strands.seg_strand[i];
                 let (crossing, exit) = match fh {
                     Some(f) if f.normal.dot(ray.d) > 0.0 && self.strands.strand_n.get(strand as usize).is_some_and(|&n| n > 1) => {
-                        let radius = seg.r0 as f64 + (seg.r1 as f64 - seg.r0 as f64) * f.v.clamp(0.0, 1.0);
-                        (crate::lod::exit_crossing(t, radius, ray.d.dot(f.tangent)), true)
+                        (crate::lod::exit_crossing(t, seg.radius_at(f.v), ray.d.dot(f.tangent)), true)
                     }
                     _ => (1.0, false),
                 };

@@ -37,7 +37,8 @@ struct Root {
     prim: u32,
     /// The strand, or `NO_PRIM` for surfaces.
     strand: u32,
-    /// Opaque: a surface or a single fiber (N ≤ 1).
+    /// Closes the buffer: nothing beyond it can matter (a surface, or a single fiber the first
+    /// step does not skip).
     opaque: bool,
     /// The ray leaves the strand here (outward-facing wall of an aggregate).
     outward: bool,
@@ -164,11 +165,11 @@ impl Scene {
             let strand = self.strands.seg_strand[i];
             let (n, rho) = self.aggregate_of(strand, id);
             let n = if n > 1 { n } else { 0 };
-            let reach = 4.0 * seg.r0.max(seg.r1) as f64;
+            let reach = 4.0 * seg.max_radius();
             // Both roots: a later step may start inside the segment and leave through the second.
             for h in roots.into_iter().flatten() {
                 let skipped = id == skip.prim || (strand == skip.strand && h.t < skip.strand_t);
-                let radius = seg.r0 as f64 + (seg.r1 as f64 - seg.r0 as f64) * h.v.clamp(0.0, 1.0);
+                let radius = seg.radius_at(h.v);
                 let outward = n > 1 && h.normal.dot(ray.d) > 0.0;
                 // A single fiber closes the buffer unless the first step skips it; a skipped one
                 // stays a root that the replay may accept (and stop at) once the chain has moved
@@ -205,7 +206,8 @@ fn replay(nearest: &Nearest, chain: &mut Chain, rng: &mut Rng) -> Verdict {
         if d <= 0.0 || r.prim == chain.skip.prim || (r.strand == chain.skip.strand && d < chain.skip.strand_t) {
             continue;
         }
-        if r.opaque || r.n == 0 {
+        // Every root that is not an aggregate (N = 0 here) stops the ray once accepted.
+        if r.n == 0 {
             return Verdict::Stopped;
         }
         let c = if r.outward { exit_crossing(d, r.radius, r.along) } else { 1.0 };
