@@ -12,6 +12,8 @@
 //! - `pass-through`: the re-traced ray of a null collision (closest hit from the hit, onward).
 //!
 //! Each figure is per vertex; compare within one run (the machine's load moves absolute times).
+//! `FURLOD_BVH=sah4|obvhs|embree` names the traversal backend (default obvhs; `embree` needs
+//! `--features embree`).
 
 use bcsdf::aggregated::AggregatedFrame;
 use bcsdf::sampling::Rng;
@@ -31,8 +33,13 @@ struct Vertex {
 }
 
 fn build(method: Method) -> Scene {
+    use clap::ValueEnum;
     let l = renderer::load("furball").unwrap();
-    Scene::build_lod(&l.spec, &l.name, &l.base_dir, Default::default(), LodOptions { method, group_size: 8, ..Default::default() }).unwrap()
+    let bvh = match std::env::var("FURLOD_BVH") {
+        Ok(v) => renderer::accel::BvhKind::from_str(&v, true).unwrap_or_else(|e| panic!("FURLOD_BVH={v}: {e}")),
+        Err(_) => Default::default(),
+    };
+    Scene::build_lod(&l.spec, &l.name, &l.base_dir, bvh, LodOptions { method, group_size: 8, ..Default::default() }).unwrap()
 }
 
 /// The fiber hits of camera rays and of one uniformly sampled bounce from each.

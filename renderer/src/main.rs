@@ -646,12 +646,15 @@ fn cmd_bench(a: BvhBenchArgs) -> Result<i32> {
         "bvh_bytes_per_segment": scene.bvh().bytes() as f64 / nseg,
         "geometry_bytes_per_segment": scene.geometry_bytes() as f64 / nseg,
         "primary_closest_rays_per_s": res.primary_per_s,
+        "primary_traversal_rays_per_s": res.primary_traversal_per_s,
         "primary_hit_fraction": res.primary_hit_fraction,
         "secondary_closest_rays_per_s": res.secondary_per_s,
         "shadow_any_hit_rays_per_s": res.shadow_per_s,
         "primary_nodes_per_ray": res.primary_nodes_per_ray,
         "primary_prims_per_ray": res.primary_prims_per_ray,
         "secondary_prims_per_ray": res.secondary_prims_per_ray,
+        "embree_raw_primary_rays_per_s": res.embree_raw_primary_per_s,
+        "embree_raw_secondary_rays_per_s": res.embree_raw_secondary_per_s,
     });
     emit(&(serde_json::to_string_pretty(&v)? + "\n"))?;
     Ok(0)

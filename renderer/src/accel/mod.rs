@@ -1,12 +1,15 @@
 //! The acceleration structure behind [`crate::scene::Scene`]: the `obvhs` crate's compressed
 //! 8-wide BVH (PLOC build, parallel; the default) or our own binned-SAH build collapsed to a
-//! 4-wide BVH ([`sah4`]). `renderer bench-bvh --bvh …` measures both on the same scene.
+//! 4-wide BVH ([`sah4`]), or, with the cargo feature `embree`, Intel Embree 3 with its cone
+//! curves ([`embree`]). `renderer bench-bvh --bvh …` measures each on the same scene.
 
+#[cfg(feature = "embree")]
+pub mod embree;
 pub mod sah4;
 
 pub use sah4::BuildRef;
 use sah4::{Bvh, Bvh4};
-use crate::geometry::Ray;
+use crate::geometry::{Ray, Segment};
 use glam::Vec3A;
 use obvhs::aabb::Aabb;
 use obvhs::cwbvh::builder::build_cwbvh;
@@ -23,12 +26,17 @@ pub enum BvhKind {
     Obvhs,
     /// Our binned-SAH binary build collapsed to 4-wide nodes.
     Sah4,
+    /// Intel Embree 3: its BVH, its cone curves for fur segments (built with `--features embree`).
+    #[cfg(feature = "embree")]
+    Embree,
 }
 
 #[derive(Debug)]
 pub enum Accel {
     Sah4(Bvh4),
     Cw(CwBvh),
+    #[cfg(feature = "embree")]
+    Embree(embree::EmbreeBvh),
 }
 
 struct Prim(Aabb);
@@ -40,11 +48,17 @@ impl Boundable for Prim {
 }
 
 impl Accel {
-    /// Builds over `refs` on the current rayon pool. Primitive ids are `refs[i].id`.
-    pub fn build(refs: Vec<BuildRef>, kind: BvhKind) -> Accel {
+    /// Builds over `refs` on the current rayon pool. Primitive ids are `refs[i].id`; ids below
+    /// `segments.len()` are the fur segments `segments[id]` (which Embree builds from).
+    pub fn build(refs: Vec<BuildRef>, kind: BvhKind, segments: &[Segment]) -> Accel {
         if refs.is_empty() || kind == BvhKind::Sah4 {
             return Accel::Sah4(Bvh4::from_binary(Bvh::build(refs)));
         }
+        #[cfg(feature = "embree")]
+        if kind == BvhKind::Embree {
+            return Accel::Embree(embree::EmbreeBvh::build(&refs, segments));
+        }
+        let _ = segments;
         let prims: Vec<Prim> = refs
             .iter()
             .map(|r| {
@@ -73,6 +87,8 @@ impl Accel {
         match self {
             Accel::Sah4(_) => BvhKind::Sah4,
             Accel::Cw(_) => BvhKind::Obvhs,
+            #[cfg(feature = "embree")]
+            Accel::Embree(_) => BvhKind::Embree,
         }
     }
 
@@ -81,6 +97,8 @@ impl Accel {
         match self {
             Accel::Sah4(b) => &mut b.prims,
             Accel::Cw(c) => &mut c.primitive_indices,
+            #[cfg(feature = "embree")]
+            Accel::Embree(e) => e.prims_mut(),
         }
     }
 
@@ -88,6 +106,9 @@ impl Accel {
         match self {
             Accel::Sah4(b) => b.nodes.len(),
             Accel::Cw(c) => c.nodes.len(),
+            // Embree does not report its nodes.
+            #[cfg(feature = "embree")]
+            Accel::Embree(_) => 0,
         }
     }
 
@@ -98,6 +119,8 @@ impl Accel {
             Accel::Cw(c) => {
                 c.nodes.len() * std::mem::size_of_val(&c.nodes[0]) + c.primitive_indices.len() * 4
             }
+            #[cfg(feature = "embree")]
+            Accel::Embree(e) => e.bytes(),
         }
     }
 
@@ -135,6 +158,8 @@ impl Accel {
                 *tmax = best_t;
                 best
             }
+            #[cfg(feature = "embree")]
+            Accel::Embree(e) => e.closest(ray, tmax, hit),
         }
     }
 
@@ -147,6 +172,8 @@ impl Accel {
                 let oray = Self::oray(ray, tmax);
                 !c.ray_traverse_miss(oray, |_, slot| if hit(c.primitive_indices[slot]) { 0.0 } else { f32::INFINITY })
             }
+            #[cfg(feature = "embree")]
+            Accel::Embree(e) => e.any(ray, tmax, hit),
         }
     }
 }

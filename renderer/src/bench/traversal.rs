@@ -13,6 +13,9 @@ use std::time::Instant;
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct BenchResult {
     pub primary_per_s: f64,
+    /// The same camera rays through the BVH and our primitive tests alone (`Accel::closest`,
+    /// no hit record, no lights or planes): the traversal that `--bvh` chooses.
+    pub primary_traversal_per_s: f64,
     pub primary_hit_fraction: f64,
     pub secondary_per_s: f64,
     pub shadow_per_s: f64,
@@ -21,6 +24,11 @@ pub struct BenchResult {
     pub primary_prims_per_ray: f64,
     /// Mean primitives tested per secondary (closest-hit) ray.
     pub secondary_prims_per_ray: f64,
+    /// `--bvh embree`: Embree's own closest-hit throughput on the same primary and secondary
+    /// rays, its curve roots accepted as they come (no test of ours, no skip rules: secondary
+    /// rays start beyond the same four radii instead).
+    pub embree_raw_primary_per_s: Option<f64>,
+    pub embree_raw_secondary_per_s: Option<f64>,
 }
 
 /// Times `n` camera rays (closest hit), `n` secondary rays in uniform random directions from the
@@ -48,30 +56,22 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
         })
         .collect();
     let primary_s = t0.elapsed().as_secs_f64();
+    let primary_traversal_per_s = rays_per_s(n, 99, |rng, _| {
+        let ray = scene.camera().ray(rng.uniform(), rng.uniform(), 1.0);
+        let mut tmax = f64::INFINITY;
+        scene.bvh().closest(&ray, &mut tmax, |id, tm| scene.test_prim(id, &ray, tm, &Skip::NONE)).is_some()
+    });
     let hits: Vec<(Vec3, Skip)> = hits.into_iter().flatten().collect();
     let frac = hits.len() as f64 / n as f64;
     let secondary = |any: bool| -> f64 {
         if hits.is_empty() {
             return 0.0;
         }
-        let t = Instant::now();
-        let count: usize = (0..nchunks)
-            .into_par_iter()
-            .map(|c| {
-                let mut rng = Rng::for_stream(7, c as u64);
-                let mut k = 0usize;
-                for i in c * chunk..((c + 1) * chunk).min(n) {
-                    let (p, skip) = hits[i % hits.len()];
-                    let d = bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform());
-                    let ray = Ray::new(p, d);
-                    let hit = if any { scene.occluded(&ray, f64::INFINITY, &skip) } else { scene.intersect(&ray, &skip).is_some() };
-                    k += hit as usize;
-                }
-                k
-            })
-            .sum();
-        std::hint::black_box(count);
-        n as f64 / t.elapsed().as_secs_f64().max(1e-9)
+        rays_per_s(n, 7, |rng, i| {
+            let (p, skip) = hits[i % hits.len()];
+            let ray = Ray::new(p, bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform()));
+            if any { scene.occluded(&ray, f64::INFINITY, &skip) } else { scene.intersect(&ray, &skip).is_some() }
+        })
     };
     let (mut nv, mut np) = (0u64, 0u64);
     let mut rng = Rng::new(5);
@@ -85,8 +85,9 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
                 nv += a;
                 np += c;
             }
-            Accel::Cw(_) => {
-                // obvhs does not count nodes; count primitive tests only.
+            _ => {
+                // obvhs and Embree do not count nodes; count primitive tests only (Embree's are
+                // the candidates its curve test hands to ours).
                 scene.bvh().closest(&ray, &mut tmax, |id, tm| {
                     np += 1;
                     scene.test_prim(id, &ray, tm, &Skip::NONE)
@@ -109,13 +110,57 @@ pub fn bench_traversal(scene: &Scene, n: usize) -> BenchResult {
     }
     let secondary_per_s = secondary(false);
     let shadow_per_s = secondary(true);
+    let (embree_raw_primary_per_s, embree_raw_secondary_per_s) = embree_raw(scene, n, &hits);
     BenchResult {
         primary_per_s: n as f64 / primary_s.max(1e-9),
+        primary_traversal_per_s,
         primary_hit_fraction: frac,
         secondary_per_s,
         shadow_per_s,
         primary_nodes_per_ray: nv as f64 / probe as f64,
         primary_prims_per_ray: np as f64 / probe as f64,
         secondary_prims_per_ray: ns as f64 / probe_secondary.max(1) as f64,
+        embree_raw_primary_per_s,
+        embree_raw_secondary_per_s,
     }
+}
+
+/// Embree's own throughput on the rays of [`bench_traversal`] (see
+/// [`BenchResult::embree_raw_primary_per_s`]); `None` for the other backends.
+#[cfg(feature = "embree")]
+fn embree_raw(scene: &Scene, n: usize, hits: &[(Vec3, Skip)]) -> (Option<f64>, Option<f64>) {
+    let Accel::Embree(e) = scene.bvh() else { return (None, None) };
+    let primary = rays_per_s(n, 99, |rng, _| e.closest_raw(&scene.camera().ray(rng.uniform(), rng.uniform(), 1.0), 0.0).is_some());
+    if hits.is_empty() {
+        return (Some(primary), None);
+    }
+    let secondary = rays_per_s(n, 7, |rng, i| {
+        let (p, skip) = hits[i % hits.len()];
+        let d = bcsdf::sampling::uniform_sphere(rng.uniform(), rng.uniform());
+        let tnear = (skip.strand_t as f32).max(1e-6 * scene.scale() as f32);
+        e.closest_raw(&Ray::new(p, d), tnear).is_some()
+    });
+    (Some(primary), Some(secondary))
+}
+
+/// Rays per second of `trace(rng, i)` for rays `i` in 0..n, in chunks of 4096 on the current
+/// rayon pool, each chunk drawing from its own stream of `seed` (the rays of [`bench_traversal`]).
+fn rays_per_s(n: usize, seed: u64, trace: impl Fn(&mut Rng, usize) -> bool + Sync) -> f64 {
+    use rayon::prelude::*;
+    let chunk = 4096;
+    let t = Instant::now();
+    let hits: usize = (0..n.div_ceil(chunk))
+        .into_par_iter()
+        .map(|c| {
+            let mut rng = Rng::for_stream(seed, c as u64);
+            (c * chunk..((c + 1) * chunk).min(n)).filter(|&i| trace(&mut rng, i)).count()
+        })
+        .sum();
+    std::hint::black_box(hits);
+    n as f64 / t.elapsed().as_secs_f64().max(1e-9)
+}
+
+#[cfg(not(feature = "embree"))]
+fn embree_raw(_: &Scene, _: usize, _: &[(Vec3, Skip)]) -> (Option<f64>, Option<f64>) {
+    (None, None)
 }

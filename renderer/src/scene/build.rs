@@ -363,7 +363,7 @@ fn build_bvhs(strands: &mut Strands, surfaces: &Surfaces, levels: &mut lod::Hier
         lo = lo.min(v3(r.min));
         hi = hi.max(v3(r.max));
     }
-    let mut bvh = Accel::build(refs, kind);
+    let mut bvh = Accel::build(refs, kind, &strands.segments);
     if method != Method::Lod {
         strands.reorder_in_leaf_order(&mut bvh, 0..nseg);
     }
@@ -374,7 +374,7 @@ fn build_bvhs(strands: &mut Strands, surfaces: &Surfaces, levels: &mut lod::Hier
         for lev in a.levels.iter_mut().filter(|l| l.built) {
             let tl = Instant::now();
             let range = lev.first_segment as usize..(lev.first_segment + lev.segments) as usize;
-            let mut b = Accel::build(strands.refs(range.clone()), kind);
+            let mut b = Accel::build(strands.refs(range.clone()), kind, &strands.segments);
             strands.reorder_in_leaf_order(&mut b, range);
             lev.bvh = Some(b);
             lev.bvh_build_s = tl.elapsed().as_secs_f64();
