@@ -131,6 +131,22 @@ impl Segment {
         let p1 = v3(self.p1);
         let (r0, r1) = (self.r0 as f64, self.r1 as f64);
         let axis = p1 - p0;
+        // Every point of the cone lies within the larger radius of the axis line, so a ray whose
+        // line passes farther from it misses: most segments a traversal tests are such misses,
+        // and this rejects them without a square root or a division ((w·n)² > r²|n|², n = d × axis,
+        // w from the axis to the ray's point nearest the segment's centre, so that the ray's
+        // distance to the segment does not leak into w·n through the rounding of n). Rays within
+        // 1e-6 rad of parallel to the axis, where n's own rounding matters, go to the exact test.
+        let r_max = r0.max(r1);
+        let n = ray.d.cross(axis);
+        let n2 = n.length_squared();
+        if n2 > 1e-12 * axis.length_squared() {
+            let w = ray.at(((p0 + p1) * 0.5 - ray.o).dot(ray.d)) - p0;
+            let wn = w.dot(n);
+            if wn * wn > r_max * r_max * n2 * (1.0 + 1e-6) {
+                return found;
+            }
+        }
         let len = axis.length();
         // A zero-radius segment, or one shorter than a thousandth of its radius, has no lateral
         // surface: rounding alone would make a tangent zero-radius ray "hit", and a cone that
