@@ -15,7 +15,7 @@
 //! is accepted with the ray shortened to that distance: that is how the walk's buffer
 //! (`scene::transmittance`) narrows the traversal. Where Embree's f32 roots and ours disagree
 //! (a grazing ray, a distance within 1e-5 relative of another root) the result can differ from
-//! the Rust backends; `both_backends_agree_with_embree` measures how often.
+//! the Rust backends; `embree_agrees_with_the_rust_backends` measures how often.
 //!
 //! [`Accel::closest`]: super::Accel::closest
 //! [`Accel::any`]: super::Accel::any
@@ -58,7 +58,7 @@ pub struct EmbreeBvh {
     /// How many of `ids` are curves.
     curves: u32,
     /// The user primitives' boxes (read by Embree's build through the geometry's user data).
-    _boxes: Vec<sys::RTCBounds>,
+    boxes: Vec<sys::RTCBounds>,
 }
 
 impl std::fmt::Debug for EmbreeBvh {
@@ -110,6 +110,7 @@ impl EmbreeBvh {
                 let v = sys::rtcSetNewGeometryBuffer(g, sys::RTCBufferType::VERTEX, 0, sys::RTCFormat::FLOAT4, 16, nv) as *mut [f32; 4];
                 let idx = sys::rtcSetNewGeometryBuffer(g, sys::RTCBufferType::INDEX, 0, sys::RTCFormat::UINT, 4, n) as *mut u32;
                 let flags = sys::rtcSetNewGeometryBuffer(g, sys::RTCBufferType::FLAGS, 0, sys::RTCFormat::UCHAR, 1, n) as *mut u8;
+                assert!(!v.is_null() && !idx.is_null() && !flags.is_null(), "Embree could not allocate the buffers of {n} curves: {:?}", sys::rtcGetDeviceError(dev));
                 let verts = std::slice::from_raw_parts_mut(v, nv);
                 let both = (sys::RTCCurveFlags::NEIGHBOR_LEFT.0 | sys::RTCCurveFlags::NEIGHBOR_RIGHT.0) as u8;
                 for (j, r) in curve_refs.iter().enumerate() {
@@ -144,7 +145,7 @@ impl EmbreeBvh {
             scene
         };
         let ids = curve_refs.iter().chain(user_refs.iter()).map(|r| r.id).collect();
-        EmbreeBvh { scene, ids, curves: curve_refs.len() as u32, _boxes: boxes }
+        EmbreeBvh { scene, ids, curves: curve_refs.len() as u32, boxes }
     }
 
     pub fn prims_mut(&mut self) -> &mut Vec<u32> {
@@ -153,7 +154,7 @@ impl EmbreeBvh {
 
     /// Heap bytes we hold (Embree's own nodes are not reported by its API).
     pub fn bytes(&self) -> usize {
-        self.ids.len() * 4 + self._boxes.len() * std::mem::size_of::<sys::RTCBounds>()
+        self.ids.len() * 4 + self.boxes.len() * std::mem::size_of::<sys::RTCBounds>()
     }
 
     /// Closest hit under the contract of [`super::Accel::closest`].
