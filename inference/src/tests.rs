@@ -9,7 +9,7 @@ use bcsdf::FiberParams;
 use std::collections::BTreeMap;
 
 /// Random weights with the build's domain, deterministic.
-fn random_weights(seed: u64) -> Weights {
+pub(crate) fn random_weights(seed: u64) -> Weights {
     let mut rng = Rng::new(seed);
     let mut v = |n: usize, s: f64| -> Vec<f32> { (0..n).map(|_| ((rng.uniform() * 2.0 - 1.0) * s) as f32).collect() };
     let d = input_domain();

@@ -8,8 +8,8 @@
 //! bit for bit: it only drops the lanes that call would waste.
 //!
 //! - [`portable`]: plain Rust that LLVM auto-vectorises for the baseline target (any CPU);
-//! - `x86`: AVX2+FMA intrinsics, and a variant that uses AVX-512VL's 32 registers for more
-//!   independent chains.
+//! - `x86`: AVX2+FMA intrinsics, and an AVX-512 variant with 512-bit vectors (the same chains,
+//!   the same bits, half the instructions).
 //!
 //! A [`Kernel`] is one path's table of entry points; [`Kernel::new`] is the only code that maps a
 //! [`Path`] to its functions, so adding a path means adding a variant, its table and one arm there.

@@ -1,7 +1,9 @@
 //! Explicit AVX2+FMA kernels: the accumulators live in registers (the auto-vectorised portable
-//! code keeps them in memory), 8 outputs per `__m256`. The AVX-512 variants still use 256-bit
-//! vectors; they only use AVX-512VL's 32 registers for more independent chains. Every function here
-//! either has `target_feature` or is inlined into one that has.
+//! code keeps them in memory), 8 outputs per `__m256`. The AVX-512 variants use 512-bit vectors,
+//! 16 outputs per `__m512` (a hidden layer's 56 outputs in four, the last loaded and stored
+//! masked), with the same chains in the same order as the 256-bit code they replaced, so they
+//! give its bits: a fused multiply-add rounds each element alike at any width (test below). Every
+//! function here either has `target_feature` or is inlined into one that has.
 
 use super::{Kernel, Path};
 use crate::layers::{FiberPrefix, Layers, FIBER_INPUTS, HP, LANES, OP};
@@ -155,10 +157,11 @@ fn raw(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
     raw_body::<1>(m, x)
 }
 
-/// AVX2+FMA with AVX-512VL's 32 ymm registers: two chains per accumulator.
+/// AVX-512: two chains per accumulator, as [`raw`] has one (the 512-bit registers hold them).
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn raw512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
-    raw_body::<2>(m, x)
+    // SAFETY: AVX-512F is enabled for this function.
+    unsafe { z::raw_body::<2>(m, x) }
 }
 
 /// Decoded single inference (decoding vectorised with AVX2 too).
@@ -169,7 +172,8 @@ fn forward(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
 
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn forward512(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OUTPUT_COUNT] {
-    m.decode_row::<true>(&raw_body::<2>(m, x))
+    // SAFETY: AVX-512F is enabled for this function.
+    m.decode_row::<true>(&unsafe { z::raw_body::<2>(m, x) })
 }
 
 /// `L` inferences interleaved: each weight row is read once and used for all `L` inputs, and
@@ -261,13 +265,13 @@ fn lanes(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
     out
 }
 
-/// The same in groups of 4 (AVX-512VL registers).
+/// The same in groups of 4 (512-bit registers: 16 accumulators).
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn lanes512(m: &Layers, x: &[[f32; INPUT_COUNT]; LANES]) -> [[f32; OP]; LANES] {
     let mut out = [[0f32; OP]; LANES];
     for g in 0..LANES / 4 {
-        // SAFETY: AVX2+FMA are enabled for this function.
-        let r = unsafe { raw_multi::<4>(m, &x[4 * g..4 * g + 4]) };
+        // SAFETY: AVX-512F is enabled for this function.
+        let r = unsafe { z::raw_multi_from::<4, 0>(m, &x[4 * g..4 * g + 4], [&m.b1; 4]) };
         out[4 * g..4 * g + 4].copy_from_slice(&r);
     }
     out
@@ -302,11 +306,11 @@ fn lanes3(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OP]; 3] {
     [a[0], a[1], b[0]]
 }
 
-/// 3 raw inferences in one group (21 accumulators, within AVX-512VL's 32 registers).
+/// 3 raw inferences in one group (12 accumulators of 512 bits).
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn lanes3_512(m: &Layers, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OP]; 3] {
-    // SAFETY: AVX2+FMA are enabled for this function.
-    unsafe { raw_multi::<3>(m, x) }
+    // SAFETY: AVX-512F is enabled for this function.
+    unsafe { z::raw_multi_from::<3, 0>(m, x, [&m.b1; 3]) }
 }
 
 #[target_feature(enable = "avx2,fma")]
@@ -334,7 +338,212 @@ fn forward_lanes3_prefixed(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT];
 /// [`forward_lanes3_512`] from a prepared fiber (one group of 3).
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 fn forward_lanes3_prefixed_512(m: &Layers, p: &FiberPrefix, x: &[[f32; INPUT_COUNT]; 3]) -> [[f32; OUTPUT_COUNT]; 3] {
-    // SAFETY: AVX2+FMA are enabled for this function.
-    let r = unsafe { raw_multi_from::<3, FIBER_INPUTS>(m, x, [&p.h[0], &p.h[1], &p.h[2]]) };
+    // SAFETY: AVX-512F is enabled for this function.
+    let r = unsafe { z::raw_multi_from::<3, FIBER_INPUTS>(m, x, [&p.h[0], &p.h[1], &p.h[2]]) };
     [m.decode_row::<true>(&r[0]), m.decode_row::<true>(&r[1]), m.decode_row::<true>(&r[2])]
+}
+
+/// The 512-bit kernels: [`raw_body`], [`raw_multi_from`] and their layers with 16 outputs per
+/// register. Callers enable AVX-512F.
+mod z {
+    use super::*;
+
+    /// The 16 floats of `row` from `16 j` (j < 3), or its last 8 with the upper lanes zero
+    /// (j = 3): a masked load reads nothing beyond the row.
+    #[inline(always)]
+    unsafe fn ld_hidden(row: &[f32; HP], j: usize) -> __m512 {
+        // SAFETY: 16 j + 16 ≤ 48 + 8 = HP for j < 3; the masked load reads elements 48..56 only.
+        unsafe { if j < 3 { _mm512_loadu_ps(row.as_ptr().add(16 * j)) } else { _mm512_maskz_loadu_ps(0x00ff, row.as_ptr().add(48)) } }
+    }
+
+    #[inline(always)]
+    unsafe fn st_hidden(row: &mut [f32; HP], j: usize, v: __m512) {
+        // SAFETY: as in `ld_hidden`.
+        unsafe {
+            if j < 3 {
+                _mm512_storeu_ps(row.as_mut_ptr().add(16 * j), v)
+            } else {
+                _mm512_mask_storeu_ps(row.as_mut_ptr().add(48), 0x00ff, v)
+            }
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn leaky(v: __m512, slope: __m512) -> __m512 {
+        unsafe { _mm512_max_ps(v, _mm512_mul_ps(v, slope)) }
+    }
+
+    /// [`super::raw_body`] in 512-bit registers (the same `P` partial sums in the same order).
+    #[inline(always)]
+    pub(super) unsafe fn raw_body<const P: usize>(m: &Layers, x: &[f32; INPUT_COUNT]) -> [f32; OP] {
+        unsafe {
+            let zin = m.normalise(x);
+            let slope = _mm512_set1_ps(m.slope);
+            let mut h = [0f32; HP];
+            dense_p::<INPUT_COUNT, INPUT_COUNT, P>(&zin, &m.w1, &m.b1, slope, &mut h);
+            let h1 = h;
+            dense_p::<HIDDEN, HP, P>(&h1, &m.w2, &m.b2, slope, &mut h);
+            let mut c = [_mm512_setzero_ps(); 4];
+            c[0] = _mm512_loadu_ps(m.b3.as_ptr());
+            let full = HIDDEN / 4 * 4;
+            for i0 in (0..full).step_by(4) {
+                for (p, cp) in c.iter_mut().enumerate() {
+                    *cp = _mm512_fmadd_ps(_mm512_set1_ps(h[i0 + p]), _mm512_loadu_ps(m.w3[i0 + p].as_ptr()), *cp);
+                }
+            }
+            for i in full..HIDDEN {
+                c[0] = _mm512_fmadd_ps(_mm512_set1_ps(h[i]), _mm512_loadu_ps(m.w3[i].as_ptr()), c[0]);
+            }
+            let mut out = [0f32; OP];
+            _mm512_storeu_ps(out.as_mut_ptr(), _mm512_add_ps(_mm512_add_ps(c[0], c[1]), _mm512_add_ps(c[2], c[3])));
+            out
+        }
+    }
+
+    /// [`super::dense_p`] in 512-bit registers.
+    #[inline(always)]
+    unsafe fn dense_p<const NI: usize, const XW: usize, const P: usize>(x: &[f32; XW], w: &[[f32; HP]; NI], b: &[f32; HP], slope: __m512, out: &mut [f32; HP]) {
+        unsafe {
+            let mut a = [[_mm512_setzero_ps(); 4]; P];
+            for j in 0..4 {
+                a[0][j] = ld_hidden(b, j);
+            }
+            let full = NI / P * P;
+            let mut i = 0;
+            while i < full {
+                for (p, ap) in a.iter_mut().enumerate() {
+                    let xb = _mm512_set1_ps(x[i + p]);
+                    for (j, aj) in ap.iter_mut().enumerate() {
+                        *aj = _mm512_fmadd_ps(xb, ld_hidden(&w[i + p], j), *aj);
+                    }
+                }
+                i += P;
+            }
+            while i < NI {
+                let xb = _mm512_set1_ps(x[i]);
+                for (j, aj) in a[0].iter_mut().enumerate() {
+                    *aj = _mm512_fmadd_ps(xb, ld_hidden(&w[i], j), *aj);
+                }
+                i += 1;
+            }
+            for j in 0..4 {
+                let mut v = a[0][j];
+                for ap in a.iter().skip(1) {
+                    v = _mm512_add_ps(v, ap[j]);
+                }
+                st_hidden(out, j, leaky(v, slope));
+            }
+        }
+    }
+
+    /// [`super::raw_multi_from`] in 512-bit registers.
+    #[inline(always)]
+    pub(super) unsafe fn raw_multi_from<const L: usize, const FROM: usize>(m: &Layers, x: &[[f32; INPUT_COUNT]], init: [&[f32; HP]; L]) -> [[f32; OP]; L] {
+        unsafe {
+            let slope = _mm512_set1_ps(m.slope);
+            let mut zin = [[0f32; INPUT_COUNT]; L];
+            for l in 0..L {
+                zin[l] = m.normalise_from::<FROM>(&x[l]);
+            }
+            let mut h1 = [[0f32; HP]; L];
+            hidden_multi::<INPUT_COUNT, INPUT_COUNT, L, FROM>(&zin, &m.w1, init, slope, &mut h1);
+            let mut h = [[0f32; HP]; L];
+            hidden_multi::<HIDDEN, HP, L, 0>(&h1, &m.w2, [&m.b2; L], slope, &mut h);
+            let mut c = [_mm512_loadu_ps(m.b3.as_ptr()); L];
+            for i in 0..HIDDEN {
+                let w = _mm512_loadu_ps(m.w3[i].as_ptr());
+                for (l, cl) in c.iter_mut().enumerate() {
+                    *cl = _mm512_fmadd_ps(_mm512_set1_ps(h[l][i]), w, *cl);
+                }
+            }
+            let mut out = [[0f32; OP]; L];
+            for l in 0..L {
+                _mm512_storeu_ps(out[l].as_mut_ptr(), c[l]);
+            }
+            out
+        }
+    }
+
+    /// [`super::hidden_multi`] in 512-bit registers.
+    #[inline(always)]
+    unsafe fn hidden_multi<const NI: usize, const XW: usize, const L: usize, const FROM: usize>(
+        x: &[[f32; XW]; L],
+        w: &[[f32; HP]; NI],
+        init: [&[f32; HP]; L],
+        slope: __m512,
+        out: &mut [[f32; HP]; L],
+    ) {
+        unsafe {
+            let mut a = [[_mm512_setzero_ps(); 4]; L];
+            for (al, il) in a.iter_mut().zip(init) {
+                for (j, aj) in al.iter_mut().enumerate() {
+                    *aj = ld_hidden(il, j);
+                }
+            }
+            for i in FROM..NI {
+                for (l, al) in a.iter_mut().enumerate() {
+                    let xb = _mm512_set1_ps(x[l][i]);
+                    for (j, aj) in al.iter_mut().enumerate() {
+                        *aj = _mm512_fmadd_ps(xb, ld_hidden(&w[i], j), *aj);
+                    }
+                }
+            }
+            for (l, al) in a.iter().enumerate() {
+                for (j, aj) in al.iter().enumerate() {
+                    st_hidden(&mut out[l], j, leaky(*aj, slope));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bcsdf::aggregated::domain::sample_input;
+    use bcsdf::sampling::Rng;
+
+    type Pair<T> = [T; 2];
+
+    /// The 256-bit and the 512-bit code on the same inputs: single (two partial sums), four lanes,
+    /// three lanes from a prepared fiber.
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    fn both(m: &Layers, x: &[[f32; INPUT_COUNT]; 4], prefix: [&[f32; HP]; 3]) -> (Pair<[f32; OP]>, Pair<[[f32; OP]; 4]>, Pair<[[f32; OP]; 3]>) {
+        // SAFETY: the features are enabled for this function.
+        unsafe {
+            (
+                [raw_body::<2>(m, &x[0]), z::raw_body::<2>(m, &x[0])],
+                [raw_multi::<4>(m, x), z::raw_multi_from::<4, 0>(m, x, [&m.b1; 4])],
+                [raw_multi_from::<3, FIBER_INPUTS>(m, &x[..3], prefix), z::raw_multi_from::<3, FIBER_INPUTS>(m, &x[..3], prefix)],
+            )
+        }
+    }
+
+    #[test]
+    fn the_512_bit_kernels_give_the_bits_of_the_256_bit_chains() {
+        if !has_avx512() {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        }
+        let m = Layers::from_weights(&crate::tests::random_weights(17));
+        let mut rng = Rng::new(3);
+        let bits = |v: &[f32; OP]| v.map(f32::to_bits);
+        for case in 0..2000 {
+            let mut x: [[f32; INPUT_COUNT]; 4] = std::array::from_fn(|_| sample_input(&mut rng).map(|v| v as f32));
+            if case % 10 == 0 {
+                // Edges: out of the domain, zero, huge.
+                x[0][case / 10 % INPUT_COUNT] = [1e30, -1e30, 0.0, f32::MIN_POSITIVE][case / 10 % 4];
+            }
+            let p: [[f32; HP]; 3] = std::array::from_fn(|l| m.first_layer_prefix::<true>(&x[l]));
+            // SAFETY: AVX-512 was checked above.
+            let (single, four, three) = unsafe { both(&m, &x, [&p[0], &p[1], &p[2]]) };
+            assert_eq!(bits(&single[0]), bits(&single[1]), "case {case}: single");
+            for l in 0..4 {
+                assert_eq!(bits(&four[0][l]), bits(&four[1][l]), "case {case}: lane {l} of 4");
+            }
+            for l in 0..3 {
+                assert_eq!(bits(&three[0][l]), bits(&three[1][l]), "case {case}: lane {l} of 3, prepared");
+            }
+        }
+    }
 }
