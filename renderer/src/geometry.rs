@@ -137,11 +137,14 @@ impl Segment {
         // w from the axis to the ray's point nearest the segment's centre, so that the ray's
         // distance to the segment does not leak into w·n through the rounding of n). Rays within
         // 1e-6 rad of parallel to the axis, where n's own rounding matters, go to the exact test.
+        // (The same re-centred origin as the exact solve below, which reuses it.)
         let r_max = r0.max(r1);
+        let c = (p0 + p1) * 0.5;
+        let mut tc = (c - ray.o).dot(ray.d);
+        let w = ray.at(tc) - p0;
         let n = ray.d.cross(axis);
         let n2 = n.length_squared();
         if n2 > 1e-12 * axis.length_squared() {
-            let w = ray.at(((p0 + p1) * 0.5 - ray.o).dot(ray.d)) - p0;
             let wn = w.dot(n);
             if wn * wn > r_max * r_max * n2 * (1.0 + 1e-6) {
                 return found;
@@ -154,18 +157,16 @@ impl Segment {
         // on the rounding of its f32 end points (`tests --bin stress`, ray–segment: five in 10⁷
         // against a brute-force reference). Grown and aggregated strands never come close: their
         // segments are longer than their radii.
-        if !(len > 1e-3 * r0.max(r1)) || !(r0.max(r1) > 0.0) {
+        if !(len > 1e-3 * r_max) || !(r_max > 0.0) {
             return found;
         }
         let u = axis / len;
         let k = (r1 - r0) / len;
         let d = ray.d;
         let du = d.dot(u);
-        // Re-centre the origin at the point of the ray closest to the segment's centre.
-        let c = (p0 + p1) * 0.5;
-        let mut tc = (c - ray.o).dot(d);
+        // The origin re-centred at the point of the ray closest to the segment's centre (`w`).
         let from = |tc: f64| SegmentQuadratic::at(ray.at(tc) - p0, d, u, du, r0, k);
-        let mut q = from(tc);
+        let mut q = SegmentQuadratic::at(w, d, u, du, r0, k);
         // Near tangency (the two roots closer than rounding can separate: a ray grazing a
         // tapered tip within 1e-8 of its apex) the terms, of the size of the ray's offset from
         // the axis at that point, cancel in the discriminant. Solve again from the ray's closest
