@@ -103,6 +103,9 @@ pub struct FiberMap {
     pub half_photons: [u64; 2],
     /// Exitant energy per lobe class, in [`Lobe::ALL`] order.
     pub lobe_energy: [Rgb; 6],
+    /// The full estimate split by [`LobeGroup`] (row-major like the halves, per incident photon):
+    /// where in the map each kind of light lands, so an error can be traced to its lobes.
+    pub groups: [Vec<Rgb>; LobeGroup::COUNT],
     pub photons: u64,
     /// Standard error of the total exitant energy, from the spread of the per-stream totals.
     pub energy_se: Rgb,
@@ -205,6 +208,39 @@ fn radial(p: Vec3) -> Vec3 {
 fn snap(p: Vec3, r: f64) -> Vec3 {
     let n = radial(p);
     Vec3::new(p.x, n.y * r, n.z * r)
+}
+
+/// The lobes a departure is traced to: the same classes on both sides of the comparison (the
+/// simulator's bookkeeping, [`classify`], and the model's lobes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LobeGroup {
+    /// R, TT, TRT: light that never scattered and left within two internal segments.
+    Unscattered = 0,
+    /// TT^s, TRT^s: light whose first scattering was in the first or second segment.
+    Scattered = 1,
+    /// Everything else (the model's residual lobe).
+    Residual = 2,
+}
+
+impl LobeGroup {
+    pub const COUNT: usize = 3;
+    pub const ALL: [LobeGroup; 3] = [LobeGroup::Unscattered, LobeGroup::Scattered, LobeGroup::Residual];
+
+    pub fn of(lobe: Lobe) -> Self {
+        match lobe {
+            Lobe::R | Lobe::TT | Lobe::TRT => Self::Unscattered,
+            Lobe::TTs | Lobe::TRTs => Self::Scattered,
+            Lobe::Residual => Self::Residual,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Unscattered => "unscattered",
+            Self::Scattered => "scattered",
+            Self::Residual => "residual",
+        }
+    }
 }
 
 /// How one photon left the fiber.
@@ -392,6 +428,7 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
     let nb = s.n_sin * s.n_phi;
     struct Part {
         map: Vec<Rgb>,
+        groups: [Vec<Rgb>; LobeGroup::COUNT],
         lobes: [Rgb; 6],
         dropped: Rgb,
         fixups: u64,
@@ -401,7 +438,14 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
         .into_par_iter()
         .map(|k| {
             let mut rng = Rng::for_stream(s.seed, k);
-            let mut part = Part { map: vec![Rgb::ZERO; nb], lobes: [Rgb::ZERO; 6], dropped: Rgb::ZERO, fixups: 0, photons: 0 };
+            let mut part = Part {
+                map: vec![Rgb::ZERO; nb],
+                groups: std::array::from_fn(|_| vec![Rgb::ZERO; nb]),
+                lobes: [Rgb::ZERO; 6],
+                dropped: Rgb::ZERO,
+                fixups: 0,
+                photons: 0,
+            };
             let n = CHUNK.min(s.photons - k * CHUNK);
             for _ in 0..n {
                 part.photons += 1;
@@ -409,7 +453,9 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
                 match trace(params, s.boundary, s.theta_i, h, &mut rng, &mut part.fixups) {
                     Outcome::Exit(e) => {
                         let (sin_t, phi) = if s.blur { blur(&e, params, &mut rng) } else { (e.dir.x, e.dir.z.atan2(e.dir.y)) };
-                        part.map[bin_of(s.n_sin, s.n_phi, sin_t, phi)] += e.weight;
+                        let bin = bin_of(s.n_sin, s.n_phi, sin_t, phi);
+                        part.map[bin] += e.weight;
+                        part.groups[LobeGroup::of(e.lobe) as usize][bin] += e.weight;
                         part.lobes[e.lobe as usize] += e.weight;
                     }
                     Outcome::Dropped(w) => part.dropped += w,
@@ -435,6 +481,7 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
     let mut halves = [vec![Rgb::ZERO; nb], vec![Rgb::ZERO; nb]];
     let mut counts = [0u64; 2];
     let (mut lobes, mut dropped, mut fixups) = ([Rgb::ZERO; 6], Rgb::ZERO, 0);
+    let mut groups: [Vec<Rgb>; LobeGroup::COUNT] = std::array::from_fn(|_| vec![Rgb::ZERO; nb]);
     for (k, part) in parts.iter().enumerate() {
         let half = k % 2;
         counts[half] += part.photons;
@@ -443,6 +490,11 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
         }
         for (a, &b) in lobes.iter_mut().zip(&part.lobes) {
             *a += b;
+        }
+        for (g, pg) in groups.iter_mut().zip(&part.groups) {
+            for (a, &b) in g.iter_mut().zip(pg) {
+                *a += b;
+            }
         }
         dropped += part.dropped;
         fixups += part.fixups;
@@ -465,6 +517,7 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
         halves,
         half_photons: counts,
         lobe_energy: lobes.map(|l| l * (1.0 / total)),
+        groups: groups.map(|g| g.into_iter().map(|v| v * (1.0 / total)).collect()),
         photons: s.photons,
         energy_se,
         dropped: dropped * (1.0 / total),
@@ -501,6 +554,11 @@ mod tests {
             }
             let lobes = m.lobe_energy.iter().fold(Rgb::ZERO, |a, &b| a + b);
             assert!((lobes.0[0] - m.total().0[0]).abs() < 1e-9);
+            // The groups split the same photons: bin by bin they add up to the full estimate.
+            for (k, v) in m.energy().iter().enumerate() {
+                let sum = m.groups.iter().fold(Rgb::ZERO, |a, g| a + g[k]);
+                assert!((sum - *v).max_channel().abs() < 1e-12 && (*v - sum).max_channel() < 1e-12, "bin {k}: {sum:?} vs {v:?}");
+            }
         }
     }
 

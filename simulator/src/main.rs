@@ -576,6 +576,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 "| preset | κ | θ_i | rel-L2 (R G B) | shape only | noise | beyond noise | energy simulated (± 1 s.e.) | energy model | s |\n|---|---:|---:|---|---|---|---|---|---|---:|\n",
             );
             let mut lobes_table = String::from("| preset | κ | θ_i | lobe energies (green) simulated / model: R, TT, TRT, TT^s, TRT^s, residual |\n|---|---:|---:|---|\n");
+            let mut where_table = String::from(
+                "| preset | κ | θ_i | rel-L2 (G) of the lobe groups' maps: unscattered (R, TT, TRT), scattered (TT^s, TRT^s), residual | shape of the scattered marginals (G): sin θ, φ |\n|---|---:|---:|---|---|\n",
+            );
             let mut reports = Vec::new();
             for (k, (name, p, t)) in cases.iter().enumerate() {
                 let case_start = Instant::now();
@@ -606,6 +609,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
                 let lobes: Vec<String> = (0..6).map(|j| format!("{:.4}/{:.4}", c.lobes_sim[j].0[1], c.lobes_model[j].0[1])).collect();
                 lobes_table.push_str(&format!("| {name} | {:.2} | {deg:.0}° | {} |\n", p.kappa, lobes.join(", ")));
+                where_table.push_str(&format!(
+                    "| {name} | {:.2} | {deg:.0}° | {:.3}, {:.3}, {:.3} | {:.3}, {:.3} |\n",
+                    p.kappa,
+                    c.group_rel_l2[0].0[1],
+                    c.group_rel_l2[1].0[1],
+                    c.group_rel_l2[2].0[1],
+                    c.scattered_marginals[0].0[1],
+                    c.scattered_marginals[1].0[1]
+                ));
                 bar.suspend(|| println!("{} [dropped {:.2e}, fixups {}]", row.trim_end(), sim.dropped.max_channel(), sim.fixups));
                 table.push_str(&row);
                 let mut json = c.to_json();
@@ -642,12 +654,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             bar.finish();
             let secs = start.elapsed().as_secs_f64();
-            println!("{}\n{lobes_table}", table.trim_end());
+            println!("{}\n{lobes_table}\n{where_table}", table.trim_end());
             println!("{} cases in {secs:.1} s on {} threads", cases.len(), rayon::current_num_threads());
             if let Some(dir) = &out {
                 let doc = serde_json::json!({ "command": command, "seconds": secs, "threads": rayon::current_num_threads(), "cases": reports });
                 write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(&doc)?.as_bytes())?;
-                write_atomic(&dir.join("table.md"), format!("`{command}`\n\n{table}\n{lobes_table}").as_bytes())?;
+                write_atomic(&dir.join("table.md"), format!("`{command}`\n\n{table}\n{lobes_table}\n{where_table}").as_bytes())?;
                 println!("wrote {}/report.json, table.md and the maps", dir.display());
             }
         }

@@ -48,3 +48,31 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
         assert!((binned - c.energy_model.0[g]).abs() < 0.01 * c.energy_model.0[g], "θ {theta}: binned {binned}");
     }
 }
+
+/// The scattered lobes' azimuthal shape is the medulla tables' own: when scattered light leaves
+/// the fiber the way the model assumes (at its next boundary hit, unrefracted: `Boundary::ModelExit`,
+/// untilted so R and TT agree too), the φ marginal of TT^s + TRT^s matches the simulated one.
+/// Measured at 2²¹ photons on 40 × 72 bins (seed 1): shape error 0.009 in φ and 0.041 in sin θ,
+/// against 0.122 and 0.065 with the physical boundary, whose refraction and internal reflections
+/// the model leaves out (`docs/single-fiber-model.md`, "Where the error is"). At this test's 2¹⁸
+/// photons on 20 × 36 bins, seeds 1–3 of the CLI gave 0.011–0.014 in φ and 0.041–0.043 in sin θ
+/// (the physical boundary: 0.119–0.122 and 0.061–0.068).
+#[test]
+fn scattered_lobes_keep_the_medulla_tables_shape_when_light_leaves_as_the_model_assumes() {
+    use simulator::fiber::{Boundary, LobeGroup};
+    let p = FiberParams { alpha: 0.0, ..FiberParams::preset("red-fox").unwrap() };
+    let s = FiberSettings { theta_i: 0.0, photons: 1 << 18, seed: 4, n_sin: 20, n_phi: 36, boundary: Boundary::ModelExit, ..Default::default() };
+    let sim = simulate(&p, &s).unwrap();
+    let m = compare::model_map(&FurBcsdf::new(p), 0.0, s.n_sin, s.n_phi, 3);
+    let c = compare::compare(&sim, &m);
+    let g = 1;
+    let [sin_theta, phi] = c.scattered_marginals.map(|v| v.0[g]);
+    assert!(phi < 0.04, "φ marginal of the scattered lobes: shape error {phi}");
+    assert!(sin_theta < 0.06, "sin θ marginal of the scattered lobes: shape error {sin_theta}");
+    // The groups' errors account for the whole map's: their squares add up to it, up to the
+    // overlap of groups in the same bins.
+    let parts: f64 = c.group_rel_l2.iter().map(|v| v.0[g] * v.0[g]).sum();
+    let total = c.rel_l2.0[g] * c.rel_l2.0[g];
+    assert!(parts > 0.5 * total && parts < 2.0 * total, "groups {parts} against the whole {total}");
+    assert!(c.group_rel_l2[LobeGroup::Residual as usize].0[g] < 0.01, "residual {:?}", c.group_rel_l2);
+}

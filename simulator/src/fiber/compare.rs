@@ -7,7 +7,7 @@
 //! for the solid-angle measure). Bins have equal solid angle, so the relative L2 error of the bin
 //! energies is the solid-angle-weighted one over the sphere.
 
-use super::FiberMap;
+use super::{FiberMap, LobeGroup};
 use bcsdf::math::{PI, TAU, safe_sqrt};
 use bcsdf::{FurBcsdf, Rgb, Vec3};
 use rayon::prelude::*;
@@ -20,6 +20,8 @@ pub struct ModelMap {
     /// `FurFrame::albedo()`: the model's own total.
     pub albedo: Rgb,
     pub lobe_energy: [Rgb; 6],
+    /// `energy` split by [`LobeGroup`].
+    pub groups: [Vec<Rgb>; LobeGroup::COUNT],
 }
 
 /// Integrates the model over the (n_sin × n_phi) bins.
@@ -29,23 +31,28 @@ pub fn model_map(model: &FurBcsdf, theta_i: f64, n_sin: usize, n_phi: usize, sub
     let sub = sub.max(1);
     let (ds, dp) = (2.0 / n_sin as f64, TAU / n_phi as f64);
     let weight = ds * dp / (sub * sub) as f64;
-    let energy: Vec<Rgb> = (0..n_sin * n_phi)
+    let per_bin: Vec<[Rgb; LobeGroup::COUNT]> = (0..n_sin * n_phi)
         .into_par_iter()
         .map(|b| {
             let (i, j) = (b / n_phi, b % n_phi);
-            let mut e = Rgb::ZERO;
+            let mut e = [Rgb::ZERO; LobeGroup::COUNT];
             for a in 0..sub {
                 let s = -1.0 + (i as f64 + (a as f64 + 0.5) / sub as f64) * ds;
                 let c = safe_sqrt(1.0 - s * s);
                 for k in 0..sub {
                     let phi = -PI + (j as f64 + (k as f64 + 0.5) / sub as f64) * dp;
-                    e += frame.eval(Vec3::new(s, c * phi.cos(), c * phi.sin()));
+                    let lobes = frame.lobes(Vec3::new(s, c * phi.cos(), c * phi.sin()));
+                    for (lobe, v) in bcsdf::Lobe::ALL.iter().zip(lobes.value) {
+                        e[LobeGroup::of(*lobe) as usize] += v;
+                    }
                 }
             }
-            e * weight
+            e.map(|v| v * weight)
         })
         .collect();
-    ModelMap { energy, albedo: frame.albedo(), lobe_energy: frame.lobe_energies() }
+    let groups: [Vec<Rgb>; LobeGroup::COUNT] = std::array::from_fn(|g| per_bin.iter().map(|b| b[g]).collect());
+    let energy = per_bin.iter().map(|b| b.iter().fold(Rgb::ZERO, |a, &v| a + v)).collect();
+    ModelMap { energy, albedo: frame.albedo(), lobe_energy: frame.lobe_energies(), groups }
 }
 
 fn sum(v: &[Rgb]) -> Rgb {
@@ -80,6 +87,35 @@ pub struct Comparison {
     pub energy_noise: Rgb,
     pub lobes_sim: [Rgb; 6],
     pub lobes_model: [Rgb; 6],
+    /// Where the error is: ‖model − simulated‖ of each [`LobeGroup`]'s map over ‖simulated‖ of the
+    /// whole map (so the groups' squares add up to about `rel_l2`²; they would exactly if the
+    /// groups' errors did not overlap in the bins).
+    pub group_rel_l2: [Rgb; LobeGroup::COUNT],
+    /// Shape-only relative L2 error of the scattered group's marginals in sin θ (over the map's
+    /// rows) and in φ (over its columns): which of the scattered lobes' two factors departs.
+    pub scattered_marginals: [Rgb; 2],
+}
+
+/// The sin θ marginal (sum over φ, per row) and the φ marginal (sum over sin θ, per column).
+pub fn marginals(map: &[Rgb], n_sin: usize, n_phi: usize) -> [Vec<Rgb>; 2] {
+    let mut rows = vec![Rgb::ZERO; n_sin];
+    let mut cols = vec![Rgb::ZERO; n_phi];
+    for (k, &v) in map.iter().enumerate() {
+        rows[k / n_phi] += v;
+        cols[k % n_phi] += v;
+    }
+    [rows, cols]
+}
+
+/// Relative L2 distance of `model` from `reference` after scaling each to unit total per channel.
+pub fn shape_rel_l2(model: &[Rgb], reference: &[Rgb]) -> Rgb {
+    let unit = |v: &[Rgb]| {
+        let t = sum(v);
+        let inv = Rgb(std::array::from_fn(|c| if t.0[c] > 0.0 { 1.0 / t.0[c] } else { 0.0 }));
+        v.iter().map(|&x| x * inv).collect::<Vec<_>>()
+    };
+    let (a, b) = (unit(model), unit(reference));
+    rel_l2(&a, &b, &b)
 }
 
 /// Compares a model map with a simulated map of the same bins.
@@ -93,6 +129,10 @@ pub fn compare(sim: &FiberMap, model: &ModelMap) -> Comparison {
     let shape = rel_l2(&scaled, &g, &g);
     let noise = rel_l2(&sim.halves[0], &sim.halves[1], &g) * 0.5;
     let beyond = Rgb(std::array::from_fn(|c| (rel.0[c] * rel.0[c] - noise.0[c] * noise.0[c]).max(0.0).sqrt()));
+    let group_rel_l2 = std::array::from_fn(|k| rel_l2(&model.groups[k], &sim.groups[k], &g));
+    let scattered = LobeGroup::Scattered as usize;
+    let (ms, ss) = (marginals(&model.groups[scattered], sim.n_sin, sim.n_phi), marginals(&sim.groups[scattered], sim.n_sin, sim.n_phi));
+    let scattered_marginals = [shape_rel_l2(&ms[0], &ss[0]), shape_rel_l2(&ms[1], &ss[1])];
     Comparison {
         rel_l2: rel,
         rel_l2_shape: shape,
@@ -104,6 +144,8 @@ pub fn compare(sim: &FiberMap, model: &ModelMap) -> Comparison {
         energy_noise: sim.energy_se,
         lobes_sim: sim.lobe_energy,
         lobes_model: model.lobe_energy,
+        group_rel_l2,
+        scattered_marginals,
     }
 }
 
@@ -123,6 +165,8 @@ impl Comparison {
             "energy_sim": rgb_json(self.energy_sim), "energy_model": rgb_json(self.energy_model),
             "energy_model_binned": rgb_json(self.energy_model_binned), "energy_noise": rgb_json(self.energy_noise),
             "lobes_sim": lobes(&self.lobes_sim), "lobes_model": lobes(&self.lobes_model),
+            "group_rel_l2": LobeGroup::ALL.iter().map(|g| (g.name().to_string(), rgb_json(self.group_rel_l2[*g as usize]))).collect::<serde_json::Map<_, _>>(),
+            "scattered_marginals_shape": { "sin_theta": rgb_json(self.scattered_marginals[0]), "phi": rgb_json(self.scattered_marginals[1]) },
         })
     }
 }
@@ -139,6 +183,24 @@ mod tests {
             for theta in [0.0, 1.0] {
                 let map = model_map(&m, theta, 40, 72, 3);
                 let (a, b) = (map.albedo, sum(&map.energy));
+                // The lobe groups add up to eval: bins integrated with eval directly agree.
+                let (st, ct) = f64::sin_cos(theta);
+                let frame = m.prepare(Vec3::new(st, ct, 0.0));
+                for k in [0, 37, 1000, 1441, 2879] {
+                    let (i, j) = (k / 72, k % 72);
+                    let mut e = Rgb::ZERO;
+                    for a in 0..3 {
+                        let s = -1.0 + (i as f64 + (a as f64 + 0.5) / 3.0) * (2.0 / 40.0);
+                        let c = safe_sqrt(1.0 - s * s);
+                        for q in 0..3 {
+                            let phi = -PI + (j as f64 + (q as f64 + 0.5) / 3.0) * (TAU / 72.0);
+                            e += frame.eval(Vec3::new(s, c * phi.cos(), c * phi.sin()));
+                        }
+                    }
+                    let e = e * (2.0 / 40.0 * TAU / 72.0 / 9.0);
+                    let v = map.energy[k];
+                    assert!((0..3).all(|c| (e.0[c] - v.0[c]).abs() <= 1e-9 * v.0[c] + 1e-300), "{name} bin {k}: {e:?} vs {v:?}");
+                }
                 for c in 0..3 {
                     assert!((a.0[c] - b.0[c]).abs() < 5e-3 * a.0[c], "{name} θ {theta}: albedo {} binned {}", a.0[c], b.0[c]);
                 }
@@ -152,5 +214,9 @@ mod tests {
         assert_eq!(rel_l2(&a, &a, &a), Rgb::ZERO);
         let b: Vec<Rgb> = a.iter().map(|&x| x * 1.1).collect();
         assert!((rel_l2(&b, &a, &a).0[0] - 0.1).abs() < 1e-12);
+        // Scaling does not change a shape.
+        assert!(shape_rel_l2(&b, &a).max_channel() < 1e-12);
+        let [rows, cols] = marginals(&[Rgb::splat(1.0), Rgb::splat(2.0), Rgb::splat(3.0), Rgb::splat(4.0)], 2, 2);
+        assert_eq!((rows, cols), (vec![Rgb::splat(3.0), Rgb::splat(7.0)], vec![Rgb::splat(4.0), Rgb::splat(6.0)]));
     }
 }
