@@ -247,6 +247,8 @@ impl LobeGroup {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Exit {
     pub dir: Vec3,
+    /// Where it left: on the outer boundary (radius 1).
+    pub pos: Vec3,
     pub weight: Rgb,
     pub lobe: Lobe,
     /// Internal segments between entering and leaving (0 for R): the order p of an unscattered path.
@@ -300,7 +302,7 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
             *fixups += 1;
             out = d - r * (2.0 * d.dot(r));
         }
-        return Outcome::Exit(Exit { dir: out.normalized(), weight: w, lobe: Lobe::R, segments: 0, scattered: false });
+        return Outcome::Exit(Exit { dir: out.normalized(), pos, weight: w, lobe: Lobe::R, segments: 0, scattered: false });
     }
     d = match refract(d, n, 1.0 / p.eta) {
         Some(t) if t.dot(r) < 0.0 => t,
@@ -353,7 +355,7 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
         // At the outer boundary, from inside.
         pos = snap(pos, 1.0);
         if boundary == Boundary::ModelExit && first_scatter.is_some() {
-            return Outcome::Exit(Exit { dir: d, weight: w, lobe: classify(segments, first_scatter), segments, scattered: true });
+            return Outcome::Exit(Exit { dir: d, pos, weight: w, lobe: classify(segments, first_scatter), segments, scattered: true });
         }
         let r = radial(pos);
         let mut n = tilted(r);
@@ -383,8 +385,50 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
                 refract(d, -r, p.eta).filter(|t| t.dot(r) > 0.0).unwrap_or(d)
             }
         };
-        return Outcome::Exit(Exit { dir: out, weight: w, lobe: classify(segments, first_scatter), segments, scattered: first_scatter.is_some() });
+        return Outcome::Exit(Exit { dir: out, pos, weight: w, lobe: classify(segments, first_scatter), segments, scattered: first_scatter.is_some() });
     }
+}
+
+/// Follows light that left the medulla and met the boundary from inside (an [`Exit`] of
+/// [`Boundary::ModelExit`]) through the boundary exactly, for an untilted fiber (α = 0): at each
+/// hit the share 1 − F leaves, refracted, and is handed to `visit` with its weight; the rest is
+/// reflected and crosses cortex, medulla and cortex again to the next hit, and what scatters in the
+/// medulla on the way is not followed but summed into the returned weight (the re-scattered share,
+/// per channel). A diagnostic of the model's exit assumptions (`docs/single-fiber-model.md`,
+/// "Where the error is"), not part of [`trace`].
+pub fn follow_exit(p: &FiberParams, e: &Exit, mut visit: impl FnMut(Vec3, Rgb)) -> Rgb {
+    let sigma_t = p.sigma_ms + p.sigma_ma;
+    let albedo = if sigma_t > 0.0 { p.sigma_ms / sigma_t } else { 0.0 };
+    let (mut d, mut pos, mut w) = (e.dir, snap(e.pos, 1.0), e.weight);
+    let mut rescattered = Rgb::ZERO;
+    for _ in 0..MAX_EVENTS {
+        let n = radial(pos);
+        let cos_in = d.dot(n).clamp(0.0, 1.0);
+        let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
+        let cos_out = if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) };
+        let f = if sin2_out >= 1.0 { 1.0 } else { reflectance(Boundary::Cuticle, cos_out, p) };
+        if f < 1.0 {
+            if let Some(out) = refract(d, -n, p.eta) {
+                visit(out, w * (1.0 - f));
+            }
+        }
+        d = (d - n * (2.0 * cos_in)).normalized();
+        // In to the medulla (if the chord meets it), through it, and out to the next hit.
+        let wall = exit_distance(pos, d, 1.0);
+        let (to_medulla, medulla) = match (p.kappa > 0.0).then(|| entry_distance(pos, d, p.kappa)).flatten() {
+            Some(t) => (t, exit_distance(pos + d * t, d, p.kappa)),
+            None => (wall, 0.0),
+        };
+        let a_in = (p.sigma_ca * -to_medulla).exp();
+        let through = (-sigma_t * medulla).exp();
+        rescattered += w * f * a_in * (albedo * (1.0 - through));
+        w = w * f * (p.sigma_ca * -(wall - medulla)).exp() * through;
+        pos = snap(pos + d * wall, 1.0);
+        if w.max_channel() < 1e-9 * e.weight.max_channel() {
+            break;
+        }
+    }
+    rescattered
 }
 
 /// Convolves an unscattered exit direction with the model's roughness kernel of its lobe: a vMF
@@ -560,6 +604,36 @@ mod tests {
                 assert!((sum - *v).max_channel().abs() < 1e-12 && (*v - sum).max_channel() < 1e-12, "bin {k}: {sum:?} vs {v:?}");
             }
         }
+    }
+
+    #[test]
+    fn following_an_exit_conserves_what_is_not_absorbed() {
+        // Lossless and untilted: what leaves plus what scatters again is what arrived at the
+        // boundary, up to the light still guided when the walk stops; every exit obeys Snell's law
+        // along the axis.
+        let p = FiberParams { alpha: 0.0, ..FiberParams::preset("lossless").unwrap() };
+        let mut rng = Rng::new(11);
+        let (mut fix, mut checked, mut conserved) = (0, 0, 0);
+        while checked < 2_000 {
+            let h = 2.0 * rng.uniform() - 1.0;
+            let Outcome::Exit(e) = trace(&p, Boundary::ModelExit, 0.4, h, &mut rng, &mut fix) else { continue };
+            if !e.scattered {
+                continue;
+            }
+            checked += 1;
+            let mut out = Rgb::ZERO;
+            let again = follow_exit(&p, &e, |d, w| {
+                assert!(d.is_finite() && (d.length() - 1.0).abs() < 1e-9 && w.is_finite(), "{d:?} {w:?}");
+                assert!((d.x - p.eta * e.dir.x).abs() < 1e-9, "axial {} against η × {}", d.x, e.dir.x);
+                out += w;
+            });
+            let total = (out + again).0[0];
+            assert!(total <= e.weight.0[0] * (1.0 + 1e-9), "{total} > {:?}", e.weight);
+            if (total - e.weight.0[0]).abs() < 1e-6 * e.weight.0[0] {
+                conserved += 1;
+            }
+        }
+        assert!(conserved >= 1_980, "{conserved} of {checked} conserved");
     }
 
     #[test]
