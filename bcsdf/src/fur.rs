@@ -12,6 +12,7 @@
 mod accuracy;
 mod directions;
 mod escape;
+mod fingerprint;
 mod longitudinal_terms;
 pub mod quadrature;
 mod table;
@@ -27,6 +28,7 @@ use std::sync::Arc;
 use table::{AzimuthalTable, Row, TABULATED};
 
 pub use accuracy::tabulation_error;
+pub use fingerprint::model_fingerprint;
 pub use table::TableSize;
 
 /// Number of lobes reported by breakdowns, in [`Lobe::ALL`] order.

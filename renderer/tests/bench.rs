@@ -87,6 +87,19 @@ fn bench_writes_every_row_and_reuses_the_ground_truth() {
     // No temporary files are left.
     let tmp = std::fs::read_dir(&dir).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".tmp")).count();
     assert_eq!(tmp, 0);
+    // A ground truth of another single-fiber model is not reused: its sidecar's fingerprint
+    // differs, so the next run renders the ground truth again.
+    // (Both stored copies: the cache's and the one next to the report.)
+    for sidecar in [gt.with_extension("json"), dir.join("ground-truth.json")] {
+        let mut stored: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sidecar).unwrap()).unwrap();
+        assert_eq!(stored["key"]["fiber_model"].as_str().unwrap(), bcsdf::fur::model_fingerprint());
+        stored["key"]["fiber_model"] = serde_json::json!("0123456789abcdef");
+        std::fs::write(&sidecar, serde_json::to_string(&stored).unwrap()).unwrap();
+    }
+    let out = bench(&dir, &["--methods", "reference"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["ground_truth"]["cached"], false);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -20,7 +20,8 @@ use std::path::{Path, PathBuf};
 /// A hash of the running executable: method renders are keyed by the code that made them, so a
 /// rebuilt renderer (a changed grouping rule, say) re-renders instead of reusing stale images and
 /// times. 0 when the executable cannot be read (the cache then keys by version only). Ground
-/// truths are not keyed by it: they are the reference method's, reused across builds on purpose.
+/// truths are not keyed by it: they are the reference method's, reused across builds on purpose,
+/// and keyed instead by the single-fiber model's fingerprint ([`GroundTruthKey::fiber_model`]).
 fn build_identity() -> u64 {
     static ID: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
     *ID.get_or_init(|| std::env::current_exe().and_then(std::fs::read).map(|b| fnv1a(&b)).unwrap_or(0))
@@ -65,6 +66,11 @@ pub struct GroundTruthKey {
     pub half_spp: u32,
     pub half_seeds: [u64; 2],
     pub max_depth: u32,
+    /// [`bcsdf::fur::model_fingerprint`]: the single-fiber model the reference rendered with. A
+    /// ground truth is reused across builds, but not across changes of the model's physics or
+    /// tables (a sidecar from before this field reads as "" and is re-rendered).
+    #[serde(default)]
+    pub fiber_model: String,
 }
 
 impl GroundTruthKey {
@@ -79,8 +85,15 @@ impl GroundTruthKey {
             half_spp: c.gt_half_spp(),
             half_seeds: c.gt_half_seeds(),
             max_depth: c.max_depth,
+            fiber_model: fiber_model_fingerprint().to_string(),
         }
     }
+}
+
+/// [`bcsdf::fur::model_fingerprint`], computed once per process.
+fn fiber_model_fingerprint() -> &'static str {
+    static FINGERPRINT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    FINGERPRINT.get_or_init(bcsdf::fur::model_fingerprint)
 }
 
 /// A stored ground truth's sidecar (`ground-truth.json`): its key and what it cost.
