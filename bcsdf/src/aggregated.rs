@@ -115,7 +115,8 @@ pub struct AggregatedParams {
 
 use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
 use crate::fur::{FurBcsdf, FurFrame};
-use crate::longitudinal::Longitudinal;
+use crate::longitudinal::{LobeWidth, Longitudinal};
+use std::sync::LazyLock;
 use crate::math::{FRAC_PI_2, PI, Rgb, Vec3, safe_sqrt, wrap_angle};
 use crate::params::MIN_ROUGHNESS;
 use crate::sampling::choose;
@@ -220,6 +221,11 @@ pub fn repair(o: &AggregatedOutputs, e_single: f64, a_d: f64) -> (AggregatedOutp
     (out, r)
 }
 
+/// The direct lobe's width, prepared once (it is a constant).
+static DIRECT_WIDTH: LazyLock<LobeWidth> = LazyLock::new(|| LobeWidth::new(BETA_DIRECT));
+/// Stands in for an extended lobe that carries no energy: never evaluated nor sampled.
+static UNUSED_LOBE: LazyLock<Longitudinal> = LazyLock::new(|| Longitudinal::new(0.0, 1.0));
+
 /// One channel's extended lobes, ready to evaluate.
 #[derive(Clone, Copy, Debug)]
 struct Extended {
@@ -301,13 +307,13 @@ impl<'a> AggregatedFrame<'a> {
             let (o, r) = repair(&outputs[c], e_single.0[c], a_d);
             repairs.add(r);
             u.0[c] = o.u;
+            // A lobe below the threshold is neither evaluated nor sampled, so its shape (a sine,
+            // a logarithm and an exponential) is not built either.
+            let a = [o.a_t, o.a_m, o.a_b].map(|a| if a < threshold { 0.0 } else { a });
+            let lobe = |a: f64, theta: f64, beta: f64| if a > 0.0 { Longitudinal::new(theta.sin(), beta) } else { *UNUSED_LOBE };
             Extended {
-                m: [
-                    Longitudinal::new(o.theta_t.sin(), o.beta_t),
-                    Longitudinal::new(o.theta_m.sin(), o.beta_m),
-                    Longitudinal::new(o.theta_b.sin(), o.beta_b),
-                ],
-                a: [o.a_t, o.a_m, o.a_b],
+                m: [lobe(a[0], o.theta_t, o.beta_t), lobe(a[1], o.theta_m, o.beta_m), lobe(a[2], o.theta_b, o.beta_b)],
+                a,
                 spline: AzimuthalSpline::new(o.y),
             }
         });
@@ -315,14 +321,6 @@ impl<'a> AggregatedFrame<'a> {
         // the costly one (a full single-fiber evaluation per direction).
         if (0..3).all(|c| u.0[c] * e_single.0[c] < threshold) {
             u = Rgb::ZERO;
-        }
-        let mut ext = ext;
-        for e in ext.iter_mut() {
-            for a in e.a.iter_mut() {
-                if *a < threshold {
-                    *a = 0.0;
-                }
-            }
         }
         let (sin_o, phi_o) = if wo.is_finite() { (wo.x.clamp(-1.0, 1.0), wo.z.atan2(wo.y)) } else { (0.0, 0.0) };
         let mut select = [0.0; 11];
@@ -343,7 +341,7 @@ impl<'a> AggregatedFrame<'a> {
             sin_o,
             u,
             ext,
-            direct: Longitudinal::new(-sin_o, BETA_DIRECT),
+            direct: Longitudinal::with_width(-sin_o, *DIRECT_WIDTH),
             a_d,
             select,
             repairs,
