@@ -57,6 +57,8 @@ pub enum ShardError {
     Write { path: PathBuf, message: String },
     #[error("no dataset shards given")]
     NoShards,
+    #[error("dataset shard {path}: simulated with single-fiber model {found}, the shards before it with {expected}: a dataset must come from one model (regenerate the older shards)")]
+    MixedFiberModels { path: PathBuf, found: String, expected: String },
 }
 
 /// Provenance recorded in a shard's metadata.
@@ -67,6 +69,10 @@ pub struct ShardInfo {
     pub command: String,
     /// Unix seconds (UTC).
     pub generated_at: u64,
+    /// [`crate::fur::model_fingerprint`] of the single-fiber model the pairs were simulated with
+    /// (None in shards written before it was recorded, and in synthetic ones): a network trained
+    /// on them is of that model, and the renderer warns when its own model differs.
+    pub fiber_model: Option<String>,
 }
 
 /// The simulated maps of a shard's pairs: per pair, the map of its colour channel, symmetrised
@@ -175,6 +181,9 @@ pub fn write_shard(path: &Path, shard: &Shard) -> Result<(), ShardError> {
     meta.insert("seed".to_string(), shard.info.seed.to_string());
     meta.insert("command".to_string(), shard.info.command.clone());
     meta.insert("generated_at".to_string(), shard.info.generated_at.to_string());
+    if let Some(f) = &shard.info.fiber_model {
+        meta.insert("fiber_model".to_string(), f.clone());
+    }
     let bytes = safetensors::serialize(tensors, Some(meta)).map_err(|e| werr(e.to_string()))?;
     write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
 }
@@ -192,6 +201,12 @@ pub fn read_shards(paths: &[PathBuf]) -> Result<Shard, ShardError> {
     let mut all = read_shard(first)?;
     for p in it {
         let s = read_shard(p)?;
+        // One model per dataset; shards that do not say which model keep the whole set unknown.
+        all.info.fiber_model = match (all.info.fiber_model.take(), s.info.fiber_model) {
+            (Some(a), Some(b)) if a != b => return Err(ShardError::MixedFiberModels { path: p.clone(), found: b, expected: a }),
+            (Some(a), Some(_)) => Some(a),
+            _ => None,
+        };
         all.inputs.extend(s.inputs);
         all.targets.extend(s.targets);
         all.fit_error.extend(s.fit_error);
@@ -255,7 +270,7 @@ pub fn parse_shard(path: &Path, bytes: &[u8]) -> Result<Shard, ShardError> {
     let seed = get("seed")?.parse::<u64>().map_err(|e| merr(format!("`seed` is not an integer: {e}")))?;
     let generated_at =
         get("generated_at")?.parse::<u64>().map_err(|e| merr(format!("`generated_at` is not an integer: {e}")))?;
-    let info = ShardInfo { source: get("source")?.clone(), seed, command: get("command")?.clone(), generated_at };
+    let info = ShardInfo { source: get("source")?.clone(), seed, command: get("command")?.clone(), generated_at, fiber_model: meta.get("fiber_model").cloned() };
 
     let inputs = read_f32(path, &st, "inputs", Some(INPUT_COUNT))?;
     let n = inputs.len() / INPUT_COUNT;
@@ -427,7 +442,7 @@ mod tests {
                 }
             }));
         }
-        let info = ShardInfo { source: "shard-test".to_string(), seed, command: command.to_string(), generated_at: 1 };
+        let info = ShardInfo { source: "shard-test".to_string(), seed, command: command.to_string(), generated_at: 1, fiber_model: None };
         Shard { inputs, targets, fit_error: (0..n).map(|i| i as f32 * 1e-3).collect(), maps: None, info }
     }
 
@@ -444,6 +459,27 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("bcsdf-shard-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir.join(name)
+    }
+
+    #[test]
+    fn a_dataset_comes_from_one_fiber_model() {
+        let with = |name: &str, model: Option<&str>| {
+            let path = tmp(name);
+            let mut s = test_shard(8, 5, "models");
+            s.info.fiber_model = model.map(str::to_string);
+            write_shard(&path, &s).unwrap();
+            assert_eq!(read_shard(&path).unwrap().info.fiber_model.as_deref(), model, "round trip");
+            path
+        };
+        let (a, a2, b, old) = (with("fm_a.safetensors", Some("aaaa")), with("fm_a2.safetensors", Some("aaaa")), with("fm_b.safetensors", Some("bbbb")), with("fm_none.safetensors", None));
+        assert_eq!(read_shards(&[a.clone(), a2]).unwrap().info.fiber_model.as_deref(), Some("aaaa"));
+        // A shard that does not say (written before the fingerprint) leaves the set unknown.
+        assert_eq!(read_shards(&[a.clone(), old]).unwrap().info.fiber_model, None);
+        let e = read_shards(&[a, b.clone()]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("dataset shard {}: simulated with single-fiber model bbbb, the shards before it with aaaa: a dataset must come from one model (regenerate the older shards)", b.display())
+        );
     }
 
     #[test]

@@ -102,7 +102,7 @@ pub fn synthetic_shard(n: usize, seed: u64, command: &str) -> Shard {
         targets,
         fit_error: vec![0.0; n],
         maps: None,
-        info: ShardInfo { source: SYNTHETIC_SOURCE.to_string(), seed, command: command.to_string(), generated_at },
+        info: ShardInfo { source: SYNTHETIC_SOURCE.to_string(), seed, command: command.to_string(), generated_at, fiber_model: None },
     }
 }
 

@@ -353,6 +353,9 @@ fn cmd_render(a: RenderArgs) -> Result<i32> {
     }
     let model_info = a.method.uses_network().then(|| renderer::ModelInfo::of(scene.network().model(), a.model.as_deref()));
     if let Some(mi) = &model_info {
+        if let Some(w) = mi.fiber_model_warning().filter(|_| !a.quiet) {
+            eprintln!("{w}");
+        }
         if mi.placeholder && !a.quiet {
             eprintln!("warning: the network ({}) is a placeholder trained on synthetic data; its outputs carry no physical meaning", mi.path);
         }

@@ -210,6 +210,11 @@ pub struct ModelInfo {
     pub training_data_source: String,
     /// Whether the weights' `note` marks them as a placeholder (no physical meaning).
     pub placeholder: bool,
+    /// The weights' `fiber_model` metadata: the single-fiber model their training data was
+    /// simulated with (`bcsdf::fur::model_fingerprint`); empty when they do not say.
+    pub fiber_model: String,
+    /// Whether that is this build's single-fiber model (None when the weights do not say).
+    pub fiber_model_matches: Option<bool>,
 }
 
 impl ModelInfo {
@@ -221,7 +226,21 @@ impl ModelInfo {
             path: path.map_or_else(|| "embedded".to_string(), |p| p.display().to_string()),
             training_data_source: get("training_data_source"),
             placeholder: get("note").contains("PLACEHOLDER"),
+            fiber_model: get("fiber_model"),
+            fiber_model_matches: m.get("fiber_model").map(|f| *f == bcsdf::fur::model_fingerprint()),
         }
+    }
+
+    /// The warning to print when the network was trained on another single-fiber model.
+    pub fn fiber_model_warning(&self) -> Option<String> {
+        (self.fiber_model_matches == Some(false)).then(|| {
+            format!(
+                "warning: the network ({}) was trained on bundles simulated with single-fiber model {}, this build's is {}: its aggregated lobes are of that model, not of the fibers rendered here; regenerate the dataset and retrain (trainer/README.md)",
+                self.path,
+                self.fiber_model,
+                bcsdf::fur::model_fingerprint()
+            )
+        })
     }
 }
 
@@ -313,6 +332,27 @@ mod tests {
 
     fn red_fox() -> Vec<Material> {
         vec![Material::Lambert(bcsdf::Rgb::ONE), Material::Fur(Box::new(bcsdf::FurBcsdf::new(bcsdf::FiberParams::preset("red-fox").unwrap())))]
+    }
+
+    #[test]
+    fn a_network_of_another_fiber_model_is_named_in_a_warning() {
+        let mut w = inference::Weights::from_bytes(inference::DEFAULT_MODEL_BYTES).unwrap();
+        let of = |w: &inference::Weights| ModelInfo::of(&inference::Mlp::from_weights(w), Some(Path::new("net.safetensors")));
+        // Weights that do not say which model they were trained on: nothing to compare.
+        w.metadata.remove("fiber_model");
+        assert_eq!((of(&w).fiber_model_matches, of(&w).fiber_model_warning()), (None, None));
+        w.metadata.insert("fiber_model".into(), bcsdf::fur::model_fingerprint().to_string());
+        assert_eq!((of(&w).fiber_model_matches, of(&w).fiber_model_warning()), (Some(true), None));
+        w.metadata.insert("fiber_model".into(), "0123456789abcdef".into());
+        let info = of(&w);
+        assert_eq!(info.fiber_model_matches, Some(false));
+        assert_eq!(
+            info.fiber_model_warning().unwrap(),
+            format!(
+                "warning: the network (net.safetensors) was trained on bundles simulated with single-fiber model 0123456789abcdef, this build's is {}: its aggregated lobes are of that model, not of the fibers rendered here; regenerate the dataset and retrain (trainer/README.md)",
+                bcsdf::fur::model_fingerprint()
+            )
+        );
     }
 
     #[test]

@@ -323,6 +323,7 @@ pub fn run_shard(dir: &Path, j: u64, s: &DatasetSettings, on_sample: &(dyn Fn() 
         seed: s.seed,
         command: s.command.clone(),
         generated_at: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
+        fiber_model: Some(bcsdf::fur::model_fingerprint().to_string()),
     };
     let to_shard = |v: &Vec<(Pair, Vec<f32>)>| Shard {
         inputs: v.iter().map(|(p, _)| p.0).collect(),

@@ -41,6 +41,10 @@ pub fn model_metadata(data: &Shard, cfg: &TrainConfig, res: &TrainResult, comman
     m.insert("training_data_hash".into(), encode::data_hash(data));
     m.insert("training_data_source".into(), data.info.source.clone());
     m.insert("training_data_rows".into(), data.len().to_string());
+    if let Some(f) = &data.info.fiber_model {
+        // The single-fiber model the data was simulated with: the renderer compares its own.
+        m.insert("fiber_model".into(), f.clone());
+    }
     m.insert("training_command".into(), command.to_string());
     m.insert("seed".into(), cfg.seed.to_string());
     m.insert("val_fraction".into(), cfg.val_fraction.to_string());

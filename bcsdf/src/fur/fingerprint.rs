@@ -17,8 +17,14 @@ const SIN_I: [f64; 3] = [-0.6, 0.05, 0.71];
 const PHI: [f64; 3] = [0.4, 1.9, 3.0];
 
 /// The fingerprint of the fur BCSDF as built: 16 hex digits of a hash of `eval` on every preset at
-/// 36 direction pairs each, and of each lobe's energy at the 4 conditioning directions.
-pub fn model_fingerprint() -> String {
+/// 36 direction pairs each, and of each lobe's energy at the 4 conditioning directions. Computed
+/// once per process (≈ 40 ms: five materials' tables).
+pub fn model_fingerprint() -> &'static str {
+    static FINGERPRINT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    FINGERPRINT.get_or_init(compute)
+}
+
+fn compute() -> String {
     let mut h = 0xcbf2_9ce4_8422_2325u64;
     let mut add = |x: f64| {
         let text = format!("{x:.8e}");
@@ -53,7 +59,7 @@ mod tests {
     fn the_fingerprint_is_stable_and_sees_the_model() {
         let a = model_fingerprint();
         assert_eq!(a.len(), 16);
-        assert_eq!(a, model_fingerprint(), "the same model gives the same fingerprint");
+        assert_eq!(a, compute(), "the same model gives the same fingerprint");
         // The values it hashes move when the model does: a different preset's values differ.
         let m = |name| FurBcsdf::new(FiberParams::preset(name).unwrap()).prepare(Vec3::new(0.27, safe_sqrt(1.0 - 0.27 * 0.27), 0.0)).albedo();
         assert_ne!(format!("{:.8e}", m("red-fox").0[1]), format!("{:.8e}", m("dark").0[1]));

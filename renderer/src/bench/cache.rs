@@ -85,15 +85,9 @@ impl GroundTruthKey {
             half_spp: c.gt_half_spp(),
             half_seeds: c.gt_half_seeds(),
             max_depth: c.max_depth,
-            fiber_model: fiber_model_fingerprint().to_string(),
+            fiber_model: bcsdf::fur::model_fingerprint().to_string(),
         }
     }
-}
-
-/// [`bcsdf::fur::model_fingerprint`], computed once per process.
-fn fiber_model_fingerprint() -> &'static str {
-    static FINGERPRINT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    FINGERPRINT.get_or_init(bcsdf::fur::model_fingerprint)
 }
 
 /// A stored ground truth's sidecar (`ground-truth.json`): its key and what it cost.
