@@ -442,17 +442,23 @@ pub fn blur(e: &Exit, p: &FiberParams, rng: &mut Rng) -> (f64, f64) {
     if e.scattered {
         return (sin_t, phi);
     }
+    if matches!(e.lobe, Lobe::TTs | Lobe::TRTs) {
+        return (sin_t, phi);
+    }
+    let (u1, u2) = (rng.uniform(), rng.uniform());
+    let u = rng.uniform().clamp(1e-300, 1.0 - 1e-16);
+    let width_n = p.beta_n * ((e.segments + 1) as f64).sqrt();
+    let phi = wrap_angle(phi + sample_wrapped_gaussian(u, width_n));
+    // The model's R lobe has its longitudinal width at the azimuth it is evaluated at, so the
+    // width is taken after the azimuthal blur (taking it before made the forward R cone of dark
+    // fur 12 % too wide in θ: 0.063 of rel-L2 beyond noise where the model is exact).
     let width_m = match e.lobe {
-        Lobe::TTs | Lobe::TRTs => return (sin_t, phi),
         Lobe::R => (std::f64::consts::SQRT_2 * p.beta_m * (0.5 * phi).cos().abs()).max(0.25 * p.beta_m),
         Lobe::TT => p.beta_m,
         Lobe::TRT => 1.5 * p.beta_m,
-        Lobe::Residual => 2.0 * p.beta_m,
+        _ => 2.0 * p.beta_m,
     };
-    let width_n = p.beta_n * ((e.segments + 1) as f64).sqrt();
-    let s = Longitudinal::new(sin_t, width_m).sample(rng.uniform(), rng.uniform());
-    let u = rng.uniform().clamp(1e-300, 1.0 - 1e-16);
-    (s, wrap_angle(phi + sample_wrapped_gaussian(u, width_n)))
+    (Longitudinal::new(sin_t, width_m).sample(u1, u2), phi)
 }
 
 /// Runs `s.photons` photons for `params` (validated first) and bins them. Deterministic per seed
