@@ -32,6 +32,27 @@ pub fn ln_bessel_i0(x: f64) -> f64 {
     exponent + factor.ln()
 }
 
+/// The longitudinal width (rad) the fur BCSDF gives an unscattered lobe of a fiber of roughness
+/// `beta_m` at relative azimuth `phi` (`docs/single-fiber-model.md`, "Lobe shapes"): TT β_m,
+/// TRT 1.5 β_m, the residual 2 β_m, and R max(√2 β_m |cos(φ/2)|, β_m/4), which narrows toward
+/// the forward direction; None for the scattered lobes, whose shape is tabulated. The one
+/// definition the model and the physical-fiber comparison's blur share.
+pub fn fur_lobe_width(lobe: crate::Lobe, beta_m: f64, phi: f64) -> Option<f64> {
+    use crate::Lobe;
+    Some(match lobe {
+        Lobe::R => r_lobe_width(beta_m, (0.5 * phi).cos()),
+        Lobe::TT => beta_m,
+        Lobe::TRT => 1.5 * beta_m,
+        Lobe::Residual => 2.0 * beta_m,
+        Lobe::TTs | Lobe::TRTs => return None,
+    })
+}
+
+/// The R lobe's width of [`fur_lobe_width`] from cos(φ/2), for callers that have it already.
+pub fn r_lobe_width(beta_m: f64, cos_half_phi: f64) -> f64 {
+    (std::f64::consts::SQRT_2 * beta_m * cos_half_phi.abs()).max(0.25 * beta_m)
+}
+
 /// A lobe width prepared once: the variance-like v = β² and the log of the normalisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LobeWidth {

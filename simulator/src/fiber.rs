@@ -30,7 +30,7 @@ pub mod compare;
 use crate::medulla::sample_hg;
 use bcsdf::azimuthal::sample_wrapped_gaussian;
 use bcsdf::fresnel::{cuticle_reflectance, fresnel_sp};
-use bcsdf::longitudinal::Longitudinal;
+use bcsdf::longitudinal::{Longitudinal, fur_lobe_width};
 use bcsdf::math::{PI, TAU, safe_sqrt, wrap_angle};
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, Lobe, ParamError, Rgb, Vec3};
@@ -439,10 +439,7 @@ pub fn follow_exit(p: &FiberParams, e: &Exit, mut visit: impl FnMut(Vec3, Rgb)) 
 pub fn blur(e: &Exit, p: &FiberParams, rng: &mut Rng) -> (f64, f64) {
     let sin_t = e.dir.x.clamp(-1.0, 1.0);
     let phi = e.dir.z.atan2(e.dir.y);
-    if e.scattered {
-        return (sin_t, phi);
-    }
-    if matches!(e.lobe, Lobe::TTs | Lobe::TRTs) {
+    if e.scattered || matches!(e.lobe, Lobe::TTs | Lobe::TRTs) {
         return (sin_t, phi);
     }
     let (u1, u2) = (rng.uniform(), rng.uniform());
@@ -452,12 +449,7 @@ pub fn blur(e: &Exit, p: &FiberParams, rng: &mut Rng) -> (f64, f64) {
     // The model's R lobe has its longitudinal width at the azimuth it is evaluated at, so the
     // width is taken after the azimuthal blur (taking it before made the forward R cone of dark
     // fur 12 % too wide in θ: 0.063 of rel-L2 beyond noise where the model is exact).
-    let width_m = match e.lobe {
-        Lobe::R => (std::f64::consts::SQRT_2 * p.beta_m * (0.5 * phi).cos().abs()).max(0.25 * p.beta_m),
-        Lobe::TT => p.beta_m,
-        Lobe::TRT => 1.5 * p.beta_m,
-        _ => 2.0 * p.beta_m,
-    };
+    let width_m = fur_lobe_width(e.lobe, p.beta_m, phi).expect("an unscattered lobe");
     (Longitudinal::new(sin_t, width_m).sample(u1, u2), phi)
 }
 

@@ -5,7 +5,7 @@
 //! this one implementation: the tables replace only the h-integrated azimuthal terms.
 
 use super::LOBE_COUNT;
-use crate::longitudinal::{LobeWidth, Longitudinal};
+use crate::longitudinal::{LobeWidth, Longitudinal, fur_lobe_width, r_lobe_width};
 use crate::math::PI;
 use crate::medulla::{LongitudinalCorners, MedullaProfiles};
 use crate::{FiberParams, Lobe};
@@ -24,13 +24,14 @@ pub(super) struct LongitudinalShape {
 
 impl LongitudinalShape {
     pub(super) fn new(p: &FiberParams) -> Self {
+        let width = |lobe| fur_lobe_width(lobe, p.beta_m, 0.0).expect("an unscattered lobe");
         Self {
             alpha: p.alpha.sin_cos(),
             alpha3: (3.0 * p.alpha).sin_cos(),
             beta_m: p.beta_m,
-            tt: LobeWidth::new(p.beta_m),
-            trt: LobeWidth::new(1.5 * p.beta_m),
-            res: LobeWidth::new(2.0 * p.beta_m),
+            tt: LobeWidth::new(width(Lobe::TT)),
+            trt: LobeWidth::new(width(Lobe::TRT)),
+            res: LobeWidth::new(width(Lobe::Residual)),
         }
     }
 }
@@ -81,8 +82,7 @@ impl LongitudinalTerms {
         let (sa, ca) = self.alpha;
         let c = (0.5 * phi).cos();
         let sin_c = -(self.sin_o - 2.0 * sa * (c * ca * self.cos_o + sa * self.sin_o));
-        let width = (std::f64::consts::SQRT_2 * self.beta_m * c.abs()).max(0.25 * self.beta_m);
-        Longitudinal::new(sin_c, width)
+        Longitudinal::new(sin_c, r_lobe_width(self.beta_m, c))
     }
 
     /// Weight of the medulla's backward profile at relative azimuth φ.
