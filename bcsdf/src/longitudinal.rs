@@ -53,6 +53,13 @@ pub fn r_lobe_width(beta_m: f64, cos_half_phi: f64) -> f64 {
     (std::f64::consts::SQRT_2 * beta_m * cos_half_phi.abs()).max(0.25 * beta_m)
 }
 
+/// The sine of the R lobe's cone centre at relative azimuth φ for light from the latitude with
+/// sine and cosine (`sin_o`, `cos_o`) on scales tilted by α, given as (sin α, cos α), and cos(φ/2)
+/// (`docs/model.md` §1.3): −(sin θ_o − 2 sin α (cos(φ/2) cos α cos θ_o + sin α sin θ_o)).
+pub fn r_cone_sin(sin_o: f64, cos_o: f64, (sin_a, cos_a): (f64, f64), cos_half_phi: f64) -> f64 {
+    -(sin_o - 2.0 * sin_a * (cos_half_phi * cos_a * cos_o + sin_a * sin_o))
+}
+
 /// A lobe width prepared once: the variance-like v = β² and the log of the normalisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LobeWidth {

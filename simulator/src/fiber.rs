@@ -30,7 +30,7 @@ pub mod compare;
 use crate::medulla::sample_hg;
 use bcsdf::azimuthal::sample_wrapped_gaussian;
 use bcsdf::fresnel::{cuticle_reflectance, fresnel_sp};
-use bcsdf::longitudinal::{Longitudinal, fur_lobe_width};
+use bcsdf::longitudinal::{Longitudinal, fur_lobe_width, r_cone_sin};
 use bcsdf::math::{PI, TAU, safe_sqrt, wrap_angle};
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, Lobe, ParamError, Rgb, Vec3};
@@ -431,12 +431,14 @@ pub fn follow_exit(p: &FiberParams, e: &Exit, mut visit: impl FnMut(Vec3, Rgb)) 
     rescattered
 }
 
-/// Convolves an unscattered exit direction with the model's roughness kernel of its lobe: a vMF
-/// latitude draw around its θ (width β_m for TT, 1.5 β_m for TRT, 2 β_m for higher orders, the R
-/// lobe's max(√2 β_m |cos(φ/2)|, β_m/4)) and a wrapped Gaussian around its φ (β_n √(p+1)), the
-/// widths `docs/single-fiber-model.md` gives the model's lobes. Scattered light is left as it is
-/// (the model's scattered lobes have no roughness). Returns (sin θ, φ).
-pub fn blur(e: &Exit, p: &FiberParams, rng: &mut Rng) -> (f64, f64) {
+/// Convolves an unscattered exit direction with the model's roughness kernel of its lobe (the
+/// widths `docs/single-fiber-model.md` gives the model's lobes, [`fur_lobe_width`]): a wrapped
+/// Gaussian around its φ (β_n √(p+1)), then a vMF latitude draw around its θ with the lobe's
+/// width at the blurred φ. For R, whose cone centre the model moves with φ when the scales are
+/// tilted ([`r_cone_sin`]), the centre moves along that cone with the blur. Light arrives from
+/// latitude `theta_i`. Scattered light is left as it is (the model's scattered lobes have no
+/// roughness). Returns (sin θ, φ).
+pub fn blur(e: &Exit, p: &FiberParams, theta_i: f64, rng: &mut Rng) -> (f64, f64) {
     let sin_t = e.dir.x.clamp(-1.0, 1.0);
     let phi = e.dir.z.atan2(e.dir.y);
     if e.scattered || matches!(e.lobe, Lobe::TTs | Lobe::TRTs) {
@@ -445,12 +447,19 @@ pub fn blur(e: &Exit, p: &FiberParams, rng: &mut Rng) -> (f64, f64) {
     let (u1, u2) = (rng.uniform(), rng.uniform());
     let u = rng.uniform().clamp(1e-300, 1.0 - 1e-16);
     let width_n = p.beta_n * ((e.segments + 1) as f64).sqrt();
-    let phi = wrap_angle(phi + sample_wrapped_gaussian(u, width_n));
+    let blurred = wrap_angle(phi + sample_wrapped_gaussian(u, width_n));
     // The model's R lobe has its longitudinal width at the azimuth it is evaluated at, so the
     // width is taken after the azimuthal blur (taking it before made the forward R cone of dark
     // fur 12 % too wide in θ: 0.063 of rel-L2 beyond noise where the model is exact).
-    let width_m = fur_lobe_width(e.lobe, p.beta_m, phi).expect("an unscattered lobe");
-    (Longitudinal::new(sin_t, width_m).sample(u1, u2), phi)
+    let width_m = fur_lobe_width(e.lobe, p.beta_m, blurred).expect("an unscattered lobe");
+    let centre = if e.lobe == Lobe::R {
+        let (so, co) = theta_i.sin_cos();
+        let cone = |phi: f64| r_cone_sin(so, co, p.alpha.sin_cos(), (0.5 * phi).cos());
+        (sin_t + cone(blurred) - cone(phi)).clamp(-1.0, 1.0)
+    } else {
+        sin_t
+    };
+    (Longitudinal::new(centre, width_m).sample(u1, u2), blurred)
 }
 
 /// Runs `s.photons` photons for `params` (validated first) and bins them. Deterministic per seed
@@ -494,7 +503,7 @@ pub fn simulate(params: &FiberParams, s: &FiberSettings) -> Result<FiberMap, Fib
                 let h = 2.0 * rng.uniform() - 1.0;
                 match trace(params, s.boundary, s.theta_i, h, &mut rng, &mut part.fixups) {
                     Outcome::Exit(e) => {
-                        let (sin_t, phi) = if s.blur { blur(&e, params, &mut rng) } else { (e.dir.x, e.dir.z.atan2(e.dir.y)) };
+                        let (sin_t, phi) = if s.blur { blur(&e, params, s.theta_i, &mut rng) } else { (e.dir.x, e.dir.z.atan2(e.dir.y)) };
                         let bin = bin_of(s.n_sin, s.n_phi, sin_t, phi);
                         part.map[bin] += e.weight;
                         part.groups[LobeGroup::of(e.lobe) as usize][bin] += e.weight;
@@ -694,7 +703,7 @@ mod tests {
                         Outcome::Exit(e) => {
                             assert!(e.dir.is_finite() && e.weight.is_finite(), "θ {theta} h {h}: {e:?}");
                             assert!((e.dir.length() - 1.0).abs() < 1e-9, "θ {theta} h {h}: {e:?}");
-                            let (s, phi) = blur(&e, &p, &mut rng);
+                            let (s, phi) = blur(&e, &p, theta, &mut rng);
                             assert!(s.is_finite() && phi.is_finite());
                         }
                         Outcome::Dropped(w) => assert!(w.is_finite()),

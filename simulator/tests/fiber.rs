@@ -2,9 +2,9 @@
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
 //! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-22, the model
-//! with the escape factor and the medulla's transmission table, the blur's R width taken after the
-//! azimuthal blur): the relative L2 error was 0.131–0.134 at θ_i = 0° and 0.163–0.169 at 30° with a
-//! Monte Carlo noise of 0.047–0.053 (0.135–0.138 and 0.166–0.172 with the blur before; before
+//! with the escape factor and the medulla's transmission table, the blur's R lobe taken at the
+//! blurred azimuth): the relative L2 error was 0.129–0.132 at θ_i = 0° and 0.164–0.172 at 30° with a
+//! Monte Carlo noise of 0.045–0.052 (0.135–0.138 and 0.166–0.172 with the blur before; before
 //! the escape factor, when scattered light left at its first boundary hit: 0.387–0.391 and
 //! 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical fiber"). So the bound is
 //! the measured model error rounded up plus three times the noise this run measures: it fails when
@@ -78,25 +78,27 @@ fn scattered_lobes_keep_the_medulla_tables_shape_when_light_leaves_as_the_model_
     assert!(c.group_rel_l2[LobeGroup::Residual as usize].0[g] < 0.01, "residual {:?}", c.group_rel_l2);
 }
 
-/// The hair part of the model is exact up to its lobes' roughness: a clear, untilted fiber
-/// (no medulla, α = 0) leaves nothing between the model and the blurred physical fiber but Monte
-/// Carlo noise. Measured with the CLI at 2²¹ photons (2026-12-22): beyond noise 0.002 (dark) and
-/// 0.000 (red-fox) at 0°; with the blur's old R width (taken before the azimuthal blur) dark at 0°
-/// was 0.063 beyond noise (2²³ photons), which at this test's 2²⁰ photons (noise ≈ 0.027) puts
-/// its rel-L2 near 0.069, above the bound below (≈ 0.055).
+/// The hair part of the model is exact up to its lobes' roughness: a clear fiber (no medulla)
+/// leaves nothing between the model and the blurred physical fiber but Monte Carlo noise, untilted
+/// at 0° and 60° and, for dark fur, with its scales' tilt at 0°. Measured with the CLI at 2²¹
+/// photons (2026-12-22): beyond noise 0.002 (dark, untilted) and 0.000 (red-fox) at 0°, 0.020 for
+/// tilted dark. With the blur's old R lobe (its width taken before the azimuthal blur, its centre
+/// not moved along the cone) untilted dark at 0° was 0.063 beyond noise (2²³ photons), which at
+/// this test's 2²⁰ photons (noise ≈ 0.027) puts its rel-L2 near 0.069, above the bound below
+/// (≈ 0.055).
 #[test]
-fn a_clear_untilted_fiber_agrees_with_the_physical_one_within_noise() {
-    for name in ["dark", "red-fox"] {
-        let p = FiberParams { alpha: 0.0, kappa: 0.0, ..FiberParams::preset(name).unwrap() };
-        let model = FurBcsdf::new(p);
-        for (k, theta) in [0.0, std::f64::consts::FRAC_PI_3].into_iter().enumerate() {
-            let s = FiberSettings { theta_i: theta, photons: 1 << 20, seed: 11 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
-            let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&model, theta, s.n_sin, s.n_phi, 3));
-            let g = 1;
-            let bound = 1.5 * c.noise.0[g] + 0.015;
-            assert!(c.rel_l2.0[g] <= bound, "{name} θ {theta}: rel-L2 {} > {bound} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
-            let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
-            assert!((ratio - 1.0).abs() < 0.01, "{name} θ {theta}: model/simulated energy {ratio}");
-        }
+fn a_clear_fiber_agrees_with_the_physical_one_within_noise() {
+    let half_pi_3 = std::f64::consts::FRAC_PI_3;
+    let cases = [("dark", true, 0.0), ("dark", true, half_pi_3), ("red-fox", true, 0.0), ("red-fox", true, half_pi_3), ("dark", false, 0.0)];
+    for (k, (name, untilted, theta)) in cases.into_iter().enumerate() {
+        let preset = FiberParams::preset(name).unwrap();
+        let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, kappa: 0.0, ..preset };
+        let s = FiberSettings { theta_i: theta, photons: 1 << 20, seed: 11 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
+        let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&FurBcsdf::new(p), theta, s.n_sin, s.n_phi, 3));
+        let g = 1;
+        let bound = 1.5 * c.noise.0[g] + 0.015;
+        assert!(c.rel_l2.0[g] <= bound, "{name} (untilted {untilted}) θ {theta}: rel-L2 {} > {bound} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
+        let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
+        assert!((ratio - 1.0).abs() < 0.01, "{name} (untilted {untilted}) θ {theta}: model/simulated energy {ratio}");
     }
 }

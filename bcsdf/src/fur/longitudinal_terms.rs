@@ -5,7 +5,7 @@
 //! this one implementation: the tables replace only the h-integrated azimuthal terms.
 
 use super::LOBE_COUNT;
-use crate::longitudinal::{LobeWidth, Longitudinal, fur_lobe_width, r_lobe_width};
+use crate::longitudinal::{LobeWidth, Longitudinal, fur_lobe_width, r_cone_sin, r_lobe_width};
 use crate::math::PI;
 use crate::medulla::{LongitudinalCorners, MedullaProfiles};
 use crate::{FiberParams, Lobe};
@@ -79,10 +79,8 @@ impl LongitudinalTerms {
 
     /// The R lobe's longitudinal shape: a cone centred at θ_cone(φ), narrowing toward φ = ±π.
     fn m_r(&self, phi: f64) -> Longitudinal {
-        let (sa, ca) = self.alpha;
         let c = (0.5 * phi).cos();
-        let sin_c = -(self.sin_o - 2.0 * sa * (c * ca * self.cos_o + sa * self.sin_o));
-        Longitudinal::new(sin_c, r_lobe_width(self.beta_m, c))
+        Longitudinal::new(r_cone_sin(self.sin_o, self.cos_o, self.alpha, c), r_lobe_width(self.beta_m, c))
     }
 
     /// Weight of the medulla's backward profile at relative azimuth φ.
