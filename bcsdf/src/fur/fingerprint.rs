@@ -18,7 +18,7 @@ const PHI: [f64; 3] = [0.4, 1.9, 3.0];
 
 /// The fingerprint of the fur BCSDF as built: 16 hex digits of a hash of `eval` on every preset at
 /// 36 direction pairs each, and of each lobe's energy at the 4 conditioning directions. Computed
-/// once per process (≈ 40 ms: five materials' tables).
+/// once per process (21 ms here: five materials' tables).
 pub fn model_fingerprint() -> &'static str {
     static FINGERPRINT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
     FINGERPRINT.get_or_init(compute)
