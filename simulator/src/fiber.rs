@@ -158,6 +158,15 @@ fn reflectance(boundary: Boundary, cos_out: f64, p: &FiberParams) -> f64 {
     }
 }
 
+/// Reflectance for a photon meeting the boundary from inside at `cos_in` to the normal: the
+/// reflectance at the outside angle by Snell's law, 1 beyond the critical angle (the grazing
+/// reflectance is exactly 1).
+fn reflectance_inside(boundary: Boundary, cos_in: f64, p: &FiberParams) -> f64 {
+    let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
+    let cos_out = if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) };
+    reflectance(boundary, cos_out, p)
+}
+
 /// Refracts `d` through a surface of normal `n` facing the incident side (d·n < 0) from index ratio
 /// `ratio` = n_incident / n_transmitted; None on total internal reflection.
 fn refract(d: Vec3, n: Vec3, ratio: f64) -> Option<Vec3> {
@@ -364,9 +373,7 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
             n = r;
         }
         let cos_in = d.dot(n).clamp(0.0, 1.0);
-        let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
-        let cos_out = if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) };
-        if rng.uniform() < reflectance(boundary, cos_out, p) {
+        if rng.uniform() < reflectance_inside(boundary, cos_in, p) {
             let mut back = d - n * (2.0 * cos_in);
             if back.dot(r) > 0.0 {
                 *fixups += 1;
@@ -404,9 +411,7 @@ pub fn follow_exit(p: &FiberParams, e: &Exit, mut visit: impl FnMut(Vec3, Rgb)) 
     for _ in 0..MAX_EVENTS {
         let n = radial(pos);
         let cos_in = d.dot(n).clamp(0.0, 1.0);
-        let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
-        let cos_out = if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) };
-        let f = if sin2_out >= 1.0 { 1.0 } else { reflectance(Boundary::Cuticle, cos_out, p) };
+        let f = reflectance_inside(Boundary::Cuticle, cos_in, p);
         if f < 1.0 {
             if let Some(out) = refract(d, -n, p.eta) {
                 visit(out, w * (1.0 - f));

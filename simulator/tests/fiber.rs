@@ -88,8 +88,8 @@ fn scattered_lobes_keep_the_medulla_tables_shape_when_light_leaves_as_the_model_
 /// (≈ 0.055).
 #[test]
 fn a_clear_fiber_agrees_with_the_physical_one_within_noise() {
-    let half_pi_3 = std::f64::consts::FRAC_PI_3;
-    let cases = [("dark", true, 0.0), ("dark", true, half_pi_3), ("red-fox", true, 0.0), ("red-fox", true, half_pi_3), ("dark", false, 0.0)];
+    let sixty_degrees = std::f64::consts::FRAC_PI_3;
+    let cases = [("dark", true, 0.0), ("dark", true, sixty_degrees), ("red-fox", true, 0.0), ("red-fox", true, sixty_degrees), ("dark", false, 0.0)];
     for (k, (name, untilted, theta)) in cases.into_iter().enumerate() {
         let preset = FiberParams::preset(name).unwrap();
         let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, kappa: 0.0, ..preset };
