@@ -221,6 +221,15 @@ pub fn repair(o: &AggregatedOutputs, e_single: f64, a_d: f64) -> (AggregatedOutp
     (out, r)
 }
 
+/// Removes the direct component from normalised selection weights and normalises the rest.
+fn drop_direct(select: &mut [f64; 11]) {
+    select[10] = 0.0;
+    let total: f64 = select.iter().sum();
+    if total > 0.0 {
+        select.iter_mut().for_each(|s| *s /= total);
+    }
+}
+
 /// The direct lobe's width, prepared once (it is a constant).
 static DIRECT_WIDTH: LazyLock<LobeWidth> = LazyLock::new(|| LobeWidth::new(BETA_DIRECT));
 /// Stands in for an extended lobe that carries no energy: never evaluated nor sampled.
@@ -298,6 +307,17 @@ impl<'a> AggregatedFrame<'a> {
     /// extended lobe in one channel) whose energy is below `threshold` in every channel it has is
     /// neither evaluated nor sampled. 0 keeps everything (the exact model).
     pub fn with_threshold(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3], threshold: f64) -> Self {
+        Self::build(fiber, a_d, wo, outputs, threshold, true)
+    }
+
+    /// `new(..).without_direct()` built in place: what a renderer that decides the direct part as
+    /// null collisions shades with (the same values bit for bit, without moving the 1.4 kB frame
+    /// twice).
+    pub fn scattering(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3]) -> Self {
+        Self::build(fiber, a_d, wo, outputs, SKIP_ENERGY, false)
+    }
+
+    fn build(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3], threshold: f64, direct: bool) -> Self {
         let a_d = if a_d.is_finite() { a_d.clamp(0.0, 1.0) } else { 0.0 };
         let fur = fiber.prepare(wo);
         let e_single = fur.albedo();
@@ -335,6 +355,10 @@ impl<'a> AggregatedFrame<'a> {
         if total > 0.0 {
             select.iter_mut().for_each(|s| *s /= total);
         }
+        if !direct {
+            // Exactly the steps of `without_direct`.
+            drop_direct(&mut select);
+        }
         AggregatedFrame {
             fur,
             phi_o,
@@ -342,7 +366,7 @@ impl<'a> AggregatedFrame<'a> {
             u,
             ext,
             direct: Longitudinal::with_width(-sin_o, *DIRECT_WIDTH),
-            a_d,
+            a_d: if direct { a_d } else { 0.0 },
             select,
             repairs,
         }
@@ -356,11 +380,7 @@ impl AggregatedFrame<'_> {
     /// keep the outputs repaired against the real A_d; their sum is the albedo minus A_d.
     pub fn without_direct(mut self) -> Self {
         self.a_d = 0.0;
-        self.select[10] = 0.0;
-        let total: f64 = self.select.iter().sum();
-        if total > 0.0 {
-            self.select.iter_mut().for_each(|s| *s /= total);
-        }
+        drop_direct(&mut self.select);
         self
     }
 

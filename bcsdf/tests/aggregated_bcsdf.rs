@@ -2,7 +2,7 @@
 
 mod common;
 
-use bcsdf::aggregated::{AggregatedBcsdf, AggregatedOutputs, repair};
+use bcsdf::aggregated::{AggregatedBcsdf, AggregatedFrame, AggregatedOutputs, repair};
 use bcsdf::math::{FRAC_PI_2, PI};
 use bcsdf::sampling::Rng;
 use bcsdf::{FiberParams, FurBcsdf, Rgb, Vec3};
@@ -152,6 +152,27 @@ fn edge_directions_are_finite() {
                 if let Some(s) = frame.sample(u) {
                     assert!(s.wi.is_finite() && s.pdf > 0.0, "{name}");
                 }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_scattering_frame_is_the_frame_without_direct_bit_for_bit() {
+    // `scattering` builds `new(..).without_direct()` in place: same albedo, values, pdfs and
+    // samples to the last bit, at random and at edge directions.
+    let mut rng = Rng::new(28);
+    for (name, agg, out) in cases() {
+        for wo in [random_dir(&mut rng), Vec3::X, -Vec3::X, Vec3::new(f64::NAN, 0.0, 1.0)] {
+            let moved = AggregatedFrame::new(agg.fiber(), agg.a_d(), wo, &out).without_direct();
+            let built = AggregatedFrame::scattering(agg.fiber(), agg.a_d(), wo, &out);
+            assert_eq!(moved.albedo(), built.albedo(), "{name}");
+            assert_eq!(moved.repairs(), built.repairs(), "{name}");
+            for _ in 0..50 {
+                let wi = random_dir(&mut rng);
+                assert_eq!(moved.eval_pdf(wi), built.eval_pdf(wi), "{name}");
+                let u = rng.uniform4();
+                assert_eq!(moved.sample(u).map(|s| (s.wi, s.pdf)), built.sample(u).map(|s| (s.wi, s.pdf)), "{name}");
             }
         }
     }

@@ -2,14 +2,18 @@
 //! (camera hits and one sampled bounce), replayed as single-fiber hits and as aggregated hits.
 //!
 //! - `traversal`: one closest-hit query per recorded ray, on the reference scene (every strand)
-//!   and on the aggregated scene (K = 8), each with its own recorded rays;
+//!   and on the aggregated scene (K = 8), each with its own recorded rays; and on the aggregated
+//!   scene the line query a path makes, which decides the aggregates' null collisions inside the
+//!   traversal;
 //! - `single fiber`: prepare, eval and sample of the fur BCSDF at the aggregated scene's hits;
-//! - `aggregated`: the network (three channels), the frame and its repair, eval and sample of the
+//! - `aggregated`: the network (three channels; per hit, and from the tables of `--inference
+//!   cached`, the command line's default), the frame and its repair, eval and sample of the
 //!   aggregated BCSDF at the same hits;
 //! - `shadow`: the NEE shadow ray (any-hit on the reference; through aggregates on the aggregated
-//!   scene, the one-traversal walk and, for comparison, the closest-hit steps it replaced) toward
+//!   scene, the one any-hit walk and, for comparison, closest-hit steps from wall to wall) toward
 //!   the scene's lamp;
-//! - `pass-through`: the re-traced ray of a null collision (closest hit from the hit, onward).
+//! - `pass-through`: a closest hit from the hit onward, what a null collision cost when paths
+//!   re-traced their ray after it (the line query makes none).
 //!
 //! Each figure is per vertex; compare within one run (the machine's load moves absolute times).
 //! `FURLOD_BVH=sah4|obvhs|embree` names the traversal backend (default obvhs; `embree` needs
@@ -20,10 +24,10 @@ use bcsdf::sampling::Rng;
 use bcsdf::Vec3;
 use criterion::{criterion_group, criterion_main, Criterion};
 use renderer::geometry::Ray;
-use renderer::lod::{ConeState, LodOptions, Method};
+use renderer::lod::{ConeState, InferenceMode, LodOptions, Method};
 use renderer::material::Material;
 use renderer::network::Outputs;
-use renderer::scene::{Hit, HitKind, Scene, Skip};
+use renderer::scene::{Hit, HitKind, Line, PassedWalls, Scene, Skip};
 use std::hint::black_box;
 
 /// A recorded vertex: the ray that found it and its hit.
@@ -33,13 +37,17 @@ struct Vertex {
 }
 
 fn build(method: Method) -> Scene {
+    build_with(method, InferenceMode::Inline)
+}
+
+fn build_with(method: Method, inference: InferenceMode) -> Scene {
     use clap::ValueEnum;
     let l = renderer::load("furball").unwrap();
     let bvh = match std::env::var("FURLOD_BVH") {
         Ok(v) => renderer::accel::BvhKind::from_str(&v, true).unwrap_or_else(|e| panic!("FURLOD_BVH={v}: {e}")),
         Err(_) => Default::default(),
     };
-    Scene::build_lod(&l.spec, &l.name, &l.base_dir, bvh, LodOptions { method, group_size: 8, ..Default::default() }).unwrap()
+    Scene::build_lod(&l.spec, &l.name, &l.base_dir, bvh, LodOptions { method, group_size: 8, inference, ..Default::default() }).unwrap()
 }
 
 /// The fiber hits of camera rays and of one uniformly sampled bounce from each.
@@ -91,6 +99,14 @@ fn bench(c: &mut Criterion) {
     };
     g.bench_function("traversal/reference", |b| b.iter(|| black_box(reference.intersect(&ref_vertices[next(ref_vertices.len())].ray, &Skip::NONE))));
     g.bench_function("traversal/aggregated", |b| b.iter(|| black_box(aggregated.intersect(&agg_vertices[next(agg_vertices.len())].ray, &Skip::NONE))));
+    // What a path's query costs on the aggregated scene: the same rays, every aggregate wall's
+    // null collision decided inside the traversal (no re-traced ray after a pass-through).
+    let mut seeds = Rng::new(11);
+    g.bench_function("traversal/aggregated (line query)", |b| b.iter(|| {
+        let v = &agg_vertices[next(agg_vertices.len())];
+        let mut passed = PassedWalls::default();
+        black_box(aggregated.intersect_line(&Line { ray: v.ray, skip: Skip::NONE }, seeds.next_u64(), ConeState::default(), &mut passed))
+    }));
 
     // Shading inputs at the aggregated scene's hits.
     let shading: Vec<(Vec3, Vec3, u32, u32, f64, f64)> = agg_vertices
@@ -131,20 +147,26 @@ fn bench(c: &mut Criterion) {
         let (v, s) = vertex(next(shading.len()));
         black_box(aggregated.network().outputs(fur(&aggregated, &v.hit), s.2, s.3, s.4, theta(s.0)))
     }));
+    // The command line's default: the network's outputs tabulated over (ρ, θ_i) at scene build.
+    let cached = build_with(Method::Aggregated, InferenceMode::Cached);
+    g.bench_function("aggregated/inference (3 channels, cached)", |b| b.iter(|| {
+        let (v, s) = vertex(next(shading.len()));
+        black_box(cached.network().outputs(fur(&cached, &v.hit), s.2, s.3, s.4, theta(s.0)))
+    }));
     g.bench_function("aggregated/frame + repair", |b| b.iter(|| {
         let i = next(shading.len());
         let (v, s) = vertex(i);
-        black_box(AggregatedFrame::new(fur(&aggregated, &v.hit), s.5, s.0, &outputs[i]).without_direct())
+        black_box(AggregatedFrame::scattering(fur(&aggregated, &v.hit), s.5, s.0, &outputs[i]))
     }));
     g.bench_function("aggregated/frame + eval", |b| b.iter(|| {
         let i = next(shading.len());
         let (v, s) = vertex(i);
-        black_box(AggregatedFrame::new(fur(&aggregated, &v.hit), s.5, s.0, &outputs[i]).without_direct().eval_pdf(s.1))
+        black_box(AggregatedFrame::scattering(fur(&aggregated, &v.hit), s.5, s.0, &outputs[i]).eval_pdf(s.1))
     }));
     g.bench_function("aggregated/frame + sample", |b| b.iter(|| {
         let i = next(shading.len());
         let (v, s) = vertex(i);
-        black_box(AggregatedFrame::new(fur(&aggregated, &v.hit), s.5, s.0, &outputs[i]).without_direct().sample(rng.uniform4()))
+        black_box(AggregatedFrame::scattering(fur(&aggregated, &v.hit), s.5, s.0, &outputs[i]).sample(rng.uniform4()))
     }));
     let shadow = |scene: &Scene, v: &Vertex| -> (Ray, f64, Skip) {
         let to = lamp - v.hit.p;

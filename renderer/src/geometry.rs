@@ -105,6 +105,23 @@ impl Segment {
         self.r0.max(self.r1) as f64
     }
 
+    /// Whether `p` lies strictly inside the segment's solid (within its radius of the axis, between
+    /// its end planes), by a relative margin of 1e-9 so that points on its wall are outside.
+    pub fn contains(&self, p: Vec3) -> bool {
+        let (p0, p1) = (v3(self.p0), v3(self.p1));
+        let axis = p1 - p0;
+        let len2 = axis.length_squared();
+        if !(len2 > 0.0) {
+            return false;
+        }
+        let v = (p - p0).dot(axis) / len2;
+        if !(v > 0.0 && v < 1.0) {
+            return false;
+        }
+        let r = self.radius_at(v) * (1.0 - 1e-9);
+        (p - (p0 + axis * v)).length_squared() < r * r
+    }
+
     /// The radius at position `v` ∈ [0, 1] along the segment (clamped there).
     pub fn radius_at(&self, v: f64) -> f64 {
         self.r0 as f64 + (self.r1 as f64 - self.r0 as f64) * v.clamp(0.0, 1.0)

@@ -3,7 +3,9 @@
 //!
 //! Invariant: `seg_strand` has one entry per segment; `seg_rho` is either empty (nothing is
 //! aggregated: every fiber is single) or has one entry per segment, and then `strand_n` has one
-//! entry per strand. After the BVH build the segments of each BVH are stored in its leaf order.
+//! entry per strand. `seg_prev` and `seg_next` link each segment to its neighbours along its
+//! strand ([`NO_LINK`] at the ends). After the BVH build the segments of each BVH are stored in
+//! its leaf order, and the links follow.
 
 use crate::accel::{Accel, BuildRef};
 use crate::geometry::Segment;
@@ -14,14 +16,26 @@ pub struct Strands {
     pub seg_strand: Vec<u32>,
     pub seg_rho: Vec<f32>,
     pub strand_n: Vec<u32>,
+    pub seg_prev: Vec<u32>,
+    pub seg_next: Vec<u32>,
 }
+
+/// No neighbour: the segment ends its strand.
+pub const NO_LINK: u32 = u32::MAX;
+
+/// How far along its strand [`Strands::inside_near`] looks from a segment, each way.
+const NEAR_LINKS: usize = 32;
 
 impl Strands {
     /// Appends `strands` strands of equal segment count, stored one after the other, numbering
     /// them from `first_strand`.
     pub fn append(&mut self, segs: Vec<Segment>, strands: usize, first_strand: u32) {
         let per = segs.len() / strands.max(1);
+        let base = self.segments.len() as u32;
         self.seg_strand.extend((0..segs.len()).map(|j| first_strand + (j / per.max(1)) as u32));
+        let local = |j: usize| j % per.max(1);
+        self.seg_prev.extend((0..segs.len()).map(|j| if local(j) > 0 { base + j as u32 - 1 } else { NO_LINK }));
+        self.seg_next.extend((0..segs.len()).map(|j| if local(j) + 1 < per && j + 1 < segs.len() { base + j as u32 + 1 } else { NO_LINK }));
         self.segments.extend(segs);
     }
 
@@ -41,9 +55,35 @@ impl Strands {
         }
     }
 
-    /// Heap bytes of the four arrays.
+    /// Whether `p` lies inside the solid of a segment of the strand of segment `seg` near it: `seg`
+    /// itself unless `skip_self`, and its neighbours each way while their bounding spheres hold `p`
+    /// (at most [`NEAR_LINKS`]; a smooth strand does not come back within reach after it has left
+    /// it). Used to tell the strand's own walls from the walls of its segments inside it.
+    pub fn inside_near(&self, seg: usize, p: bcsdf::Vec3, skip_self: bool) -> bool {
+        if !skip_self && self.segments[seg].contains(p) {
+            return true;
+        }
+        for links in [&self.seg_prev, &self.seg_next] {
+            let mut j = links[seg];
+            for _ in 0..NEAR_LINKS {
+                if j == NO_LINK {
+                    break;
+                }
+                let g = &self.segments[j as usize];
+                let (p0, p1) = (crate::geometry::v3(g.p0), crate::geometry::v3(g.p1));
+                let reach = 0.5 * (p1 - p0).length() + g.max_radius();
+                if (p - (p0 + p1) * 0.5).length_squared() <= reach * reach && g.contains(p) {
+                    return true;
+                }
+                j = links[j as usize];
+            }
+        }
+        false
+    }
+
+    /// Heap bytes of the six arrays.
     pub fn bytes(&self) -> usize {
-        self.segments.len() * std::mem::size_of::<Segment>() + self.seg_strand.len() * 4 + self.seg_rho.len() * 4 + self.strand_n.len() * 4
+        self.segments.len() * std::mem::size_of::<Segment>() + (self.seg_strand.len() + self.seg_prev.len() + self.seg_next.len()) * 4 + self.seg_rho.len() * 4 + self.strand_n.len() * 4
     }
 
     /// BVH build references of `segments[range]` (ids = indices).
@@ -67,9 +107,11 @@ impl Strands {
         let mut new_strand = Vec::with_capacity(range.len());
         let mut new_rho = Vec::with_capacity(range.len());
         let has_rho = !self.seg_rho.is_empty();
+        let mut order = Vec::with_capacity(range.len());
         for p in bvh.prims_mut().iter_mut() {
             let i = *p as usize;
             if range.contains(&i) {
+                order.push(i);
                 new_seg.push(self.segments[i]);
                 new_strand.push(self.seg_strand[i]);
                 if has_rho {
@@ -79,6 +121,16 @@ impl Strands {
             }
         }
         debug_assert_eq!(new_seg.len(), range.len());
+        // The links follow (a strand's segments all lie in one range).
+        let mut new_of = vec![NO_LINK; range.len()];
+        for (k, &i) in order.iter().enumerate() {
+            new_of[i - range.start] = (range.start + k) as u32;
+        }
+        let relink = |l: u32| if l != NO_LINK && range.contains(&(l as usize)) { new_of[l as usize - range.start] } else { l };
+        let new_prev: Vec<u32> = order.iter().map(|&i| relink(self.seg_prev[i])).collect();
+        let new_next: Vec<u32> = order.iter().map(|&i| relink(self.seg_next[i])).collect();
+        self.seg_prev[range.clone()].copy_from_slice(&new_prev);
+        self.seg_next[range.clone()].copy_from_slice(&new_next);
         self.segments[range.clone()].copy_from_slice(&new_seg);
         self.seg_strand[range.clone()].copy_from_slice(&new_strand);
         if has_rho {

@@ -360,7 +360,7 @@ fn medulla_probe() {
 #[test]
 fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
     use renderer::geometry::Ray;
-    use renderer::scene::{HitKind, Skip};
+    use renderer::scene::{Crossing, HitKind, Line, Skip};
     // Eight strands: one aggregate at K = 8, nothing overlapping it.
     let src = renderer::builtins::builtin("furball").unwrap().replace("count = 3000", "count = 8");
     let spec = renderer::parse(&src, "one-aggregate").unwrap();
@@ -376,46 +376,89 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
     let side = axis.orthonormal_basis().0;
     let radius = 0.5 * (seg.r0 + seg.r1) as f64;
     let chord = 0.5 * std::f64::consts::PI * radius;
-    // From outside, aimed at the axis: an entering hit, a full crossing.
-    let h = s.intersect(&Ray::new(mid + side * (3.0 * radius), -side), &Skip::NONE).unwrap();
+    let (n, rho) = s.aggregate_of(s.strands().seg_strand[id], id as u32);
+    let a_d = bcsdf::aggregated::direct_transmission(n as f64, rho);
+    assert!(a_d > 0.05 && a_d < 0.95, "A_d = {a_d}");
+    let on_line = |ray: Ray| {
+        let line = Line { ray, skip: Skip::NONE };
+        let h = s.intersect(&ray, &Skip::NONE).unwrap();
+        let c = s.crossing_at(&line, &h, h.t);
+        (h, line, c)
+    };
+    // From outside, aimed at the axis: an entering hit, a full crossing; the far wall of the
+    // same line passes (the entry's A_d was for the chord).
+    let (h, line, c) = on_line(Ray::new(mid + side * (3.0 * radius), -side));
     assert!(matches!(h.kind, HitKind::Fiber { .. }) && h.prim == id as u32, "{h:?}");
-    assert_eq!(h.crossing, 1.0);
-    // From the axis outward: it leaves after about one radius, 2/π of the mean chord.
-    let h = s.intersect(&Ray::new(mid, side), &Skip::NONE).unwrap();
+    assert_eq!(c, Crossing::Pass(a_d));
+    let roots = seg.intersect_both(&line.ray, 0.0, f64::INFINITY);
+    let far_t = roots[1].expect("the far wall").t;
+    assert!((far_t - h.t - 2.0 * radius).abs() < 0.1 * radius, "far wall {} after the entry for R = {radius}", far_t - h.t);
+    let far = renderer::scene::Hit { t: far_t - h.t, p: line.ray.at(far_t), ..h };
+    assert_eq!(s.crossing_at(&line, &far, far_t), Crossing::Pass(1.0));
+    // Whatever wall of the strand the continued line meets next (this segment's far wall
+    // skipped, as after a pass-through) also passes: the line entered the strand from outside.
+    let next_wall = s.intersect(&Ray::new(h.p, -side), &Skip { prim: h.prim, ..Skip::NONE }).unwrap();
+    assert_eq!(s.crossing_at(&line, &next_wall, h.t + next_wall.t), Crossing::Pass(1.0));
+    // The line's origin on the aggregate's wall (a vertex there): the aggregate itself is skipped.
+    let vertex = Line { ray: Ray::new(h.p, -side), skip: s.fiber_skip(&h) };
+    assert_eq!(s.crossing_at(&vertex, &far, far.t), Crossing::Skipped);
+    assert_eq!(s.crossing_at(&vertex, &next_wall, next_wall.t), Crossing::Skipped);
+    // From the axis outward: it leaves after about one radius, 2/π of the mean chord, with A_d^c.
+    let (h, _, c) = on_line(Ray::new(mid, side));
     assert!(h.prim == id as u32, "{h:?}");
     assert!((h.t - radius).abs() < 0.05 * radius, "t = {} for R = {radius}", h.t);
-    assert!((h.crossing - h.t / chord).abs() < 1e-6 && h.crossing > 0.5 && h.crossing < 0.7, "{}", h.crossing);
-    // The eight strands themselves (reference): single fibers are never crossed partially, even
-    // by rays that start inside one.
+    let Crossing::Pass(p) = c else { panic!("{c:?}") };
+    let partial = p.ln() / a_d.ln();
+    assert!((partial - h.t / chord).abs() < 1e-6 && partial > 0.5 && partial < 0.7, "{partial}");
+    // The strand's links survive the BVH's reordering: the middle of the next segment's axis is
+    // inside the strand near this segment, this segment's own middle only when it counts itself,
+    // a point three radii off the axis in neither case.
+    let no = renderer::strands::NO_LINK;
+    let (next, back) = match s.strands().seg_next[id] {
+        l if l != no => (l, &s.strands().seg_prev),
+        _ => (s.strands().seg_prev[id], &s.strands().seg_next),
+    };
+    assert_ne!(next, no);
+    let g = s.strands().segments[next as usize];
+    assert_eq!(back[next as usize], id as u32);
+    assert_eq!(s.strands().seg_strand[next as usize], s.strands().seg_strand[id]);
+    assert!(s.strands().inside_near(id, (v(g.p0) + v(g.p1)) * 0.5, true));
+    assert!(!s.strands().inside_near(id, mid, true) && s.strands().inside_near(id, mid, false));
+    assert!(!s.strands().inside_near(id, mid + side * (3.0 * radius), false));
+    // The eight strands themselves (reference): single fibers stop a line, even one that starts
+    // inside one.
     let r = Scene::build_lod(&spec, "one-aggregate", std::path::Path::new("."), BvhKind::default(), lod(Method::Reference)).unwrap();
     for g in &r.strands().segments {
         let c = (v(g.p0) + v(g.p1)) * 0.5;
         let out = (v(g.p1) - v(g.p0)).normalized().orthonormal_basis().0;
-        let h = r.intersect(&Ray::new(c, out), &Skip::NONE).unwrap();
-        assert_eq!(h.crossing, 1.0);
+        let ray = Ray::new(c, out);
+        let h = r.intersect(&ray, &Skip::NONE).unwrap();
+        assert_eq!(r.crossing_at(&Line { ray, skip: Skip::NONE }, &h, h.t), Crossing::Opaque);
     }
 }
 
-/// The product of A_d over every aggregate a ray crosses before `tmax` (0 at an opaque hit): what
-/// the shadow-ray estimator must average to, walked deterministically.
+/// The product of the pass probabilities of every wall a ray meets before `tmax`, in order (0 at
+/// an opaque hit): what the shadow-ray walk, which decides them in traversal order, must average
+/// to.
 fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, skip: &renderer::scene::Skip) -> f64 {
-    use renderer::scene::HitKind;
+    use renderer::scene::{Crossing, HitKind, Line, Skip};
+    let line = Line { ray: *ray, skip: *skip };
     let (mut tr, mut travelled, mut r, mut sk) = (1.0, 0.0, *ray, *skip);
-    let mut entered = renderer::lod::Entered::default();
     loop {
         let Some(h) = scene.intersect(&r, &sk) else { return tr };
         if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
             return tr;
         }
-        let HitKind::Fiber { strand, .. } = h.kind else { return 0.0 };
-        let (n, rho) = scene.aggregate_of(strand, h.prim);
-        if n <= 1 {
+        if !matches!(h.kind, HitKind::Fiber { .. }) {
             return 0.0;
         }
-        tr *= entered.pass_probability(strand, h.exit, bcsdf::aggregated::direct_transmission(n as f64, rho), h.crossing);
-        entered.passed(strand, h.exit);
+        match scene.crossing_at(&line, &h, travelled + h.t) {
+            Crossing::Opaque => return 0.0,
+            Crossing::Pass(p) => tr *= p,
+            Crossing::Skipped => {}
+        }
         travelled += h.t;
-        sk = scene.fiber_skip(&h);
+        sk = Skip { prim: h.prim, ..Skip::NONE };
         r = renderer::geometry::Ray::new(h.p, r.d);
     }
 }
@@ -451,6 +494,75 @@ fn shadow_transmittance_estimates_are_unbiased() {
         assert!((mean - exact).abs() < 4.5 * sd + 1e-3, "ray {tested}: mean {mean} vs exact {exact} (sd {sd})");
     }
     assert!(several > 3, "only {several} rays cross enough fur to test the product");
+}
+
+/// The walls of a line in order, with their pass probabilities, up to its first opaque hit (its
+/// distance, or infinity): the ordered steps a path made before its line query.
+fn ordered_walls(scene: &Scene, ray: &renderer::geometry::Ray, skip: &renderer::scene::Skip) -> (Vec<(f64, f64)>, f64) {
+    use renderer::scene::{Crossing, HitKind, Line, Skip};
+    let line = Line { ray: *ray, skip: *skip };
+    let (mut walls, mut travelled, mut r, mut sk) = (Vec::new(), 0.0, *ray, *skip);
+    loop {
+        let Some(h) = scene.intersect(&r, &sk) else { return (walls, f64::INFINITY) };
+        if !matches!(h.kind, HitKind::Fiber { .. }) {
+            return (walls, travelled + h.t);
+        }
+        match scene.crossing_at(&line, &h, travelled + h.t) {
+            Crossing::Opaque => return (walls, travelled + h.t),
+            Crossing::Pass(p) if p < 1.0 => walls.push((travelled + h.t, p)),
+            _ => {}
+        }
+        travelled += h.t;
+        sk = Skip { prim: h.prim, ..Skip::NONE };
+        r = renderer::geometry::Ray::new(h.p, r.d);
+    }
+}
+
+#[test]
+fn a_line_query_stops_where_ordered_null_collisions_would() {
+    // One traversal with every wall's trial decided inside it: the hit falls on wall k with
+    // probability p_1 ⋯ p_{k−1} (1 − p_k), as for trials made in order, wall by wall.
+    use bcsdf::sampling::{uniform_sphere, Rng};
+    use renderer::geometry::Ray;
+    use renderer::lod::ConeState;
+    use renderer::scene::{Line, PassedWalls};
+    let scene = build("furball-dense", Method::Aggregated, 8);
+    let mut rng = Rng::new(41);
+    let (mut tested, mut deep) = (0, 0);
+    while tested < 30 {
+        // Lines from points inside the fur (inside aggregates, so with partial crossings too),
+        // leaving from no fiber (a line's skip is tested with the partial crossings above).
+        let o = bcsdf::Vec3::new(rng.uniform() - 0.5, rng.uniform(), rng.uniform() - 0.5) * 0.12;
+        let ray = Ray::new(o, uniform_sphere(rng.uniform(), rng.uniform()));
+        let skip = renderer::scene::Skip::NONE;
+        let (walls, _) = ordered_walls(&scene, &ray, &skip);
+        if walls.len() < 2 {
+            continue;
+        }
+        tested += 1;
+        deep += (walls.len() >= 4) as usize;
+        let n = 4000;
+        let mut at = vec![0usize; walls.len() + 1];
+        for i in 0..n {
+            let mut passed = PassedWalls::default();
+            let hit = scene.intersect_line(&Line { ray, skip }, Rng::for_stream(9, i).next_u64(), ConeState::default(), &mut passed);
+            let t = hit.map_or(f64::INFINITY, |h| h.t);
+            // Which wall stopped it (the last slot: none of them).
+            let k = walls.iter().position(|&(tw, _)| (tw - t).abs() <= 1e-9 * (1.0 + tw)).unwrap_or(walls.len());
+            at[k] += 1;
+            let (all, free) = passed.before(t);
+            assert_eq!((all - free) as usize, walls.iter().filter(|&&(tw, _)| tw < t * (1.0 - 1e-12)).count(), "ray {tested}: walls passed by trial");
+        }
+        let mut reach = 1.0;
+        for (k, &(_, p)) in walls.iter().enumerate().chain([(walls.len(), &(0.0, 0.0))]) {
+            let want = reach * (1.0 - p);
+            let got = at[k] as f64 / n as f64;
+            let sd = (want * (1.0 - want) / n as f64).sqrt();
+            assert!((got - want).abs() < 4.5 * sd + 1e-3, "ray {tested}, wall {k}: {got} against {want} (sd {sd})");
+            reach *= p;
+        }
+    }
+    assert!(deep > 3, "only {deep} lines cross enough walls");
 }
 
 /// Per-pixel and whole-image agreement of two renders of one scene within their noise: the
@@ -491,4 +603,3 @@ fn one_walk_shadow_rays_render_like_the_closest_hit_steps() {
         assert!(worst < 5.5 && mean_z < 4.0, "{name}: worst pixel {worst:.2} sigma, mean {mean_z:.2} sigma");
     }
 }
-

@@ -123,7 +123,7 @@ pub(super) fn at_hit<'a>(scene: &'a Scene, hit: &Hit, wo: Vec3, bundle: Bundle, 
                     c.network_calls += 1;
                     // Borrows the material's fiber model: no per-hit copy. Repaired against the
                     // real A_d; the direct part was decided by the path.
-                    let frame = AggregatedFrame::new(f, bundle.a_d, wo_local, &o).without_direct();
+                    let frame = AggregatedFrame::scattering(f, bundle.a_d, wo_local, &o);
                     let r = frame.repairs();
                     c.repaired_range_hits += (r.clamped + r.non_finite > 0) as u64;
                     c.repaired_energy_hits += (r.energy_scaled > 0) as u64;

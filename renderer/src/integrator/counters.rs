@@ -35,9 +35,12 @@ pub struct Counters {
     /// Fur hits at a finer level than an earlier fur hit of the same path (the transition rule
     /// forbids it: always 0, checked by the tests).
     pub level_decreases: u64,
-    /// `aggregated` / `lod`: hits on aggregated strands that passed straight through (direct
-    /// transport, a null collision: no shading, no bounce).
+    /// `aggregated` / `lod`: walls of aggregated strands that paths passed straight through
+    /// (direct transport, a null collision: no shading, no bounce; decided inside the line query).
     pub pass_throughs: u64,
+    /// Of those, the walls a line passes for certain (the far wall of a strand it entered, a wall
+    /// inside its strand).
+    pub free_walls: u64,
 }
 
 impl Counters {
@@ -58,6 +61,7 @@ impl Counters {
         self.table_lookups += o.table_lookups;
         self.level_decreases += o.level_decreases;
         self.pass_throughs += o.pass_throughs;
+        self.free_walls += o.free_walls;
         for l in 0..4 {
             self.level_hits[l] += o.level_hits[l];
         }

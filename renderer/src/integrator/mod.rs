@@ -17,7 +17,6 @@ mod tiles;
 
 pub use counters::Counters;
 pub use nee::{transmittance, transmittance_stepped};
-pub(crate) use nee::stepped_from;
 pub use path::trace;
 pub use settings::{MeasureSwitches, Settings};
 pub use tiles::{render, Image};

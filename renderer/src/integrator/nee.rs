@@ -6,9 +6,8 @@ use super::counters::Counters;
 use super::mis::power_heuristic;
 use super::settings::MeasureSwitches;
 use crate::geometry::Ray;
-use crate::lod::{ConeState, Entered};
-use crate::scene::{Hit, HitKind, Scene, Skip};
-use bcsdf::aggregated::direct_transmission;
+use crate::lod::ConeState;
+use crate::scene::{Crossing, Hit, HitKind, Line, Scene, Skip};
 use bcsdf::sampling::Rng;
 use bcsdf::{Rgb, Vec3};
 
@@ -60,47 +59,44 @@ pub(super) fn next_event(scene: &Scene, hit: &Hit, bsdf: &Bsdf, beta: Rgb, from:
 }
 
 /// An estimate (0 or 1) of the fraction of light that crosses `ray` up to `tmax`: 0 at an opaque
-/// hit, else the product of A_d(N, ρ)^c over the aggregated strands crossed (their direct
-/// transport; see [`super::trace`]), by delta tracking: each crossing lets the ray through with
-/// probability A_d^c (1 at the far wall of a strand entered on the way: [`Entered`]). One walk per
-/// BVH ([`Scene::transmittance_walk`]), so only the methods with aggregated strands need it;
-/// [`transmittance_stepped`] is the same estimate by one
-/// closest-hit query per crossing, kept to measure what the walk saves (renderer README,
-/// "Cost of a path vertex").
+/// hit, else the product of the pass probabilities of the aggregated strands' walls the ray meets
+/// (A_d at an entry, A_d^c at a partial crossing, 1 at a far wall: [`crate::scene::Line`]; their
+/// direct transport, see [`super::trace`]), by delta tracking. One any-hit walk per BVH
+/// ([`Scene::transmittance_walk`]), so only the methods with aggregated strands need it;
+/// [`transmittance_stepped`] is the same estimate by one closest-hit query per wall, kept to
+/// measure what the walk saves (renderer README, "Cost of a path vertex").
 pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
     scene.transmittance_walk(ray, tmax, skip, cone, rng)
 }
 
-/// [`transmittance`] by closest-hit steps from crossing to crossing (the walk before the
-/// one-traversal walk; `--measure-shadow-stepped`). Delta tracking ends at the first crossing that
-/// stops the ray, instead of stepping on until the product is small (the product-then-roulette
-/// walk before it took 1.52× the render time of `aggregated` on `furball-dense` for 0.0269 against
-/// 0.0276 relMSE at 32 spp).
+/// [`transmittance`] by closest-hit steps from wall to wall, in order, as a path meets them
+/// (`--measure-shadow-stepped`): delta tracking ends at the first trial that fails.
 pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
-    stepped_from(scene, ray, tmax, skip, cone, Entered::default(), rng)
-}
-
-/// [`transmittance_stepped`] for a ray that has already entered (and passed) `entered`.
-pub(crate) fn stepped_from(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, mut entered: Entered, rng: &mut Rng) -> f64 {
+    let line = Line { ray: *ray, skip: *skip };
     let mut travelled = 0.0;
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
-    loop {
+    for _ in 0..MAX_LINE_STEPS {
         let Some(h) = scene.intersect_cone(&r, &sk, cn) else { return 1.0 };
         if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
             return 1.0;
         }
-        let HitKind::Fiber { strand, .. } = h.kind else { return 0.0 };
-        let (n, rho) = scene.aggregate_of(strand, h.prim);
-        if n <= 1 {
+        if !matches!(h.kind, HitKind::Fiber { .. }) {
             return 0.0;
         }
-        if rng.uniform() >= entered.pass_probability(strand, h.exit, direct_transmission(n as f64, rho), h.crossing) {
-            return 0.0;
+        match scene.crossing_at(&line, &h, travelled + h.t) {
+            Crossing::Opaque => return 0.0,
+            Crossing::Pass(p) if rng.uniform() >= p => return 0.0,
+            _ => {}
         }
-        entered.passed(strand, h.exit);
         travelled += h.t;
         cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
-        sk = scene.fiber_skip(&h);
+        sk = Skip { prim: h.prim, ..Skip::NONE };
         r = Ray::new(h.p, r.d);
     }
+    // A line that meets this many walls is inside a degenerate tangle of coincident ones: call it
+    // blocked rather than loop on.
+    0.0
 }
+
+/// The most walls one straight line may step through (paths and stepped shadow rays).
+pub(crate) const MAX_LINE_STEPS: usize = 100_000;

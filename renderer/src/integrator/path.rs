@@ -8,8 +8,8 @@ use super::counters::Counters;
 use super::settings::Settings;
 use crate::geometry::Ray;
 use crate::light::{sphere_cone, Light};
-use crate::lod::{ConeState, Entered};
-use crate::scene::{HitKind, Scene, Skip};
+use crate::lod::ConeState;
+use crate::scene::{HitKind, Line, PassedWalls, Scene, Skip};
 use bcsdf::math::PI;
 use bcsdf::sampling::Rng;
 use bcsdf::{Rgb, Vec3};
@@ -31,12 +31,21 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
     let mut cone = ConeState::default();
     let mut coarsest_hit = 0u8;
     let mut sees_fur = None;
-    // Aggregates entered on the current straight line (their far walls are no second crossing).
-    let mut entered = Entered::default();
     c.paths += 1;
     c.camera_rays += 1;
     loop {
-        let hit = scene.intersect_cone(&ray, &skip, cone);
+        // With aggregated strands, one query finds where the light along this straight line
+        // interacts: the walls it passes are decided inside the traversal (null collisions of
+        // direct transport, `Scene::intersect_line`).
+        let mut passed = PassedWalls::default();
+        let hit = if network { scene.intersect_line(&Line { ray, skip }, rng.next_u64(), cone, &mut passed) } else { scene.intersect_cone(&ray, &skip, cone) };
+        let (passes, free) = passed.before(hit.map_or(f64::INFINITY, |h| h.t));
+        c.pass_throughs += passes;
+        c.free_walls += free;
+        // What the camera ray meets first (an aggregate it passes through counts as fur).
+        if sees_fur.is_none() {
+            sees_fur = Some(passes > 0 || hit.is_some_and(|h| matches!(h.kind, HitKind::Fiber { .. })));
+        }
         let Some(hit) = hit else {
             if let Some(env) = lights.environment() {
                 let le = env.radiance(ray.d);
@@ -59,10 +68,6 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
             }
             break;
         }
-        // What the camera ray meets first (an aggregate it passes through counts as fur).
-        if sees_fur.is_none() {
-            sees_fur = Some(matches!(hit.kind, HitKind::Fiber { .. }));
-        }
         if bounces >= s.max_depth {
             c.depth_limited_paths += 1;
             break;
@@ -77,30 +82,14 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
             coarsest_hit = coarsest_hit.max(hit.level);
         }
         // Direct transport of an aggregated strand (A_d: light that crosses the bundle without
-        // meeting a fiber) is a null collision: with probability A_d the path goes straight on,
-        // unshaded and without a bounce; otherwise it scatters with the other components,
-        // weighted 1/(1 − A_d). Shadow rays see the same A_d as transmittance, so light through
-        // semi-transparent aggregates is found by next-event estimation instead of by chance.
+        // meeting a fiber) is a null collision: with probability A_d (A_d^c for a partial
+        // crossing) the path goes straight on, unshaded and without a bounce, which the line
+        // query has decided already; where it stopped, it scatters with the other components,
+        // weighted 1/(1 − A_d). Shadow rays see the same walls as transmittance, so light
+        // through semi-transparent aggregates is found by next-event estimation instead of by
+        // chance.
         let bundle = Bundle::of(scene, &hit, network);
-        let mut scatter_scale = 1.0;
-        if bundle.n_fibers > 1 {
-            // A ray leaving a bundle it started in crosses only part of it; one leaving a bundle
-            // it entered on this line has crossed it already.
-            let HitKind::Fiber { strand, .. } = hit.kind else { unreachable!("bundles are fibers") };
-            let pass = entered.pass_probability(strand, hit.exit, bundle.a_d, hit.crossing);
-            if rng.uniform() < pass {
-                entered.passed(strand, hit.exit);
-                bounces -= 1;
-                c.pass_throughs += 1;
-                c.extension_rays += 1;
-                cone = ConeState { path_len: cone.path_len + hit.t, floor: cone.floor.max(hit.level) };
-                skip = scene.fiber_skip(&hit);
-                ray = Ray::new(hit.p, ray.d);
-                continue;
-            }
-            scatter_scale = 1.0 / (1.0 - bundle.a_d);
-        }
-        entered.clear();
+        let scatter_scale = if bundle.n_fibers > 1 { 1.0 / (1.0 - bundle.a_d) } else { 1.0 };
         let bsdf = bsdf::at_hit(scene, &hit, -ray.d, bundle, network, &s.measure, c);
         let (origin_for, spawn_skip) = match hit.kind {
             HitKind::Fiber { .. } => (None, scene.fiber_skip(&hit)),

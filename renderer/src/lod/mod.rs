@@ -14,6 +14,6 @@ mod options;
 
 pub use aggregate::{aggregate, ancestor_rank, group_by_root, group_strands, median_width, morton_ranks, split_sparse, group_vertices, Aggregated, GroupVertex};
 pub use choice::{choose_level, selectable_levels};
-pub use crossing::{crossing_transmission, exit_crossing, Entered};
+pub use crossing::{crossing_transmission, exit_crossing};
 pub use levels::{add_asset_levels, AssetLevels, ConeState, Hierarchy, LevelReport, LodLevel};
 pub use options::{InferenceMode, LodError, LodOptions, LodRule, Method, BOUNCE_LEVEL_K, DEFAULT_FRACTION, LEVEL_GROUP_SIZES, MAX_GROUP_SIZE};

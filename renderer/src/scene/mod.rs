@@ -1,13 +1,18 @@
 //! The built scene: what a ray can meet and what it is made of. The build lives in `build.rs`,
-//! the ray queries in `query.rs`, the shadow rays' walk through aggregates in `transmittance.rs`.
+//! the ray queries in `query.rs`, the rules of a straight line through aggregates in `line.rs`,
+//! the shadow rays' walk through them in `transmittance.rs`.
 //!
 //! Primitive ids: the BVH numbers fur segments first, then triangles, then spheres; infinite
 //! planes live outside it from [`PLANE_BASE`] on. Invariant: a built scene has at least one light
 //! and fewer than [`PLANE_BASE`] primitives.
 
 mod build;
+mod line;
 mod query;
 mod transmittance;
+
+pub use line::{Crossing, Line};
+pub use query::PassedWalls;
 
 use crate::accel::Accel;
 use crate::camera::Camera;
@@ -49,15 +54,6 @@ pub struct Hit {
     pub prim: u32,
     /// `lod`: the level of the fur hit (0 otherwise).
     pub level: u8,
-    /// Aggregated strands: the fraction of a full crossing the ray makes through the strand from
-    /// here — 1 when it enters, ℓ/ℓ̄ ∈ [0, 1] when it started inside and leaves through this hit
-    /// (ℓ = the distance from its origin, ℓ̄ = the mean chord of a crossing at its inclination;
-    /// see [`crate::lod::exit_crossing`]). 1 for everything else.
-    pub crossing: f64,
-    /// Aggregated strands: the ray leaves the strand here (its outward-facing wall). A path that
-    /// entered the strand on the same straight line has already been through it: see
-    /// [`crate::lod::Entered`].
-    pub exit: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

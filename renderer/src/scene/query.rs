@@ -1,5 +1,6 @@
 //! Ray queries on a built scene: closest hit and occlusion, with the `lod` level choice.
 
+use super::line::{root_trial, Crossing, Line};
 use super::{Hit, HitKind, Scene, Skip, NO_PRIM, PLANE_BASE};
 use crate::geometry::{v3, Ray};
 use crate::light::Light;
@@ -12,6 +13,54 @@ pub(super) enum Prim {
     Triangle(usize),
     Sphere(usize),
     Plane(usize),
+}
+
+/// The walls a line query passed before its hit, for the counters. The traversal also meets
+/// walls beyond its final hit, which do not count, so the nearest [`PassedWalls::KEPT`] are kept
+/// with their distances; the count is exact unless more than that many lie before the hit.
+#[derive(Clone, Copy, Debug)]
+pub struct PassedWalls {
+    t: [f64; PassedWalls::KEPT],
+    free: [bool; PassedWalls::KEPT],
+    kept: usize,
+    /// Walls pushed out of the kept ones (the farthest), and the nearest of them.
+    dropped: u64,
+    dropped_free: u64,
+    dropped_near: f64,
+}
+
+impl Default for PassedWalls {
+    fn default() -> Self {
+        Self { t: [0.0; Self::KEPT], free: [false; Self::KEPT], kept: 0, dropped: 0, dropped_free: 0, dropped_near: f64::INFINITY }
+    }
+}
+
+impl PassedWalls {
+    pub const KEPT: usize = 32;
+
+    fn record(&mut self, t: f64, free: bool) {
+        if self.kept < Self::KEPT {
+            self.t[self.kept] = t;
+            self.free[self.kept] = free;
+            self.kept += 1;
+            return;
+        }
+        let far = (0..Self::KEPT).max_by(|&a, &b| self.t[a].total_cmp(&self.t[b])).unwrap_or(0);
+        let (t, free) = if t < self.t[far] { (std::mem::replace(&mut self.t[far], t), std::mem::replace(&mut self.free[far], free)) } else { (t, free) };
+        self.dropped += 1;
+        self.dropped_free += free as u64;
+        self.dropped_near = self.dropped_near.min(t);
+    }
+
+    /// How many walls nearer than `t` were passed, and how many of them for certain (p = 1).
+    pub fn before(&self, t: f64) -> (u64, u64) {
+        let (mut all, mut free) = (0..self.kept).filter(|&k| self.t[k] < t).fold((0, 0), |(a, f), k| (a + 1, f + self.free[k] as u64));
+        if self.dropped_near < t {
+            all += self.dropped;
+            free += self.dropped_free;
+        }
+        (all, free)
+    }
 }
 
 impl Scene {
@@ -76,12 +125,49 @@ impl Scene {
 
     /// [`Self::intersect`] for a ray with cone state `cone` (the level choice of `lod`).
     pub fn intersect_cone(&self, ray: &Ray, skip: &Skip, cone: ConeState) -> Option<Hit> {
+        self.closest_with(ray, skip, cone, |id, tm| self.test_prim(id, ray, tm, skip))
+    }
+
+    /// Where the light along `line` first interacts: the nearest wall whose trial fails (each
+    /// aggregated strand's wall lets it through with its line rule's probability, decided by
+    /// [`root_trial`] with `seed`), single fiber, surface or emitting sphere. This is delta
+    /// tracking through the aggregates in one traversal: the trials are independent, so the
+    /// nearest failing one is distributed as the first failure of trials made in order, and no
+    /// ray is re-traced after a pass-through. `passed` counts the walls passed before the hit. The
+    /// level choice of `lod` is made once, from `cone` at the line's origin.
+    pub fn intersect_line(&self, line: &Line, seed: u64, cone: ConeState, passed: &mut PassedWalls) -> Option<Hit> {
+        let ray = &line.ray;
+        let test = |id: u32, tm: f64| -> Option<f64> {
+            let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tm, &line.skip) };
+            let roots = self.strands.segments[i].intersect_both(ray, 0.0, tm);
+            for (which, h) in roots.iter().enumerate() {
+                let Some(h) = h else { continue };
+                match self.line_root(line, i, h, roots[1 - which].as_ref()) {
+                    Crossing::Skipped => {}
+                    Crossing::Opaque => return Some(h.t),
+                    Crossing::Pass(p) => {
+                        if p >= 1.0 || root_trial(seed, h.t) < p {
+                            passed.record(h.t, p >= 1.0);
+                        } else {
+                            return Some(h.t);
+                        }
+                    }
+                }
+            }
+            None
+        };
+        self.closest_with(ray, &line.skip, cone, test)
+    }
+
+    /// The closest hit of `ray` with the BVHs' primitives as `test` sees them (Some(t) for a hit
+    /// nearer than its bound), then planes and emitting spheres.
+    fn closest_with(&self, ray: &Ray, skip: &Skip, cone: ConeState, mut test: impl FnMut(u32, f64) -> Option<f64>) -> Option<Hit> {
         let mut tmax = f64::INFINITY;
-        let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip));
+        let mut best = self.bvh.closest(ray, &mut tmax, &mut test);
         let mut best_level = best.map_or(0, |id| self.scene_bvh_level(id));
         for a in self.levels.multi_level() {
             let Some((l, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
-            if let Some(id) = b.closest(ray, &mut tmax, |id, tm| self.test_prim(id, ray, tm, skip)) {
+            if let Some(id) = b.closest(ray, &mut tmax, &mut test) {
                 best = Some(id);
                 best_level = l as u8;
             }
@@ -107,7 +193,7 @@ impl Scene {
         }
         let t = tmax;
         let p = ray.at(t);
-        let surface = |n, material, prim| Hit { t, p, n, kind: HitKind::Surface, material, h: 0.0, prim, level: 0, crossing: 1.0, exit: false };
+        let surface = |n, material, prim| Hit { t, p, n, kind: HitKind::Surface, material, h: 0.0, prim, level: 0 };
         if let Some((li, centre)) = light_hit {
             return Some(Hit { kind: HitKind::Light(li), ..surface((p - centre).normalized(), 0, NO_PRIM) });
         }
@@ -120,15 +206,9 @@ impl Scene {
             Prim::Segment(i) => {
                 let seg = &self.strands.segments[i];
                 // Re-run the exact test for the tangent (cheap: one primitive).
-                let fh = seg.intersect(ray, 0.0, f64::INFINITY).filter(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
+                let fh = seg.intersect_both(ray, 0.0, f64::INFINITY).into_iter().flatten().find(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
                 let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
                 let strand = self.strands.seg_strand[i];
-                let (crossing, exit) = match fh {
-                    Some(f) if f.normal.dot(ray.d) > 0.0 && self.strands.strand_n.get(strand as usize).is_some_and(|&n| n > 1) => {
-                        (crate::lod::exit_crossing(t, seg.radius_at(f.v), ray.d.dot(f.tangent)), true)
-                    }
-                    _ => (1.0, false),
-                };
                 Hit {
                     t,
                     p,
@@ -138,8 +218,6 @@ impl Scene {
                     h: fh.map_or(0.0, |h| h.h),
                     prim: id,
                     level: best_level,
-                    crossing,
-                    exit,
                 }
             }
             Prim::Triangle(i) => surface(self.surfaces.triangles[i].normal(), self.surfaces.tri_material[i], id),
