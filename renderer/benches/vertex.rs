@@ -27,7 +27,7 @@ use renderer::geometry::Ray;
 use renderer::lod::{ConeState, InferenceMode, LodOptions, Method};
 use renderer::material::Material;
 use renderer::network::Outputs;
-use renderer::scene::{Hit, HitKind, Line, PassedWalls, Scene, Skip};
+use renderer::scene::{Hit, HitKind, Line, LineStops, Scene, Skip};
 use std::hint::black_box;
 
 /// A recorded vertex: the ray that found it and its hit.
@@ -104,8 +104,8 @@ fn bench(c: &mut Criterion) {
     let mut seeds = Rng::new(11);
     g.bench_function("traversal/aggregated (line query)", |b| b.iter(|| {
         let v = &agg_vertices[next(agg_vertices.len())];
-        let mut passed = PassedWalls::default();
-        black_box(aggregated.intersect_line(&Line { ray: v.ray, skip: Skip::NONE }, seeds.next_u64(), ConeState::default(), &mut passed))
+        let mut stops = LineStops::default();
+        black_box(aggregated.intersect_line(&Line { ray: v.ray, skip: Skip::NONE }, seeds.next_u64(), ConeState::default(), &mut stops))
     }));
 
     // Shading inputs at the aggregated scene's hits.

@@ -394,11 +394,14 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
     let far_t = roots[1].expect("the far wall").t;
     assert!((far_t - h.t - 2.0 * radius).abs() < 0.1 * radius, "far wall {} after the entry for R = {radius}", far_t - h.t);
     let far = renderer::scene::Hit { t: far_t - h.t, p: line.ray.at(far_t), ..h };
-    assert_eq!(s.crossing_at(&line, &far, far_t), Crossing::Pass(1.0));
+    // (Inside another segment where the aggregate's segments are shorter than they are fat.)
+    let c = s.crossing_at(&line, &far, far_t);
+    assert!(matches!(c, Crossing::Pass(1.0) | Crossing::Inside), "{c:?}");
     // Whatever wall of the strand the continued line meets next (this segment's far wall
     // skipped, as after a pass-through) also passes: the line entered the strand from outside.
     let next_wall = s.intersect(&Ray::new(h.p, -side), &Skip { prim: h.prim, ..Skip::NONE }).unwrap();
-    assert_eq!(s.crossing_at(&line, &next_wall, h.t + next_wall.t), Crossing::Pass(1.0));
+    let c = s.crossing_at(&line, &next_wall, h.t + next_wall.t);
+    assert!(matches!(c, Crossing::Pass(1.0) | Crossing::Inside), "{c:?}");
     // The line's origin on the aggregate's wall (a vertex there): the aggregate itself is skipped.
     let vertex = Line { ray: Ray::new(h.p, -side), skip: s.fiber_skip(&h) };
     assert_eq!(s.crossing_at(&vertex, &far, far.t), Crossing::Skipped);
@@ -407,8 +410,13 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
     let (h, _, c) = on_line(Ray::new(mid, side));
     assert!(h.prim == id as u32, "{h:?}");
     assert!((h.t - radius).abs() < 0.05 * radius, "t = {} for R = {radius}", h.t);
-    let Crossing::Pass(p) = c else { panic!("{c:?}") };
+    let Crossing::Partial { a_d: pa, radius: pr, along } = c else { panic!("{c:?}") };
+    assert_eq!(pa, a_d);
+    let p = Crossing::partial_pass(pa, pr, along, h.t, 0.0);
     let partial = p.ln() / a_d.ln();
+    // Measured from the line's previous stop: half-way out, half the crossing is left.
+    let half = Crossing::partial_pass(pa, pr, along, h.t, 0.5 * h.t).ln() / a_d.ln();
+    assert!((half - 0.5 * partial).abs() < 1e-9, "{half} against {partial}");
     assert!((partial - h.t / chord).abs() < 1e-6 && partial > 0.5 && partial < 0.7, "{partial}");
     // The strand's links survive the BVH's reordering: the middle of the next segment's axis is
     // inside the strand near this segment, this segment's own middle only when it counts itself,
@@ -443,7 +451,7 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
 fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, skip: &renderer::scene::Skip) -> f64 {
     use renderer::scene::{Crossing, HitKind, Line, Skip};
     let line = Line { ray: *ray, skip: *skip };
-    let (mut tr, mut travelled, mut r, mut sk) = (1.0, 0.0, *ray, *skip);
+    let (mut tr, mut travelled, mut last_stop, mut r, mut sk) = (1.0, 0.0, 0.0, *ray, *skip);
     loop {
         let Some(h) = scene.intersect(&r, &sk) else { return tr };
         if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
@@ -452,12 +460,14 @@ fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, 
         if !matches!(h.kind, HitKind::Fiber { .. }) {
             return 0.0;
         }
-        match scene.crossing_at(&line, &h, travelled + h.t) {
+        let t = travelled + h.t;
+        match scene.crossing_at(&line, &h, t) {
             Crossing::Opaque => return 0.0,
-            Crossing::Pass(p) => tr *= p,
-            Crossing::Skipped => {}
+            Crossing::Pass(p) => (tr, last_stop) = (tr * p, t),
+            Crossing::Partial { a_d, radius, along } => (tr, last_stop) = (tr * Crossing::partial_pass(a_d, radius, along, t, last_stop), t),
+            Crossing::Skipped | Crossing::Inside => {}
         }
-        travelled += h.t;
+        travelled = t;
         sk = Skip { prim: h.prim, ..Skip::NONE };
         r = renderer::geometry::Ray::new(h.p, r.d);
     }
@@ -501,18 +511,21 @@ fn shadow_transmittance_estimates_are_unbiased() {
 fn ordered_walls(scene: &Scene, ray: &renderer::geometry::Ray, skip: &renderer::scene::Skip) -> (Vec<(f64, f64)>, f64) {
     use renderer::scene::{Crossing, HitKind, Line, Skip};
     let line = Line { ray: *ray, skip: *skip };
-    let (mut walls, mut travelled, mut r, mut sk) = (Vec::new(), 0.0, *ray, *skip);
+    let (mut walls, mut travelled, mut last_stop, mut r, mut sk) = (Vec::new(), 0.0, 0.0, *ray, *skip);
     loop {
         let Some(h) = scene.intersect(&r, &sk) else { return (walls, f64::INFINITY) };
         if !matches!(h.kind, HitKind::Fiber { .. }) {
             return (walls, travelled + h.t);
         }
-        match scene.crossing_at(&line, &h, travelled + h.t) {
-            Crossing::Opaque => return (walls, travelled + h.t),
-            Crossing::Pass(p) if p < 1.0 => walls.push((travelled + h.t, p)),
-            _ => {}
+        let t = travelled + h.t;
+        match scene.crossing_at(&line, &h, t) {
+            Crossing::Opaque => return (walls, t),
+            Crossing::Pass(p) if p < 1.0 => (walls, last_stop) = ([walls, vec![(t, p)]].concat(), t),
+            Crossing::Pass(_) => last_stop = t,
+            Crossing::Partial { a_d, radius, along } => (walls, last_stop) = ([walls, vec![(t, Crossing::partial_pass(a_d, radius, along, t, last_stop))]].concat(), t),
+            Crossing::Skipped | Crossing::Inside => {}
         }
-        travelled += h.t;
+        travelled = t;
         sk = Skip { prim: h.prim, ..Skip::NONE };
         r = renderer::geometry::Ray::new(h.p, r.d);
     }
@@ -525,7 +538,7 @@ fn a_line_query_stops_where_ordered_null_collisions_would() {
     use bcsdf::sampling::{uniform_sphere, Rng};
     use renderer::geometry::Ray;
     use renderer::lod::ConeState;
-    use renderer::scene::{Line, PassedWalls};
+    use renderer::scene::{Line, LineStops};
     let scene = build("furball-dense", Method::Aggregated, 8);
     let mut rng = Rng::new(41);
     let (mut tested, mut deep) = (0, 0);
@@ -544,8 +557,9 @@ fn a_line_query_stops_where_ordered_null_collisions_would() {
         let n = 4000;
         let mut at = vec![0usize; walls.len() + 1];
         for i in 0..n {
-            let mut passed = PassedWalls::default();
-            let hit = scene.intersect_line(&Line { ray, skip }, Rng::for_stream(9, i).next_u64(), ConeState::default(), &mut passed);
+            let mut stops = LineStops::default();
+            let hit = scene.intersect_line(&Line { ray, skip }, Rng::for_stream(9, i).next_u64(), ConeState::default(), &mut stops);
+            let passed = stops.passed;
             let t = hit.map_or(f64::INFINITY, |h| h.t);
             // Which wall stopped it (the last slot: none of them).
             let k = walls.iter().position(|&(tw, _)| (tw - t).abs() <= 1e-9 * (1.0 + tw)).unwrap_or(walls.len());

@@ -73,7 +73,7 @@ pub fn transmittance(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: Con
 /// (`--measure-shadow-stepped`): delta tracking ends at the first trial that fails.
 pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, cone: ConeState, rng: &mut Rng) -> f64 {
     let line = Line { ray: *ray, skip: *skip };
-    let mut travelled = 0.0;
+    let (mut travelled, mut last_stop) = (0.0, 0.0);
     let (mut r, mut sk, mut cn) = (*ray, *skip, cone);
     for _ in 0..MAX_LINE_STEPS {
         let Some(h) = scene.intersect_cone(&r, &sk, cn) else { return 1.0 };
@@ -83,12 +83,20 @@ pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, c
         if !matches!(h.kind, HitKind::Fiber { .. }) {
             return 0.0;
         }
-        match scene.crossing_at(&line, &h, travelled + h.t) {
+        let t = travelled + h.t;
+        let p = match scene.crossing_at(&line, &h, t) {
             Crossing::Opaque => return 0.0,
-            Crossing::Pass(p) if rng.uniform() >= p => return 0.0,
-            _ => {}
+            Crossing::Skipped | Crossing::Inside => None,
+            Crossing::Pass(p) => Some(p),
+            Crossing::Partial { a_d, radius, along } => Some(Crossing::partial_pass(a_d, radius, along, t, last_stop)),
+        };
+        if let Some(p) = p {
+            if rng.uniform() >= p {
+                return 0.0;
+            }
+            last_stop = t;
         }
-        travelled += h.t;
+        travelled = t;
         cn = ConeState { path_len: cn.path_len + h.t, floor: cn.floor.max(h.level) };
         sk = Skip { prim: h.prim, ..Skip::NONE };
         r = Ray::new(h.p, r.d);

@@ -9,7 +9,7 @@ use super::settings::Settings;
 use crate::geometry::Ray;
 use crate::light::{sphere_cone, Light};
 use crate::lod::ConeState;
-use crate::scene::{HitKind, Line, PassedWalls, Scene, Skip};
+use crate::scene::{HitKind, Line, LineStops, Scene, Skip};
 use bcsdf::math::PI;
 use bcsdf::sampling::Rng;
 use bcsdf::{Rgb, Vec3};
@@ -37,9 +37,9 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
         // With aggregated strands, one query finds where the light along this straight line
         // interacts: the walls it passes are decided inside the traversal (null collisions of
         // direct transport, `Scene::intersect_line`).
-        let mut passed = PassedWalls::default();
-        let hit = if network { scene.intersect_line(&Line { ray, skip }, rng.next_u64(), cone, &mut passed) } else { scene.intersect_cone(&ray, &skip, cone) };
-        let (passes, free) = passed.before(hit.map_or(f64::INFINITY, |h| h.t));
+        let mut stops = LineStops::default();
+        let hit = if network { scene.intersect_line(&Line { ray, skip }, rng.next_u64(), cone, &mut stops) } else { scene.intersect_cone(&ray, &skip, cone) };
+        let (passes, free) = stops.passed.before(hit.map_or(f64::INFINITY, |h| h.t));
         c.pass_throughs += passes;
         c.free_walls += free;
         // What the camera ray meets first (an aggregate it passes through counts as fur).

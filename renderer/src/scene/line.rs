@@ -9,21 +9,27 @@
 //! - **opaque** on a single fiber;
 //! - **inside the strand** when it lies within another segment of the same strand (a joint of two
 //!   segments, or the short fat segments of a coarse aggregate): no wall of the strand, so it
-//!   passes;
+//!   passes, and the line does not stop there;
 //! - **an entry**, facing the line: A_d;
 //! - **the far wall** of a strand the line entered, through the same segment or, when the line's
 //!   origin is outside the strand, through any other: passes (the entry's A_d was for the chord);
 //! - **a partial crossing** out of a strand the line started in: A_d^c with c the distance from
-//!   the line's origin over the mean chord ([`exit_crossing`]).
+//!   the line's previous stop (its origin, or the last wall it passed) over the mean chord
+//!   ([`exit_crossing`]).
 //!
-//! Since no rule depends on the other roots' order, a shadow ray can decide its roots in whatever
-//! order a traversal meets them ([`Scene::transmittance_walk`]), and a path, which meets them in
-//! order, gets the same product of pass probabilities (docs/lod.md, "Crossings along a line").
+//! Only partial crossings depend on other roots (the previous stop), and only on those nearer.
+//! So a query decides every other root in whatever order a traversal meets it, keeps the
+//! partial crossings aside ([`LineStops`]), and decides them in order once the traversal has
+//! seen everything nearer: a shadow ray in one any-hit traversal
+//! ([`Scene::transmittance_walk`]), a path in one closest-hit query, with the same product of
+//! pass probabilities as walls decided one after the other (docs/lod.md, "Crossings along a
+//! line").
 
 use super::query::Prim;
 use super::{Hit, Scene, Skip};
 use crate::geometry::{FiberHit, Ray};
 use crate::lod::{crossing_transmission, exit_crossing};
+use super::query::PassedWalls;
 use bcsdf::aggregated::direct_transmission;
 
 /// What one root of a line with a fiber's wall does to the light along the line.
@@ -33,8 +39,22 @@ pub enum Crossing {
     Skipped,
     /// Stops the light: a single fiber (or a surface).
     Opaque,
-    /// Lets the light through with this probability.
+    /// Inside another segment of its strand: no wall (it passes, and the line does not stop
+    /// there).
+    Inside,
+    /// Lets the light through with this probability: A_d at an entry, 1 at a far wall.
     Pass(f64),
+    /// Out of a strand the line started in: A_d^c, with c from the distance to the line's previous
+    /// stop ([`Crossing::partial_pass`]).
+    Partial { a_d: f64, radius: f64, along: f64 },
+}
+
+impl Crossing {
+    /// The pass probability of a partial crossing at `t` along a line whose previous stop (its
+    /// origin, or the last wall it passed) was at `last_stop`.
+    pub fn partial_pass(a_d: f64, radius: f64, along: f64, t: f64, last_stop: f64) -> f64 {
+        crossing_transmission(a_d, exit_crossing(t - last_stop, radius, along))
+    }
 }
 
 /// A straight line: the ray it started as and what that ray left from.
@@ -59,7 +79,7 @@ impl Scene {
         }
         let d = line.ray.d;
         if self.strands.inside_near(seg, line.ray.at(h.t), true) {
-            return Crossing::Pass(1.0);
+            return Crossing::Inside;
         }
         let a_d = direct_transmission(n as f64, rho);
         if h.normal.dot(d) <= 0.0 {
@@ -73,7 +93,7 @@ impl Scene {
         let radius = self.strands.segments[seg].radius_at(h.v);
         let probe = line.ray.at((0.5 * h.t).min(1e-3 * radius));
         if self.strands.inside_near(seg, probe, false) {
-            Crossing::Pass(crossing_transmission(a_d, exit_crossing(h.t, radius, d.dot(h.tangent))))
+            Crossing::Partial { a_d, radius, along: d.dot(h.tangent) }
         } else {
             Crossing::Pass(1.0)
         }
@@ -98,6 +118,65 @@ impl Scene {
                 }
             }
         }
+    }
+}
+
+/// What a line query has passed and kept aside: the walls it passed (its stops, for the
+/// distances of partial crossings and for the counters) and its partial crossings, decided in
+/// order after the traversal ([`LineStops::first_failing_partial`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LineStops {
+    pub passed: PassedWalls,
+    partial: [Option<PartialRoot>; LineStops::PARTIALS],
+    partials: usize,
+}
+
+/// A partial crossing kept aside: where, on which primitive and level, and its shape.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct PartialRoot {
+    pub t: f64,
+    pub prim: u32,
+    pub level: u8,
+    pub a_d: f64,
+    pub radius: f64,
+    pub along: f64,
+}
+
+impl LineStops {
+    /// Partial crossings kept per query (a line starts inside a few strands at most); one
+    /// beyond them is decided at once, from the line's origin.
+    pub const PARTIALS: usize = 8;
+
+    /// Keeps a partial crossing aside; false when the buffer is full.
+    pub(super) fn keep(&mut self, r: PartialRoot) -> bool {
+        if self.partials == Self::PARTIALS {
+            return false;
+        }
+        self.partial[self.partials] = Some(r);
+        self.partials += 1;
+        true
+    }
+
+    /// The nearest kept partial crossing before `limit` whose trial fails, deciding them in order
+    /// of distance, each from the line's previous stop: the nearer of the walls passed and the
+    /// partial crossings passed before it. Each accepted one becomes a stop.
+    pub(super) fn first_failing_partial(&mut self, seed: u64, limit: f64) -> Option<PartialRoot> {
+        let kept = &mut self.partial[..self.partials];
+        kept.sort_by(|a, b| a.map_or(f64::INFINITY, |r| r.t).total_cmp(&b.map_or(f64::INFINITY, |r| r.t)));
+        let mut last_partial = 0.0f64;
+        for r in kept.iter().flatten() {
+            if !(r.t < limit) {
+                break;
+            }
+            let last_stop = self.passed.last_before(r.t).max(last_partial);
+            let p = Crossing::partial_pass(r.a_d, r.radius, r.along, r.t, last_stop);
+            if root_trial(seed, r.t) >= p {
+                return Some(*r);
+            }
+            self.passed.record(r.t, false);
+            last_partial = r.t;
+        }
+        None
     }
 }
 

@@ -11,7 +11,7 @@ mod line;
 mod query;
 mod transmittance;
 
-pub use line::{Crossing, Line};
+pub use line::{Crossing, Line, LineStops};
 pub use query::PassedWalls;
 
 use crate::accel::Accel;

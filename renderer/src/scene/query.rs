@@ -1,6 +1,6 @@
 //! Ray queries on a built scene: closest hit and occlusion, with the `lod` level choice.
 
-use super::line::{root_trial, Crossing, Line};
+use super::line::{root_trial, Crossing, Line, LineStops, PartialRoot};
 use super::{Hit, HitKind, Scene, Skip, NO_PRIM, PLANE_BASE};
 use crate::geometry::{v3, Ray};
 use crate::light::Light;
@@ -38,7 +38,7 @@ impl Default for PassedWalls {
 impl PassedWalls {
     pub const KEPT: usize = 32;
 
-    fn record(&mut self, t: f64, free: bool) {
+    pub(super) fn record(&mut self, t: f64, free: bool) {
         if self.kept < Self::KEPT {
             self.t[self.kept] = t;
             self.free[self.kept] = free;
@@ -50,6 +50,12 @@ impl PassedWalls {
         self.dropped += 1;
         self.dropped_free += free as u64;
         self.dropped_near = self.dropped_near.min(t);
+    }
+
+    /// The farthest wall passed before `t` (0, the line's origin, if none).
+    pub fn last_before(&self, t: f64) -> f64 {
+        let kept = (0..self.kept).map(|k| self.t[k]).filter(|&x| x < t).fold(0.0, f64::max);
+        if self.dropped_near < t { kept.max(self.dropped_near) } else { kept }
     }
 
     /// How many walls nearer than `t` were passed, and how many of them for certain (p = 1).
@@ -125,7 +131,7 @@ impl Scene {
 
     /// [`Self::intersect`] for a ray with cone state `cone` (the level choice of `lod`).
     pub fn intersect_cone(&self, ray: &Ray, skip: &Skip, cone: ConeState) -> Option<Hit> {
-        self.closest_with(ray, skip, cone, |id, tm| self.test_prim(id, ray, tm, skip))
+        self.closest_with(ray, skip, cone, |id, tm, _| self.test_prim(id, ray, tm, skip))
     }
 
     /// Where the light along `line` first interacts: the nearest wall whose trial fails (each
@@ -133,22 +139,30 @@ impl Scene {
     /// [`root_trial`] with `seed`), single fiber, surface or emitting sphere. This is delta
     /// tracking through the aggregates in one traversal: the trials are independent, so the
     /// nearest failing one is distributed as the first failure of trials made in order, and no
-    /// ray is re-traced after a pass-through. `passed` counts the walls passed before the hit. The
-    /// level choice of `lod` is made once, from `cone` at the line's origin.
-    pub fn intersect_line(&self, line: &Line, seed: u64, cone: ConeState, passed: &mut PassedWalls) -> Option<Hit> {
+    /// ray is re-traced after a pass-through. Partial crossings, whose probability depends on
+    /// the line's previous stop, are kept aside and decided in order before the hit found.
+    /// `stops.passed` holds the walls passed (for the counters). The level choice of `lod` is
+    /// made once, from `cone` at the line's origin.
+    pub fn intersect_line(&self, line: &Line, seed: u64, cone: ConeState, stops: &mut LineStops) -> Option<Hit> {
         let ray = &line.ray;
-        let test = |id: u32, tm: f64| -> Option<f64> {
+        let test = |id: u32, tm: f64, level: Option<u8>| -> Option<f64> {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tm, &line.skip) };
             let roots = self.strands.segments[i].intersect_both(ray, 0.0, tm);
             for (which, h) in roots.iter().enumerate() {
                 let Some(h) = h else { continue };
                 match self.line_root(line, i, h, roots[1 - which].as_ref()) {
-                    Crossing::Skipped => {}
+                    Crossing::Skipped | Crossing::Inside => {}
                     Crossing::Opaque => return Some(h.t),
                     Crossing::Pass(p) => {
                         if p >= 1.0 || root_trial(seed, h.t) < p {
-                            passed.record(h.t, p >= 1.0);
+                            stops.passed.record(h.t, p >= 1.0);
                         } else {
+                            return Some(h.t);
+                        }
+                    }
+                    Crossing::Partial { a_d, radius, along } => {
+                        let level = level.unwrap_or_else(|| self.scene_bvh_level(id));
+                        if !stops.keep(PartialRoot { t: h.t, prim: id, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
                             return Some(h.t);
                         }
                     }
@@ -156,18 +170,26 @@ impl Scene {
             }
             None
         };
-        self.closest_with(ray, &line.skip, cone, test)
+        let hit = self.closest_with(ray, &line.skip, cone, test);
+        match stops.first_failing_partial(seed, hit.map_or(f64::INFINITY, |h| h.t)) {
+            Some(r) => {
+                let Prim::Segment(i) = self.prim(r.prim) else { unreachable!("partial crossings are segments") };
+                Some(self.segment_hit(ray, r.prim, i, r.t, r.level))
+            }
+            None => hit,
+        }
     }
 
     /// The closest hit of `ray` with the BVHs' primitives as `test` sees them (Some(t) for a hit
     /// nearer than its bound), then planes and emitting spheres.
-    fn closest_with(&self, ray: &Ray, skip: &Skip, cone: ConeState, mut test: impl FnMut(u32, f64) -> Option<f64>) -> Option<Hit> {
+    /// (`test` gets the level of the BVH, None for the scene's, whose level is per primitive.)
+    fn closest_with(&self, ray: &Ray, skip: &Skip, cone: ConeState, mut test: impl FnMut(u32, f64, Option<u8>) -> Option<f64>) -> Option<Hit> {
         let mut tmax = f64::INFINITY;
-        let mut best = self.bvh.closest(ray, &mut tmax, &mut test);
+        let mut best = self.bvh.closest(ray, &mut tmax, |id, tm| test(id, tm, None));
         let mut best_level = best.map_or(0, |id| self.scene_bvh_level(id));
         for a in self.levels.multi_level() {
             let Some((l, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
-            if let Some(id) = b.closest(ray, &mut tmax, &mut test) {
+            if let Some(id) = b.closest(ray, &mut tmax, |id, tm| test(id, tm, Some(l as u8))) {
                 best = Some(id);
                 best_level = l as u8;
             }
@@ -203,29 +225,32 @@ impl Scene {
                 let (pl, m) = &self.surfaces.planes[i];
                 surface(pl.normal, *m, id)
             }
-            Prim::Segment(i) => {
-                let seg = &self.strands.segments[i];
-                // Re-run the exact test for the tangent (cheap: one primitive).
-                let fh = seg.intersect_both(ray, 0.0, f64::INFINITY).into_iter().flatten().find(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
-                let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
-                let strand = self.strands.seg_strand[i];
-                Hit {
-                    t,
-                    p,
-                    n: tangent,
-                    kind: HitKind::Fiber { strand, radius: seg.r0.max(seg.r1) },
-                    material: self.fur_material(strand),
-                    h: fh.map_or(0.0, |h| h.h),
-                    prim: id,
-                    level: best_level,
-                }
-            }
+            Prim::Segment(i) => self.segment_hit(ray, id, i, t, best_level),
             Prim::Triangle(i) => surface(self.surfaces.triangles[i].normal(), self.surfaces.tri_material[i], id),
             Prim::Sphere(i) => {
                 let s = &self.surfaces.spheres[i];
                 surface((p - s.center).normalized(), self.surfaces.sphere_material[i], id)
             }
         })
+    }
+
+    /// The hit of `ray` with segment `i` (primitive `id`) at distance `t`, found at `level`.
+    fn segment_hit(&self, ray: &Ray, id: u32, i: usize, t: f64, level: u8) -> Hit {
+        let seg = &self.strands.segments[i];
+        // Re-run the exact test for the tangent (cheap: one primitive).
+        let fh = seg.intersect_both(ray, 0.0, f64::INFINITY).into_iter().flatten().find(|h| (h.t - t).abs() <= 1e-9 * (1.0 + t));
+        let tangent = fh.map_or_else(|| (v3(seg.p1) - v3(seg.p0)).normalized(), |h| h.tangent);
+        let strand = self.strands.seg_strand[i];
+        Hit {
+            t,
+            p: ray.at(t),
+            n: tangent,
+            kind: HitKind::Fiber { strand, radius: seg.r0.max(seg.r1) },
+            material: self.fur_material(strand),
+            h: fh.map_or(0.0, |h| h.h),
+            prim: id,
+            level,
+        }
     }
 
     /// Whether anything blocks the ray before `tmax` (emitting spheres do not block).

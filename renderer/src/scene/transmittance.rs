@@ -4,18 +4,19 @@
 //! The estimate is delta tracking over the aggregates the ray crosses: each root lets the ray
 //! through with the probability its line rules give ([`super::line`]: A_d at an entry, A_d^c at
 //! a partial crossing, 1 at a far wall), anything opaque stops it, so the estimate is 1 or 0 and
-//! its mean is the product of the roots' pass probabilities. No rule depends on the other roots,
-//! so the trials are independent whatever their order, and the walk is an occlusion query whose
-//! primitives are opaque with those probabilities: it stops at the first trial that fails, where
-//! an ordered walk must find every root up to it. Each root's trial is a hash of the walk's seed
-//! and the root's distance ([`super::line::root_trial`]), so a backend that reports a primitive
-//! more than once (Embree calls its filter per hit) decides it the same way each time, and the
-//! estimate depends neither on the traversal's order nor on the primitives' ids.
+//! its mean is the product of the roots' pass probabilities. Only the partial crossings depend
+//! on other roots (the distance from the previous stop), so the walk is an occlusion query whose
+//! primitives are opaque with their probabilities: it stops at the first trial that fails, where
+//! an ordered walk must find every root up to it, and keeps the partial crossings aside to decide
+//! them in order once every nearer wall has passed. Each root's trial is a hash of the walk's
+//! seed and the root's distance ([`super::line::root_trial`]), so a backend that reports a
+//! primitive more than once (Embree calls its filter per hit) decides it the same way each
+//! time, and the estimate depends neither on the traversal's order nor on the primitives' ids.
 //!
 //! With `lod`, each asset's level is chosen once per walk from the cone state at the walk's
 //! origin (a path chooses again after every pass-through).
 
-use super::line::{root_trial, Crossing, Line};
+use super::line::{root_trial, Crossing, Line, LineStops, PartialRoot};
 use super::query::Prim;
 use super::{Scene, Skip, PLANE_BASE};
 use crate::geometry::Ray;
@@ -43,16 +44,23 @@ impl Scene {
         }
         let line = Line { ray: *ray, skip: *skip };
         let seed = rng.next_u64();
-        let blocks = |id: u32| -> bool {
+        let mut stops = LineStops::default();
+        let mut blocks = |id: u32, level: u8| -> bool {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tmax, skip).is_some() };
             let roots = self.strands.segments[i].intersect_both(ray, 0.0, tmax);
             for (which, h) in roots.iter().enumerate() {
                 let Some(h) = h else { continue };
                 match self.line_root(&line, i, h, roots[1 - which].as_ref()) {
-                    Crossing::Skipped => {}
+                    Crossing::Skipped | Crossing::Inside => {}
                     Crossing::Opaque => return true,
                     Crossing::Pass(p) => {
                         if p < 1.0 && root_trial(seed, h.t) >= p {
+                            return true;
+                        }
+                        stops.passed.record(h.t, p >= 1.0);
+                    }
+                    Crossing::Partial { a_d, radius, along } => {
+                        if !stops.keep(PartialRoot { t: h.t, prim: id, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
                             return true;
                         }
                     }
@@ -60,15 +68,16 @@ impl Scene {
             }
             false
         };
-        if self.bvh.any(ray, tmax, blocks) {
+        if self.bvh.any(ray, tmax, |id| blocks(id, self.scene_bvh_level(id))) {
             return 0.0;
         }
         for a in self.levels.multi_level() {
-            let Some((_, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
-            if b.any(ray, tmax, blocks) {
+            let Some((l, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
+            if b.any(ray, tmax, |id| blocks(id, l as u8)) {
                 return 0.0;
             }
         }
-        1.0
+        // Every other wall passed: the partial crossings, in order, from their previous stops.
+        if stops.first_failing_partial(seed, tmax).is_some() { 0.0 } else { 1.0 }
     }
 }
