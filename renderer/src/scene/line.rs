@@ -85,7 +85,9 @@ impl Scene {
         if h.normal.dot(d) <= 0.0 {
             return Crossing::Pass(a_d);
         }
-        if other.is_some_and(|o| o.t > 0.0 && o.t < h.t && o.normal.dot(d) < 0.0 && !skipped(o.t)) {
+        // (An earlier inward wall of this segment is an entry only if it is a wall of the strand:
+        // a line that started inside the strand crosses its own segments' walls inside it.)
+        if other.is_some_and(|o| o.t > 0.0 && o.t < h.t && o.normal.dot(d) < 0.0 && !skipped(o.t) && !self.strands.inside_near(seg, line.ray.at(o.t), true)) {
             return Crossing::Pass(1.0);
         }
         // Did the line start inside the strand? Probe just after its origin: the origin of a line
