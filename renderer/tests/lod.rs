@@ -445,32 +445,11 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
     }
 }
 
-/// The product of the pass probabilities of every wall a ray meets before `tmax`, in order (0 at
-/// an opaque hit): what the shadow-ray walk, which decides them in traversal order, must average
-/// to.
+/// The product of the pass probabilities of every wall a ray meets before `tmax` (0 at an opaque
+/// hit): what the shadow-ray walk, which decides them in traversal order, must average to.
 fn exact_transmittance(scene: &Scene, ray: &renderer::geometry::Ray, tmax: f64, skip: &renderer::scene::Skip) -> f64 {
-    use renderer::scene::{Crossing, HitKind, Line, Skip};
-    let line = Line { ray: *ray, skip: *skip };
-    let (mut tr, mut travelled, mut last_stop, mut r, mut sk) = (1.0, 0.0, 0.0, *ray, *skip);
-    loop {
-        let Some(h) = scene.intersect(&r, &sk) else { return tr };
-        if travelled + h.t >= tmax || matches!(h.kind, HitKind::Light(_)) {
-            return tr;
-        }
-        if !matches!(h.kind, HitKind::Fiber { .. }) {
-            return 0.0;
-        }
-        let t = travelled + h.t;
-        match scene.crossing_at(&line, &h, t) {
-            Crossing::Opaque => return 0.0,
-            Crossing::Pass(p) => (tr, last_stop) = (tr * p, t),
-            Crossing::Partial { a_d, radius, along } => (tr, last_stop) = (tr * Crossing::partial_pass(a_d, radius, along, t, last_stop), t),
-            Crossing::Skipped | Crossing::Inside => {}
-        }
-        travelled = t;
-        sk = Skip { prim: h.prim, ..Skip::NONE };
-        r = renderer::geometry::Ray::new(h.p, r.d);
-    }
+    let (walls, opaque_at) = ordered_walls(scene, ray, skip);
+    if opaque_at < tmax { 0.0 } else { walls.iter().filter(|&&(t, _)| t < tmax).map(|&(_, p)| p).product() }
 }
 
 #[test]
@@ -506,23 +485,33 @@ fn shadow_transmittance_estimates_are_unbiased() {
     assert!(several > 3, "only {several} rays cross enough fur to test the product");
 }
 
-/// The walls of a line in order, with their pass probabilities, up to its first opaque hit (its
-/// distance, or infinity): the ordered steps a path made before its line query.
+/// The walls of a line in order, with their pass probabilities (those below 1), up to its first
+/// opaque hit, and that hit's distance (infinity for none, or an emitting sphere): the ordered
+/// steps, wall by wall, that the one-traversal queries must agree with.
 fn ordered_walls(scene: &Scene, ray: &renderer::geometry::Ray, skip: &renderer::scene::Skip) -> (Vec<(f64, f64)>, f64) {
     use renderer::scene::{Crossing, HitKind, Line, Skip};
     let line = Line { ray: *ray, skip: *skip };
     let (mut walls, mut travelled, mut last_stop, mut r, mut sk) = (Vec::new(), 0.0, 0.0, *ray, *skip);
     loop {
         let Some(h) = scene.intersect(&r, &sk) else { return (walls, f64::INFINITY) };
-        if !matches!(h.kind, HitKind::Fiber { .. }) {
-            return (walls, travelled + h.t);
-        }
         let t = travelled + h.t;
+        match h.kind {
+            HitKind::Light(_) => return (walls, f64::INFINITY),
+            HitKind::Surface => return (walls, t),
+            HitKind::Fiber { .. } => {}
+        }
         match scene.crossing_at(&line, &h, t) {
             Crossing::Opaque => return (walls, t),
-            Crossing::Pass(p) if p < 1.0 => (walls, last_stop) = ([walls, vec![(t, p)]].concat(), t),
-            Crossing::Pass(_) => last_stop = t,
-            Crossing::Partial { a_d, radius, along } => (walls, last_stop) = ([walls, vec![(t, Crossing::partial_pass(a_d, radius, along, t, last_stop))]].concat(), t),
+            Crossing::Pass(p) => {
+                if p < 1.0 {
+                    walls.push((t, p));
+                }
+                last_stop = t;
+            }
+            Crossing::Partial { a_d, radius, along } => {
+                walls.push((t, Crossing::partial_pass(a_d, radius, along, t, last_stop)));
+                last_stop = t;
+            }
             Crossing::Skipped | Crossing::Inside => {}
         }
         travelled = t;
