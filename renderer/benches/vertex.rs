@@ -104,8 +104,8 @@ fn bench(c: &mut Criterion) {
     let mut seeds = Rng::new(11);
     g.bench_function("traversal/aggregated (line query)", |b| b.iter(|| {
         let v = &agg_vertices[next(agg_vertices.len())];
-        let mut stops = LineStops::default();
-        black_box(aggregated.intersect_line(&Line { ray: v.ray, skip: Skip::NONE }, seeds.next_u64(), ConeState::default(), &mut stops))
+        let mut stops = LineStops::new(seeds.next_u64());
+        black_box(aggregated.intersect_line(&Line { ray: v.ray, skip: Skip::NONE }, ConeState::default(), &mut stops))
     }));
 
     // Shading inputs at the aggregated scene's hits.

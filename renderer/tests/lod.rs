@@ -546,8 +546,8 @@ fn a_line_query_stops_where_ordered_null_collisions_would() {
         let n = 4000;
         let mut at = vec![0usize; walls.len() + 1];
         for i in 0..n {
-            let mut stops = LineStops::default();
-            let hit = scene.intersect_line(&Line { ray, skip }, Rng::for_stream(9, i).next_u64(), ConeState::default(), &mut stops);
+            let mut stops = LineStops::new(Rng::for_stream(9, i).next_u64());
+            let hit = scene.intersect_line(&Line { ray, skip }, ConeState::default(), &mut stops);
             let passed = stops.passed;
             let t = hit.map_or(f64::INFINITY, |h| h.t);
             // Which wall stopped it (the last slot: none of them).

@@ -37,8 +37,8 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
         // With aggregated strands, one query finds where the light along this straight line
         // interacts: the walls it passes are decided inside the traversal (null collisions of
         // direct transport, `Scene::intersect_line`).
-        let mut stops = LineStops::default();
-        let hit = if network { scene.intersect_line(&Line { ray, skip }, rng.next_u64(), cone, &mut stops) } else { scene.intersect_cone(&ray, &skip, cone) };
+        let mut stops = LineStops::new(if network { rng.next_u64() } else { 0 });
+        let hit = if network { scene.intersect_line(&Line { ray, skip }, cone, &mut stops) } else { scene.intersect_cone(&ray, &skip, cone) };
         let (passes, free) = stops.passed.before(hit.map_or(f64::INFINITY, |h| h.t));
         c.pass_throughs += passes;
         c.free_walls += free;

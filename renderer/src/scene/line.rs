@@ -101,6 +101,34 @@ impl Scene {
         }
     }
 
+    /// Decides the roots `roots` of the line with segment `i` (primitive `id`, found at `level`) as
+    /// a one-traversal query does: the distance where the light stops there (an opaque root, or
+    /// a trial that fails), or None. Walls passed are recorded as stops, partial crossings kept
+    /// aside (one beyond [`LineStops::PARTIALS`] is decided at once, from the line's origin).
+    pub(super) fn decide_roots(&self, line: &Line, roots: &[Option<FiberHit>; 2], i: usize, id: u32, level: impl FnOnce() -> u8, stops: &mut LineStops) -> Option<f64> {
+        let (mut level, seed) = (Some(level), stops.seed);
+        for (which, h) in roots.iter().enumerate() {
+            let Some(h) = h else { continue };
+            match self.line_root(line, i, h, roots[1 - which].as_ref()) {
+                Crossing::Skipped | Crossing::Inside => {}
+                Crossing::Opaque => return Some(h.t),
+                Crossing::Pass(p) => {
+                    if p < 1.0 && root_trial(seed, h.t) >= p {
+                        return Some(h.t);
+                    }
+                    stops.passed.record(h.t, p >= 1.0);
+                }
+                Crossing::Partial { a_d, radius, along } => {
+                    let level = level.take().map_or(0, |l| l());
+                    if !stops.keep(PartialRoot { t: h.t, prim: id, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
+                        return Some(h.t);
+                    }
+                }
+            }
+        }
+        None
+    }
+
     /// [`Self::line_root`] for a hit that a query along `line` found at `t_line` from the line's
     /// origin (after pass-throughs, from a later point of the line).
     pub fn crossing_at(&self, line: &Line, hit: &Hit, t_line: f64) -> Crossing {
@@ -126,8 +154,10 @@ impl Scene {
 /// What a line query has passed and kept aside: the walls it passed (its stops, for the
 /// distances of partial crossings and for the counters) and its partial crossings, decided in
 /// order after the traversal ([`LineStops::first_failing_partial`]).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 pub struct LineStops {
+    /// The query's seed: every root's trial is [`root_trial`] of it.
+    seed: u64,
     pub passed: PassedWalls,
     partial: [Option<PartialRoot>; LineStops::PARTIALS],
     partials: usize,
@@ -149,6 +179,11 @@ impl LineStops {
     /// beyond them is decided at once, from the line's origin.
     pub const PARTIALS: usize = 8;
 
+    /// The state of one query whose trials draw on `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self { seed, passed: PassedWalls::default(), partial: [None; Self::PARTIALS], partials: 0 }
+    }
+
     /// Keeps a partial crossing aside; false when the buffer is full.
     pub(super) fn keep(&mut self, r: PartialRoot) -> bool {
         if self.partials == Self::PARTIALS {
@@ -162,7 +197,8 @@ impl LineStops {
     /// The nearest kept partial crossing before `limit` whose trial fails, deciding them in order
     /// of distance, each from the line's previous stop: the nearer of the walls passed and the
     /// partial crossings passed before it. Each accepted one becomes a stop.
-    pub(super) fn first_failing_partial(&mut self, seed: u64, limit: f64) -> Option<PartialRoot> {
+    pub(super) fn first_failing_partial(&mut self, limit: f64) -> Option<PartialRoot> {
+        let seed = self.seed;
         let kept = &mut self.partial[..self.partials];
         kept.sort_by(|a, b| a.map_or(f64::INFINITY, |r| r.t).total_cmp(&b.map_or(f64::INFINITY, |r| r.t)));
         let mut last_partial = 0.0f64;

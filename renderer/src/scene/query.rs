@@ -1,6 +1,6 @@
 //! Ray queries on a built scene: closest hit and occlusion, with the `lod` level choice.
 
-use super::line::{root_trial, Crossing, Line, LineStops, PartialRoot};
+use super::line::{Line, LineStops};
 use super::{Hit, HitKind, Scene, Skip, NO_PRIM, PLANE_BASE};
 use crate::geometry::{v3, Ray};
 use crate::light::Light;
@@ -136,42 +136,22 @@ impl Scene {
 
     /// Where the light along `line` first interacts: the nearest wall whose trial fails (each
     /// aggregated strand's wall lets it through with its line rule's probability, decided by
-    /// [`root_trial`] with `seed`), single fiber, surface or emitting sphere. This is delta
+    /// `root_trial` with the seed of `stops`), single fiber, surface or emitting sphere. This is delta
     /// tracking through the aggregates in one traversal: the trials are independent, so the
     /// nearest failing one is distributed as the first failure of trials made in order, and no
     /// ray is re-traced after a pass-through. Partial crossings, whose probability depends on
     /// the line's previous stop, are kept aside and decided in order before the hit found.
     /// `stops.passed` holds the walls passed (for the counters). The level choice of `lod` is
     /// made once, from `cone` at the line's origin.
-    pub fn intersect_line(&self, line: &Line, seed: u64, cone: ConeState, stops: &mut LineStops) -> Option<Hit> {
+    pub fn intersect_line(&self, line: &Line, cone: ConeState, stops: &mut LineStops) -> Option<Hit> {
         let ray = &line.ray;
         let test = |id: u32, tm: f64, level: Option<u8>| -> Option<f64> {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tm, &line.skip) };
             let roots = self.strands.segments[i].intersect_both(ray, 0.0, tm);
-            for (which, h) in roots.iter().enumerate() {
-                let Some(h) = h else { continue };
-                match self.line_root(line, i, h, roots[1 - which].as_ref()) {
-                    Crossing::Skipped | Crossing::Inside => {}
-                    Crossing::Opaque => return Some(h.t),
-                    Crossing::Pass(p) => {
-                        if p >= 1.0 || root_trial(seed, h.t) < p {
-                            stops.passed.record(h.t, p >= 1.0);
-                        } else {
-                            return Some(h.t);
-                        }
-                    }
-                    Crossing::Partial { a_d, radius, along } => {
-                        let level = level.unwrap_or_else(|| self.scene_bvh_level(id));
-                        if !stops.keep(PartialRoot { t: h.t, prim: id, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
-                            return Some(h.t);
-                        }
-                    }
-                }
-            }
-            None
+            self.decide_roots(line, &roots, i, id, || level.unwrap_or_else(|| self.scene_bvh_level(id)), stops)
         };
         let hit = self.closest_with(ray, &line.skip, cone, test);
-        match stops.first_failing_partial(seed, hit.map_or(f64::INFINITY, |h| h.t)) {
+        match stops.first_failing_partial(hit.map_or(f64::INFINITY, |h| h.t)) {
             Some(r) => {
                 let Prim::Segment(i) = self.prim(r.prim) else { unreachable!("partial crossings are segments") };
                 Some(self.segment_hit(ray, r.prim, i, r.t, r.level))

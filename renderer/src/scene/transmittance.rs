@@ -16,7 +16,7 @@
 //! With `lod`, each asset's level is chosen once per walk from the cone state at the walk's
 //! origin (a path chooses again after every pass-through).
 
-use super::line::{root_trial, Crossing, Line, LineStops, PartialRoot};
+use super::line::{Line, LineStops};
 use super::query::Prim;
 use super::{Scene, Skip, PLANE_BASE};
 use crate::geometry::Ray;
@@ -43,41 +43,22 @@ impl Scene {
             }
         }
         let line = Line { ray: *ray, skip: *skip };
-        let seed = rng.next_u64();
-        let mut stops = LineStops::default();
-        let mut blocks = |id: u32, level: u8| -> bool {
+        let mut stops = LineStops::new(rng.next_u64());
+        let mut blocks = |id: u32, level: Option<u8>| -> bool {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tmax, skip).is_some() };
             let roots = self.strands.segments[i].intersect_both(ray, 0.0, tmax);
-            for (which, h) in roots.iter().enumerate() {
-                let Some(h) = h else { continue };
-                match self.line_root(&line, i, h, roots[1 - which].as_ref()) {
-                    Crossing::Skipped | Crossing::Inside => {}
-                    Crossing::Opaque => return true,
-                    Crossing::Pass(p) => {
-                        if p < 1.0 && root_trial(seed, h.t) >= p {
-                            return true;
-                        }
-                        stops.passed.record(h.t, p >= 1.0);
-                    }
-                    Crossing::Partial { a_d, radius, along } => {
-                        if !stops.keep(PartialRoot { t: h.t, prim: id, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
-                            return true;
-                        }
-                    }
-                }
-            }
-            false
+            self.decide_roots(&line, &roots, i, id, || level.unwrap_or_else(|| self.scene_bvh_level(id)), &mut stops).is_some()
         };
-        if self.bvh.any(ray, tmax, |id| blocks(id, self.scene_bvh_level(id))) {
+        if self.bvh.any(ray, tmax, |id| blocks(id, None)) {
             return 0.0;
         }
         for a in self.levels.multi_level() {
             let Some((l, b)) = self.levels.level_bvh(a, ray, cone, tmax) else { continue };
-            if b.any(ray, tmax, |id| blocks(id, l as u8)) {
+            if b.any(ray, tmax, |id| blocks(id, Some(l as u8))) {
                 return 0.0;
             }
         }
         // Every other wall passed: the partial crossings, in order, from their previous stops.
-        if stops.first_failing_partial(seed, tmax).is_some() { 0.0 } else { 1.0 }
+        if stops.first_failing_partial(tmax).is_some() { 0.0 } else { 1.0 }
     }
 }
