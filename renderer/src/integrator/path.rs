@@ -37,9 +37,14 @@ pub fn trace(scene: &Scene, camera_ray: Ray, rng: &mut Rng, s: &Settings, c: &mu
         // With aggregated strands, one query finds where the light along this straight line
         // interacts: the walls it passes are decided inside the traversal (null collisions of
         // direct transport, `Scene::intersect_line`).
-        let mut stops = LineStops::new(if network { rng.next_u64() } else { 0 });
-        let hit = if network { scene.intersect_line(&Line { ray, skip }, cone, &mut stops) } else { scene.intersect_cone(&ray, &skip, cone) };
-        let (passes, free) = stops.passed.before(hit.map_or(f64::INFINITY, |h| h.t));
+        let (hit, passes, free) = if network {
+            let mut stops = LineStops::new(rng.next_u64());
+            let hit = scene.intersect_line(&Line { ray, skip }, cone, &mut stops);
+            let (passes, free) = stops.passed.before(hit.map_or(f64::INFINITY, |h| h.t));
+            (hit, passes, free)
+        } else {
+            (scene.intersect_cone(&ray, &skip, cone), 0, 0)
+        };
         c.pass_throughs += passes;
         c.free_walls += free;
         // What the camera ray meets first (an aggregate it passes through counts as fur).
