@@ -106,5 +106,5 @@ pub fn transmittance_stepped(scene: &Scene, ray: &Ray, tmax: f64, skip: &Skip, c
     0.0
 }
 
-/// The most walls one straight line may step through (paths and stepped shadow rays).
-pub(crate) const MAX_LINE_STEPS: usize = 100_000;
+/// The most walls a stepped shadow ray may step through.
+const MAX_LINE_STEPS: usize = 100_000;

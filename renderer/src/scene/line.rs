@@ -29,7 +29,6 @@ use super::query::Prim;
 use super::{Hit, Scene, Skip};
 use crate::geometry::{FiberHit, Ray};
 use crate::lod::{crossing_transmission, exit_crossing};
-use super::query::PassedWalls;
 use bcsdf::aggregated::direct_transmission;
 
 /// What one root of a line with a fiber's wall does to the light along the line.
@@ -101,11 +100,11 @@ impl Scene {
         }
     }
 
-    /// Decides the roots `roots` of the line with segment `i` (primitive `id`, found at `level`) as
+    /// Decides the roots `roots` of the line with segment `i` (its primitive id, found at `level`) as
     /// a one-traversal query does: the distance where the light stops there (an opaque root, or
     /// a trial that fails), or None. Walls passed are recorded as stops, partial crossings kept
     /// aside (one beyond [`LineStops::PARTIALS`] is decided at once, from the line's origin).
-    pub(super) fn decide_roots(&self, line: &Line, roots: &[Option<FiberHit>; 2], i: usize, id: u32, level: impl FnOnce() -> u8, stops: &mut LineStops) -> Option<f64> {
+    pub(super) fn decide_roots(&self, line: &Line, roots: &[Option<FiberHit>; 2], i: usize, level: impl FnOnce() -> u8, stops: &mut LineStops) -> Option<f64> {
         let (mut level, seed) = (Some(level), stops.seed);
         for (which, h) in roots.iter().enumerate() {
             let Some(h) = h else { continue };
@@ -120,7 +119,7 @@ impl Scene {
                 }
                 Crossing::Partial { a_d, radius, along } => {
                     let level = level.take().map_or(0, |l| l());
-                    if !stops.keep(PartialRoot { t: h.t, prim: id, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
+                    if !stops.keep(PartialRoot { t: h.t, prim: i as u32, level, a_d, radius, along }) && root_trial(seed, h.t) >= Crossing::partial_pass(a_d, radius, along, h.t, 0.0) {
                         return Some(h.t);
                     }
                 }
@@ -148,6 +147,60 @@ impl Scene {
                 }
             }
         }
+    }
+}
+
+/// The walls a line query passed before its hit, for the counters. The traversal also meets
+/// walls beyond its final hit, which do not count, so the nearest [`PassedWalls::KEPT`] are kept
+/// with their distances; the count is exact unless more than that many lie before the hit.
+#[derive(Clone, Copy, Debug)]
+pub struct PassedWalls {
+    t: [f64; PassedWalls::KEPT],
+    free: [bool; PassedWalls::KEPT],
+    kept: usize,
+    /// Walls pushed out of the kept ones (the farthest), and the nearest of them.
+    dropped: u64,
+    dropped_free: u64,
+    dropped_near: f64,
+}
+
+impl Default for PassedWalls {
+    fn default() -> Self {
+        Self { t: [0.0; Self::KEPT], free: [false; Self::KEPT], kept: 0, dropped: 0, dropped_free: 0, dropped_near: f64::INFINITY }
+    }
+}
+
+impl PassedWalls {
+    pub const KEPT: usize = 32;
+
+    fn record(&mut self, t: f64, free: bool) {
+        if self.kept < Self::KEPT {
+            self.t[self.kept] = t;
+            self.free[self.kept] = free;
+            self.kept += 1;
+            return;
+        }
+        let far = (0..Self::KEPT).max_by(|&a, &b| self.t[a].total_cmp(&self.t[b])).unwrap_or(0);
+        let (t, free) = if t < self.t[far] { (std::mem::replace(&mut self.t[far], t), std::mem::replace(&mut self.free[far], free)) } else { (t, free) };
+        self.dropped += 1;
+        self.dropped_free += free as u64;
+        self.dropped_near = self.dropped_near.min(t);
+    }
+
+    /// The farthest wall passed before `t` (0, the line's origin, if none).
+    pub fn last_before(&self, t: f64) -> f64 {
+        let kept = (0..self.kept).map(|k| self.t[k]).filter(|&x| x < t).fold(0.0, f64::max);
+        if self.dropped_near < t { kept.max(self.dropped_near) } else { kept }
+    }
+
+    /// How many walls nearer than `t` were passed, and how many of them for certain (p = 1).
+    pub fn before(&self, t: f64) -> (u64, u64) {
+        let (mut all, mut free) = (0..self.kept).filter(|&k| self.t[k] < t).fold((0, 0), |(a, f), k| (a + 1, f + self.free[k] as u64));
+        if self.dropped_near < t {
+            all += self.dropped;
+            free += self.dropped_free;
+        }
+        (all, free)
     }
 }
 

@@ -11,8 +11,7 @@ mod line;
 mod query;
 mod transmittance;
 
-pub use line::{Crossing, Line, LineStops};
-pub use query::PassedWalls;
+pub use line::{Crossing, Line, LineStops, PassedWalls};
 
 use crate::accel::Accel;
 use crate::camera::Camera;

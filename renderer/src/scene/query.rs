@@ -15,60 +15,6 @@ pub(super) enum Prim {
     Plane(usize),
 }
 
-/// The walls a line query passed before its hit, for the counters. The traversal also meets
-/// walls beyond its final hit, which do not count, so the nearest [`PassedWalls::KEPT`] are kept
-/// with their distances; the count is exact unless more than that many lie before the hit.
-#[derive(Clone, Copy, Debug)]
-pub struct PassedWalls {
-    t: [f64; PassedWalls::KEPT],
-    free: [bool; PassedWalls::KEPT],
-    kept: usize,
-    /// Walls pushed out of the kept ones (the farthest), and the nearest of them.
-    dropped: u64,
-    dropped_free: u64,
-    dropped_near: f64,
-}
-
-impl Default for PassedWalls {
-    fn default() -> Self {
-        Self { t: [0.0; Self::KEPT], free: [false; Self::KEPT], kept: 0, dropped: 0, dropped_free: 0, dropped_near: f64::INFINITY }
-    }
-}
-
-impl PassedWalls {
-    pub const KEPT: usize = 32;
-
-    pub(super) fn record(&mut self, t: f64, free: bool) {
-        if self.kept < Self::KEPT {
-            self.t[self.kept] = t;
-            self.free[self.kept] = free;
-            self.kept += 1;
-            return;
-        }
-        let far = (0..Self::KEPT).max_by(|&a, &b| self.t[a].total_cmp(&self.t[b])).unwrap_or(0);
-        let (t, free) = if t < self.t[far] { (std::mem::replace(&mut self.t[far], t), std::mem::replace(&mut self.free[far], free)) } else { (t, free) };
-        self.dropped += 1;
-        self.dropped_free += free as u64;
-        self.dropped_near = self.dropped_near.min(t);
-    }
-
-    /// The farthest wall passed before `t` (0, the line's origin, if none).
-    pub fn last_before(&self, t: f64) -> f64 {
-        let kept = (0..self.kept).map(|k| self.t[k]).filter(|&x| x < t).fold(0.0, f64::max);
-        if self.dropped_near < t { kept.max(self.dropped_near) } else { kept }
-    }
-
-    /// How many walls nearer than `t` were passed, and how many of them for certain (p = 1).
-    pub fn before(&self, t: f64) -> (u64, u64) {
-        let (mut all, mut free) = (0..self.kept).filter(|&k| self.t[k] < t).fold((0, 0), |(a, f), k| (a + 1, f + self.free[k] as u64));
-        if self.dropped_near < t {
-            all += self.dropped;
-            free += self.dropped_free;
-        }
-        (all, free)
-    }
-}
-
 impl Scene {
     #[inline]
     pub(super) fn prim(&self, id: u32) -> Prim {
@@ -148,7 +94,7 @@ impl Scene {
         let test = |id: u32, tm: f64, level: Option<u8>| -> Option<f64> {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tm, &line.skip) };
             let roots = self.strands.segments[i].intersect_both(ray, 0.0, tm);
-            self.decide_roots(line, &roots, i, id, || level.unwrap_or_else(|| self.scene_bvh_level(id)), stops)
+            self.decide_roots(line, &roots, i, || level.unwrap_or_else(|| self.scene_bvh_level(id)), stops)
         };
         let hit = self.closest_with(ray, &line.skip, cone, test);
         match stops.first_failing_partial(hit.map_or(f64::INFINITY, |h| h.t)) {

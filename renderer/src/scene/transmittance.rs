@@ -47,7 +47,7 @@ impl Scene {
         let mut blocks = |id: u32, level: Option<u8>| -> bool {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tmax, skip).is_some() };
             let roots = self.strands.segments[i].intersect_both(ray, 0.0, tmax);
-            self.decide_roots(&line, &roots, i, id, || level.unwrap_or_else(|| self.scene_bvh_level(id)), &mut stops).is_some()
+            self.decide_roots(&line, &roots, i, || level.unwrap_or_else(|| self.scene_bvh_level(id)), &mut stops).is_some()
         };
         if self.bvh.any(ray, tmax, |id| blocks(id, None)) {
             return 0.0;
