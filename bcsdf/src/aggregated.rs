@@ -232,8 +232,6 @@ fn drop_direct(select: &mut [f64; 11]) {
 
 /// The direct lobe's width, prepared once (it is a constant).
 static DIRECT_WIDTH: LazyLock<LobeWidth> = LazyLock::new(|| LobeWidth::new(BETA_DIRECT));
-/// Stands in for an extended lobe that carries no energy: never evaluated nor sampled.
-static UNUSED_LOBE: LazyLock<Longitudinal> = LazyLock::new(|| Longitudinal::new(0.0, 1.0));
 
 /// One channel's extended lobes, ready to evaluate.
 #[derive(Clone, Copy, Debug)]
@@ -241,6 +239,11 @@ struct Extended {
     m: [Longitudinal; 3],
     a: [f64; 3],
     spline: AzimuthalSpline,
+}
+
+impl Extended {
+    /// A channel without energy, overwritten as the frame is built.
+    const UNUSED: Extended = Extended { m: [Longitudinal::FLAT; 3], a: [0.0; 3], spline: AzimuthalSpline::UNIFORM };
 }
 
 /// The aggregated-fiber BCSDF of a bundle: the member fiber's model plus the bundle statistics.
@@ -257,9 +260,9 @@ pub struct AggregatedBcsdf {
 /// The aggregated BCSDF prepared for one conditioning direction and its outputs.
 #[derive(Clone, Debug)]
 pub struct AggregatedFrame<'a> {
+    /// The member fiber's frame: its energies, its lobes for the inherited part, and the
+    /// conditioning direction's angles, which every component reads relative azimuths from.
     fur: FurFrame<'a>,
-    phi_o: f64,
-    sin_o: f64,
     u: Rgb,
     ext: [Extended; 3],
     direct: Longitudinal,
@@ -319,35 +322,44 @@ impl<'a> AggregatedFrame<'a> {
 
     fn build(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3], threshold: f64, direct: bool) -> Self {
         let a_d = if a_d.is_finite() { a_d.clamp(0.0, 1.0) } else { 0.0 };
+        // Built in place, field by field: a frame assembled from locals (or `array::from_fn`
+        // over the 208-byte channels) was copied up to five times on the way out, a fifth of
+        // the frame's cost.
         let fur = fiber.prepare(wo);
-        let e_single = fur.albedo();
-        let mut repairs = Repairs::default();
-        let mut u = Rgb::ZERO;
-        let ext: [Extended; 3] = std::array::from_fn(|c| {
+        let sin_o = fur.theta_o().0;
+        let mut frame = AggregatedFrame {
+            fur,
+            u: Rgb::ZERO,
+            ext: [Extended::UNUSED; 3],
+            direct: Longitudinal::with_width(-sin_o, *DIRECT_WIDTH),
+            a_d: if direct { a_d } else { 0.0 },
+            select: [0.0; 11],
+            repairs: Repairs::default(),
+        };
+        let e_single = frame.fur.albedo();
+        for c in 0..3 {
             let (o, r) = repair(&outputs[c], e_single.0[c], a_d);
-            repairs.add(r);
-            u.0[c] = o.u;
+            frame.repairs.add(r);
+            frame.u.0[c] = o.u;
             // A lobe below the threshold is neither evaluated nor sampled, so its shape (a sine,
             // a logarithm and an exponential) is not built either.
             let a = [o.a_t, o.a_m, o.a_b].map(|a| if a < threshold { 0.0 } else { a });
-            let lobe = |a: f64, theta: f64, beta: f64| if a > 0.0 { Longitudinal::new(theta.sin(), beta) } else { *UNUSED_LOBE };
-            Extended {
-                m: [lobe(a[0], o.theta_t, o.beta_t), lobe(a[1], o.theta_m, o.beta_m), lobe(a[2], o.theta_b, o.beta_b)],
-                a,
-                spline: AzimuthalSpline::new(o.y),
-            }
-        });
+            let lobe = |a: f64, theta: f64, beta: f64| if a > 0.0 { Longitudinal::new(theta.sin(), beta) } else { Longitudinal::FLAT };
+            let e = &mut frame.ext[c];
+            e.m = [lobe(a[0], o.theta_t, o.beta_t), lobe(a[1], o.theta_m, o.beta_m), lobe(a[2], o.theta_b, o.beta_b)];
+            e.a = a;
+            e.spline = AzimuthalSpline::new(o.y);
+        }
         // Skip what carries (almost) no energy: dense bundles fit u ≈ 0, and the inherited part is
         // the costly one (a full single-fiber evaluation per direction).
-        if (0..3).all(|c| u.0[c] * e_single.0[c] < threshold) {
-            u = Rgb::ZERO;
+        if (0..3).all(|c| frame.u.0[c] * e_single.0[c] < threshold) {
+            frame.u = Rgb::ZERO;
         }
-        let (sin_o, phi_o) = if wo.is_finite() { (wo.x.clamp(-1.0, 1.0), wo.z.atan2(wo.y)) } else { (0.0, 0.0) };
-        let mut select = [0.0; 11];
-        select[0] = (u * e_single).mean();
+        let select = &mut frame.select;
+        select[0] = (frame.u * e_single).mean();
         for x in 0..3 {
             for c in 0..3 {
-                select[1 + 3 * x + c] = ext[c].a[x] / 3.0;
+                select[1 + 3 * x + c] = frame.ext[c].a[x] / 3.0;
             }
         }
         select[10] = a_d;
@@ -357,19 +369,9 @@ impl<'a> AggregatedFrame<'a> {
         }
         if !direct {
             // Exactly the steps of `without_direct`.
-            drop_direct(&mut select);
+            drop_direct(select);
         }
-        AggregatedFrame {
-            fur,
-            phi_o,
-            sin_o,
-            u,
-            ext,
-            direct: Longitudinal::with_width(-sin_o, *DIRECT_WIDTH),
-            a_d: if direct { a_d } else { 0.0 },
-            select,
-            repairs,
-        }
+        frame
     }
 }
 
@@ -404,21 +406,14 @@ impl AggregatedFrame<'_> {
         [self.u * self.fur.albedo(), a(0), a(1), a(2), Rgb::splat(self.a_d)]
     }
 
-    fn relative(&self, wi: Vec3) -> Option<(f64, f64, f64)> {
-        if !wi.is_finite() {
-            return None;
-        }
-        let s = wi.x.clamp(-1.0, 1.0);
-        Some((s, safe_sqrt(1.0 - s * s), wrap_angle(wi.z.atan2(wi.y) - self.phi_o)))
-    }
-
     /// Per-component values (inherited, top, middle, bottom, direct) and the pdf.
+    /// The direction's angles are found once, by the fiber frame, for every component.
     fn evaluate(&self, wi: Vec3) -> ([Rgb; 5], f64) {
-        let Some((s, c, phi)) = self.relative(wi) else { return ([Rgb::ZERO; 5], 0.0) };
+        let Some((s, c, phi)) = self.fur.relative(wi) else { return ([Rgb::ZERO; 5], 0.0) };
         let mut v = [Rgb::ZERO; 5];
         let mut pdf = 0.0;
         if self.select[0] > 0.0 {
-            let (fv, fpdf) = self.fur.eval_pdf(wi);
+            let (fv, fpdf) = self.fur.eval_pdf_at(s, c, phi);
             v[0] = self.u * fv;
             pdf = self.select[0] * fpdf;
         }
@@ -438,9 +433,12 @@ impl AggregatedFrame<'_> {
                 pdf += self.select[1 + 3 * x + ch] * shape;
             }
         }
-        let d = self.direct.eval(s, c) * wrapped_gaussian(phi - PI, BETA_DIRECT);
-        v[4] = Rgb::splat(self.a_d * d);
-        pdf += self.select[10] * d;
+        // A scattering frame (the renderer's) has no direct part: its lobe is not evaluated.
+        if self.a_d > 0.0 || self.select[10] > 0.0 {
+            let d = self.direct.eval(s, c) * wrapped_gaussian(phi - PI, BETA_DIRECT);
+            v[4] = Rgb::splat(self.a_d * d);
+            pdf += self.select[10] * d;
+        }
         (v, pdf)
     }
 
@@ -465,11 +463,7 @@ impl AggregatedFrame<'_> {
     /// Draws a direction: a component with its selection weight, then that component's shape.
     pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, AggregatedLobe)> {
         let (k, u0, _) = choose(&self.select, u[0])?;
-        let dir = |sin_i: f64, phi: f64| {
-            let c = safe_sqrt(1.0 - sin_i * sin_i);
-            let p = self.phi_o + phi;
-            Vec3::new(sin_i, c * p.cos(), c * p.sin())
-        };
+        let dir = |sin_i: f64, phi: f64| self.fur.direction(sin_i, safe_sqrt(1.0 - sin_i * sin_i), phi);
         match k {
             0 => self.fur.sample_direction([u0, u[1], u[2], u[3]]).map(|(w, l)| (w, AggregatedLobe::Inherited(l))),
             10 => {
@@ -485,6 +479,9 @@ impl AggregatedFrame<'_> {
         }
     }
 
+    /// Draws `wi` from four uniforms and evaluates it as [`Self::eval_pdf`] does (one set of
+    /// angles for every component): `value` and `pdf` are those of `wi` exactly, which a narrow
+    /// lobe evaluated at the drawn angles instead misses by up to 10⁻⁵ relative.
     pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
         let (wi, lobe) = self.sample_direction(u)?;
         let (value, pdf) = self.eval_pdf(wi);
@@ -500,7 +497,7 @@ impl AggregatedFrame<'_> {
 
     /// sin θ of the conditioning direction (the network's θ_i input is its asin).
     pub fn sin_theta_o(&self) -> f64 {
-        self.sin_o
+        self.fur.theta_o().0
     }
 }
 

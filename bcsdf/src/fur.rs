@@ -179,6 +179,23 @@ impl FurFrame<'_> {
         self.draw(u).map(|d| (d.wi, d.lobe))
     }
 
+    /// (sin θ_i, cos θ_i, relative azimuth) of a finite `wi` in this frame: what the aggregated
+    /// frame evaluates its own lobes at, so that a direction's angles are found once per hit.
+    pub(crate) fn relative(&self, wi: Vec3) -> Option<(f64, f64, f64)> {
+        self.wo.relative(wi)
+    }
+
+    /// The direction at (θ_i, relative azimuth φ): the inverse of [`Self::relative`].
+    pub(crate) fn direction(&self, sin_i: f64, cos_i: f64, phi: f64) -> Vec3 {
+        self.wo.direction(sin_i, cos_i, phi)
+    }
+
+    /// [`Self::eval_pdf`] at angles from [`Self::relative`] (or drawn ones).
+    pub(crate) fn eval_pdf_at(&self, sin_i: f64, cos_i: f64, phi: f64) -> (Rgb, f64) {
+        let (v, pdf) = self.evaluate(sin_i, cos_i, phi);
+        (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
+    }
+
     /// The sampled direction with its angles, which `sample` evaluates without recovering them.
     fn draw(&self, u: [f64; 4]) -> Option<Drawn> {
         let (r, u0, _) = choose(&self.pick, u[0])?;
@@ -197,8 +214,7 @@ impl FurFrame<'_> {
         // The same evaluation `eval_pdf(wi)` makes, from the angles just drawn; at a pole wi has
         // no azimuth left to recover, so there it is evaluated as `pdf(wi)` will see it.
         let (value, pdf) = if cos_i > 0.0 {
-            let (v, pdf) = self.evaluate(sin_i, cos_i, phi);
-            (v.iter().fold(Rgb::ZERO, |a, &b| a + b), pdf)
+            self.eval_pdf_at(sin_i, cos_i, phi)
         } else {
             self.eval_pdf(wi)
         };

@@ -60,10 +60,11 @@ pub fn r_cone_sin(sin_o: f64, cos_o: f64, (sin_a, cos_a): (f64, f64), cos_half_p
     -(sin_o - 2.0 * sin_a * (cos_half_phi * cos_a * cos_o + sin_a * sin_o))
 }
 
-/// A lobe width prepared once: the variance-like v = β² and the log of the normalisation.
+/// A lobe width prepared once: the inverse of the variance-like v = β² (evaluation multiplies by
+/// it, twice per call) and the log of the normalisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LobeWidth {
-    v: f64,
+    inv_v: f64,
     ln_norm: f64,
 }
 
@@ -71,10 +72,19 @@ impl LobeWidth {
     /// Width for a standard-deviation-like `beta` (rad).
     pub fn new(beta: f64) -> Self {
         let v = (beta * beta).max(1e-8);
-        // ln(2 v sinh(1/v)) = ln v + 1/v + ln(1 − e^{−2/v}); the last term is below the rounding
-        // of the first two once 2/v > 36 (e^{−36} ≈ 2e-16), and skipping it saves two calls.
-        let tail = if 2.0 / v > 36.0 { 0.0 } else { (-(-2.0 / v).exp()).ln_1p() };
-        Self { v, ln_norm: v.ln() + 1.0 / v + tail }
+        let inv_v = 1.0 / v;
+        // ln(2 v sinh(1/v)) = ln v + 1/v + ln(1 − e^{−2/v}). Once 2/v > 36 the last term is below
+        // the rounding of the first two (e^{−36} ≈ 2e-16) and is left out; below that, 1/v ≤ 18
+        // and v (e^{1/v} − e^{−1/v}) neither overflows nor cancels, so one exponential and one
+        // logarithm give the whole (this runs for every lobe of every aggregated frame and for
+        // the fiber's R lobe at every evaluation).
+        let ln_norm = if 2.0 * inv_v > 36.0 {
+            v.ln() + inv_v
+        } else {
+            let e = inv_v.exp();
+            (v * (e - 1.0 / e)).ln()
+        };
+        Self { inv_v, ln_norm }
     }
 }
 
@@ -83,11 +93,15 @@ impl LobeWidth {
 pub struct Longitudinal {
     sin_c: f64,
     cos_c: f64,
-    v: f64,
+    inv_v: f64,
     ln_norm: f64,
 }
 
 impl Longitudinal {
+    /// The lobe centred on the normal plane with β = 1 (`new(0.0, 1.0)`, as a constant): what a
+    /// lobe without energy holds, never evaluated nor sampled.
+    pub const FLAT: Longitudinal = Longitudinal { sin_c: 0.0, cos_c: 1.0, inv_v: 1.0, ln_norm: 0.8545865421311408 };
+
     /// A lobe centred at the latitude with sine `sin_c` (cos ≥ 0 implied), standard-deviation-like
     /// width `beta` (rad).
     pub fn new(sin_c: f64, beta: f64) -> Self {
@@ -97,13 +111,13 @@ impl Longitudinal {
     /// A lobe centred at the latitude with sine `sin_c`, of a width prepared beforehand.
     pub fn with_width(sin_c: f64, width: LobeWidth) -> Self {
         let sin_c = sin_c.clamp(-1.0, 1.0);
-        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), v: width.v, ln_norm: width.ln_norm }
+        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), inv_v: width.inv_v, ln_norm: width.ln_norm }
     }
 
     /// Density (w.r.t. cos θ dθ) at latitude θ given as sine and cosine.
     pub fn eval(&self, sin_t: f64, cos_t: f64) -> f64 {
-        let a = cos_t * self.cos_c / self.v;
-        let b = sin_t * self.sin_c / self.v;
+        let a = cos_t * self.cos_c * self.inv_v;
+        let b = sin_t * self.sin_c * self.inv_v;
         let (exponent, factor) = bessel_i0_parts(a);
         (b + exponent - self.ln_norm).exp() * factor
     }
@@ -111,7 +125,7 @@ impl Longitudinal {
     /// Draws sin θ from two uniforms.
     pub fn sample(&self, u1: f64, u2: f64) -> f64 {
         let u1 = u1.max(1e-300);
-        let cos_big = (1.0 + self.v * (u1 + (1.0 - u1) * (-2.0 / self.v).exp()).ln()).clamp(-1.0, 1.0);
+        let cos_big = (1.0 + (u1 + (1.0 - u1) * (-2.0 * self.inv_v).exp()).ln() / self.inv_v).clamp(-1.0, 1.0);
         let sin_big = safe_sqrt(1.0 - cos_big * cos_big);
         crate::sampling::off_the_poles(cos_big * self.sin_c + sin_big * (TAU * u2).cos() * self.cos_c)
     }
@@ -141,6 +155,22 @@ mod tests {
         assert!(ln_bessel_i0(0.0).abs() < 1e-15 && (ln_bessel_i0(1e4) - (1e4 - 0.5 * (std::f64::consts::TAU * 1e4).ln() + (1.0 + 1.0 / 8e4f64).ln())).abs() < 1e-6);
         let (lo, hi) = (ln_bessel_i0(3.75), ln_bessel_i0(3.750_001));
         assert!((hi - lo).abs() < 1e-6, "continuity across the branch: {}", hi - lo);
+    }
+
+    #[test]
+    fn the_flat_constant_is_the_lobe_it_names() {
+        let m = Longitudinal::new(0.0, 1.0);
+        let f = Longitudinal::FLAT;
+        assert_eq!((m.sin_c, m.cos_c, m.inv_v), (f.sin_c, f.cos_c, f.inv_v));
+        assert!((m.ln_norm - f.ln_norm).abs() <= 2.0 * f64::EPSILON, "{} vs {}", m.ln_norm, f.ln_norm);
+    }
+
+    #[test]
+    fn the_normalisation_is_continuous_where_its_tail_is_dropped() {
+        // 2/v = 36 is where ln(1 − e^{−2/v}) is left out: both sides agree to rounding.
+        let beta = (2.0f64 / 36.0).sqrt();
+        let (lo, hi) = (LobeWidth::new(beta * (1.0 - 1e-12)), LobeWidth::new(beta * (1.0 + 1e-12)));
+        assert!((lo.ln_norm - hi.ln_norm).abs() < 1e-9, "{} vs {}", lo.ln_norm, hi.ln_norm);
     }
 
     #[test]

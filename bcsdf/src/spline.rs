@@ -41,6 +41,10 @@ fn hermite_integral(y0: f64, y1: f64, m0: f64, m1: f64, h: f64, t: f64) -> f64 {
 }
 
 impl AzimuthalSpline {
+    /// The uniform density 1/(2π) (`new([1.0; 5])`, as a constant).
+    pub const UNIFORM: AzimuthalSpline =
+        AzimuthalSpline { y: [0.5 / PI; SEGMENTS + 1], m: [0.0; SEGMENTS + 1], seg: [0.5 / SEGMENTS as f64; SEGMENTS] };
+
     /// From the control values in network order y0 (φ = ±π) … y4 (φ = 0). Values must be finite
     /// and non-negative with a positive sum (the aggregated model repairs them before this).
     pub fn new(y_net: [f64; 5]) -> Self {
@@ -51,12 +55,14 @@ impl AzimuthalSpline {
         // (A division: 1/peak overflows for subnormal peaks.)
         let peak = if peak > 0.0 && peak.is_finite() { peak } else { 1.0 };
         let raw = [y_net[4], y_net[3], y_net[2], y_net[1], y_net[0]].map(|v| v / peak);
-        let d: [f64; SEGMENTS] = std::array::from_fn(|i| (raw[i + 1] - raw[i]) / STEP);
+        let d: [f64; SEGMENTS] = std::array::from_fn(|i| (raw[i + 1] - raw[i]) * (1.0 / STEP));
         let mut m = [0.0; SEGMENTS + 1];
         for i in 1..SEGMENTS {
-            // Harmonic mean of neighbouring secants, zero at local extrema (Fritsch–Carlson).
+            // Harmonic mean of neighbouring secants, zero at local extrema (Fritsch–Carlson);
+            // 2ab/(a + b) is 2/(1/a + 1/b) with one division (a, b of one sign: no cancellation,
+            // and |a|, |b| ≤ 4/π after the scaling to a peak of 1, so no overflow).
             if d[i - 1] * d[i] > 0.0 {
-                m[i] = 2.0 / (1.0 / d[i - 1] + 1.0 / d[i]);
+                m[i] = 2.0 * d[i - 1] * d[i] / (d[i - 1] + d[i]);
             }
         }
         let seg: [f64; SEGMENTS] = std::array::from_fn(|i| hermite_integral(raw[i], raw[i + 1], m[i], m[i + 1], STEP, 1.0));
@@ -181,6 +187,15 @@ mod tests {
     fn integral(s: &AzimuthalSpline) -> f64 {
         let n = 100_000;
         (0..n).map(|k| s.eval(-PI + (k as f64 + 0.5) * TAU / n as f64) * TAU / n as f64).sum()
+    }
+
+    #[test]
+    fn the_uniform_constant_is_the_spline_of_equal_values() {
+        let (s, u) = (AzimuthalSpline::new([1.0; 5]), AzimuthalSpline::UNIFORM);
+        for i in 0..=SEGMENTS {
+            assert!((s.y[i] - u.y[i]).abs() <= 1e-16 && s.m[i] == u.m[i], "knot {i}");
+        }
+        assert!(s.seg.iter().zip(u.seg).all(|(a, b)| (a - b).abs() <= 1e-16));
     }
 
     #[test]

@@ -116,7 +116,7 @@ fn bench(c: &mut Criterion) {
             let (n, rho) = aggregated.aggregate_of(strand, v.hit.prim);
             let wo = local(&v.hit, -v.ray.d);
             let wi = local(&v.hit, (lamp - v.hit.p).normalized());
-            (wo, wi, v.hit.material, n, rho, bcsdf::aggregated::direct_transmission(n as f64, rho))
+            (wo, wi, v.hit.material, n, rho, aggregated.direct_of(v.hit.prim))
         })
         .collect();
     let vertex = |i: usize| (&agg_vertices[i], &shading[i]);

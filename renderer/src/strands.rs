@@ -1,9 +1,9 @@
 //! The scene's fur strands as stored for rendering: segments, each segment's strand and, for
 //! aggregated strands, each segment's density ρ and each strand's fiber count N.
 //!
-//! Invariant: `seg_strand` has one entry per segment; `seg_rho` is either empty (nothing is
-//! aggregated: every fiber is single) or has one entry per segment, and then `strand_n` has one
-//! entry per strand. `seg_prev` and `seg_next` link each segment to its neighbours along its
+//! Invariant: `seg_strand` has one entry per segment; `seg_rho` and `seg_a_d` are either empty
+//! (nothing is aggregated: every fiber is single) or have one entry per segment, and then
+//! `strand_n` has one entry per strand. `seg_prev` and `seg_next` link each segment to its neighbours along its
 //! strand ([`NO_LINK`] at the ends). After the BVH build the segments of each BVH are stored in
 //! its leaf order, and the links follow.
 
@@ -15,6 +15,9 @@ pub struct Strands {
     pub segments: Vec<Segment>,
     pub seg_strand: Vec<u32>,
     pub seg_rho: Vec<f32>,
+    /// A_d(N, ρ) of each segment, computed once: every wall a line meets and every aggregated
+    /// hit needs it, and the fit costs a `powf`.
+    pub seg_a_d: Vec<f64>,
     pub strand_n: Vec<u32>,
     pub seg_prev: Vec<u32>,
     pub seg_next: Vec<u32>,
@@ -41,6 +44,11 @@ impl Strands {
 
     /// [`Self::append`] for aggregated strands: with their per-segment ρ and per-strand N.
     pub fn append_aggregated(&mut self, segs: Vec<Segment>, rho: Vec<f32>, n: Vec<u32>, first_strand: u32) {
+        let per = segs.len() / n.len().max(1);
+        self.seg_a_d.extend(rho.iter().enumerate().map(|(j, &r)| {
+            let n = n[(j / per.max(1)).min(n.len().saturating_sub(1))];
+            if n > 1 { bcsdf::aggregated::direct_transmission(n as f64, r as f64) } else { 0.0 }
+        }));
         self.append(segs, n.len(), first_strand);
         self.seg_rho.extend(rho);
         self.strand_n.extend(n);
@@ -53,6 +61,13 @@ impl Strands {
             (Some(&n), Some(&r)) => (n, r as f64),
             _ => (1, 1.0),
         }
+    }
+
+    /// The direct transmission A_d of segment `prim` of an aggregated strand (0 for single
+    /// fibers).
+    #[inline]
+    pub fn a_d(&self, prim: u32) -> f64 {
+        self.seg_a_d.get(prim as usize).copied().unwrap_or(0.0)
     }
 
     /// Whether `p` lies inside the solid of a segment of the strand of segment `seg` near it: `seg`
@@ -72,7 +87,11 @@ impl Strands {
                 let g = &self.segments[j as usize];
                 let (p0, p1) = (crate::geometry::v3(g.p0), crate::geometry::v3(g.p1));
                 let reach = 0.5 * (p1 - p0).length() + g.max_radius();
-                if (p - (p0 + p1) * 0.5).length_squared() <= reach * reach && g.contains(p) {
+                if (p - (p0 + p1) * 0.5).length_squared() > reach * reach {
+                    // Out of this neighbour's reach: the ones beyond it are farther along.
+                    break;
+                }
+                if g.contains(p) {
                     return true;
                 }
                 j = links[j as usize];
@@ -83,7 +102,7 @@ impl Strands {
 
     /// Heap bytes of the six arrays.
     pub fn bytes(&self) -> usize {
-        self.segments.len() * std::mem::size_of::<Segment>() + (self.seg_strand.len() + self.seg_prev.len() + self.seg_next.len()) * 4 + self.seg_rho.len() * 4 + self.strand_n.len() * 4
+        self.segments.len() * std::mem::size_of::<Segment>() + (self.seg_strand.len() + self.seg_prev.len() + self.seg_next.len()) * 4 + self.seg_rho.len() * 4 + self.seg_a_d.len() * 8 + self.strand_n.len() * 4
     }
 
     /// BVH build references of `segments[range]` (ids = indices).
@@ -99,13 +118,14 @@ impl Strands {
             .collect()
     }
 
-    /// Stores `segments[range]` (and their strand ids and ρ) in the leaf order of `bvh` and
+    /// Stores `segments[range]` (and their strand ids, ρ and A_d) in the leaf order of `bvh` and
     /// renumbers its ids, so a traversal reads neighbouring segments from neighbouring memory
     /// instead of chasing ids across the whole array.
     pub fn reorder_in_leaf_order(&mut self, bvh: &mut Accel, range: std::ops::Range<usize>) {
         let mut new_seg = Vec::with_capacity(range.len());
         let mut new_strand = Vec::with_capacity(range.len());
         let mut new_rho = Vec::with_capacity(range.len());
+        let mut new_a_d = Vec::with_capacity(range.len());
         let has_rho = !self.seg_rho.is_empty();
         let mut order = Vec::with_capacity(range.len());
         for p in bvh.prims_mut().iter_mut() {
@@ -116,6 +136,7 @@ impl Strands {
                 new_strand.push(self.seg_strand[i]);
                 if has_rho {
                     new_rho.push(self.seg_rho[i]);
+                    new_a_d.push(self.seg_a_d[i]);
                 }
                 *p = (range.start + new_seg.len() - 1) as u32;
             }
@@ -134,7 +155,8 @@ impl Strands {
         self.segments[range.clone()].copy_from_slice(&new_seg);
         self.seg_strand[range.clone()].copy_from_slice(&new_strand);
         if has_rho {
-            self.seg_rho[range].copy_from_slice(&new_rho);
+            self.seg_rho[range.clone()].copy_from_slice(&new_rho);
+            self.seg_a_d[range].copy_from_slice(&new_a_d);
         }
     }
 }

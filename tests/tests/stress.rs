@@ -126,9 +126,11 @@ fn regression_fur_sample_pdf_at_the_smallest_roughness() {
     // (θ_i re-derived from the unit vector, a few ulps off, through a lobe of width 0.01): the
     // lobe's conditioning, not a bug, so the check's tolerance follows it (`resample_tol`). The
     // stress case's own uniforms (…3fa0cf8f3629b540,3feca570ca8c4d7c,3fc5b35aaddc5a48) drew another
-    // node once the escape factor changed the lobe energies (2026-12-21: relative 0 there); these
-    // three (0.75, 0.9375, 0.8125, found by scanning a grid) draw the narrow lobe again.
-    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3fb5f77f68f11450,400785ab7aeefd79,bfe8fb0dfde51a04,401866b0f57cecbd,3fe8000000000000,3fee000000000000,3fea000000000000,3feebe1fbdd17f44,bfd011b0eb724c64";
+    // node once the escape factor changed the lobe energies (2026-12-21: relative 0 there); the
+    // next three (0.75, 0.9375, 0.8125) came to 6e-16 once lobe widths were stored as 1/v
+    // (2026-12-23); these (0.25, 0.9375, 0.375, found by scanning a grid of sixteenths) draw the
+    // narrow lobe again.
+    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3fb5f77f68f11450,400785ab7aeefd79,bfe8fb0dfde51a04,401866b0f57cecbd,3fd0000000000000,3fee000000000000,3fd8000000000000,3feebe1fbdd17f44,bfd011b0eb724c64";
     let (t, table) = replay(case);
     assert_eq!((t.evaluations, t.failures()), (1, 0), "{table}");
     // The discrepancy is real and above the same-code tolerance, below the lobe's bound.

@@ -2,9 +2,10 @@
 //! to the light along it, decided from that root and the line's origin alone.
 //!
 //! Light goes straight through an aggregated strand with probability A_d (its direct transport,
-//! [`direct_transmission`]) per full crossing. A line is a ray from a scattering vertex (or the
-//! camera) together with the pass-throughs that continue it. Each of its roots with a segment's
-//! wall is, in order of the rules below:
+//! [`direct_transmission`](bcsdf::aggregated::direct_transmission), stored per segment) per full
+//! crossing. A line is a ray from a scattering vertex (or the camera) together with the
+//! pass-throughs that continue it. Each of its roots with a segment's wall is, in order of the
+//! rules below:
 //! - **skipped** when it belongs to the fiber the line leaves from (its [`Skip`]);
 //! - **opaque** on a single fiber;
 //! - **inside the strand** when it lies within another segment of the same strand (a joint of two
@@ -29,7 +30,6 @@ use super::query::Prim;
 use super::{Hit, Scene, Skip};
 use crate::geometry::{FiberHit, Ray};
 use crate::lod::{crossing_transmission, exit_crossing};
-use bcsdf::aggregated::direct_transmission;
 
 /// What one root of a line with a fiber's wall does to the light along the line.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,7 +72,7 @@ impl Scene {
         if skipped(h.t) {
             return Crossing::Skipped;
         }
-        let (n, rho) = self.aggregate_of(strand, seg as u32);
+        let (n, _) = self.aggregate_of(strand, seg as u32);
         if n <= 1 {
             return Crossing::Opaque;
         }
@@ -80,7 +80,7 @@ impl Scene {
         if self.strands.inside_near(seg, line.ray.at(h.t), true) {
             return Crossing::Inside;
         }
-        let a_d = direct_transmission(n as f64, rho);
+        let a_d = self.strands.a_d(seg as u32);
         if h.normal.dot(d) <= 0.0 {
             return Crossing::Pass(a_d);
         }
@@ -142,7 +142,7 @@ impl Scene {
             None => {
                 let strand = self.strands.seg_strand[i];
                 match self.aggregate_of(strand, hit.prim) {
-                    (n, rho) if n > 1 => Crossing::Pass(direct_transmission(n as f64, rho)),
+                    (n, _) if n > 1 => Crossing::Pass(self.strands.a_d(hit.prim)),
                     _ => Crossing::Opaque,
                 }
             }

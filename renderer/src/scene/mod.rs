@@ -238,6 +238,11 @@ impl Scene {
         self.strands.aggregate_of(strand, prim)
     }
 
+    /// The direct transmission A_d(N, ρ) of segment `prim` (0 for single fibers).
+    pub fn direct_of(&self, prim: u32) -> f64 {
+        self.strands.a_d(prim)
+    }
+
     /// The material of a strand (fur assets are contiguous strand ranges).
     fn fur_material(&self, strand: u32) -> u32 {
         self.fur[self.fur_asset(strand)].material
