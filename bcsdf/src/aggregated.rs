@@ -117,7 +117,7 @@ use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
 use crate::fur::{FurBcsdf, FurFrame};
 use crate::longitudinal::{LobeWidth, Longitudinal};
 use std::sync::LazyLock;
-use crate::math::{FRAC_PI_2, PI, Rgb, Vec3, safe_sqrt, wrap_angle};
+use crate::math::{FRAC_PI_2, PI, Rgb, Vec3, safe_sqrt, sin_latitude, wrap_angle};
 use crate::params::MIN_ROUGHNESS;
 use crate::sampling::choose;
 use crate::spline::AzimuthalSpline;
@@ -344,7 +344,7 @@ impl<'a> AggregatedFrame<'a> {
             // A lobe below the threshold is neither evaluated nor sampled, so its shape (a sine,
             // a logarithm and an exponential) is not built either.
             let a = [o.a_t, o.a_m, o.a_b].map(|a| if a < threshold { 0.0 } else { a });
-            let lobe = |a: f64, theta: f64, beta: f64| if a > 0.0 { Longitudinal::new(theta.sin(), beta) } else { Longitudinal::FLAT };
+            let lobe = |a: f64, theta: f64, beta: f64| if a > 0.0 { Longitudinal::new(sin_latitude(theta), beta) } else { Longitudinal::FLAT };
             let e = &mut frame.ext[c];
             e.m = [lobe(a[0], o.theta_t, o.beta_t), lobe(a[1], o.theta_m, o.beta_m), lobe(a[2], o.theta_b, o.beta_b)];
             e.a = a;

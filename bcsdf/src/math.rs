@@ -235,6 +235,35 @@ pub fn wrap_angle(a: f64) -> f64 {
     x
 }
 
+/// sin x for a latitude |x| ≤ π/2 by its Taylor series to x¹⁹ (the next term is below
+/// 2.6·10⁻¹⁶ there), and `x.sin()` elsewhere: an aggregated frame takes the sine of nine lobe
+/// centres, and the library call was a tenth of the frame's time.
+#[inline]
+pub fn sin_latitude(x: f64) -> f64 {
+    if !(x.abs() <= FRAC_PI_2) {
+        return x.sin();
+    }
+    if x == 0.0 {
+        // ±0 keeps its sign (the series would round −0 to +0).
+        return x;
+    }
+    // (−1)^k / (2k + 1)!, k = 9 … 1.
+    const C: [f64; 9] = [
+        -8.220_635_246_624_329e-18,
+        2.811_457_254_345_520_6e-15,
+        -7.647_163_731_819_816e-13,
+        1.605_904_383_682_161_3e-10,
+        -2.505_210_838_544_172e-8,
+        2.755_731_922_398_589_3e-6,
+        -1.984_126_984_126_984e-4,
+        8.333_333_333_333_333e-3,
+        -1.666_666_666_666_666_6e-1,
+    ];
+    let x2 = x * x;
+    let p = C.iter().fold(0.0, |acc, &c| acc * x2 + c);
+    x + x * x2 * p
+}
+
 /// `sqrt(max(x, 0))`: rounding must never turn a square root into NaN.
 pub fn safe_sqrt(x: f64) -> f64 {
     x.max(0.0).sqrt()
@@ -277,6 +306,21 @@ pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_latitude_sine_matches_the_library_sine() {
+        let n = 200_001;
+        let worst = (0..n)
+            .map(|i| -FRAC_PI_2 + PI * i as f64 / (n - 1) as f64)
+            .chain([0.0, -0.0, 1e-300, -1e-300, f64::MIN_POSITIVE, FRAC_PI_2, -FRAC_PI_2])
+            .map(|x| (sin_latitude(x) - x.sin()).abs())
+            .fold(0.0, f64::max);
+        assert!(worst <= 4e-16, "worst {worst:e}");
+        // Outside the range and for non-finite input: the library's values.
+        for x in [2.0, -3.5, 100.0, f64::INFINITY, f64::NAN, 0.0, -0.0] {
+            assert_eq!(sin_latitude(x).to_bits(), x.sin().to_bits(), "{x}");
+        }
+    }
 
     #[test]
     fn gauss_legendre_integrates_polynomials_exactly() {
