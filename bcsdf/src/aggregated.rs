@@ -322,9 +322,8 @@ impl<'a> AggregatedFrame<'a> {
 
     fn build(fiber: &'a FurBcsdf, a_d: f64, wo: Vec3, outputs: &[AggregatedOutputs; 3], threshold: f64, direct: bool) -> Self {
         let a_d = if a_d.is_finite() { a_d.clamp(0.0, 1.0) } else { 0.0 };
-        // Built in place, field by field: a frame assembled from locals (or `array::from_fn`
-        // over the 208-byte channels) was copied up to five times on the way out, a fifth of
-        // the frame's cost.
+        // Built in place, field by field: assembled from locals, with `array::from_fn` over the
+        // 232-byte channels, the frame took 13 copies on the way out (a fifth of its time).
         let fur = fiber.prepare(wo);
         let sin_o = fur.theta_o().0;
         let mut frame = AggregatedFrame {
@@ -481,7 +480,7 @@ impl AggregatedFrame<'_> {
 
     /// Draws `wi` from four uniforms and evaluates it as [`Self::eval_pdf`] does (one set of
     /// angles for every component): `value` and `pdf` are those of `wi` exactly, which a narrow
-    /// lobe evaluated at the drawn angles instead misses by up to 10⁻⁵ relative.
+    /// lobe evaluated at the drawn angles instead misses by up to 4·10⁻⁵ relative (`stress`).
     pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
         let (wi, lobe) = self.sample_direction(u)?;
         let (value, pdf) = self.eval_pdf(wi);

@@ -44,10 +44,10 @@ impl Strands {
 
     /// [`Self::append`] for aggregated strands: with their per-segment ρ and per-strand N.
     pub fn append_aggregated(&mut self, segs: Vec<Segment>, rho: Vec<f32>, n: Vec<u32>, first_strand: u32) {
-        let per = segs.len() / n.len().max(1);
-        self.seg_a_d.extend(rho.iter().enumerate().map(|(j, &r)| {
-            let n = n[(j / per.max(1)).min(n.len().saturating_sub(1))];
-            if n > 1 { bcsdf::aggregated::direct_transmission(n as f64, r as f64) } else { 0.0 }
+        let per = (segs.len() / n.len().max(1)).max(1);
+        self.seg_a_d.extend(rho.iter().enumerate().map(|(j, &r)| match n.get(j / per) {
+            Some(&n) if n > 1 => bcsdf::aggregated::direct_transmission(n as f64, r as f64),
+            _ => 0.0,
         }));
         self.append(segs, n.len(), first_strand);
         self.seg_rho.extend(rho);
@@ -158,5 +158,27 @@ impl Strands {
             self.seg_rho[range.clone()].copy_from_slice(&new_rho);
             self.seg_a_d[range].copy_from_slice(&new_a_d);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bcsdf::aggregated::direct_transmission;
+    use bcsdf::Vec3;
+
+    #[test]
+    fn direct_transmission_is_stored_per_segment_of_aggregated_strands() {
+        let seg = |x: f64| Segment::new(Vec3::new(x, 0.0, 0.0), 0.1, Vec3::new(x, 0.0, 1.0), 0.1);
+        let mut s = Strands::default();
+        assert_eq!(s.a_d(0), 0.0, "no aggregates: single fibers");
+        // Two strands of two segments: N = 8 and N = 1 (a single fiber among aggregates).
+        s.append_aggregated(vec![seg(0.0), seg(0.0), seg(1.0), seg(1.0)], vec![0.1, 0.3, 0.2, 0.2], vec![8, 1], 0);
+        assert_eq!(s.seg_a_d.len(), s.segments.len());
+        for (prim, rho) in [(0u32, 0.1f32), (1, 0.3)] {
+            assert_eq!(s.a_d(prim), direct_transmission(8.0, rho as f64));
+            assert!(s.a_d(prim) > 0.0 && s.a_d(prim) < 1.0);
+        }
+        assert_eq!((s.a_d(2), s.a_d(3)), (0.0, 0.0), "N = 1 transmits nothing directly");
     }
 }

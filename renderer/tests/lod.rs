@@ -433,6 +433,11 @@ fn rays_leaving_an_aggregate_they_start_in_make_partial_crossings() {
     assert!(s.strands().inside_near(id, (v(g.p0) + v(g.p1)) * 0.5, true));
     assert!(!s.strands().inside_near(id, mid, true) && s.strands().inside_near(id, mid, false));
     assert!(!s.strands().inside_near(id, mid + side * (3.0 * radius), false));
+    // So does each segment's stored A_d: that of its own strand's N and its own ρ.
+    for (i, &strand) in s.strands().seg_strand.iter().enumerate() {
+        let (n, rho) = s.aggregate_of(strand, i as u32);
+        assert_eq!(s.direct_of(i as u32), if n > 1 { bcsdf::aggregated::direct_transmission(n as f64, rho) } else { 0.0 }, "segment {i}");
+    }
     // The eight strands themselves (reference): single fibers stop a line, even one that starts
     // inside one.
     let r = Scene::build_lod(&spec, "one-aggregate", std::path::Path::new("."), BvhKind::default(), lod(Method::Reference)).unwrap();
