@@ -433,7 +433,7 @@ impl AggregatedFrame<'_> {
             }
         }
         // A scattering frame (the renderer's) has no direct part: its lobe is not evaluated.
-        if self.a_d > 0.0 || self.select[10] > 0.0 {
+        if self.a_d > 0.0 {
             let d = self.direct.eval(s, c) * wrapped_gaussian(phi - PI, BETA_DIRECT);
             v[4] = Rgb::splat(self.a_d * d);
             pdf += self.select[10] * d;

@@ -1,11 +1,12 @@
 //! The scene's fur strands as stored for rendering: segments, each segment's strand and, for
-//! aggregated strands, each segment's density ρ and each strand's fiber count N.
+//! aggregated strands, each segment's density ρ and direct transmission A_d and each strand's
+//! fiber count N.
 //!
 //! Invariant: `seg_strand` has one entry per segment; `seg_rho` and `seg_a_d` are either empty
 //! (nothing is aggregated: every fiber is single) or have one entry per segment, and then
-//! `strand_n` has one entry per strand. `seg_prev` and `seg_next` link each segment to its neighbours along its
-//! strand ([`NO_LINK`] at the ends). After the BVH build the segments of each BVH are stored in
-//! its leaf order, and the links follow.
+//! `strand_n` has one entry per strand. `seg_prev` and `seg_next` link each segment to its
+//! neighbours along its strand ([`NO_LINK`] at the ends). After the BVH build the segments of
+//! each BVH are stored in its leaf order, and the links follow.
 
 use crate::accel::{Accel, BuildRef};
 use crate::geometry::Segment;
@@ -44,14 +45,18 @@ impl Strands {
 
     /// [`Self::append`] for aggregated strands: with their per-segment ρ and per-strand N.
     pub fn append_aggregated(&mut self, segs: Vec<Segment>, rho: Vec<f32>, n: Vec<u32>, first_strand: u32) {
-        let per = (segs.len() / n.len().max(1)).max(1);
-        self.seg_a_d.extend(rho.iter().enumerate().map(|(j, &r)| match n.get(j / per) {
-            Some(&n) if n > 1 => bcsdf::aggregated::direct_transmission(n as f64, r as f64),
-            _ => 0.0,
-        }));
+        let first_seg = self.segments.len();
         self.append(segs, n.len(), first_strand);
         self.seg_rho.extend(rho);
         self.strand_n.extend(n);
+        // From each new segment's own (N, ρ), as `aggregate_of` reads them.
+        for i in first_seg..self.segments.len() {
+            let a_d = match self.aggregate_of(self.seg_strand[i], i as u32) {
+                (n, rho) if n > 1 => bcsdf::aggregated::direct_transmission(n as f64, rho),
+                _ => 0.0,
+            };
+            self.seg_a_d.push(a_d);
+        }
     }
 
     /// Fibers N of a strand and the density ρ of a segment (1, 1 for single fibers).

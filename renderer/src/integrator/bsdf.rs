@@ -82,7 +82,7 @@ impl Bundle {
         match hit.kind {
             HitKind::Fiber { strand, .. } if network => {
                 let (n, rho) = scene.aggregate_of(strand, hit.prim);
-                Bundle { n_fibers: n, rho, a_d: if n > 1 { scene.direct_of(hit.prim) } else { 0.0 } }
+                Bundle { n_fibers: n, rho, a_d: scene.direct_of(hit.prim) }
             }
             _ => Bundle { n_fibers: 1, rho: 1.0, a_d: 0.0 },
         }
