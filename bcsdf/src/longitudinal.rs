@@ -61,11 +61,11 @@ pub fn r_cone_sin(sin_o: f64, cos_o: f64, (sin_a, cos_a): (f64, f64), cos_half_p
 }
 
 /// A lobe width prepared once: the inverse of the variance-like v = β² (evaluation multiplies by
-/// it, twice per call) and the log of the normalisation.
+/// it, twice per call) and the normalisation with its exponential factored out.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LobeWidth {
     inv_v: f64,
-    ln_norm: f64,
+    scale: f64,
 }
 
 impl LobeWidth {
@@ -73,20 +73,31 @@ impl LobeWidth {
     pub fn new(beta: f64) -> Self {
         let v = (beta * beta).max(1e-8);
         let inv_v = 1.0 / v;
-        // ln(2 v sinh(1/v)) = ln v + 1/v + ln(1 − e^{−2/v}). Once 2/v > 36 the last term is below
-        // the rounding of the first two (e^{−36} ≈ 2e-16) and is left out; below that, 1/v ≤ 18
-        // and v (e^{1/v} − e^{−1/v}) neither overflows nor cancels, so one exponential and one
-        // logarithm give the whole (this runs for every lobe of every aggregated frame and for
-        // the fiber's R lobe at every evaluation).
-        let ln_norm = if 2.0 * inv_v > 36.0 {
-            v.ln() + inv_v
-        } else {
-            let e = inv_v.exp();
-            (v * (e - 1.0 / e)).ln()
-        };
-        Self { inv_v, ln_norm }
+        // The normalisation 1 / (2v sinh(1/v)) is e^{−1/v} · scale with scale = (1/v) / (1 − e^{−2/v}):
+        // the e^{−1/v} joins the density's own exponent (which never exceeds 1/v, so nothing
+        // overflows), and scale is finite for every v. Once 2/v > 36, e^{−2/v} is below the
+        // rounding of 1 and scale is 1/v, with no transcendental call; below that one `exp`
+        // (this runs for every lobe of every aggregated frame and for the fiber's R lobe at every
+        // evaluation; libm's `exp_m1` costs several `exp`s here).
+        let y = 2.0 * inv_v;
+        let scale = if y > 36.0 { inv_v } else { inv_v / one_minus_exp_neg(y) };
+        Self { inv_v, scale }
     }
 }
+
+/// 1 − e^{−y} for y > 0 with a relative error near rounding: `1 - exp(-y)` loses log10(1/y)
+/// digits to cancellation (at most 7·10⁻¹⁵ relative from y = 1/64 up), so below y = 1/64 it is a
+/// Taylor series to y⁷ (its first left-out term, y⁸/8!, is below 10⁻¹⁷ of the sum there).
+fn one_minus_exp_neg(y: f64) -> f64 {
+    if y < 1.0 / 64.0 {
+        y * (1.0 - y / 2.0 * (1.0 - y / 3.0 * (1.0 - y / 4.0 * (1.0 - y / 5.0 * (1.0 - y / 6.0 * (1.0 - y / 7.0))))))
+    } else {
+        1.0 - (-y).exp()
+    }
+}
+
+/// `LobeWidth::new(1.0).scale`, 1 / (1 − e^{−2}), for [`Longitudinal::FLAT`].
+const FLAT_SCALE: f64 = 1.156_517_642_749_665_7;
 
 /// A longitudinal lobe: centre (as sine and cosine) and width.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -94,13 +105,13 @@ pub struct Longitudinal {
     sin_c: f64,
     cos_c: f64,
     inv_v: f64,
-    ln_norm: f64,
+    scale: f64,
 }
 
 impl Longitudinal {
     /// The lobe centred on the normal plane with β = 1 (`new(0.0, 1.0)`, as a constant): what a
     /// lobe without energy holds, never evaluated nor sampled.
-    pub const FLAT: Longitudinal = Longitudinal { sin_c: 0.0, cos_c: 1.0, inv_v: 1.0, ln_norm: 0.8545865421311408 };
+    pub const FLAT: Longitudinal = Longitudinal { sin_c: 0.0, cos_c: 1.0, inv_v: 1.0, scale: FLAT_SCALE };
 
     /// A lobe centred at the latitude with sine `sin_c` (cos ≥ 0 implied), standard-deviation-like
     /// width `beta` (rad).
@@ -111,7 +122,7 @@ impl Longitudinal {
     /// A lobe centred at the latitude with sine `sin_c`, of a width prepared beforehand.
     pub fn with_width(sin_c: f64, width: LobeWidth) -> Self {
         let sin_c = sin_c.clamp(-1.0, 1.0);
-        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), inv_v: width.inv_v, ln_norm: width.ln_norm }
+        Self { sin_c, cos_c: safe_sqrt(1.0 - sin_c * sin_c), inv_v: width.inv_v, scale: width.scale }
     }
 
     /// Density (w.r.t. cos θ dθ) at latitude θ given as sine and cosine.
@@ -119,10 +130,10 @@ impl Longitudinal {
         let a = cos_t * self.cos_c * self.inv_v;
         let b = sin_t * self.sin_c * self.inv_v;
         let (exponent, factor) = bessel_i0_parts(a);
-        (b + exponent - self.ln_norm).exp() * factor
+        (b + exponent - self.inv_v).exp() * (factor * self.scale)
     }
 
-    /// Draws sin θ from two uniforms.
+/// Draws sin θ from two uniforms.
     pub fn sample(&self, u1: f64, u2: f64) -> f64 {
         let u1 = u1.max(1e-300);
         let cos_big = (1.0 + (u1 + (1.0 - u1) * (-2.0 * self.inv_v).exp()).ln() / self.inv_v).clamp(-1.0, 1.0);
@@ -162,15 +173,29 @@ mod tests {
         let m = Longitudinal::new(0.0, 1.0);
         let f = Longitudinal::FLAT;
         assert_eq!((m.sin_c, m.cos_c, m.inv_v), (f.sin_c, f.cos_c, f.inv_v));
-        assert!((m.ln_norm - f.ln_norm).abs() <= 2.0 * f64::EPSILON, "{} vs {}", m.ln_norm, f.ln_norm);
+        assert!((m.scale - f.scale).abs() <= 2.0 * f64::EPSILON, "{} vs {}", m.scale, f.scale);
     }
 
     #[test]
     fn the_normalisation_is_continuous_where_its_tail_is_dropped() {
-        // 2/v = 36 is where ln(1 − e^{−2/v}) is left out: both sides agree to rounding.
+        // 2/v = 36 is where e^{−2/v} is left out of the scale: both sides agree to rounding.
         let beta = (2.0f64 / 36.0).sqrt();
         let (lo, hi) = (LobeWidth::new(beta * (1.0 - 1e-12)), LobeWidth::new(beta * (1.0 + 1e-12)));
-        assert!((lo.ln_norm - hi.ln_norm).abs() < 1e-9, "{} vs {}", lo.ln_norm, hi.ln_norm);
+        assert!((lo.scale / hi.scale - 1.0).abs() < 1e-9, "{} vs {}", lo.scale, hi.scale);
+    }
+
+    #[test]
+    fn one_minus_exp_neg_is_accurate_on_both_sides_of_its_series() {
+        // Against the library's exp_m1 (correctly rounded to within an ulp or so): the series to
+        // rounding, the subtraction within its cancellation.
+        for k in 0..=4000 {
+            let y = 10f64.powf(-12.0 + 14.0 * k as f64 / 4000.0);
+            let (a, b) = (one_minus_exp_neg(y), -(-y).exp_m1());
+            let tol = if y < 1.0 / 64.0 { 1e-15 } else { 1e-14 };
+            assert!((a / b - 1.0).abs() < tol, "y {y}: {a} vs {b}");
+        }
+        let y = 1.0 / 64.0;
+        assert!((one_minus_exp_neg(y * (1.0 - 1e-15)) / one_minus_exp_neg(y) - 1.0).abs() < 1e-14);
     }
 
     #[test]
