@@ -6,13 +6,42 @@
 
 use bcsdf::Vec3;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// Grid cells keyed by their integer coordinates.
+type Cells = HashMap<(i64, i64, i64), Vec<u32>, BuildHasherDefault<CellHasher>>;
 
 /// Guide roots bucketed on a uniform grid of cubic cells.
 #[derive(Debug)]
 pub struct GuideGrid {
     roots: Vec<Vec3>,
     cell: f64,
-    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+    cells: Cells,
+}
+
+/// A hasher for cell coordinates: one rotate, xor and multiply per coordinate. A lookup probes
+/// 27 cells or more, once per grown strand, and the default SipHash was a sixth of building a
+/// groomed scene (`hamsters`, `perf`). Keys are grid coordinates, not input an adversary picks,
+/// and the map is only looked up, never iterated, so nothing depends on the hash's values.
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(23) ^ v).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        // The multiply leaves the low bits weakest, and the map indexes by its low bits.
+        self.0 ^ (self.0 >> 29)
+    }
 }
 
 impl GuideGrid {
@@ -20,7 +49,7 @@ impl GuideGrid {
     /// about one guide per cell on a surface).
     pub fn new(roots: Vec<Vec3>, cell: f64) -> Self {
         let cell = if cell.is_finite() && cell > 0.0 { cell } else { 1.0 };
-        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        let mut cells = Cells::default();
         for (i, r) in roots.iter().enumerate() {
             cells.entry(cell_of(*r, cell)).or_default().push(i as u32);
         }
