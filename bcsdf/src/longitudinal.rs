@@ -133,7 +133,7 @@ impl Longitudinal {
         (b + exponent - self.inv_v).exp() * (factor * self.scale)
     }
 
-/// Draws sin θ from two uniforms.
+    /// Draws sin θ from two uniforms.
     pub fn sample(&self, u1: f64, u2: f64) -> f64 {
         let u1 = u1.max(1e-300);
         let cos_big = (1.0 + (u1 + (1.0 - u1) * (-2.0 * self.inv_v).exp()).ln() / self.inv_v).clamp(-1.0, 1.0);
