@@ -340,8 +340,8 @@ impl<'a> AggregatedFrame<'a> {
             let (o, r) = repair(&outputs[c], e_single.0[c], a_d);
             frame.repairs.add(r);
             frame.u.0[c] = o.u;
-            // A lobe below the threshold is neither evaluated nor sampled, so its shape (a sine,
-            // a logarithm and an exponential) is not built either.
+            // A lobe below the threshold is neither evaluated nor sampled, so its shape (a sine
+            // and, for a wide lobe, an exponential) is not built either.
             let a = [o.a_t, o.a_m, o.a_b].map(|a| if a < threshold { 0.0 } else { a });
             let lobe = |a: f64, theta: f64, beta: f64| if a > 0.0 { Longitudinal::new(sin_latitude(theta), beta) } else { Longitudinal::FLAT };
             let e = &mut frame.ext[c];
@@ -479,8 +479,10 @@ impl AggregatedFrame<'_> {
     }
 
     /// Draws `wi` from four uniforms and evaluates it as [`Self::eval_pdf`] does (one set of
-    /// angles for every component): `value` and `pdf` are those of `wi` exactly, which a narrow
-    /// lobe evaluated at the drawn angles instead misses by up to 4·10⁻⁵ relative (`stress`).
+    /// angles for every component): `value` and `pdf` are those of `wi` exactly. Evaluated at the
+    /// drawn angles instead (with the fiber's fallback at the poles), 248 of 2·10⁵ `stress` cases
+    /// missed: tiny values next to a table node of 0 entirely, and weights well above the floor by
+    /// up to 9·10⁻⁹ relative.
     pub fn sample(&self, u: [f64; 4]) -> Option<BcsdfSample> {
         let (wi, lobe) = self.sample_direction(u)?;
         let (value, pdf) = self.eval_pdf(wi);
