@@ -168,6 +168,16 @@ impl Segment {
             }
         }
         let len = axis.length();
+        // Every point of the cone also lies within len/2 + r_max of its centre, so a ray whose
+        // stretch (tmin, tmax) stays farther from the centre misses too: what a shadow ray leaving
+        // a thick strand's wall mostly meets is its own strand's neighbours, behind it or beside
+        // it, and segments whose axis line it passes near but whose ends it passes by (on the
+        // vertex bench's walks two thirds of the candidates that pass the line test above).
+        let e = ray.at(tc.max(tmin).min(tmax)) - c;
+        let reach = 0.5 * len + r_max;
+        if e.length_squared() > reach * reach * (1.0 + 1e-6) {
+            return found;
+        }
         // A zero-radius segment, or one shorter than a thousandth of its radius, has no lateral
         // surface: rounding alone would make a tangent zero-radius ray "hit", and a cone that
         // short is a flat disc without caps, a surface no strand is made of, whose hits depend
@@ -483,6 +493,49 @@ mod tests {
             }
         }
         assert!(two > 500 && one > 500, "{two} rays with two roots, {one} with one");
+    }
+
+    #[test]
+    fn a_stretch_of_the_ray_keeps_exactly_the_roots_of_its_line_within_it() {
+        // The rejection by the bounding sphere depends on (tmin, tmax); the roots do not. So the
+        // roots found on a stretch must be those of the whole line inside it, bit for bit: thick
+        // and thin, tapered segments, rays from anywhere and from their walls (where shadow rays
+        // start), stretches that cut a root off at either end, empty and inverted stretches.
+        let mut rng = bcsdf::sampling::Rng::new(21);
+        let mut u = || rng.uniform();
+        let (mut kept, mut cut) = (0, 0);
+        for case in 0..40_000 {
+            let p0 = Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5);
+            let len = if case % 2 == 0 { 0.05 + u() } else { 2.0 * u() + 0.01 };
+            let axis = bcsdf::sampling::uniform_sphere(u(), u());
+            let (r0, r1) = (0.6 * u() * len + 1e-4, 0.6 * u() * len);
+            let s = Segment::new(p0, r0, p0 + axis * len, r1);
+            let d = bcsdf::sampling::uniform_sphere(u(), u());
+            let o = if case % 3 == 0 {
+                // On the wall (up to the f32 rounding of the segment).
+                let (t0, t1) = axis.orthonormal_basis();
+                let (sa, ca) = (std::f64::consts::TAU * u()).sin_cos();
+                let radial = t0 * ca + t1 * sa;
+                let v = u();
+                p0 + axis * (v * len) + radial * s.radius_at(v)
+            } else {
+                Vec3::new(3.0 * u() - 1.5, 3.0 * u() - 1.5, 3.0 * u() - 1.5)
+            };
+            let ray = Ray::new(o, d);
+            let line = s.intersect_both(&ray, f64::NEG_INFINITY, f64::INFINITY);
+            let (tmin, tmax) = match case % 4 {
+                0 => (0.0, f64::INFINITY),
+                1 => (0.0, 3.0 * u()),
+                2 => (u() - 0.5, u() * 2.0),
+                _ => (2.0 * u() - 1.0, 2.0 * u() - 1.0),
+            };
+            let want: Vec<f64> = line.iter().flatten().map(|h| h.t).filter(|&t| t > tmin && t < tmax).collect();
+            let got: Vec<f64> = s.intersect_both(&ray, tmin, tmax).iter().flatten().map(|h| h.t).collect();
+            assert_eq!(got, want, "case {case}: {s:?} {ray:?} ({tmin}, {tmax})");
+            kept += want.len();
+            cut += line.iter().flatten().count() - want.len();
+        }
+        assert!(kept > 5_000 && cut > 5_000, "{kept} roots kept, {cut} cut off");
     }
 
     #[test]
