@@ -100,6 +100,20 @@ impl Scene {
         }
     }
 
+    /// The roots of `ray` with segment `i` that the line rules can decide, for a line that leaves
+    /// as `skip` says: none of the segment it leaves, and of its own strand only those from
+    /// `strand_t` on (every other root there is skipped). Solved on that shorter stretch, the
+    /// strand's neighbours, which lie about the ray's origin, are mostly rejected by their
+    /// bounding spheres (`next_down`: a root at `strand_t` itself is not skipped).
+    pub(super) fn line_roots(&self, i: usize, ray: &Ray, skip: &Skip, tmax: f64) -> [Option<FiberHit>; 2] {
+        if i as u32 == skip.prim {
+            return [None; 2];
+        }
+        // (A line from no fiber, `strand_t` = 0, reads no strand id: camera rays did not gain.)
+        let tmin = if skip.strand_t > 0.0 && self.strands.seg_strand[i] == skip.strand { skip.strand_t.next_down() } else { 0.0 };
+        self.strands.segments[i].intersect_both(ray, tmin, tmax)
+    }
+
     /// Decides the roots `roots` of the line with segment `i` (its primitive id, found at `level`) as
     /// a one-traversal query does: the distance where the light stops there (an opaque root, or
     /// a trial that fails), or None. Walls passed are recorded as stops, partial crossings kept

@@ -93,7 +93,7 @@ impl Scene {
         let ray = &line.ray;
         let test = |id: u32, tm: f64, level: Option<u8>| -> Option<f64> {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tm, &line.skip) };
-            let roots = self.strands.segments[i].intersect_both(ray, 0.0, tm);
+            let roots = self.line_roots(i, ray, &line.skip, tm);
             self.decide_roots(line, &roots, i, || level.unwrap_or_else(|| self.scene_bvh_level(id)), stops)
         };
         let hit = self.closest_with(ray, &line.skip, cone, test);

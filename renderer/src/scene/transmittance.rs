@@ -50,7 +50,7 @@ impl Scene {
             if i as u32 == skip.prim {
                 return false;
             }
-            let roots = self.strands.segments[i].intersect_both(ray, 0.0, tmax);
+            let roots = self.line_roots(i, ray, skip, tmax);
             self.decide_roots(&line, &roots, i, || level.unwrap_or_else(|| self.scene_bvh_level(id)), &mut stops).is_some()
         };
         if self.bvh.any(ray, tmax, |id| blocks(id, None)) {
