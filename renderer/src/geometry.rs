@@ -172,7 +172,7 @@ impl Segment {
         // stretch (tmin, tmax) stays farther from the centre misses too: what a shadow ray leaving
         // a thick strand's wall mostly meets is its own strand's neighbours, behind it or beside
         // it, and segments whose axis line it passes near but whose ends it passes by (on the
-        // vertex bench's walks two thirds of the candidates that pass the line test above).
+        // vertex bench's walks a third of the candidates that pass the line test above).
         let e = ray.at(tc.max(tmin).min(tmax)) - c;
         let reach = 0.5 * len + r_max;
         if e.length_squared() > reach * reach * (1.0 + 1e-6) {

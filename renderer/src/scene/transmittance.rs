@@ -46,10 +46,6 @@ impl Scene {
         let mut stops = LineStops::new(rng.next_u64());
         let mut blocks = |id: u32, level: Option<u8>| -> bool {
             let Prim::Segment(i) = self.prim(id) else { return self.test_prim(id, ray, tmax, skip).is_some() };
-            // Every root of the segment the ray leaves is skipped by the line rules.
-            if i as u32 == skip.prim {
-                return false;
-            }
             let roots = self.line_roots(i, ray, skip, tmax);
             self.decide_roots(&line, &roots, i, || level.unwrap_or_else(|| self.scene_bvh_level(id)), &mut stops).is_some()
         };
