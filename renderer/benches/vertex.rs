@@ -188,6 +188,14 @@ fn bench(c: &mut Criterion) {
         let (r, d, sk) = shadow(&aggregated, v);
         black_box(renderer::integrator::transmittance_stepped(&aggregated, &r, d, &sk, ConeState::default(), &mut rng))
     }));
+    // The path's query after an aggregated hit (the line query from the fiber, its own strand
+    // skipped up to `strand_t`): what a bounce's traversal costs in `aggregated` and `lod`.
+    g.bench_function("traversal/aggregated (line query, leaving a hit)", |b| b.iter(|| {
+        let v = &agg_vertices[next(agg_vertices.len())];
+        let mut stops = LineStops::new(seeds.next_u64());
+        let line = Line { ray: Ray::new(v.hit.p, v.ray.d), skip: aggregated.fiber_skip(&v.hit) };
+        black_box(aggregated.intersect_line(&line, ConeState::default(), &mut stops))
+    }));
     g.bench_function("pass-through/aggregated", |b| b.iter(|| {
         let v = &agg_vertices[next(agg_vertices.len())];
         black_box(aggregated.intersect(&Ray::new(v.hit.p, v.ray.d), &aggregated.fiber_skip(&v.hit)))
