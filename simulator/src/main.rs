@@ -285,6 +285,10 @@ enum Command {
         /// Do not convolve the simulated unscattered lobes with the model's roughness kernels.
         #[arg(long)]
         no_blur: bool,
+        /// The model's form: `tables` (what renders use) or `quadrature` (what they are built
+        /// from, without the tabulation error).
+        #[arg(long, value_enum, default_value_t = simulator::fiber::compare::ModelForm::Tables)]
+        model: simulator::fiber::compare::ModelForm,
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Worker threads (0 = all cores).
@@ -531,7 +535,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 errs.last().copied().unwrap_or(0.0)
             );
         }
-        Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, seed, threads, out } => {
+        Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, model: form, seed, threads, out } => {
             use simulator::fiber::{FiberSettings, compare};
             if threads > 1024 {
                 bail!("--threads must be in [0, 1024] (0 = all cores), got {threads}");
@@ -560,12 +564,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
             let command = format!(
-                "simulator fiber --presets {presets}{} {}--theta-i={theta_i} --photons {photons} --n-sin {n_sin} --n-phi {n_phi} --sub {sub} --roughness {} --boundary {}{} --seed {seed}",
+                "simulator fiber --presets {presets}{} {}--theta-i={theta_i} --photons {photons} --n-sin {n_sin} --n-phi {n_phi} --sub {sub} --roughness {} --boundary {}{}{} --seed {seed}",
                 fiber.as_ref().map(|f| format!(" --fiber {f}")).unwrap_or_default(),
                 kappa.as_ref().map(|k| format!("--kappa {k} ")).unwrap_or_default(),
                 format!("{roughness:?}").to_lowercase(),
                 format!("{boundary:?}").to_lowercase(),
                 if no_blur { " --no-blur" } else { "" },
+                if form == compare::ModelForm::Quadrature { " --model quadrature" } else { "" },
             );
             println!("{command}");
             let bar = indicatif::ProgressBar::new(cases.len() as u64);
@@ -592,7 +597,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     blur: !no_blur,
                 };
                 let sim = simulator::fiber::simulate(p, &settings)?;
-                let model = compare::model_map(&bcsdf::FurBcsdf::new(*p), *t, n_sin, n_phi, sub);
+                let model = compare::model_map_of(&bcsdf::FurBcsdf::new(*p), form, *t, n_sin, n_phi, sub);
                 let c = compare::compare(&sim, &model);
                 let secs = case_start.elapsed().as_secs_f64();
                 let deg = t.to_degrees();

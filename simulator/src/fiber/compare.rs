@@ -24,10 +24,52 @@ pub struct ModelMap {
     pub groups: [Vec<Rgb>; LobeGroup::COUNT],
 }
 
-/// Integrates the model over the (n_sin × n_phi) bins.
+/// Which form of the fur BCSDF a comparison evaluates.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModelForm {
+    /// The tabulated form, which the renderer and the bundle simulator use.
+    #[default]
+    Tables,
+    /// The quadrature over the offset h that the tables are built from: the model without its
+    /// tabulation error, and the form a change to the per-node physics can be measured in before
+    /// the tables can hold it (they are even in θ_o, for one).
+    Quadrature,
+}
+
+/// A prepared frame of either form, for the per-bin evaluation.
+enum Prepared<'a> {
+    Tables(bcsdf::FurFrame<'a>),
+    Quadrature(bcsdf::fur::quadrature::QuadratureFrame<'a>),
+}
+
+impl Prepared<'_> {
+    fn lobes(&self, w: Vec3) -> bcsdf::LobeBreakdown {
+        match self {
+            Prepared::Tables(f) => f.lobes(w),
+            Prepared::Quadrature(f) => f.lobes(w),
+        }
+    }
+    fn albedo(&self) -> Rgb {
+        match self {
+            Prepared::Tables(f) => f.albedo(),
+            Prepared::Quadrature(f) => f.albedo(),
+        }
+    }
+}
+
+/// Integrates the tabulated model over the (n_sin × n_phi) bins.
 pub fn model_map(model: &FurBcsdf, theta_i: f64, n_sin: usize, n_phi: usize, sub: usize) -> ModelMap {
+    model_map_of(model, ModelForm::Tables, theta_i, n_sin, n_phi, sub)
+}
+
+/// Integrates the model in the form `form` over the (n_sin × n_phi) bins.
+pub fn model_map_of(model: &FurBcsdf, form: ModelForm, theta_i: f64, n_sin: usize, n_phi: usize, sub: usize) -> ModelMap {
     let (st, ct) = theta_i.sin_cos();
-    let frame = model.prepare(Vec3::new(st, ct, 0.0));
+    let wo = Vec3::new(st, ct, 0.0);
+    let frame = match form {
+        ModelForm::Tables => Prepared::Tables(model.prepare(wo)),
+        ModelForm::Quadrature => Prepared::Quadrature(model.quadrature().prepare(wo)),
+    };
     let sub = sub.max(1);
     let (ds, dp) = (2.0 / n_sin as f64, TAU / n_phi as f64);
     let weight = ds * dp / (sub * sub) as f64;
@@ -52,7 +94,8 @@ pub fn model_map(model: &FurBcsdf, theta_i: f64, n_sin: usize, n_phi: usize, sub
         .collect();
     let groups: [Vec<Rgb>; LobeGroup::COUNT] = std::array::from_fn(|g| per_bin.iter().map(|b| b[g]).collect());
     let energy = per_bin.iter().map(|b| b.iter().fold(Rgb::ZERO, |a, &v| a + v)).collect();
-    ModelMap { energy, albedo: frame.albedo(), lobe_energy: frame.lobe_energies(), groups }
+    // (Every direction's breakdown carries the frame's lobe energies.)
+    ModelMap { energy, albedo: frame.albedo(), lobe_energy: frame.lobes(wo).energy, groups }
 }
 
 fn sum(v: &[Rgb]) -> Rgb {
@@ -175,6 +218,29 @@ impl Comparison {
 mod tests {
     use super::*;
     use bcsdf::FiberParams;
+
+    #[test]
+    fn the_quadrature_form_bins_like_the_tables_within_their_error() {
+        // The tables are the quadrature tabulated (0.01–0.1 % rel-L2 per lobe at the default
+        // size, docs/single-fiber-model.md, "Tabulation"), so their binned maps, albedos and lobe
+        // energies agree to about that (the maps here: 1–4·10⁻⁴); tilted presets at θ_i of both
+        // signs, where the tables read the |θ_o| row.
+        for (name, theta) in [("red-fox", -1.0), ("red-fox", 0.0), ("example-b", 0.6)] {
+            let m = FurBcsdf::new(FiberParams::preset(name).unwrap());
+            let t = model_map_of(&m, ModelForm::Tables, theta, 20, 36, 2);
+            let q = model_map_of(&m, ModelForm::Quadrature, theta, 20, 36, 2);
+            let err = rel_l2(&t.energy, &q.energy, &q.energy);
+            // Two evaluations, not one twice: the tables' own interpolation error is there.
+            assert!(err.0[1] > 1e-7, "{name} at {theta}: the two forms gave the same map");
+            for c in 0..3 {
+                assert!(err.0[c] < 2e-3, "{name} at {theta}: rel-L2 {err:?}");
+                assert!((t.albedo.0[c] - q.albedo.0[c]).abs() < 1e-3 * q.albedo.0[c], "{name}: albedo {:?} against {:?}", t.albedo, q.albedo);
+                for (a, b) in t.lobe_energy.iter().zip(&q.lobe_energy) {
+                    assert!((a.0[c] - b.0[c]).abs() <= 1e-3 * b.0[c] + 1e-9, "{name}: lobe energy {a:?} against {b:?}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn binned_model_keeps_its_albedo() {
