@@ -12,6 +12,7 @@
 mod accuracy;
 mod directions;
 mod escape;
+mod facets;
 mod fingerprint;
 mod longitudinal_terms;
 pub mod quadrature;

@@ -333,3 +333,27 @@ fn embedded_profiles_are_valid() {
         assert!(p.metadata.contains_key(key), "metadata lacks {key}");
     }
 }
+
+#[test]
+fn every_preset_is_symmetric_in_the_relative_azimuth() {
+    // The ±h nodes mirror each other (the tilt is along the axis, which the mirror z → −z keeps),
+    // and the node count is even so that no node sits at h = 0, where the medulla's azimuthal
+    // profile is a few 10⁻³ from symmetric: with 65 nodes red-fox's TT^s was 0.28 % asymmetric.
+    for name in bcsdf::params::PRESET_NAMES {
+        let f = FurBcsdf::new(FiberParams::preset(name).unwrap());
+        assert_eq!(f.node_count() % 2, 0, "{name}");
+        for theta in [-1.2f64, -0.3, 0.0, 0.5, 1.4] {
+            let frame = f.prepare(Vec3::new(theta.sin(), theta.cos(), 0.0));
+            for k in 0..60 {
+                let phi = -3.1 + k as f64 * 0.103;
+                for s in [-0.9f64, -0.4, 0.1, 0.6, 0.95] {
+                    let c = (1.0 - s * s).sqrt();
+                    let (a, b) = (frame.eval(Vec3::new(s, c * phi.cos(), c * phi.sin())), frame.eval(Vec3::new(s, c * phi.cos(), -c * phi.sin())));
+                    for ch in 0..3 {
+                        assert!((a.0[ch] - b.0[ch]).abs() <= 1e-12 * a.0[ch].abs().max(1e-300), "{name} θ {theta} φ ±{phi} sin {s}: {a:?} against {b:?}");
+                    }
+                }
+            }
+        }
+    }
+}

@@ -111,8 +111,9 @@ pub struct FiberMap {
     pub energy_se: Rgb,
     /// Weight of the paths dropped at [`MAX_EVENTS`] (fraction of the incident flux).
     pub dropped: Rgb,
-    /// Boundary events whose tilted-normal result pointed to the wrong side of the geometric
-    /// surface (grazing hits on the scales) and were resolved with the untilted normal.
+    /// Grazing boundary events on the scales: a facet met from behind (reflected totally), or a
+    /// tilted-normal result on the wrong side of the geometric surface (resolved with the
+    /// untilted normal).
     pub fixups: u64,
 }
 
@@ -297,12 +298,13 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
     let scatters = p.has_medulla();
     let tilted = |r: Vec3| r * ca + Vec3::X * sa;
 
-    // The first hit, from outside.
+    // The first hit, from outside. A facet met from behind (the tilted normal faces away from the
+    // light: grazing offsets, or within α of the poles) reflects all of it, the grazing limit of
+    // Fresnel, so that reflectances stay continuous across it (the model's rule, bcsdf `facets`).
     let r = radial(pos);
-    let mut n = tilted(r);
+    let n = tilted(r);
     if -d.dot(n) <= 0.0 {
         *fixups += 1;
-        n = r;
     }
     let cos_in = (-d.dot(n)).max(0.0);
     if rng.uniform() < reflectance(boundary, cos_in, p) {
@@ -367,10 +369,10 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
             return Outcome::Exit(Exit { dir: d, pos, weight: w, lobe: classify(segments, first_scatter), segments, scattered: true });
         }
         let r = radial(pos);
-        let mut n = tilted(r);
+        let n = tilted(r);
         if d.dot(n) <= 0.0 {
+            // A facet met from behind, from inside: reflected totally, as from outside.
             *fixups += 1;
-            n = r;
         }
         let cos_in = d.dot(n).clamp(0.0, 1.0);
         if rng.uniform() < reflectance_inside(boundary, cos_in, p) {

@@ -1,21 +1,20 @@
 //! The fur BCSDF against the brute-force physical fiber (`simulator::fiber`), small: one preset,
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
-//! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-22, the model
-//! with the escape factor and the medulla's transmission table, the blur's R lobe taken at the
-//! blurred azimuth): the relative L2 error was 0.129–0.132 at θ_i = 0° and 0.164–0.172 at 30° with a
-//! Monte Carlo noise of 0.045–0.052 (0.135–0.138 and 0.166–0.172 with the blur before; before
-//! the escape factor, when scattered light left at its first boundary hit: 0.387–0.391 and
-//! 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical fiber"). So the bound is
-//! the measured model error rounded up plus three times the noise this run measures: it fails when
-//! the model gets worse than it is, or the simulator drifts, not on noise; a model that gets better
-//! passes.
+//! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-24, the model
+//! with the reflectances and exit azimuths of the tilted scales): the relative L2 error was
+//! 0.132–0.134 at θ_i = 0° and 0.137–0.144 at 30° with a Monte Carlo noise of 0.045–0.052 (with
+//! the untilted Fresnel factors, 2026-12-22: 0.129–0.132 and 0.164–0.172; before the escape
+//! factor, when scattered light left at its first boundary hit: 0.387–0.391 and 0.442–0.446;
+//! `docs/single-fiber-model.md`, "Checked against a physical fiber"). So the bound is the measured
+//! model error rounded up plus three times the noise this run measures: it fails when the model
+//! gets worse than it is, or the simulator drifts, not on noise; a model that gets better passes.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, measured model error beyond noise, rounded up).
-const CASES: [(f64, f64); 2] = [(0.0, 0.14), (std::f64::consts::FRAC_PI_6, 0.18)];
+const CASES: [(f64, f64); 2] = [(0.0, 0.14), (std::f64::consts::FRAC_PI_6, 0.15)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
@@ -39,11 +38,12 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
         let (s_sim, s_model) = (c.lobes_sim[Lobe::TTs as usize].0[g], c.lobes_model[Lobe::TTs as usize].0[g]);
         let se = (s_sim * (1.0 - s_sim) / s.photons as f64).sqrt();
         assert!((s_sim - s_model).abs() <= 0.05 * s_model + 4.0 * se, "θ {theta}: TT^s {s_sim} vs {s_model}");
-        // R is the part both describe the same way: measured 0.2 % apart at 0° and 6.6 % at 30°
-        // (the model's Fresnel term ignores the scale tilt); 4 binomial standard errors on top.
+        // R is the part both describe the same way: 0.4 % and 0.3 % apart at 0° and 30° at 2²¹
+        // photons since its Fresnel factor is taken at the tilted facet (6.6 % at 30° before, with
+        // the untilted angle); 2 % plus 4 binomial standard errors.
         let (r_sim, r_model) = (c.lobes_sim[Lobe::R as usize].0[g], c.lobes_model[Lobe::R as usize].0[g]);
         let se = (r_sim * (1.0 - r_sim) / s.photons as f64).sqrt();
-        assert!((r_sim - r_model).abs() <= 0.08 * r_model + 4.0 * se, "θ {theta}: R {r_sim} vs {r_model}");
+        assert!((r_sim - r_model).abs() <= 0.02 * r_model + 4.0 * se, "θ {theta}: R {r_sim} vs {r_model}");
         // Binning the model keeps its albedo.
         let binned = c.energy_model_binned.0[g];
         assert!((binned - c.energy_model.0[g]).abs() < 0.01 * c.energy_model.0[g], "θ {theta}: binned {binned}");
@@ -100,5 +100,25 @@ fn a_clear_fiber_agrees_with_the_physical_one_within_noise() {
         assert!(c.rel_l2.0[g] <= bound, "{name} (untilted {untilted}) θ {theta}: rel-L2 {} > {bound} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
         assert!((ratio - 1.0).abs() < 0.01, "{name} (untilted {untilted}) θ {theta}: model/simulated energy {ratio}");
+    }
+}
+
+/// The scales' tilt at steep incidence, where it matters most: clear dark fur with its tilt at
+/// ±60°. The reflectances at the tilted facets and the exact exit azimuths put the model at
+/// rel-L2 0.058–0.061 (−60°) and 0.031–0.033 (+60°) with noise 0.013 and 0.021, energy within
+/// 0.1 % (`simulator fiber --presets dark --fiber kappa=0`, 2²⁰ photons, 20 × 36 bins, seeds 1–3,
+/// 2026-12-24). With the untilted Fresnel factors it was 0.232 and 0.310, its energy −15 % and
+/// +18 %.
+#[test]
+fn the_tilted_scales_reflect_and_turn_light_as_the_physical_ones() {
+    let p = FiberParams { kappa: 0.0, ..FiberParams::preset("dark").unwrap() };
+    let model = FurBcsdf::new(p);
+    for (k, theta) in [-std::f64::consts::FRAC_PI_3, std::f64::consts::FRAC_PI_3].into_iter().enumerate() {
+        let s = FiberSettings { theta_i: theta, photons: 1 << 20, seed: 21 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
+        let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&model, theta, s.n_sin, s.n_phi, 3));
+        let g = 1;
+        assert!(c.rel_l2.0[g] <= 0.08, "θ {theta}: rel-L2 {} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
+        let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
+        assert!((ratio - 1.0).abs() < 0.015, "θ {theta}: model/simulated energy {ratio}");
     }
 }

@@ -125,12 +125,12 @@ fn regression_fur_sample_pdf_at_the_smallest_roughness() {
     // β_m = 0.02: the sample's pdf and a fresh one at its direction differ by 1.8e-12 relative
     // (θ_i re-derived from the unit vector, a few ulps off, through a lobe of width 0.01): the
     // lobe's conditioning, not a bug, so the check's tolerance follows it (`resample_tol`). The
-    // stress case's own uniforms (…3fa0cf8f3629b540,3feca570ca8c4d7c,3fc5b35aaddc5a48) drew another
-    // node once the escape factor changed the lobe energies (2026-12-21: relative 0 there); the
-    // next three (0.75, 0.9375, 0.8125) came to 6e-16 once lobe widths were stored as 1/v
-    // (2026-12-23); these (0.25, 0.9375, 0.375, found by scanning a grid of sixteenths) draw the
-    // narrow lobe again.
-    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3fb5f77f68f11450,400785ab7aeefd79,bfe8fb0dfde51a04,401866b0f57cecbd,3fd0000000000000,3fee000000000000,3fd8000000000000,3feebe1fbdd17f44,bfd011b0eb724c64";
+    // material is the one the stress search first found; its case has been re-found three times as
+    // the model changed which lobe its uniforms draw. Since the tilted facets (2026-12-24) its
+    // prism (α = −0.5, η = 2.96) traps TT at the old case's θ_o, and no uniform on a 16³ grid
+    // drew a narrow lobe there; this case is the worst of `stress --only FurBcsdf --count 200000
+    // --cases-per-material 10000 --seed 1` (θ_o at sin 0.864, 1.819e-12).
+    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3feba659ae3f725e,40173fad059e6d5f,bfbe4364799609d0,40102f5e4969fe6a,3fe222e98b93cb22,3fe00c7171db2730,3fc73b347bd073f0,3fafa14392ab0750,3fe80d57c5ac36e6";
     let (t, table) = replay(case);
     assert_eq!((t.evaluations, t.failures()), (1, 0), "{table}");
     // The discrepancy is real and above the same-code tolerance, below the lobe's bound.

@@ -8,10 +8,12 @@ use crate::math::{PI, TAU, safe_sqrt};
 use crate::sampling::Rng;
 
 /// Per-lobe relative L2 error of the tabulated eval against the quadrature's, over the sphere of
-/// incident directions and `n_wo` conditioning directions stratified in sin θ_o (solid-angle
-/// weighted on both: every sample has the same measure). `n_theta × 2 n_theta` jittered cells
-/// cover the incident sphere. A lobe the material does not have reports 0.
-pub fn tabulation_error(f: &FurBcsdf, n_wo: usize, n_theta: usize, seed: u64) -> [f64; LOBE_COUNT] {
+/// incident directions and `n_wo` conditioning directions stratified in sin θ_o over
+/// |θ_o| ≤ `theta_o_max` (solid-angle weighted on both: every sample has the same measure).
+/// `n_theta × 2 n_theta` jittered cells cover the incident sphere. A lobe the material does not
+/// have reports 0.
+pub fn tabulation_error(f: &FurBcsdf, n_wo: usize, n_theta: usize, theta_o_max: f64, seed: u64) -> [f64; LOBE_COUNT] {
+    let sin_max = theta_o_max.clamp(0.0, 0.5 * PI).sin();
     let mut rng = Rng::new(seed);
     let mut diff = [0.0; LOBE_COUNT];
     let mut norm = [0.0; LOBE_COUNT];
@@ -21,7 +23,7 @@ pub fn tabulation_error(f: &FurBcsdf, n_wo: usize, n_theta: usize, seed: u64) ->
         Vec3::new(s, c * phi.cos(), c * phi.sin())
     };
     for i in 0..n_wo {
-        let wo = dir(-1.0 + (i as f64 + rng.uniform()) * 2.0 / n_wo as f64, TAU * rng.uniform());
+        let wo = dir(sin_max * (-1.0 + (i as f64 + rng.uniform()) * 2.0 / n_wo as f64), TAU * rng.uniform());
         let (table, exact) = (f.prepare(wo), f.quadrature().prepare(wo));
         for a in 0..n_theta {
             for b in 0..n_phi {

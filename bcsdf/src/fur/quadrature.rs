@@ -23,11 +23,12 @@ use crate::medulla::{AzimuthalCorners, MedullaProfiles};
 use crate::sampling::choose;
 use super::directions::{self, Conditioning, LobeSum};
 use super::escape::EscapeFactor;
+use super::facets;
 use super::{LOBE_COUNT, LobeBreakdown};
 use crate::{BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 
-const MIN_NODES: usize = 16;
-const MAX_NODES: usize = 160;
+const MIN_NODES: usize = 48;
+const MAX_NODES: usize = 480;
 
 /// The quadrature form of the fur BCSDF for one parameter set.
 #[derive(Clone, Debug)]
@@ -44,6 +45,7 @@ pub struct Quadrature {
 /// Per-direction projected quantities (docs/model.md §1.2: σ' = σ / cos θ_t).
 #[derive(Clone, Copy, Debug)]
 struct Projection {
+    sin_o: f64,
     cos_o: f64,
     eta_p: f64,
     sigma_ca: Rgb,
@@ -75,6 +77,18 @@ pub(super) struct Node {
     pub(super) mirrored: bool,
 }
 
+/// What [`Quadrature::node`] computes for one offset.
+#[derive(Clone, Copy, Debug)]
+struct NodeTerms {
+    energy: [Rgb; LOBE_COUNT],
+    /// Azimuthal centres of R, TT, TRT: where the node's paths leave.
+    centre: [f64; 3],
+    gamma_i: f64,
+    gamma_t: f64,
+    /// The medulla's azimuthal lookup and whether the node is the mirrored one.
+    cn: Option<(AzimuthalCorners, bool)>,
+}
+
 /// The quadrature form prepared for one conditioning direction `wo`: the per-node energies and
 /// lobe geometry are computed once; `eval`, `pdf` and `sample` then sum over the nodes.
 #[derive(Clone, Debug)]
@@ -90,9 +104,17 @@ pub struct QuadratureFrame<'a> {
 
 /// Gauss–Legendre nodes in γ are spaced at most ≈ π²/(2n) apart (in the middle); the azimuthal
 /// centres move by 2Δγ, and that step must stay under 1.5 β_n for the sum of per-node Gaussians to
-/// be smooth: n ≥ π²/(1.5 β_n).
+/// be smooth: n ≥ π²/(1.5 β_n). Three times that, and at least 48: the tilted facets put steep
+/// features into the integrand (total internal reflection setting in at an inner facet, R's exit
+/// azimuth jumping where the tilted reflection turns tangent), which fewer fixed nodes alias into
+/// lobes that wobble with θ_o between the table rows. Per-lobe rel-L2 of the tables against the
+/// quadrature at |θ_o| ≤ 60°: up to 1.8 % (TRT) with the old count, 5.1 % (example-b's R) with
+/// twice it, 0.76 % with three times; building a table costs about the node count times the rows
+/// (docs/single-fiber-model.md, "Tabulation").
 fn node_count(beta_n: f64) -> usize {
-    ((PI * PI / (1.5 * beta_n)).ceil() as usize).clamp(MIN_NODES, MAX_NODES)
+    // Even, so that every node has a mirror: a node at h = 0 would read the medulla's azimuthal
+    // profile at offset 0, which the walks leave a few 10⁻³ from symmetric in φ.
+    ((PI * PI / (0.5 * beta_n)).ceil() as usize).clamp(MIN_NODES, MAX_NODES).div_ceil(2) * 2
 }
 
 
@@ -153,6 +175,7 @@ impl Quadrature {
         let cos_t = safe_sqrt(1.0 - sin_t * sin_t);
         let sigma_ms = p.sigma_ms / cos_t;
         Projection {
+            sin_o,
             cos_o,
             eta_p,
             sigma_ca: p.sigma_ca / cos_t,
@@ -167,11 +190,11 @@ impl Quadrature {
     /// far-field average). Defined for every h ∈ [−1, 1], the ends included.
     pub fn energies_at(&self, wo: Vec3, h: f64) -> [Rgb; LOBE_COUNT] {
         let Conditioning { sin_o, cos_o, .. } = Conditioning::of(wo);
-        self.node(&self.projection(sin_o, cos_o), h).0
+        self.node(&self.projection(sin_o, cos_o), h).energy
     }
 
     /// Energies, azimuthal geometry and medulla lookup of one offset.
-    fn node(&self, pr: &Projection, h: f64) -> ([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>) {
+    fn node(&self, pr: &Projection, h: f64) -> NodeTerms {
         let p = &self.params;
         let h = h.clamp(-1.0, 1.0);
         let gamma_i = safe_asin(h);
@@ -197,20 +220,37 @@ impl Quadrature {
         } else {
             (Rgb::ZERO, None)
         };
+        // The first three interfaces at their tilted facets ([`facets`]); the higher orders meet
+        // facets of both tilts and keep the untilted f. Any f₁, f₂, f₃, f leave a lossless node's
+        // energies summing to 1 (with q = 1 − T: the residual's series is (1 − f₁) f₂ f₃ T²).
+        let path = facets::follow(p, pr.sin_o, pr.cos_o, h);
+        let [f1, f2, f3] = path.reflectance;
         let g1 = 1.0 - f;
-        let a3 = t_pass * t_pass * (g1 * f * f);
+        let a3 = t_pass * t_pass * ((1.0 - f1) * f2 * f3);
+        // The orders after TRT as a geometric series: at each further wall (1 − f) leaves after a
+        // pass, or the medulla's q, and f·T goes round again. Its sum is at most 1 because
+        // q ≤ 1 − T, and it is 1 in the limit f·T → 1 (light trapped without loss, which the
+        // tilted entry can now send in at θ = ±π/2 or h = ±1, must come out).
         let residual = Rgb(std::array::from_fn(|c| {
-            if a3.0[c] > 0.0 { a3.0[c] * (g1 * t_pass.0[c] + q.0[c]) / (1.0 - f * t_pass.0[c]) } else { 0.0 }
+            let (t, den) = (t_pass.0[c], 1.0 - f * t_pass.0[c]);
+            let series = if den > 0.0 { ((g1 * t + q.0[c]) / den).min(1.0) } else { 1.0 };
+            if a3.0[c] > 0.0 { a3.0[c] * series } else { 0.0 }
         }));
-        let e = [
-            Rgb::splat(f),
-            t_pass * (g1 * g1),
-            t_pass * t_pass * (g1 * g1 * f),
-            q * g1,
-            t_pass * q * (g1 * f),
+        let energy = [
+            Rgb::splat(f1),
+            t_pass * ((1.0 - f1) * (1.0 - f2)),
+            t_pass * t_pass * ((1.0 - f1) * f2 * (1.0 - f3)),
+            q * (1.0 - f1),
+            t_pass * q * ((1.0 - f1) * f2),
             residual,
         ];
-        (e, gamma_i, gamma_t, cn)
+        // The exact exit azimuths, unwrapped next to the Bravais centres so that a node's centres
+        // move continuously with h. A path that leaves along the axis has no azimuth: it arrived
+        // along it (θ = ±π/2 exactly, reflected at the untilted normal), where the exact azimuths
+        // tend to the Bravais ones.
+        let bravais = [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU];
+        let centre = std::array::from_fn(|j| path.exit_azimuth[j].map_or(bravais[j], |a| bravais[j] + wrap_angle(a - bravais[j])));
+        NodeTerms { energy, centre, gamma_i, gamma_t, cn }
     }
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
@@ -222,17 +262,18 @@ impl Quadrature {
         let mut energy = [Rgb::ZERO; LOBE_COUNT];
         let mut node_total = 0.0;
         let n = self.nodes.len();
-        let mut cache: Vec<([Rgb; LOBE_COUNT], f64, f64, Option<(AzimuthalCorners, bool)>)> = Vec::with_capacity(n / 2 + 1);
+        let mut cache: Vec<NodeTerms> = Vec::with_capacity(n / 2 + 1);
         for (k, &(h, w)) in self.nodes.iter().enumerate() {
-            // Nodes come in ±h pairs with equal energies and mirrored geometry: compute the first
-            // half, mirror the second (which also makes the model exactly symmetric in φ).
-            let (e, gamma_i, gamma_t, cn) = if k < n.div_ceil(2) {
+            // Nodes come in ±h pairs with equal energies and mirrored geometry (the tilt is along
+            // the axis, which the mirror z → −z keeps): compute the first half, mirror the second
+            // (which also makes the model exactly symmetric in φ).
+            let NodeTerms { energy: e, centre, gamma_i, gamma_t, cn } = if k < n.div_ceil(2) {
                 let v = self.node(&pr, h);
                 cache.push(v);
                 v
             } else {
-                let (e, gi, gt, cn) = cache[n - 1 - k];
-                (e, -gi, -gt, cn.map(|(c, m)| (c, !m)))
+                let v = cache[n - 1 - k];
+                NodeTerms { centre: v.centre.map(|c| -c), gamma_i: -v.gamma_i, gamma_t: -v.gamma_t, cn: v.cn.map(|(c, m)| (c, !m)), ..v }
             };
             let means = e.map(Rgb::mean);
             let total: f64 = means.iter().sum();
@@ -248,7 +289,7 @@ impl Quadrature {
                 weight,
                 energy: e,
                 select,
-                centre: [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU],
+                centre,
                 shift: [dg, dg + PI + 2.0 * gamma_t],
                 cn: cn.map(|c| c.0),
                 mirrored: cn.is_some_and(|c| c.1),

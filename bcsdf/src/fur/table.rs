@@ -1,9 +1,10 @@
 //! The fur BCSDF's azimuthal terms tabulated once per material (docs/single-fiber-model.md,
 //! "Tabulation").
 //!
-//! Summed over the offset quadrature, each lobe's azimuthal term depends on the material, on
-//! |θ_o| (through the projected index, the projected absorption and the Fresnel angle; never on
-//! the sign of θ_o) and on the relative azimuth φ. A table holds, per row θ_r and grid point φ_k:
+//! Summed over the offset quadrature, each lobe's azimuthal term depends on the material, on θ_o
+//! (through the projected index, the projected absorption, and the Fresnel factors and exit
+//! azimuths at the tilted scales, which are odd in θ_o) and on the relative azimuth φ. A table
+//! holds, per row θ_r and grid point φ_k:
 //!
 //! - `a_j(φ_k)` per channel: Σ_nodes w · E_j · N_j, the value eval multiplies by M_j;
 //! - `p_j(φ_k)`: Σ_nodes (node pick) · (lobe pick) · N_j, the density sampling draws from.
@@ -34,7 +35,7 @@ const STRIDE: usize = 4 * TABULATED;
 /// Resolution of a material's tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TableSize {
-    /// Rows in |θ_o| over [0, π/2], ends included.
+    /// Rows in θ_o over [−π/2, π/2], ends included.
     pub n_theta: usize,
     /// Grid points in φ over [−π, π) (periodic).
     pub n_phi: usize,
@@ -43,12 +44,13 @@ pub struct TableSize {
 impl TableSize {
     /// Grid steps at most β_n / 6 in φ: a linear interpolant of a Gaussian of width σ sampled at
     /// steps Δ has a relative L2 error of ≈ 0.08 (Δ/σ)², 0.2 % here, and every lobe is at least
-    /// β_n wide; the cap (2048) is reached only near the smallest roughness. 96 rows in θ_o: the
-    /// absorbing presets' TRT lobes change fastest with θ_o, and 64 rows left them at 0.7 %
-    /// (docs/single-fiber-model.md, "Tabulation").
+    /// β_n wide; the cap (2048) is reached only near the smallest roughness. 191 rows in θ_o, the
+    /// step of 96 rows over [0, π/2]: the absorbing presets' TRT lobes change fastest with θ_o,
+    /// and 64 rows there left them at 0.7 % (docs/single-fiber-model.md, "Tabulation"); the rows
+    /// cover both signs because the tilted scales make the lobes odd in θ_o.
     pub fn for_beta_n(beta_n: f64) -> Self {
         let n_phi = ((TAU * 6.0 / beta_n).ceil() as usize).div_ceil(8) * 8;
-        Self { n_theta: 96, n_phi: n_phi.clamp(96, 2048) }
+        Self { n_theta: 191, n_phi: n_phi.clamp(96, 2048) }
     }
 
     fn validate(self) -> Self {
@@ -111,10 +113,10 @@ impl AzimuthalTable {
         TAU / self.size.n_phi as f64
     }
 
-    /// The two rows around |θ_o| and the weight of the second.
+    /// The two rows around θ_o and the weight of the second.
     pub(super) fn rows_for(&self, sin_o: f64, cos_o: f64) -> (usize, usize, f64) {
         let n = self.size.n_theta;
-        let x = sin_o.abs().atan2(cos_o.max(0.0)) / FRAC_PI_2 * (n - 1) as f64;
+        let x = (sin_o.atan2(cos_o.max(0.0)) + FRAC_PI_2) / PI * (n - 1) as f64;
         let r0 = (x.floor().max(0.0) as usize).min(n - 2);
         (r0, r0 + 1, (x - r0 as f64).clamp(0.0, 1.0))
     }
@@ -141,7 +143,7 @@ impl AzimuthalTable {
     fn build(&self, q: &Quadrature, r: usize) -> Row {
         let TableSize { n_theta, n_phi: n } = self.size;
         let dphi = self.step();
-        let theta = r as f64 / (n_theta - 1) as f64 * FRAC_PI_2;
+        let theta = -FRAC_PI_2 + r as f64 / (n_theta - 1) as f64 * PI;
         let (s, c) = theta.sin_cos();
         let frame = q.prepare(Vec3::new(s, c, 0.0));
         let beta_n = q.params().beta_n;

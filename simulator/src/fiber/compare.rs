@@ -221,10 +221,13 @@ mod tests {
 
     #[test]
     fn the_quadrature_form_bins_like_the_tables_within_their_error() {
-        // The tables are the quadrature tabulated (0.01–0.1 % rel-L2 per lobe at the default
-        // size, docs/single-fiber-model.md, "Tabulation"), so their binned maps, albedos and lobe
-        // energies agree to about that (the maps here: 1–4·10⁻⁴); tilted presets at θ_i of both
-        // signs, where the tables read the |θ_o| row.
+        // The tables are the quadrature tabulated (0.04–0.8 % rel-L2 per lobe at the default
+        // size and |θ_o| ≤ 60°, docs/single-fiber-model.md, "Tabulation"), so their binned maps,
+        // albedos and lobe energies agree to about that (lobe energies read between two rows: up
+        // to 0.5 %, example-b's TT at 0.6, where its exit facet's critical angle moves through
+        // the nodes faster than the rows follow); tilted presets at θ_i of both signs, each on its
+        // own rows since the tilted facets make the lobes odd in θ_o. A lobe of 10⁻⁶ (example-b's TRT
+        // at 0.6) may be off by its own size: the quadrature aliases it between the rows.
         for (name, theta) in [("red-fox", -1.0), ("red-fox", 0.0), ("example-b", 0.6)] {
             let m = FurBcsdf::new(FiberParams::preset(name).unwrap());
             let t = model_map_of(&m, ModelForm::Tables, theta, 20, 36, 2);
@@ -236,7 +239,7 @@ mod tests {
                 assert!(err.0[c] < 2e-3, "{name} at {theta}: rel-L2 {err:?}");
                 assert!((t.albedo.0[c] - q.albedo.0[c]).abs() < 1e-3 * q.albedo.0[c], "{name}: albedo {:?} against {:?}", t.albedo, q.albedo);
                 for (a, b) in t.lobe_energy.iter().zip(&q.lobe_energy) {
-                    assert!((a.0[c] - b.0[c]).abs() <= 1e-3 * b.0[c] + 1e-9, "{name}: lobe energy {a:?} against {b:?}");
+                    assert!((a.0[c] - b.0[c]).abs() <= 1e-2 * b.0[c] + 1e-5, "{name}: lobe energy {a:?} against {b:?}");
                 }
             }
         }

@@ -1,0 +1,196 @@
+//! One quadrature node's unscattered path through the tilted cuticle scales.
+//!
+//! The scales tilt the surface normal by α along the axis: n = cos α r̂ + sin α x̂ (x the fiber
+//! axis). Yan et al.'s model, like Marschner's, keeps only the lobes' longitudinal shift from that
+//! tilt and takes every Fresnel factor at the untilted angle, cos θ cos γ, which is even in θ. A
+//! physical fiber is not: for α > 0, light from θ > 0 meets the facets more steeply than light
+//! from θ < 0, and each facet is a small prism for what it lets through. Against
+//! the brute-force fiber (`simulator fiber`) that was the whole of the unscattered lobes' error at
+//! |θ| ≥ 30°: R of `red-fox` 0.228 (−60°) and 0.162 (+60°) where the model gave 0.192 at both
+//! (docs/single-fiber-model.md, "Checked against a physical fiber", the tilt).
+//!
+//! So each node follows its path exactly: the entry at offset h, refraction at the tilted normal,
+//! the chord to the next wall, and the reflection or refraction there at that wall's tilted
+//! normal, twice. The path gives the three reflectances its lobes' energies are made of, and the
+//! azimuths at which R, TT and TRT leave (the centres of their azimuthal lobes). The absorption
+//! along the chords stays the untilted one (the tilt turns the refracted ray by less than α).
+//!
+//! Two rules for grazing light, the same as the ground truth's (`simulator::fiber::trace`), so
+//! that both describe one fiber:
+//! - A facet met from behind (the tilted normal faces away from the light, at grazing offsets or
+//!   within α of the poles) reflects all of it, the limit of Fresnel at grazing incidence. This
+//!   keeps every reflectance continuous in h and θ; taking the untilted normal there instead made
+//!   f₁ jump by up to 0.2 where the facet turned away, and the fixed quadrature nodes aliased that
+//!   jump into R energies that zig-zagged by 0.03 per quarter degree near the poles.
+//! - A reflected or refracted direction that the tilt sends to the wrong side of the wall is taken
+//!   at the untilted normal instead. Without a rule, tilted R at grazing offsets turned back into
+//!   the cylinder and `example-b` at −60° read 0.43 rel-L2 instead of 0.10. This one is not
+//!   continuous where the tilted direction turns tangent: R's exit azimuth jumps there, by up to
+//!   π/2 within 2α of the poles, faster in θ_o than the table rows follow (the tabulation bound
+//!   is looser there). Sending such light along the wall instead, which is continuous, put it at
+//!   azimuths where the R cone's latitude is not its own: `example-b` at −60° read 0.20.
+//!
+//! Untilted, the path is the model's Bravais geometry to rounding: every reflectance is
+//! f(cos θ cos γ) and every azimuth the node's −2γ_i, 2γ_t − 2γ_i + π, 4γ_t − 2γ_i.
+
+use crate::fresnel::cuticle_reflectance;
+use crate::math::{safe_sqrt, wrap_angle};
+use crate::{FiberParams, Vec3};
+
+/// What one node's unscattered path meets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct FacetPath {
+    /// Reflectance at the entry (R's energy), then at the second and the third wall from inside
+    /// (1 beyond the critical angle).
+    pub(super) reflectance: [f64; 3],
+    /// Relative azimuths at which R, TT and TRT leave, in (−π, π]; None for a direction along the
+    /// axis, which has none (light arriving exactly along the axis, θ = ±π/2).
+    pub(super) exit_azimuth: [Option<f64>; 3],
+}
+
+/// A direction's relative azimuth in the model's convention (the R centre of an untilted fiber at
+/// offset sin γ is −2γ).
+fn azimuth(w: Vec3) -> Option<f64> {
+    (w.y.hypot(w.z) > 1e-12).then(|| wrap_angle(-w.z.atan2(w.y)))
+}
+
+/// Outward radial unit vector at a point on the cylinder.
+fn radial(q: Vec3) -> Vec3 {
+    let r = (q.y * q.y + q.z * q.z).sqrt();
+    if r > 0.0 { Vec3::new(0.0, q.y / r, q.z / r) } else { Vec3::Y }
+}
+
+/// Refracts `d` through a surface of normal `n` facing it (d·n < 0), index ratio
+/// n_incident / n_transmitted; None beyond the critical angle.
+fn refract(d: Vec3, n: Vec3, ratio: f64) -> Option<Vec3> {
+    let cos_i = -d.dot(n);
+    let sin2_t = ratio * ratio * (1.0 - cos_i * cos_i).max(0.0);
+    (sin2_t < 1.0).then(|| (d * ratio + n * (ratio * cos_i - safe_sqrt(1.0 - sin2_t))).normalized())
+}
+
+/// The cuticle's reflectance for light meeting it from inside at `cos_in` to its normal.
+fn reflectance_inside(p: &FiberParams, cos_in: f64) -> f64 {
+    let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
+    if sin2_out >= 1.0 { 1.0 } else { cuticle_reflectance(safe_sqrt(1.0 - sin2_out), p.eta, p.layers) }
+}
+
+/// The path of light arriving from direction (sin θ_o, cos θ_o) in the normal plane's frame at
+/// offset `h` ∈ [−1, 1]. Finite for every finite input, θ = ±π/2 and h = ±1 included.
+pub(super) fn follow(p: &FiberParams, sin_o: f64, cos_o: f64, h: f64) -> FacetPath {
+    let (sa, ca) = p.alpha.sin_cos();
+    let tilted = |r: Vec3| r * ca + Vec3::X * sa;
+    let h = h.clamp(-1.0, 1.0);
+    let d = Vec3::new(-sin_o, -cos_o, 0.0);
+    let q1 = Vec3::new(0.0, safe_sqrt(1.0 - h * h), h);
+    let r1 = radial(q1);
+    let n1 = tilted(r1);
+    let c1 = (-d.dot(n1)).clamp(0.0, 1.0);
+    let mirror = |v: Vec3, n: Vec3| v - n * (2.0 * v.dot(n));
+    let out_r = Some(mirror(d, n1)).filter(|o| o.dot(r1) >= 0.0).unwrap_or_else(|| mirror(d, r1));
+    // From outside into the denser fiber there is no critical angle: only a transmitted direction
+    // that the tilt sends back out needs the untilted normal.
+    let t1 = refract(d, n1, 1.0 / p.eta).filter(|t| t.dot(r1) < 0.0).or_else(|| refract(d, r1, 1.0 / p.eta)).unwrap_or(d);
+
+    // One event at the next wall from inside: its reflectance, where it happens, the reflected
+    // direction and the direction that leaves.
+    let event = |q: Vec3, t: Vec3| {
+        let a = t.y * t.y + t.z * t.z;
+        // A direction along the axis never meets a wall again: all of it stays inside.
+        if !(a > 1e-300) {
+            return (1.0, q, t, t);
+        }
+        let q2 = q + t * (-2.0 * (q.y * t.y + q.z * t.z) / a);
+        let r = radial(q2);
+        let n = tilted(r);
+        let c = t.dot(n).clamp(0.0, 1.0);
+        let back = Some(mirror(t, n)).filter(|b| b.dot(r) <= 0.0).unwrap_or_else(|| mirror(t, r)).normalized();
+        let out = refract(t, -n, p.eta)
+            .filter(|o| o.dot(r) > 0.0)
+            .or_else(|| refract(t, -r, p.eta).filter(|o| o.dot(r) > 0.0))
+            .unwrap_or(t);
+        (reflectance_inside(p, c), q2, back, out)
+    };
+    let (f2, q2, back, out_tt) = event(q1, t1);
+    let (f3, _, _, out_trt) = event(q2, back);
+    FacetPath {
+        reflectance: [cuticle_reflectance(c1, p.eta, p.layers), f2, f3],
+        exit_azimuth: [azimuth(out_r), azimuth(out_tt), azimuth(out_trt)],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{PI, TAU, safe_asin};
+
+    fn same_angle(a: f64, b: f64) -> bool {
+        wrap_angle(a - b).abs() < 1e-9
+    }
+
+    #[test]
+    fn untilted_it_is_the_bravais_geometry() {
+        // Against the model's closed forms: f at cos θ cos γ for every event, and the centres of
+        // the projected index η′ = √(η² − sin²θ) / cos θ.
+        for name in ["red-fox", "dark", "example-b", "lossless"] {
+            let p = FiberParams { alpha: 0.0, ..FiberParams::preset(name).unwrap() };
+            for theta in [-1.55f64, -1.0, -0.3, 0.0, 0.4, 1.2, 1.5] {
+                let (s, c) = theta.sin_cos();
+                let eta_p = safe_sqrt(p.eta * p.eta - s * s) / c;
+                for h in [-0.999, -0.7, -0.2, 0.0, 0.35, 0.8, 0.995] {
+                    let path = follow(&p, s, c, h);
+                    let (gi, gt) = (safe_asin(h), safe_asin(h / eta_p));
+                    let f = cuticle_reflectance(c * gi.cos(), p.eta, p.layers);
+                    for (k, fk) in path.reflectance.iter().enumerate() {
+                        assert!((fk - f).abs() < 1e-9, "{name} θ {theta} h {h}: f{} {fk} against {f}", k + 1);
+                    }
+                    let centres = [-2.0 * gi, 2.0 * gt - 2.0 * gi + PI, 4.0 * gt - 2.0 * gi + TAU];
+                    for (k, (&a, &b)) in path.exit_azimuth.iter().zip(&centres).enumerate() {
+                        let a = a.unwrap();
+                        assert!(same_angle(a, b), "{name} θ {theta} h {h}: lobe {k} leaves at {a}, the model's centre is {b}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_tilt_makes_reflection_odd_in_theta() {
+        // R at the tilted facet is the Fresnel factor at cos α cos θ cos γ + sin α sin θ: larger
+        // for light from the tip's side (θ < 0 here, where R leaves toward 2α − θ), smaller from
+        // the root's, and the ±h pair is mirror-symmetric.
+        let p = FiberParams::preset("red-fox").unwrap();
+        assert!(p.alpha > 0.0);
+        for theta in [0.3f64, 0.8, 1.2] {
+            let (s, c) = theta.sin_cos();
+            for h in [0.0, 0.4, 0.9] {
+                let plus = follow(&p, s, c, h);
+                let minus = follow(&p, -s, c, h);
+                let cos_facet = |s: f64| (p.alpha.cos() * c * safe_asin(h).cos() + p.alpha.sin() * s).clamp(0.0, 1.0);
+                assert!((plus.reflectance[0] - cuticle_reflectance(cos_facet(s), p.eta, p.layers)).abs() < 1e-12);
+                assert!(minus.reflectance[0] > plus.reflectance[0], "θ {theta} h {h}: {minus:?} {plus:?}");
+                let mirrored = follow(&p, s, c, -h);
+                for k in 0..3 {
+                    assert!((mirrored.reflectance[k] - plus.reflectance[k]).abs() < 1e-12);
+                    assert!(same_angle(mirrored.exit_azimuth[k].unwrap(), -plus.exit_azimuth[k].unwrap()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_edge_stays_finite_and_in_range() {
+        for name in ["red-fox", "example-b", "dark", "light", "lossless"] {
+            for alpha in [-0.5, -0.1, 0.0, 0.1, 0.5] {
+                let p = FiberParams { alpha, ..FiberParams::preset(name).unwrap() };
+                for theta in [-PI / 2.0, -1.5707, -1.0, 0.0, 1.0, 1.5707, PI / 2.0] {
+                    let (s, c) = (theta.sin(), theta.cos().max(0.0));
+                    for h in [-1.0, -0.999_999, -0.5, 0.0, 0.5, 0.999_999, 1.0] {
+                        let path = follow(&p, s, c, h);
+                        assert!(path.reflectance.iter().all(|f| (0.0..=1.0).contains(f)), "{name} α {alpha} θ {theta} h {h}: {path:?}");
+                        assert!(path.exit_azimuth.iter().flatten().all(|a| a.is_finite() && a.abs() <= PI), "{name} α {alpha} θ {theta} h {h}: {path:?}");
+                    }
+                }
+            }
+        }
+    }
+}
