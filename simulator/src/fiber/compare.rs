@@ -32,7 +32,7 @@ pub enum ModelForm {
     Tables,
     /// The quadrature over the offset h that the tables are built from: the model without its
     /// tabulation error, and the form a change to the per-node physics can be measured in before
-    /// the tables can hold it (they are even in θ_o, for one).
+    /// the tables can hold it (the tilted facets were, while the tables were even in θ_o).
     Quadrature,
 }
 
