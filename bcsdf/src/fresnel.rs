@@ -1,6 +1,24 @@
-//! Cuticle reflectance: dielectric Fresnel and the layered-cuticle model of Yan et al. 2017.
+//! Cuticle reflectance: dielectric Fresnel and the layered-cuticle model of Yan et al. 2017, and
+//! Snell's law in 3D, shared by the model's facet paths and the physical fiber simulator.
 
+use crate::Vec3;
 use crate::math::safe_sqrt;
+
+/// Refracts unit `d` through a surface of unit normal `n` facing the incident side (d·n < 0), index
+/// ratio `ratio` = n_incident / n_transmitted; None beyond the critical angle.
+pub fn refract(d: Vec3, n: Vec3, ratio: f64) -> Option<Vec3> {
+    let cos_i = -d.dot(n);
+    let sin2_t = ratio * ratio * (1.0 - cos_i * cos_i).max(0.0);
+    (sin2_t < 1.0).then(|| (d * ratio + n * (ratio * cos_i - safe_sqrt(1.0 - sin2_t))).normalized())
+}
+
+/// The cosine outside a medium of relative index `eta` of light meeting its boundary from inside
+/// at `cos_in` to the normal (Snell's law); 0 beyond the critical angle, where every reflectance
+/// here is exactly 1.
+pub fn cos_outside(cos_in: f64, eta: f64) -> f64 {
+    let sin2_out = eta * eta * (1.0 - cos_in * cos_in);
+    if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) }
+}
 
 /// Unpolarised dielectric Fresnel reflectance split into its (s, p) parts for light arriving at
 /// `cos_i` ∈ [0, 1] from outside a medium of relative index `eta` > 1.

@@ -29,7 +29,8 @@ pub mod compare;
 
 use crate::medulla::sample_hg;
 use bcsdf::azimuthal::sample_wrapped_gaussian;
-use bcsdf::fresnel::{cuticle_reflectance, fresnel_sp};
+use bcsdf::fresnel::{cos_outside, cuticle_reflectance, fresnel_sp, refract};
+use bcsdf::fur::radial;
 use bcsdf::longitudinal::{Longitudinal, fur_lobe_width, r_cone_sin};
 use bcsdf::math::{PI, TAU, safe_sqrt, wrap_angle};
 use bcsdf::sampling::Rng;
@@ -163,21 +164,7 @@ fn reflectance(boundary: Boundary, cos_out: f64, p: &FiberParams) -> f64 {
 /// reflectance at the outside angle by Snell's law, 1 beyond the critical angle (the grazing
 /// reflectance is exactly 1).
 fn reflectance_inside(boundary: Boundary, cos_in: f64, p: &FiberParams) -> f64 {
-    let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
-    let cos_out = if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) };
-    reflectance(boundary, cos_out, p)
-}
-
-/// Refracts `d` through a surface of normal `n` facing the incident side (d·n < 0) from index ratio
-/// `ratio` = n_incident / n_transmitted; None on total internal reflection.
-fn refract(d: Vec3, n: Vec3, ratio: f64) -> Option<Vec3> {
-    let cos_i = -d.dot(n);
-    let sin2_t = ratio * ratio * (1.0 - cos_i * cos_i).max(0.0);
-    if sin2_t >= 1.0 {
-        return None;
-    }
-    let cos_t = safe_sqrt(1.0 - sin2_t);
-    Some((d * ratio + n * (ratio * cos_i - cos_t)).normalized())
+    reflectance(boundary, cos_outside(cos_in, p.eta), p)
 }
 
 /// Distance from `p` along `d` to the cylinder of radius `r` (axis x) when leaving it from inside
@@ -206,12 +193,6 @@ fn entry_distance(p: Vec3, d: Vec3, r: f64) -> Option<f64> {
     }
     let t = c / (-b + disc.sqrt());
     (t >= 0.0).then_some(t)
-}
-
-/// Outward radial unit vector at `p` (on the surface).
-fn radial(p: Vec3) -> Vec3 {
-    let r = (p.y * p.y + p.z * p.z).sqrt();
-    if r > 0.0 { Vec3::new(0.0, p.y / r, p.z / r) } else { Vec3::Y }
 }
 
 /// Puts `p` exactly on the cylinder of radius `r`.

@@ -19,7 +19,7 @@
 //! that gets out and B the share that scatters in the medulla again (times the absorption of its
 //! walk, from the tables), E = A / (1 − B). Without absorption A + B = 1 and E = 1.
 
-use crate::fresnel::cuticle_reflectance;
+use crate::fresnel::{cos_outside, cuticle_reflectance};
 use crate::math::safe_sqrt;
 use crate::medulla::MedullaProfiles;
 use crate::{FiberParams, Rgb};
@@ -87,8 +87,7 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Rgb {
             let cortex = (safe_sqrt(1.0 - kb2) - 0.5 * planar * medulla_chord) / planar;
             // Angle to the outer normal inside, and outside through Snell's law.
             let cos_in = planar * safe_sqrt(1.0 - kb2);
-            let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
-            let r = if sin2_out >= 1.0 { 1.0 } else { cuticle_reflectance(safe_sqrt(1.0 - sin2_out), p.eta, p.layers) };
+            let r = cuticle_reflectance(cos_outside(cos_in, p.eta), p.eta, p.layers);
             let through = (-sigma_t * medulla_chord).exp();
             let scatter = albedo * -(-sigma_t * medulla_chord).exp_m1();
             let a_c = (p.sigma_ca * -cortex).exp();

@@ -33,7 +33,7 @@
 //! Untilted, the path is the model's Bravais geometry to rounding: every reflectance is
 //! f(cos θ cos γ) and every azimuth the node's −2γ_i, 2γ_t − 2γ_i + π, 4γ_t − 2γ_i.
 
-use crate::fresnel::cuticle_reflectance;
+use crate::fresnel::{cos_outside, cuticle_reflectance, refract};
 use crate::math::{safe_sqrt, wrap_angle};
 use crate::{FiberParams, Vec3};
 
@@ -54,24 +54,15 @@ fn azimuth(w: Vec3) -> Option<f64> {
     (w.y.hypot(w.z) > 1e-12).then(|| wrap_angle(-w.z.atan2(w.y)))
 }
 
-/// Outward radial unit vector at a point on the cylinder.
-fn radial(q: Vec3) -> Vec3 {
+/// Outward radial unit vector of a cylinder along x at a point on it (+y on the axis).
+pub fn radial(q: Vec3) -> Vec3 {
     let r = (q.y * q.y + q.z * q.z).sqrt();
     if r > 0.0 { Vec3::new(0.0, q.y / r, q.z / r) } else { Vec3::Y }
 }
 
-/// Refracts `d` through a surface of normal `n` facing it (d·n < 0), index ratio
-/// n_incident / n_transmitted; None beyond the critical angle.
-fn refract(d: Vec3, n: Vec3, ratio: f64) -> Option<Vec3> {
-    let cos_i = -d.dot(n);
-    let sin2_t = ratio * ratio * (1.0 - cos_i * cos_i).max(0.0);
-    (sin2_t < 1.0).then(|| (d * ratio + n * (ratio * cos_i - safe_sqrt(1.0 - sin2_t))).normalized())
-}
-
 /// The cuticle's reflectance for light meeting it from inside at `cos_in` to its normal.
 fn reflectance_inside(p: &FiberParams, cos_in: f64) -> f64 {
-    let sin2_out = p.eta * p.eta * (1.0 - cos_in * cos_in);
-    if sin2_out >= 1.0 { 1.0 } else { cuticle_reflectance(safe_sqrt(1.0 - sin2_out), p.eta, p.layers) }
+    cuticle_reflectance(cos_outside(cos_in, p.eta), p.eta, p.layers)
 }
 
 /// The path of light arriving from direction (sin θ_o, cos θ_o) in the normal plane's frame at
