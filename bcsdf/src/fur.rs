@@ -29,7 +29,7 @@ use std::sync::Arc;
 use table::{AzimuthalTable, Row, TABULATED};
 
 pub use accuracy::tabulation_error;
-pub use facets::radial;
+pub use facets::{radial, reflect_off_facet, refract_through_facet};
 pub use fingerprint::model_fingerprint;
 pub use table::TableSize;
 

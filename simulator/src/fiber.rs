@@ -30,7 +30,7 @@ pub mod compare;
 use crate::medulla::sample_hg;
 use bcsdf::azimuthal::sample_wrapped_gaussian;
 use bcsdf::fresnel::{cos_outside, cuticle_reflectance, fresnel_sp, refract};
-use bcsdf::fur::radial;
+use bcsdf::fur::{radial, reflect_off_facet, refract_through_facet};
 use bcsdf::longitudinal::{Longitudinal, fur_lobe_width, r_cone_sin};
 use bcsdf::math::{PI, TAU, safe_sqrt, wrap_angle};
 use bcsdf::sampling::Rng;
@@ -289,20 +289,13 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
     }
     let cos_in = (-d.dot(n)).max(0.0);
     if rng.uniform() < reflectance(boundary, cos_in, p) {
-        let mut out = d + n * (2.0 * cos_in);
-        if out.dot(r) < 0.0 {
-            *fixups += 1;
-            out = d - r * (2.0 * d.dot(r));
-        }
+        let (out, fixed) = reflect_off_facet(d, n, cos_in, r);
+        *fixups += fixed as u64;
         return Outcome::Exit(Exit { dir: out.normalized(), pos, weight: w, lobe: Lobe::R, segments: 0, scattered: false });
     }
-    d = match refract(d, n, 1.0 / p.eta) {
-        Some(t) if t.dot(r) < 0.0 => t,
-        other => {
-            *fixups += 1;
-            refract(d, r, 1.0 / p.eta).or(other).unwrap_or(d)
-        }
-    };
+    let (t, fixed) = refract_through_facet(d, n, r, 1.0 / p.eta);
+    *fixups += fixed as u64;
+    d = t;
 
     let mut segments = 1u32;
     let mut first_scatter = None;
@@ -357,24 +350,15 @@ pub fn trace(p: &FiberParams, boundary: Boundary, theta_i: f64, h: f64, rng: &mu
         }
         let cos_in = d.dot(n).clamp(0.0, 1.0);
         if rng.uniform() < reflectance_inside(boundary, cos_in, p) {
-            let mut back = d - n * (2.0 * cos_in);
-            if back.dot(r) > 0.0 {
-                *fixups += 1;
-                back = d - r * (2.0 * d.dot(r));
-            }
+            let (back, fixed) = reflect_off_facet(d, -n, cos_in, -r);
+            *fixups += fixed as u64;
             d = back.normalized();
             segments += 1;
             continue;
         }
-        let out = match refract(d, -n, p.eta) {
-            Some(t) if t.dot(r) > 0.0 => t,
-            _ => {
-                // Only reachable through the tilt at grazing angles: leave through the untilted
-                // normal, or straight on if even that reflects totally.
-                *fixups += 1;
-                refract(d, -r, p.eta).filter(|t| t.dot(r) > 0.0).unwrap_or(d)
-            }
-        };
+        // The fallback is only reachable through the tilt at grazing angles.
+        let (out, fixed) = refract_through_facet(d, -n, -r, p.eta);
+        *fixups += fixed as u64;
         return Outcome::Exit(Exit { dir: out, pos, weight: w, lobe: classify(segments, first_scatter), segments, scattered: first_scatter.is_some() });
     }
 }

@@ -15,8 +15,9 @@
 //! azimuths at which R, TT and TRT leave (the centres of their azimuthal lobes). The absorption
 //! along the chords stays the untilted one (the tilt turns the refracted ray by less than α).
 //!
-//! Two rules for grazing light, the same as the ground truth's (`simulator::fiber::trace`), so
-//! that both describe one fiber:
+//! Two rules for grazing light, shared with the ground truth (`simulator::fiber::trace` reflects
+//! and refracts through [`reflect_off_facet`] and [`refract_through_facet`]), so that both describe
+//! one fiber:
 //! - A facet met from behind (the tilted normal faces away from the light, at grazing offsets or
 //!   within α of the poles) reflects all of it, the limit of Fresnel at grazing incidence. This
 //!   keeps every reflectance continuous in h and θ; taking the untilted normal there instead made
@@ -54,6 +55,27 @@ fn azimuth(w: Vec3) -> Option<f64> {
     (w.y.hypot(w.z) > 1e-12).then(|| wrap_angle(-w.z.atan2(w.y)))
 }
 
+/// Reflection of unit `v` off a facet whose unit normal `n` faces it, at `cos` = −v·n clamped to
+/// [0, 1] by the caller (0 for a facet met from behind). `wall` is the cylinder's own normal on the
+/// side the light meets it from: a reflection the tilt sends across the wall is taken at `wall`
+/// instead, and the flag says so. The model's facet paths and the physical fiber both reflect
+/// here, so that they describe one fiber.
+pub fn reflect_off_facet(v: Vec3, n: Vec3, cos: f64, wall: Vec3) -> (Vec3, bool) {
+    let out = v + n * (2.0 * cos);
+    if out.dot(wall) < 0.0 { (v - wall * (2.0 * v.dot(wall)), true) } else { (out, false) }
+}
+
+/// Refraction of unit `v` through a facet whose unit normal `n` faces it, index ratio
+/// n_incident / n_transmitted, on a wall whose own normal on the incident side is `wall`. A
+/// direction the tilt sends back to the incident side (or total internal reflection at the facet)
+/// is taken at `wall` instead, and straight on if that too reflects totally; the flag says so.
+pub fn refract_through_facet(v: Vec3, n: Vec3, wall: Vec3, ratio: f64) -> (Vec3, bool) {
+    match refract(v, n, ratio) {
+        Some(t) if t.dot(wall) < 0.0 => (t, false),
+        _ => (refract(v, wall, ratio).filter(|t| t.dot(wall) < 0.0).unwrap_or(v), true),
+    }
+}
+
 /// Outward radial unit vector of a cylinder along x at a point on it (+y on the axis).
 pub fn radial(q: Vec3) -> Vec3 {
     let r = (q.y * q.y + q.z * q.z).sqrt();
@@ -76,11 +98,8 @@ pub(super) fn follow(p: &FiberParams, sin_o: f64, cos_o: f64, h: f64) -> FacetPa
     let r1 = radial(q1);
     let n1 = tilted(r1);
     let c1 = (-d.dot(n1)).clamp(0.0, 1.0);
-    let mirror = |v: Vec3, n: Vec3| v - n * (2.0 * v.dot(n));
-    let out_r = Some(mirror(d, n1)).filter(|o| o.dot(r1) >= 0.0).unwrap_or_else(|| mirror(d, r1));
-    // From outside into the denser fiber there is no critical angle: only a transmitted direction
-    // that the tilt sends back out needs the untilted normal.
-    let t1 = refract(d, n1, 1.0 / p.eta).filter(|t| t.dot(r1) < 0.0).or_else(|| refract(d, r1, 1.0 / p.eta)).unwrap_or(d);
+    let (out_r, _) = reflect_off_facet(d, n1, c1, r1);
+    let (t1, _) = refract_through_facet(d, n1, r1, 1.0 / p.eta);
 
     // One event at the next wall from inside: its reflectance, where it happens, the reflected
     // direction and the direction that leaves.
@@ -94,11 +113,8 @@ pub(super) fn follow(p: &FiberParams, sin_o: f64, cos_o: f64, h: f64) -> FacetPa
         let r = radial(q2);
         let n = tilted(r);
         let c = t.dot(n).clamp(0.0, 1.0);
-        let back = Some(mirror(t, n)).filter(|b| b.dot(r) <= 0.0).unwrap_or_else(|| mirror(t, r)).normalized();
-        let out = refract(t, -n, p.eta)
-            .filter(|o| o.dot(r) > 0.0)
-            .or_else(|| refract(t, -r, p.eta).filter(|o| o.dot(r) > 0.0))
-            .unwrap_or(t);
+        let back = reflect_off_facet(t, -n, c, -r).0.normalized();
+        let (out, _) = refract_through_facet(t, -n, -r, p.eta);
         (reflectance_inside(p, c), q2, back, out)
     };
     let (f2, q2, back, out_tt) = event(q1, t1);
