@@ -205,7 +205,7 @@ impl FurFrame<'_> {
         let (j, _, _) = choose(&row.mass, u0)?;
         let lobe = Lobe::ALL[j];
         let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
-        let sin_i = self.long.sample(self.bcsdf.quadrature.profiles(), lobe, phi, u[1], u[2])?;
+        let sin_i = self.long.sample(self.bcsdf.quadrature.profiles(), self.bcsdf.quadrature.escape(), lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         Some(Drawn { wi: self.wo.direction(sin_i, cos_i, phi), sin_i, cos_i, phi, lobe })
     }
@@ -242,7 +242,7 @@ impl LobeSum for FurFrame<'_> {
     }
 
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
-        let m = self.long.eval(self.bcsdf.quadrature.profiles(), sin_i, cos_i, phi);
+        let m = self.long.eval(self.bcsdf.quadrature.profiles(), self.bcsdf.quadrature.escape(), sin_i, cos_i, phi);
         let cell = self.bcsdf.table.phi_cell(phi);
         let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
         let [w0, w1] = self.weight;

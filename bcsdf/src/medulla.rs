@@ -246,6 +246,18 @@ pub struct LongitudinalCorners {
     mirrored: bool,
 }
 
+impl LongitudinalCorners {
+    /// The 8 corners' interpolation weights.
+    pub fn weights(&self) -> &[f64; 8] {
+        &self.weights
+    }
+
+    /// Whether the lookup reads the profiles mirrored in sin θ (a negative entry angle).
+    pub fn mirrored(&self) -> bool {
+        self.mirrored
+    }
+}
+
 /// The tables, ready for lookups and sampling. Read-only once built (the cumulative tables are
 /// derived from them), and in standard layout with the grid's shapes.
 #[derive(Clone, Debug)]
@@ -662,6 +674,13 @@ impl MedullaProfiles {
             weights: corners.map(|c| c.1),
             mirrored: theta_in < 0.0,
         }
+    }
+
+    /// Corner `k`'s backward and forward profiles: bin probabilities over sin θ ∈ [−1, 1) as the
+    /// walks left (not mirrored), n_theta_out each.
+    pub fn longitudinal_rows(&self, c: &LongitudinalCorners, k: usize) -> (&[f32], &[f32]) {
+        let (n, start) = (self.grid.n_theta_out, c.cells[k]);
+        (&flat(&self.cm_back)[start..start + n], &flat(&self.cm_fwd)[start..start + n])
     }
 
     /// Density w.r.t. cos θ dθ (= d sin θ) of the blended longitudinal profile at `sin_t`, with

@@ -2,37 +2,38 @@
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
 //! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-24, the model
-//! with the reflectances and exit azimuths of the tilted scales): the relative L2 error was
-//! 0.132–0.134 at θ_i = 0° and 0.137–0.144 at 30° with a Monte Carlo noise of 0.045–0.052 (with
-//! the untilted Fresnel factors, 2026-12-22: 0.129–0.132 and 0.164–0.172; before the escape
-//! factor, when scattered light left at its first boundary hit: 0.387–0.391 and 0.442–0.446;
-//! `docs/single-fiber-model.md`, "Checked against a physical fiber"). So the bound is the measured
-//! model error rounded up plus three times the noise this run measures: it fails when the model
-//! gets worse than it is, or the simulator drifts, not on noise; a model that gets better passes.
+//! with the scattered light's way out: escape-weighted, refracted latitudes and the re-scattered
+//! share uniform in φ): the relative L2 error was 0.086–0.088 at θ_i = 0° and 0.087–0.089 at 30°,
+//! with a Monte Carlo noise of 0.047–0.050 (before the way out, with the tilted scales:
+//! 0.132–0.134 and 0.137–0.144; with the untilted Fresnel factors, 2026-12-22: 0.129–0.132 and
+//! 0.164–0.172; before the escape factor, when scattered light left at its first boundary hit:
+//! 0.387–0.391 and 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical
+//! fiber"). The seeds are fixed, so each run is deterministic; the bound, 0.10, leaves four times
+//! the spread over seeds for changes to the simulator's random streams, and fails the model as it
+//! was before the way out.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
-/// (θ_i, measured model error beyond noise, rounded up).
-const CASES: [(f64, f64); 2] = [(0.0, 0.14), (std::f64::consts::FRAC_PI_6, 0.15)];
+/// (θ_i, the bound on the relative L2 error).
+const CASES: [(f64, f64); 2] = [(0.0, 0.10), (std::f64::consts::FRAC_PI_6, 0.10)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
     let p = FiberParams::preset("red-fox").unwrap();
     let model = FurBcsdf::new(p);
-    for (k, (theta, model_error)) in CASES.into_iter().enumerate() {
+    for (k, (theta, bound)) in CASES.into_iter().enumerate() {
         let s = FiberSettings { theta_i: theta, photons: 1 << 18, seed: 1 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
         let sim = simulate(&p, &s).unwrap();
         let m = compare::model_map(&model, theta, s.n_sin, s.n_phi, 3);
         let c = compare::compare(&sim, &m);
         let g = 1; // green channel
-        let bound = model_error + 3.0 * c.noise.0[g];
         assert!(c.noise.0[g] > 0.02 && c.noise.0[g] < 0.08, "θ {theta}: noise {}", c.noise.0[g]);
         assert!(c.rel_l2.0[g] <= bound, "θ {theta}: rel-L2 {} > {bound}", c.rel_l2.0[g]);
-        // Total energy: the model is 1.3 % (0°) and 2.1 % (30°) above the simulation (31.5 % and
-        // 31.8 % before the escape factor); allow 4 % either way.
+        // Total energy: the model is 1.2–1.3 % (0°) and 1.4–1.6 % (30°) above the simulation
+        // (31.5 % and 31.8 % before the escape factor); allow 3 %.
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
-        assert!((0.96..=1.04).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
+        assert!((0.97..=1.03).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
         // The scattered lobe itself, where the escape factor acts: 1.6 % (0°) and 1.2 % (30°)
         // apart at 2²¹ photons; 5 % plus 4 binomial standard errors.
         let (s_sim, s_model) = (c.lobes_sim[Lobe::TTs as usize].0[g], c.lobes_model[Lobe::TTs as usize].0[g]);
@@ -50,32 +51,34 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
     }
 }
 
-/// The scattered lobes' azimuthal shape is the medulla tables' own: when scattered light leaves
-/// the fiber the way the model assumes (at its next boundary hit, unrefracted: `Boundary::ModelExit`,
-/// untilted so R and TT agree too), the φ marginal of TT^s + TRT^s matches the simulated one.
-/// Measured at 2²¹ photons on 40 × 72 bins (seed 1): shape error 0.009 in φ and 0.041 in sin θ,
-/// against 0.122 and 0.065 with the physical boundary, whose refraction and internal reflections
-/// the model leaves out (`docs/single-fiber-model.md`, "Where the error is"). At this test's 2¹⁸
-/// photons on 20 × 36 bins, seeds 1–3 of the CLI gave 0.011–0.014 in φ and 0.041–0.043 in sin θ
-/// (the physical boundary: 0.119–0.122 and 0.061–0.068).
+/// The scattered lobes' shape: where the light that scattered in the medulla leaves the fiber. Its
+/// latitudes are the medulla's exit latitudes weighted by how much gets out at each and refracted;
+/// the share that scattered again on its way out is spread uniformly in φ. Measured at this test's
+/// settings (2¹⁸ photons, 20 × 36 bins, seeds 1–3, 2026-12-24), shape errors of the marginals of
+/// TT^s + TRT^s in sin θ and φ: untilted red-fox at 0° 0.026–0.032 and 0.085–0.087, light at 0°
+/// 0.031–0.038 and 0.048–0.053. Before, when the tables' exit directions were let out as they are:
+/// 0.061–0.068 and 0.119–0.122 (red-fox); 0.065 and 0.213 for light at 2²¹ photons on 40 × 72
+/// (`docs/single-fiber-model.md`, "The scattered light's way out").
 #[test]
-fn scattered_lobes_keep_the_medulla_tables_shape_when_light_leaves_as_the_model_assumes() {
-    use simulator::fiber::{Boundary, LobeGroup};
-    let p = FiberParams { alpha: 0.0, ..FiberParams::preset("red-fox").unwrap() };
-    let s = FiberSettings { theta_i: 0.0, photons: 1 << 18, seed: 4, n_sin: 20, n_phi: 36, boundary: Boundary::ModelExit, ..Default::default() };
-    let sim = simulate(&p, &s).unwrap();
-    let m = compare::model_map(&FurBcsdf::new(p), 0.0, s.n_sin, s.n_phi, 3);
-    let c = compare::compare(&sim, &m);
-    let g = 1;
-    let [sin_theta, phi] = c.scattered_marginals.map(|v| v.0[g]);
-    assert!(phi < 0.04, "φ marginal of the scattered lobes: shape error {phi}");
-    assert!(sin_theta < 0.06, "sin θ marginal of the scattered lobes: shape error {sin_theta}");
-    // The groups' errors account for the whole map's: their squares add up to it, up to the
-    // overlap of groups in the same bins.
-    let parts: f64 = c.group_rel_l2.iter().map(|v| v.0[g] * v.0[g]).sum();
-    let total = c.rel_l2.0[g] * c.rel_l2.0[g];
-    assert!(parts > 0.5 * total && parts < 2.0 * total, "groups {parts} against the whole {total}");
-    assert!(c.group_rel_l2[LobeGroup::Residual as usize].0[g] < 0.01, "residual {:?}", c.group_rel_l2);
+fn scattered_light_leaves_at_the_physical_fibers_latitudes_and_spreads_in_azimuth() {
+    use simulator::fiber::LobeGroup;
+    let cases = [("red-fox", true, 0.045, 0.10), ("light", false, 0.05, 0.075)];
+    for (k, (name, untilted, sin_bound, phi_bound)) in cases.into_iter().enumerate() {
+        let preset = FiberParams::preset(name).unwrap();
+        let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, ..preset };
+        let s = FiberSettings { theta_i: 0.0, photons: 1 << 18, seed: 4 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
+        let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&FurBcsdf::new(p), 0.0, s.n_sin, s.n_phi, 3));
+        let g = 1;
+        let [sin_theta, phi] = c.scattered_marginals.map(|v| v.0[g]);
+        assert!(sin_theta < sin_bound, "{name}: sin θ marginal of the scattered lobes: shape error {sin_theta}");
+        assert!(phi < phi_bound, "{name}: φ marginal of the scattered lobes: shape error {phi}");
+        // The groups' errors account for the whole map's: their squares add up to it, up to the
+        // overlap of groups in the same bins.
+        let parts: f64 = c.group_rel_l2.iter().map(|v| v.0[g] * v.0[g]).sum();
+        let total = c.rel_l2.0[g] * c.rel_l2.0[g];
+        assert!(parts > 0.5 * total && parts < 2.0 * total, "{name}: groups {parts} against the whole {total}");
+        assert!(c.group_rel_l2[LobeGroup::Residual as usize].0[g] < 0.01, "{name}: residual {:?}", c.group_rel_l2);
+    }
 }
 
 /// The hair part of the model is exact up to its lobes' roughness: a clear fiber (no medulla)

@@ -54,6 +54,8 @@ struct Projection {
     slice: crate::medulla::SigmaG,
     /// Share of the scattered light that gets out, at this θ_t.
     escape: Rgb,
+    /// Share of that light which scattered again on its way out.
+    rescattered: Rgb,
 }
 
 /// Per-node data for one conditioning direction.
@@ -100,6 +102,34 @@ pub struct QuadratureFrame<'a> {
     pub(super) energy: [Rgb; LOBE_COUNT],
     /// Sum of node weights (the normalisation of node selection).
     pub(super) node_total: f64,
+    pub(super) scattered_azimuth: ScatteredAzimuth,
+}
+
+/// How the scattered lobes (TT^s, TRT^s) spread in φ: the light that gets out at the end of its
+/// first walk keeps the medulla profile's azimuth; the share that was reflected back into the
+/// medulla and scattered again (B of [`super::escape`]) is spread uniformly. Generations after
+/// the first enter the medulla turned by the outer boundary's reflections, by π − 2 asin of
+/// their impact parameter each, which spans most of the circle at the presets' κ, and walk again:
+/// the physical fiber's re-scattered light is within 0.006–0.016 of uniform in φ for the weakly
+/// absorbing presets (docs/single-fiber-model.md, "The exit followed exactly").
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ScatteredAzimuth {
+    /// Per channel, the uniform share of the energy.
+    pub(super) uniform: Rgb,
+    /// The uniform share of the density sampling draws from (the channel mean).
+    pub(super) uniform_pick: f64,
+}
+
+impl ScatteredAzimuth {
+    fn new(rescattered: Rgb) -> Self {
+        Self { uniform: rescattered, uniform_pick: rescattered.mean() }
+    }
+
+    /// The lobe's azimuthal term per channel and its sampling density, from the profile's `pdf`.
+    pub(super) fn mix(&self, pdf: f64) -> (Rgb, f64) {
+        let flat = 1.0 / TAU;
+        (Rgb(std::array::from_fn(|c| pdf + self.uniform.0[c] * (flat - pdf))), pdf + self.uniform_pick * (flat - pdf))
+    }
 }
 
 /// Gauss–Legendre nodes in γ are spaced at most ≈ π²/(2n) apart (in the middle); the azimuthal
@@ -150,7 +180,11 @@ impl Quadrature {
 
     /// The longitudinal lobes at θ_o, shared with the tabulated frame.
     pub(super) fn longitudinal_terms(&self, sin_o: f64, cos_o: f64) -> LongitudinalTerms {
-        LongitudinalTerms::new(&self.shape, &self.params, self.profiles, sin_o, cos_o, self.optical_radius(sin_o))
+        LongitudinalTerms::new(&self.shape, &self.params, self.profiles, &self.escape, sin_o, cos_o, self.optical_radius(sin_o))
+    }
+
+    pub(super) fn escape(&self) -> &EscapeFactor {
+        &self.escape
     }
 
     /// Number of offset quadrature nodes.
@@ -183,6 +217,7 @@ impl Quadrature {
             sigma_ms,
             slice: self.profiles.slice(self.optical_radius(sin_o), p.g),
             escape: self.escape.at(sin_t.clamp(-1.0, 1.0).asin()),
+            rescattered: self.escape.rescattered_at(sin_t.clamp(-1.0, 1.0).asin()),
         }
     }
 
@@ -302,6 +337,7 @@ impl Quadrature {
             long: self.longitudinal_terms(sin_o, cos_o),
             energy,
             node_total,
+            scattered_azimuth: ScatteredAzimuth::new(pr.rescattered),
         }
     }
 }
@@ -340,10 +376,19 @@ impl QuadratureFrame<'_> {
                 let width = p.beta_n * ((j + 1) as f64).sqrt();
                 wrap_angle(node.centre[j] + sample_wrapped_gaussian(u[3], width))
             }
-            Lobe::TTs | Lobe::TRTs => wrap_angle(prof.sample_azimuthal(node.cn.as_ref()?, u[3], node.mirrored) + node.shift[j - 3]),
+            Lobe::TTs | Lobe::TRTs => {
+                let cn = node.cn.as_ref()?;
+                let w = self.scattered_azimuth.uniform_pick;
+                if u[3] < w {
+                    wrap_angle(-PI + TAU * (u[3] / w))
+                } else {
+                    let u3 = ((u[3] - w) / (1.0 - w)).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON);
+                    wrap_angle(prof.sample_azimuthal(cn, u3, node.mirrored) + node.shift[j - 3])
+                }
+            }
             Lobe::Residual => wrap_angle(-PI + TAU * u[3]),
         };
-        let sin_i = self.long.sample(prof, lobe, phi, u[1], u[2])?;
+        let sin_i = self.long.sample(prof, &self.bcsdf.escape, lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         Some((self.wo.direction(sin_i, cos_i, phi), lobe))
     }
@@ -393,23 +438,31 @@ impl LobeSum for QuadratureFrame<'_> {
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
         let p = &self.bcsdf.params;
         let prof = self.bcsdf.profiles;
-        let m = self.long.eval(prof, sin_i, cos_i, phi);
+        let m = self.long.eval(prof, &self.bcsdf.escape, sin_i, cos_i, phi);
         let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
         let mut value = [Rgb::ZERO; LOBE_COUNT];
         let mut pdf = 0.0;
         for node in &self.nodes {
             let mut lobe = [0.0; LOBE_COUNT];
+            // The scattered lobes' azimuthal terms differ per channel (their uniform share does).
+            let mut scattered = [Rgb::ZERO; 2];
             for j in 0..3 {
                 lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
             }
             if let Some(cn) = &node.cn {
-                lobe[3] = m[3] * prof.azimuthal_pdf(cn, phi - node.shift[0], node.mirrored);
-                lobe[4] = m[4] * prof.azimuthal_pdf(cn, phi - node.shift[1], node.mirrored);
+                for s in 0..2 {
+                    let (value, density) = self.scattered_azimuth.mix(prof.azimuthal_pdf(cn, phi - node.shift[s], node.mirrored));
+                    scattered[s] = value * m[3 + s];
+                    lobe[3 + s] = m[3 + s] * density;
+                }
             }
             lobe[5] = m[5] / TAU;
             let select = if self.node_total > 0.0 { node.weight / self.node_total } else { 0.0 };
             for j in 0..LOBE_COUNT {
-                value[j] += node.energy[j] * (node.quad * lobe[j]);
+                value[j] += match j {
+                    3 | 4 => node.energy[j] * scattered[j - 3] * node.quad,
+                    _ => node.energy[j] * (node.quad * lobe[j]),
+                };
                 pdf += select * node.select[j] * lobe[j];
             }
         }

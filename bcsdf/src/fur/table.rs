@@ -162,28 +162,34 @@ impl AzimuthalTable {
                 if e.0.iter().all(|&x| x == 0.0) && sel == 0.0 {
                     continue;
                 }
-                let mut add = |k: usize, shape: f64| {
+                // A lobe's azimuthal term per channel (the scattered lobes' differ) and its density.
+                let mut add = |k: usize, (value, density): (Rgb, f64)| {
                     for ch in 0..3 {
-                        a[k][3 * j + ch] += e.0[ch] * shape;
+                        a[k][3 * j + ch] += e.0[ch] * value.0[ch];
                     }
-                    p[k][j] += sel * shape;
+                    p[k][j] += sel * density;
+                };
+                let gaussian = |x: f64, w: f64| {
+                    let g = wrapped_gaussian(x, w);
+                    (Rgb::splat(g), g)
                 };
                 if j < 3 {
                     // Only grid points within the Gaussian's reach (7 widths) can be non-zero.
                     let (centre, reach) = (node.centre[j], 7.0 * widths[j]);
                     if reach >= PI {
-                        (0..n).for_each(|k| add(k, wrapped_gaussian(grid(k) - centre, widths[j])));
+                        (0..n).for_each(|k| add(k, gaussian(grid(k) - centre, widths[j])));
                     } else {
                         let lo = ((centre - reach + PI) / dphi).ceil() as i64;
                         let hi = ((centre + reach + PI) / dphi).floor() as i64;
                         for i in lo..=hi {
                             let k = i.rem_euclid(n as i64) as usize;
-                            add(k, wrapped_gaussian(grid(k) - centre, widths[j]));
+                            add(k, gaussian(grid(k) - centre, widths[j]));
                         }
                     }
                 } else if let Some(profile) = &blended {
                     let shift = node.shift[j - 3];
-                    (0..n).for_each(|k| add(k, profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored)));
+                    let mix = &frame.scattered_azimuth;
+                    (0..n).for_each(|k| add(k, mix.mix(profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored))));
                 }
             }
         }
