@@ -16,6 +16,7 @@ mod facets;
 mod fingerprint;
 mod longitudinal_terms;
 pub mod quadrature;
+mod scattered_latitudes;
 mod table;
 
 use crate::math::{TAU, safe_sqrt};
@@ -204,8 +205,25 @@ impl FurFrame<'_> {
         let row = self.rows[r];
         let (j, _, _) = choose(&row.mass, u0)?;
         let lobe = Lobe::ALL[j];
-        let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
-        let sin_i = self.long.sample(self.bcsdf.quadrature.profiles(), self.bcsdf.quadrature.escape(), lobe, phi, u[1], u[2])?;
+        let (sin_i, phi) = match lobe {
+            Lobe::TTs | Lobe::TRTs => {
+                let lat = row.scattered.as_ref()?;
+                // The light that scattered again (uniform in φ, its own latitudes), or the first
+                // walk's (the table's φ, the first walk's latitudes), by their masses.
+                let later = row.later_mass[j - 3] / row.mass[j];
+                if u[3] < later {
+                    let phi = -std::f64::consts::PI + TAU * (u[3] / later);
+                    (lat.sample_later(u[1]), phi)
+                } else {
+                    let phi = row.sample_phi(j, ((u[3] - later) / (1.0 - later)).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON));
+                    (lat.sample_first(u[1], phi), phi)
+                }
+            }
+            _ => {
+                let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
+                (self.long.sample(lobe, phi, u[1], u[2])?, phi)
+            }
+        };
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         Some(Drawn { wi: self.wo.direction(sin_i, cos_i, phi), sin_i, cos_i, phi, lobe })
     }
@@ -242,16 +260,30 @@ impl LobeSum for FurFrame<'_> {
     }
 
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
-        let m = self.long.eval(self.bcsdf.quadrature.profiles(), self.bcsdf.quadrature.escape(), sin_i, cos_i, phi);
+        let m = self.long.eval(sin_i, cos_i, phi);
         let cell = self.bcsdf.table.phi_cell(phi);
         let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
         let [w0, w1] = self.weight;
         let [q0, q1] = self.pdf_weight;
         let mut value = [Rgb::ZERO; LOBE_COUNT];
         let mut pdf = 0.0;
-        for j in 0..TABULATED {
+        for j in 0..3 {
             value[j] = Rgb(std::array::from_fn(|c| m[j] * (w0 * v0[3 * j + c] + w1 * v1[3 * j + c])));
             pdf += m[j] * (q0 * v0[3 * TABULATED + j] + q1 * v1[3 * TABULATED + j]);
+        }
+        // The scattered lobes' latitudes belong to each row (they follow the light's history):
+        // the first walk's part with the table's φ term, the part that scattered again uniform.
+        for (r, (v, (w, q))) in [(v0, (w0, q0)), (v1, (w1, q1))].into_iter().enumerate() {
+            let row = self.rows[r];
+            let Some(lat) = row.scattered.as_ref() else { continue };
+            if w == 0.0 && q == 0.0 {
+                continue;
+            }
+            let (first, later) = (lat.first(sin_i, phi), lat.later(sin_i) / TAU);
+            for j in 3..TABULATED {
+                value[j] += Rgb(std::array::from_fn(|c| w * (first * v[3 * j + c] + later * row.later_energy[j - 3].0[c])));
+                pdf += q * (first * v[3 * TABULATED + j] + later * row.later_mass[j - 3]);
+            }
         }
         let res = LOBE_COUNT - 1;
         value[res] = self.energy[res] * (m[res] / TAU);

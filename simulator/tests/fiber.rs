@@ -2,21 +2,23 @@
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
 //! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-24, the model
-//! with the scattered light's way out: escape-weighted, refracted latitudes and the re-scattered
-//! share uniform in φ): the relative L2 error was 0.086–0.088 at θ_i = 0° and 0.087–0.089 at 30°,
-//! with a Monte Carlo noise of 0.047–0.050 (before the way out, with the tilted scales:
+//! with the scattered light's way out: escape-weighted, refracted latitudes, and the share that
+//! scattered again uniform in φ at its own latitudes): the relative L2 error was 0.095–0.096 at
+//! θ_i = 0° and 0.076–0.079 at 30°, with a Monte Carlo noise of 0.047–0.050 (with the way out's
+//! first version, which let the light that scattered again leave at the first walk's latitudes:
+//! 0.086–0.088 and 0.087–0.089; before the way out, with the tilted scales:
 //! 0.132–0.134 and 0.137–0.144; with the untilted Fresnel factors, 2026-12-22: 0.129–0.132 and
 //! 0.164–0.172; before the escape factor, when scattered light left at its first boundary hit:
 //! 0.387–0.391 and 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical
-//! fiber"). The seeds are fixed, so each run is deterministic; the bound, 0.10, leaves four times
-//! the spread over seeds for changes to the simulator's random streams, and fails the model as it
-//! was before the way out.
+//! fiber"). The seeds are fixed, so each run is deterministic; the bounds, 0.105 and 0.09, leave
+//! five times the spread over seeds for changes to the simulator's random streams, and fail the
+//! model as it was before the way out.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, the bound on the relative L2 error).
-const CASES: [(f64, f64); 2] = [(0.0, 0.10), (std::f64::consts::FRAC_PI_6, 0.10)];
+const CASES: [(f64, f64); 2] = [(0.0, 0.105), (std::f64::consts::FRAC_PI_6, 0.09)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
@@ -51,23 +53,25 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
     }
 }
 
-/// The scattered lobes' shape: where the light that scattered in the medulla leaves the fiber. Its
-/// latitudes are the medulla's exit latitudes weighted by how much gets out at each and refracted;
-/// the share that scattered again on its way out is spread uniformly in φ. Measured at this test's
-/// settings (2¹⁸ photons, 20 × 36 bins, seeds 1–3, 2026-12-24), shape errors of the marginals of
-/// TT^s + TRT^s in sin θ and φ: untilted red-fox at 0° 0.026–0.032 and 0.085–0.087, light at 0°
-/// 0.031–0.038 and 0.048–0.053. Before, when the tables' exit directions were let out as they are:
-/// 0.061–0.068 and 0.119–0.122 (red-fox); 0.065 and 0.213 for light at 2²¹ photons on 40 × 72
-/// (`docs/single-fiber-model.md`, "The scattered light's way out").
+/// The scattered lobes' shape: where the light that scattered in the medulla leaves the fiber. The
+/// first walk's latitudes are the medulla's exit latitudes weighted by how much gets out at each
+/// and refracted; the share that scattered again on its way out is spread uniformly in φ, at the
+/// latitudes its own walks (started where the boundary sent it back) leave at. Measured at this
+/// test's settings (2¹⁸ photons, 20 × 36 bins, seeds 1–3, 2026-12-24) at θ_i = 30°, shape errors
+/// of the marginals of TT^s + TRT^s in sin θ and φ: untilted red-fox 0.017–0.021 and 0.073–0.078,
+/// light 0.032–0.036 and 0.033–0.041. Before, when the tables' exit directions were let out as
+/// they are: 0.091 and 0.111 (untilted red-fox), 0.112 and 0.184 (light), at 2²¹ photons on
+/// 40 × 72 (`docs/single-fiber-model.md`, "The scattered light's way out").
 #[test]
 fn scattered_light_leaves_at_the_physical_fibers_latitudes_and_spreads_in_azimuth() {
     use simulator::fiber::LobeGroup;
-    let cases = [("red-fox", true, 0.045, 0.10), ("light", false, 0.05, 0.075)];
+    let cases = [("red-fox", true, 0.035, 0.10), ("light", false, 0.05, 0.06)];
     for (k, (name, untilted, sin_bound, phi_bound)) in cases.into_iter().enumerate() {
         let preset = FiberParams::preset(name).unwrap();
         let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, ..preset };
-        let s = FiberSettings { theta_i: 0.0, photons: 1 << 18, seed: 4 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
-        let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&FurBcsdf::new(p), 0.0, s.n_sin, s.n_phi, 3));
+        let theta = std::f64::consts::FRAC_PI_6;
+        let s = FiberSettings { theta_i: theta, photons: 1 << 18, seed: 4 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
+        let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&FurBcsdf::new(p), theta, s.n_sin, s.n_phi, 3));
         let g = 1;
         let [sin_theta, phi] = c.scattered_marginals.map(|v| v.0[g]);
         assert!(sin_theta < sin_bound, "{name}: sin θ marginal of the scattered lobes: shape error {sin_theta}");

@@ -40,6 +40,10 @@ pub(super) struct EscapeFactor {
     /// channel mean), the weight of that latitude in what leaves the fiber.
     exit_weights: Vec<f64>,
     n_exit: usize,
+    /// At the same angles, n_theta_out values each: where the light that scattered again gets
+    /// out, as bin probabilities over the medulla's exit z (for θ_t ≥ 0; mirrored for θ_t < 0).
+    later: Vec<f64>,
+    n_out: usize,
 }
 
 /// Where θ_t falls between the entry angles: lower index and the weight of the next one.
@@ -53,20 +57,34 @@ impl EscapeFactor {
     pub(super) fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
         let grid = profiles.grid();
         let step = grid.theta_in(1);
-        let n_exit = grid.n_exit;
+        let (n_exit, n_out) = (grid.n_exit, grid.n_theta_out);
         if !p.has_medulla() {
-            return Self { step, values: vec![Rgb::splat(1.0)], rescattered: vec![Rgb::ZERO], exit_weights: vec![1.0; n_exit], n_exit };
+            let later = vec![1.0 / n_out as f64; n_out];
+            return Self { step, values: vec![Rgb::splat(1.0)], rescattered: vec![Rgb::ZERO], exit_weights: vec![1.0; n_exit], n_exit, later, n_out };
         }
         let largest = (1.0 / p.eta).clamp(-1.0, 1.0).asin();
         let count = ((largest / step).ceil() as usize + 1).clamp(2, grid.n_theta_in);
-        let (mut values, mut rescattered, mut exit_weights) = (vec![], vec![], vec![]);
+        let (mut values, mut rescattered, mut exit_weights, mut later) = (vec![], vec![], vec![], vec![]);
+        let kernel = ReentryKernel::new(p, profiles);
         for j in 0..count {
             let at = escape_at(p, profiles, grid.theta_in(j));
+            later.extend(kernel.later_generations(p, profiles, grid.theta_in(j), &at));
             values.push(at.escape);
             rescattered.push(at.rescattered);
             exit_weights.extend(at.exit_weights);
         }
-        Self { step, values, rescattered, exit_weights, n_exit }
+        Self { step, values, rescattered, exit_weights, n_exit, later, n_out }
+    }
+
+    /// The bin probabilities over exit z of the light that scattered again, at entry `at` (its
+    /// two neighbouring angles and their weights).
+    pub(super) fn later_bins(&self, at: ExitAngle) -> [(&[f64], f64); 2] {
+        let n = self.n_out;
+        let row = |i: usize| &self.later[i * n..(i + 1) * n];
+        if self.values.len() == 1 {
+            return [(row(0), 1.0), (row(0), 0.0)];
+        }
+        [(row(at.i), 1.0 - at.t), (row(at.i + 1), at.t)]
     }
 
     /// The interpolation position of θ_t (radians, either sign) for [`Self::exit_weight`].
@@ -120,6 +138,94 @@ struct EscapeAt {
     escape: Rgb,
     rescattered: Rgb,
     exit_weights: Vec<f64>,
+    /// Per |z| bin of the exit table: the share of an exit there that scatters in the medulla
+    /// again (channel mean).
+    again_weights: Vec<f64>,
+}
+
+/// The medulla's longitudinal profile at (optical radius, g, entry angle), blended over its
+/// corners and averaged over the backward and forward halves (light that comes back to the
+/// medulla comes from every azimuth), as bin probabilities over the exit z.
+fn blended_profile(profiles: &MedullaProfiles, sigma: f64, g: f64, theta_e: f64) -> Vec<f64> {
+    let c = profiles.longitudinal_corners(sigma, g, theta_e);
+    let n = profiles.grid().n_theta_out;
+    let mut out = vec![0.0; n];
+    for k in 0..8 {
+        let w = c.weights()[k];
+        if w == 0.0 {
+            continue;
+        }
+        let (back, fwd) = profiles.longitudinal_rows(&c, k);
+        for bin in 0..n {
+            let to = if c.mirrored() { n - 1 - bin } else { bin };
+            out[to] += w * 0.5 * (back[bin] as f64 + fwd[bin] as f64);
+        }
+    }
+    out
+}
+
+/// Where light that re-enters the medulla leaves it again: a reflection off the outer boundary
+/// keeps the ray's axial cosine z, so the walk it starts enters at θ_e = −asin z (the walks'
+/// convention: a photon entering at θ_e moves with z = −sin θ_e), and leaves with the
+/// longitudinal profile of that entry angle. One row per exit-z bin.
+struct ReentryKernel {
+    rows: Vec<Vec<f64>>,
+}
+
+impl ReentryKernel {
+    fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
+        let n = profiles.grid().n_theta_out;
+        let rows = (0..n)
+            .map(|bin| {
+                let z = -1.0 + (bin as f64 + 0.5) * 2.0 / n as f64;
+                // The projected optical radius at that angle, as the model's own lookups take it.
+                let sigma = p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6);
+                blended_profile(profiles, sigma, p.g, -z.asin())
+            })
+            .collect();
+        Self { rows }
+    }
+
+    /// The exit-z bin probabilities of what gets out after scattering again, for light that
+    /// entered the medulla at θ_t ≥ 0: the first walk's exits that are sent back to scatter, their
+    /// new walks, what of those gets out, and so on until less than 10⁻⁹ is left.
+    fn later_generations(&self, p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, at: &EscapeAt) -> Vec<f64> {
+        let n = profiles.grid().n_theta_out;
+        let n_exit = at.exit_weights.len();
+        let exit_bin = |bin: usize| {
+            let z = (-1.0 + (bin as f64 + 0.5) * 2.0 / n as f64).abs();
+            ((z * n_exit as f64) as usize).min(n_exit - 1)
+        };
+        let (out_w, again_w): (Vec<f64>, Vec<f64>) = (0..n).map(|b| (at.exit_weights[exit_bin(b)], at.again_weights[exit_bin(b)])).unzip();
+        let first = blended_profile(profiles, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6), p.g, theta_t);
+        let mut sent: Vec<f64> = first.iter().zip(&again_w).map(|(x, r)| x * r).collect();
+        let mut later = vec![0.0; n];
+        for _ in 0..200 {
+            let left: f64 = sent.iter().sum();
+            if !(left > 1e-9) {
+                break;
+            }
+            let mut exits = vec![0.0; n];
+            for (bin, &m) in sent.iter().enumerate() {
+                if m > 0.0 {
+                    exits.iter_mut().zip(&self.rows[bin]).for_each(|(e, &r)| *e += m * r);
+                }
+            }
+            later.iter_mut().zip(exits.iter().zip(&out_w)).for_each(|(l, (e, w))| *l += e * w);
+            sent = exits.iter().zip(&again_w).map(|(x, r)| x * r).collect();
+        }
+        let total: f64 = later.iter().sum();
+        if total > 0.0 && total.is_finite() {
+            later.iter_mut().for_each(|l| *l /= total);
+            later
+        } else {
+            // Nothing scatters again (then the share that does is 0 and this is never read):
+            // the first walk's escaping latitudes keep the row a distribution.
+            let escaping: Vec<f64> = first.iter().zip(&out_w).map(|(x, w)| x * w).collect();
+            let total: f64 = escaping.iter().sum();
+            if total > 0.0 { escaping.iter().map(|e| e / total).collect() } else { vec![1.0 / n as f64; n] }
+        }
+    }
 }
 
 /// E, the share of the escaping light that scattered again (B), and the per-latitude escape
@@ -135,7 +241,7 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Escap
     let mut escaped = Rgb::ZERO;
     let mut rescattered = Rgb::ZERO;
     // Per |z| bin: the mass leaving the medulla there, and the part of it that gets out at once.
-    let (mut mass_z, mut out_z) = (vec![0.0; n], vec![0.0; n]);
+    let (mut mass_z, mut out_z, mut again_z) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     for (ib, row) in exits.chunks_exact(n).enumerate() {
         // Bin centre b (in medulla radii); a re-scattered walk entering at offset b is absorbed
         // as the tables say.
@@ -169,6 +275,7 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Escap
                 escaped.0[c] += mass * a * (1.0 - r) / d;
                 out_z[iz] += mass * a * (1.0 - r) / d / 3.0;
                 rescattered.0[c] += mass * a * r * a * scatter * walk / d;
+                again_z[iz] += mass * a * r * a * scatter * walk / d / 3.0;
             }
         }
     }
@@ -186,8 +293,8 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Escap
         let b = rescattered.0[c];
         if b.is_finite() { b.clamp(0.0, 1.0) } else { 0.0 }
     }));
-    let exit_weights = mass_z.iter().zip(&out_z).map(|(&m, &o)| if m > 0.0 { (o / m).clamp(0.0, 1.0) } else { 0.0 }).collect();
-    EscapeAt { escape: e, rescattered: b, exit_weights }
+    let share = |v: &[f64]| mass_z.iter().zip(v).map(|(&m, &o)| if m > 0.0 { (o / m).clamp(0.0, 1.0) } else { 0.0 }).collect();
+    EscapeAt { escape: e, rescattered: b, exit_weights: share(&out_z), again_weights: share(&again_z) }
 }
 
 #[cfg(test)]

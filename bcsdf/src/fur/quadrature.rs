@@ -24,6 +24,7 @@ use crate::sampling::choose;
 use super::directions::{self, Conditioning, LobeSum};
 use super::escape::EscapeFactor;
 use super::facets;
+use super::scattered_latitudes::ScatteredLatitudes;
 use super::{LOBE_COUNT, LobeBreakdown};
 use crate::{BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 
@@ -102,33 +103,36 @@ pub struct QuadratureFrame<'a> {
     pub(super) energy: [Rgb; LOBE_COUNT],
     /// Sum of node weights (the normalisation of node selection).
     pub(super) node_total: f64,
-    pub(super) scattered_azimuth: ScatteredAzimuth,
+    pub(super) rescattered: Rescattered,
+    /// The scattered lobes' latitudes (None without a medulla).
+    pub(super) scattered: Option<ScatteredLatitudes>,
 }
 
-/// How the scattered lobes (TT^s, TRT^s) spread in φ: the light that gets out at the end of its
-/// first walk keeps the medulla profile's azimuth; the share that was reflected back into the
-/// medulla and scattered again (B of [`super::escape`]) is spread uniformly. Generations after
-/// the first enter the medulla turned by the outer boundary's reflections, by π − 2 asin of
-/// their impact parameter each, which spans most of the circle at the presets' κ, and walk again:
-/// the physical fiber's re-scattered light is within 0.006–0.016 of uniform in φ for the weakly
+/// The two parts of the scattered lobes (TT^s, TRT^s). The light that gets out at the end of its
+/// first walk keeps the medulla profile's azimuth and the first walk's latitudes; the share that
+/// was reflected back into the medulla and scattered again (B of [`super::escape`]) is spread
+/// uniformly in φ, at latitudes of its own ([`ScatteredLatitudes::later`]). Generations after the
+/// first enter the medulla turned by the outer boundary's reflections, by π − 2 asin of their
+/// impact parameter each, which spans most of the circle at the presets' κ, and walk again: the
+/// physical fiber's re-scattered light is within 0.006–0.016 of uniform in φ for the weakly
 /// absorbing presets (docs/single-fiber-model.md, "The exit followed exactly").
 #[derive(Clone, Copy, Debug)]
-pub(super) struct ScatteredAzimuth {
-    /// Per channel, the uniform share of the energy.
-    pub(super) uniform: Rgb,
-    /// The uniform share of the density sampling draws from (the channel mean).
-    pub(super) uniform_pick: f64,
+pub(super) struct Rescattered {
+    /// Per channel, the share of the scattered lobes' energy that scattered again.
+    pub(super) share: Rgb,
+    /// That share in the density sampling draws from (the channel mean).
+    pub(super) pick: f64,
 }
 
-impl ScatteredAzimuth {
-    fn new(rescattered: Rgb) -> Self {
-        Self { uniform: rescattered, uniform_pick: rescattered.mean() }
+impl Rescattered {
+    fn new(share: Rgb) -> Self {
+        Self { share, pick: share.mean() }
     }
 
-    /// The lobe's azimuthal term per channel and its sampling density, from the profile's `pdf`.
-    pub(super) fn mix(&self, pdf: f64) -> (Rgb, f64) {
-        let flat = 1.0 / TAU;
-        (Rgb(std::array::from_fn(|c| pdf + self.uniform.0[c] * (flat - pdf))), pdf + self.uniform_pick * (flat - pdf))
+    /// A scattered lobe's term per channel and its sampling density, from that of the first
+    /// walk's light and that of the light that scattered again (each a density over the sphere).
+    pub(super) fn mix(&self, first: f64, later: f64) -> (Rgb, f64) {
+        (Rgb(std::array::from_fn(|c| first + self.share.0[c] * (later - first))), first + self.pick * (later - first))
     }
 }
 
@@ -180,12 +184,20 @@ impl Quadrature {
 
     /// The longitudinal lobes at θ_o, shared with the tabulated frame.
     pub(super) fn longitudinal_terms(&self, sin_o: f64, cos_o: f64) -> LongitudinalTerms {
-        LongitudinalTerms::new(&self.shape, &self.params, self.profiles, &self.escape, sin_o, cos_o, self.optical_radius(sin_o))
+        LongitudinalTerms::new(&self.shape, sin_o, cos_o)
     }
 
-    pub(super) fn escape(&self) -> &EscapeFactor {
-        &self.escape
+    /// The scattered lobes' latitudes at θ_o (None without a medulla). The medulla tables were
+    /// walked from inside the fiber, so their entry angle is the refracted θ_t = asin(sin θ_o / η),
+    /// not θ_o (docs/single-fiber-model.md, departure 3b: shape error 0.222 → 0.087 at 60°).
+    pub(super) fn scattered_latitudes(&self, sin_o: f64) -> Option<ScatteredLatitudes> {
+        let p = &self.params;
+        p.has_medulla().then(|| {
+            let theta_t = (sin_o / p.eta).clamp(-1.0, 1.0).asin();
+            ScatteredLatitudes::new(self.profiles, &self.escape, self.optical_radius(sin_o), p.g, theta_t, p.eta)
+        })
     }
+
 
     /// Number of offset quadrature nodes.
     pub fn node_count(&self) -> usize {
@@ -337,7 +349,8 @@ impl Quadrature {
             long: self.longitudinal_terms(sin_o, cos_o),
             energy,
             node_total,
-            scattered_azimuth: ScatteredAzimuth::new(pr.rescattered),
+            rescattered: Rescattered::new(pr.rescattered),
+            scattered: self.scattered_latitudes(sin_o),
         }
     }
 }
@@ -377,18 +390,22 @@ impl QuadratureFrame<'_> {
                 wrap_angle(node.centre[j] + sample_wrapped_gaussian(u[3], width))
             }
             Lobe::TTs | Lobe::TRTs => {
-                let cn = node.cn.as_ref()?;
-                let w = self.scattered_azimuth.uniform_pick;
-                if u[3] < w {
-                    wrap_angle(-PI + TAU * (u[3] / w))
+                let (cn, lat) = (node.cn.as_ref()?, self.scattered.as_ref()?);
+                let w = self.rescattered.pick;
+                let (phi, sin_i) = if u[3] < w {
+                    // Scattered again: uniform in φ, at its own latitudes.
+                    (wrap_angle(-PI + TAU * (u[3] / w)), lat.sample_later(u[1]))
                 } else {
                     let u3 = ((u[3] - w) / (1.0 - w)).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON);
-                    wrap_angle(prof.sample_azimuthal(cn, u3, node.mirrored) + node.shift[j - 3])
-                }
+                    let phi = wrap_angle(prof.sample_azimuthal(cn, u3, node.mirrored) + node.shift[j - 3]);
+                    (phi, lat.sample_first(u[1], phi))
+                };
+                let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
+                return Some((self.wo.direction(sin_i, cos_i, phi), lobe));
             }
             Lobe::Residual => wrap_angle(-PI + TAU * u[3]),
         };
-        let sin_i = self.long.sample(prof, &self.bcsdf.escape, lobe, phi, u[1], u[2])?;
+        let sin_i = self.long.sample(lobe, phi, u[1], u[2])?;
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         Some((self.wo.direction(sin_i, cos_i, phi), lobe))
     }
@@ -438,7 +455,8 @@ impl LobeSum for QuadratureFrame<'_> {
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
         let p = &self.bcsdf.params;
         let prof = self.bcsdf.profiles;
-        let m = self.long.eval(prof, &self.bcsdf.escape, sin_i, cos_i, phi);
+        let m = self.long.eval(sin_i, cos_i, phi);
+        let (m_first, m_later) = self.scattered.as_ref().map_or((0.0, 0.0), |l| (l.first(sin_i, phi), l.later(sin_i)));
         let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
         let mut value = [Rgb::ZERO; LOBE_COUNT];
         let mut pdf = 0.0;
@@ -451,9 +469,10 @@ impl LobeSum for QuadratureFrame<'_> {
             }
             if let Some(cn) = &node.cn {
                 for s in 0..2 {
-                    let (value, density) = self.scattered_azimuth.mix(prof.azimuthal_pdf(cn, phi - node.shift[s], node.mirrored));
-                    scattered[s] = value * m[3 + s];
-                    lobe[3 + s] = m[3 + s] * density;
+                    let first = m_first * prof.azimuthal_pdf(cn, phi - node.shift[s], node.mirrored);
+                    let (value, density) = self.rescattered.mix(first, m_later / TAU);
+                    scattered[s] = value;
+                    lobe[3 + s] = density;
                 }
             }
             lobe[5] = m[5] / TAU;

@@ -21,6 +21,7 @@
 
 use super::LOBE_COUNT;
 use super::quadrature::Quadrature;
+use super::scattered_latitudes::ScatteredLatitudes;
 use crate::azimuthal::wrapped_gaussian;
 use crate::math::{FRAC_PI_2, PI, TAU};
 use crate::sampling::invert_linear_segment;
@@ -72,10 +73,17 @@ pub(super) struct Row {
     guide: Vec<u32>,
     /// Lobe energies from the quadrature (what the `a_j` interpolants integrate to).
     pub(super) energy: [Rgb; LOBE_COUNT],
-    /// Lobe masses (integrals of the `p_j` interpolants; the residual's from the quadrature).
-    /// They sum to `total`.
+    /// Lobe masses (integrals of the `p_j` interpolants, plus for TT^s and TRT^s the part that
+    /// scattered again; the residual's from the quadrature). They sum to `total`.
     pub(super) mass: [f64; LOBE_COUNT],
     pub(super) total: f64,
+    /// TT^s and TRT^s hold, in `a_j` and `p_j`, only the light of the first walk; the light that
+    /// scattered again is uniform in φ, with these energies and masses
+    /// ([`super::quadrature::Rescattered`]).
+    pub(super) later_energy: [Rgb; 2],
+    pub(super) later_mass: [f64; 2],
+    /// The scattered lobes' latitudes at this row's θ_o (None without a medulla).
+    pub(super) scattered: Option<ScatteredLatitudes>,
 }
 
 /// The tables of one material; rows are built from the quadrature on first use.
@@ -188,8 +196,13 @@ impl AzimuthalTable {
                     }
                 } else if let Some(profile) = &blended {
                     let shift = node.shift[j - 3];
-                    let mix = &frame.scattered_azimuth;
-                    (0..n).for_each(|k| add(k, mix.mix(profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored))));
+                    // The first walk's part only: the rest is uniform in φ (Row::later_energy).
+                    let first = Rgb(std::array::from_fn(|c| 1.0 - frame.rescattered.share.0[c]));
+                    let first_pick = 1.0 - frame.rescattered.pick;
+                    (0..n).for_each(|k| {
+                        let pdf = profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored);
+                        add(k, (first * pdf, first_pick * pdf))
+                    });
                 }
             }
         }
@@ -203,14 +216,17 @@ impl AzimuthalTable {
                 }
             }
         }
+        let later_energy = [3, 4].map(|j| frame.energy[j] * frame.rescattered.share);
+        let later_mass = [3, 4].map(|j| mass_q[j] * frame.rescattered.pick);
         for j in 0..TABULATED {
+            let (first_energy, first_mass) = if j < 3 { (frame.energy[j], mass_q[j]) } else { (frame.energy[j] - later_energy[j - 3], mass_q[j] - later_mass[j - 3]) };
             for ch in 0..3 {
                 let sum: f64 = a.iter().map(|v| v[3 * j + ch]).sum::<f64>() * dphi;
-                let scale = if sum > 0.0 { frame.energy[j].0[ch] / sum } else { 0.0 };
+                let scale = if sum > 0.0 { first_energy.0[ch].max(0.0) / sum } else { 0.0 };
                 a.iter_mut().for_each(|v| v[3 * j + ch] *= scale);
             }
             let sum: f64 = p.iter().map(|v| v[j]).sum::<f64>() * dphi;
-            let scale = if sum > 0.0 { mass_q[j] / sum } else { 0.0 };
+            let scale = if sum > 0.0 { first_mass.max(0.0) / sum } else { 0.0 };
             p.iter_mut().for_each(|v| v[j] *= scale);
         }
         let values: Vec<[f32; STRIDE]> = (0..n)
@@ -227,6 +243,13 @@ impl AzimuthalTable {
             }
             mass[j] = c[n];
         }
+        // A scattered lobe whose first-walk part holds nothing in the table (no medulla profile to
+        // spread it: the light is all later) keeps no later part either, so that every mass drawn
+        // has a density behind it.
+        let later_mass = [0, 1].map(|s| if frame.scattered.is_some() { later_mass[s] } else { 0.0 });
+        let later_energy = [0, 1].map(|s| if frame.scattered.is_some() { later_energy[s] } else { Rgb::ZERO });
+        mass[3] += later_mass[0];
+        mass[4] += later_mass[1];
         // The interpolants integrate to these up to the f32 rounding of the stored values (~1e-7);
         // the exact energies keep a lossless fiber's albedo at 1 to the last bits.
         let energy = frame.energy;
@@ -244,7 +267,7 @@ impl AzimuthalTable {
                 guide[j * n + g] = k as u32;
             }
         }
-        Row { values, cdf, guide, energy, mass, total }
+        Row { values, cdf, guide, energy, mass, total, later_energy, later_mass, scattered: frame.scattered.clone() }
     }
 }
 
