@@ -279,7 +279,8 @@ impl LobeSum for FurFrame<'_> {
             if w == 0.0 && q == 0.0 {
                 continue;
             }
-            let (first, later) = (lat.first(sin_i, phi), lat.later(sin_i) / TAU);
+            let (first, later) = lat.both(sin_i, phi);
+            let later = later / TAU;
             for j in 3..TABULATED {
                 value[j] += Rgb(std::array::from_fn(|c| w * (first * v[3 * j + c] + later * row.later_energy[j - 3].0[c])));
                 pdf += q * (first * v[3 * TABULATED + j] + later * row.later_mass[j - 3]);

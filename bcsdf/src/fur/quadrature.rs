@@ -456,7 +456,7 @@ impl LobeSum for QuadratureFrame<'_> {
         let p = &self.bcsdf.params;
         let prof = self.bcsdf.profiles;
         let m = self.long.eval(sin_i, cos_i, phi);
-        let (m_first, m_later) = self.scattered.as_ref().map_or((0.0, 0.0), |l| (l.first(sin_i, phi), l.later(sin_i)));
+        let (m_first, m_later) = self.scattered.as_ref().map_or((0.0, 0.0), |l| l.both(sin_i, phi));
         let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
         let mut value = [Rgb::ZERO; LOBE_COUNT];
         let mut pdf = 0.0;

@@ -40,10 +40,11 @@ pub(super) struct ScatteredLatitudes {
     /// Bins of the medulla's profiles over z ∈ [−1, 1).
     n: usize,
     /// Densities in z at the n bin centres (walk frame: mirrored for θ_t < 0), for the backward,
-    /// forward and later parts, n each (unnormalised).
+    /// forward and later parts, n each, each part normalised over |z| ≤ limit (an all-zero part
+    /// is replaced by a flat one).
     knots: Vec<f64>,
-    /// Each part's integral over |z| ≤ limit: positive (an all-zero part is replaced by a flat one).
-    total: [f64; 3],
+    /// Per part, the cumulative mass of the interpolant's n + 1 segments (n + 2 entries from 0).
+    cdf: Vec<f64>,
     eta: f64,
     /// min(1, 1/η): the |z| that lands on the sphere.
     limit: f64,
@@ -83,7 +84,7 @@ impl ScatteredLatitudes {
             knots[FORWARD * n + bin] *= w * half;
             knots[LATER * n + bin] = later.iter().map(|(row, w)| w * row[bin]).sum::<f64>() * half;
         }
-        let mut this = Self { n, knots, total: [0.0; 3], eta, limit: (1.0 / eta).min(1.0), mirrored: corners.mirrored() };
+        let mut this = Self { n, knots, cdf: vec![0.0; 3 * (n + 2)], eta, limit: (1.0 / eta).min(1.0), mirrored: corners.mirrored() };
         for part in [BACK, FORWARD, LATER] {
             let mut total = this.integral(part);
             if !(total > 0.0 && total.is_finite()) {
@@ -92,7 +93,12 @@ impl ScatteredLatitudes {
                 this.knots[part * n..(part + 1) * n].iter_mut().for_each(|v| *v = 1.0);
                 total = this.integral(part);
             }
-            this.total[part] = total;
+            this.knots[part * n..(part + 1) * n].iter_mut().for_each(|v| *v /= total);
+            let mut acc = 0.0;
+            for s in 0..=n {
+                acc += this.segment(part, s).map_or(0.0, |(lo, hi, va, vb)| 0.5 * (va + vb) * (hi - lo));
+                this.cdf[part * (n + 2) + s + 1] = acc;
+            }
         }
         this
     }
@@ -120,29 +126,43 @@ impl ScatteredLatitudes {
         (0..=self.n).filter_map(|s| self.segment(part, s)).map(|(lo, hi, va, vb)| 0.5 * (va + vb) * (hi - lo)).sum()
     }
 
-    /// A part's normalised density in sin θ_i (w.r.t. cos θ_i dθ_i).
-    fn density(&self, part: usize, sin_i: f64) -> f64 {
+    /// Every part's density in sin θ_i (w.r.t. cos θ_i dθ_i) at sin θ_i: one position on the
+    /// knots for all three.
+    fn densities(&self, sin_i: f64) -> [f64; 3] {
         let z = sin_i / self.eta;
         let z = if self.mirrored { -z } else { z };
         if !(z.abs() <= self.limit) {
-            return 0.0;
+            return [0.0; 3];
         }
-        // The segment holding z: between centres s − 1 and s.
-        let s = ((z + 1.0) * 0.5 * self.n as f64 + 0.5).floor().clamp(0.0, self.n as f64) as usize;
-        let Some((lo, hi, va, vb)) = self.segment(part, s) else { return 0.0 };
-        let t = ((z - lo) / (hi - lo)).clamp(0.0, 1.0);
-        (va + t * (vb - va)) / self.total[part] / self.eta
+        let n = self.n;
+        // Position in knot units: knot k sits at its bin's centre; constant beyond the outer two.
+        let x = ((z + 1.0) * 0.5 * n as f64 - 0.5).clamp(0.0, (n - 1) as f64);
+        let k = (x.floor() as usize).min(n - 2);
+        let t = x - k as f64;
+        std::array::from_fn(|part| {
+            let v = &self.knots[part * n + k..part * n + k + 2];
+            (v[0] + t * (v[1] - v[0])) / self.eta
+        })
+    }
+
+    /// M of both parts at (sin θ_i, φ): the first walk's light, and the light that scattered again
+    /// (the same at every φ).
+    pub(super) fn both(&self, sin_i: f64, phi: f64) -> (f64, f64) {
+        let [back, fwd, later] = self.densities(sin_i);
+        let w = w_back(phi);
+        (w * back + (1.0 - w) * fwd, later)
     }
 
     /// M of the first walk's light at relative azimuth φ.
+    #[cfg(test)]
     pub(super) fn first(&self, sin_i: f64, phi: f64) -> f64 {
-        let w = w_back(phi);
-        w * self.density(BACK, sin_i) + (1.0 - w) * self.density(FORWARD, sin_i)
+        self.both(sin_i, phi).0
     }
 
-    /// M of the light that scattered again (the same at every φ).
+    /// M of the light that scattered again.
+    #[cfg(test)]
     pub(super) fn later(&self, sin_i: f64) -> f64 {
-        self.density(LATER, sin_i)
+        self.both(sin_i, 0.0).1
     }
 
     /// Draws sin θ_i from [`Self::first`] at φ with one uniform.
@@ -161,32 +181,23 @@ impl ScatteredLatitudes {
     }
 
     fn sample_part(&self, part: usize, u: f64) -> f64 {
-        let target = u * self.total[part];
-        let mut acc = 0.0;
-        let mut last = None;
-        for s in 0..=self.n {
-            let Some(seg @ (lo, hi, va, vb)) = self.segment(part, s) else { continue };
-            let mass = 0.5 * (va + vb) * (hi - lo);
-            if !(mass > 0.0) {
-                continue;
-            }
-            last = Some((seg, mass));
-            if target < acc + mass {
-                last = Some((seg, target - acc));
-                break;
-            }
-            acc += mass;
+        let n = self.n;
+        let cdf = &self.cdf[part * (n + 2)..(part + 1) * (n + 2)];
+        let target = u * cdf[n + 1];
+        // The segment whose cumulative mass passes the target (it holds mass); u → 1 rounding can
+        // land on the total, then step back to the last segment with mass.
+        let mut s = (cdf.partition_point(|&c| c <= target).max(1) - 1).min(n);
+        while s > 0 && !(cdf[s + 1] > cdf[s]) {
+            s -= 1;
         }
-        // The total is positive, so some segment holds mass; u → 1 rounding ends on the last.
-        let Some(((lo, hi, va, vb), rem)) = last else { return 0.0 };
-        let x = invert_linear_segment(va, vb, (rem / (hi - lo)).clamp(0.0, 0.5 * (va + vb)));
+        let Some((lo, hi, va, vb)) = self.segment(part, s) else { return 0.0 };
+        let rem = (target.min(cdf[s + 1]) - cdf[s]) / (hi - lo);
+        let x = invert_linear_segment(va, vb, rem.clamp(0.0, 0.5 * (va + vb)));
         let z = (lo + x * (hi - lo)).clamp(lo, hi);
         let z = if self.mirrored { -z } else { z };
         off_the_poles(self.eta * z)
     }
 }
-
-
 #[cfg(test)]
 mod tests {
     use super::super::quadrature::Quadrature;
