@@ -247,11 +247,6 @@ pub struct LongitudinalCorners {
 }
 
 impl LongitudinalCorners {
-    /// The 8 corners' interpolation weights.
-    pub fn weights(&self) -> &[f64; 8] {
-        &self.weights
-    }
-
     /// Whether the lookup reads the profiles mirrored in sin θ (a negative entry angle).
     pub fn mirrored(&self) -> bool {
         self.mirrored
@@ -678,9 +673,28 @@ impl MedullaProfiles {
 
     /// Corner `k`'s backward and forward profiles: bin probabilities over sin θ ∈ [−1, 1) as the
     /// walks left (not mirrored), n_theta_out each.
-    pub fn longitudinal_rows(&self, c: &LongitudinalCorners, k: usize) -> (&[f32], &[f32]) {
+    fn longitudinal_rows(&self, c: &LongitudinalCorners, k: usize) -> (&[f32], &[f32]) {
         let (n, start) = (self.grid.n_theta_out, c.cells[k]);
         (&flat(&self.cm_back)[start..start + n], &flat(&self.cm_fwd)[start..start + n])
+    }
+
+    /// The backward and forward profiles blended over the lookup's corners: bin probabilities
+    /// over sin θ ∈ [−1, 1) as the walks left (not mirrored).
+    pub fn blended_longitudinal(&self, c: &LongitudinalCorners) -> (Vec<f64>, Vec<f64>) {
+        let n = self.grid.n_theta_out;
+        let (mut back, mut fwd) = (vec![0.0; n], vec![0.0; n]);
+        for k in 0..8 {
+            let w = c.weights[k];
+            if w == 0.0 {
+                continue;
+            }
+            let (b, f) = self.longitudinal_rows(c, k);
+            for bin in 0..n {
+                back[bin] += w * b[bin] as f64;
+                fwd[bin] += w * f[bin] as f64;
+            }
+        }
+        (back, fwd)
     }
 
     /// Density w.r.t. cos θ dθ (= d sin θ) of the blended longitudinal profile at `sin_t`, with

@@ -148,20 +148,9 @@ struct EscapeAt {
 /// medulla comes from every azimuth), as bin probabilities over the exit z.
 fn blended_profile(profiles: &MedullaProfiles, sigma: f64, g: f64, theta_e: f64) -> Vec<f64> {
     let c = profiles.longitudinal_corners(sigma, g, theta_e);
-    let n = profiles.grid().n_theta_out;
-    let mut out = vec![0.0; n];
-    for k in 0..8 {
-        let w = c.weights()[k];
-        if w == 0.0 {
-            continue;
-        }
-        let (back, fwd) = profiles.longitudinal_rows(&c, k);
-        for bin in 0..n {
-            let to = if c.mirrored() { n - 1 - bin } else { bin };
-            out[to] += w * 0.5 * (back[bin] as f64 + fwd[bin] as f64);
-        }
-    }
-    out
+    let (back, fwd) = profiles.blended_longitudinal(&c);
+    let n = back.len();
+    (0..n).map(|bin| if c.mirrored() { n - 1 - bin } else { bin }).map(|from| 0.5 * (back[from] + fwd[from])).collect()
 }
 
 /// Where light that re-enters the medulla leaves it again: a reflection off the outer boundary

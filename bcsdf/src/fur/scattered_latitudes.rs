@@ -64,18 +64,8 @@ impl ScatteredLatitudes {
         let n = profiles.grid().n_theta_out;
         let angle = escape.exit_angle(theta_t);
         let half = 0.5 * n as f64;
-        let mut knots = vec![0.0; 3 * n];
-        for k in 0..8 {
-            let c = corners.weights()[k];
-            if c == 0.0 {
-                continue;
-            }
-            let (back, fwd) = profiles.longitudinal_rows(&corners, k);
-            for bin in 0..n {
-                knots[BACK * n + bin] += c * back[bin] as f64;
-                knots[FORWARD * n + bin] += c * fwd[bin] as f64;
-            }
-        }
+        let (back, fwd) = profiles.blended_longitudinal(&corners);
+        let mut knots = [back, fwd, vec![0.0; n]].concat();
         let later = escape.later_bins(angle);
         for bin in 0..n {
             let z = -1.0 + (bin as f64 + 0.5) * 2.0 / n as f64;
