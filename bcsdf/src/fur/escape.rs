@@ -18,6 +18,12 @@
 //! same distribution as the first, which makes the process a renewal: with A the share of one exit
 //! that gets out and B the share that scatters in the medulla again (times the absorption of its
 //! walk, from the tables), E = A / (1 − B). Without absorption A + B = 1 and E = 1.
+//!
+//! The same sums shape the scattered lobes ([`super::scattered_latitudes`]): B is the share of
+//! what gets out that scattered again (spread uniformly in φ), the per-|z| share that gets out at
+//! once weights the first walk's latitudes ([`EscapeFactor::exit_weight`]), and following the
+//! light that is sent back through the walks it starts gives the later generations' latitudes
+//! ([`EscapeFactor::later_bins`]).
 
 use crate::fresnel::{cos_outside, cuticle_reflectance};
 use crate::math::safe_sqrt;
@@ -123,13 +129,8 @@ impl EscapeFactor {
     }
 
     fn read(&self, values: &[Rgb], theta_t: f64) -> Rgb {
-        if values.len() == 1 {
-            return values[0];
-        }
-        let x = (theta_t.abs() / self.step).min((values.len() - 1) as f64);
-        let i = (x.floor() as usize).min(values.len() - 2);
-        let t = x - i as f64;
-        values[i] * (1.0 - t) + values[i + 1] * t
+        let ExitAngle { i, t } = self.exit_angle(theta_t);
+        if t == 0.0 { values[i] } else { values[i] * (1.0 - t) + values[i + 1] * t }
     }
 }
 

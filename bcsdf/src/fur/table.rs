@@ -243,11 +243,8 @@ impl AzimuthalTable {
             }
             mass[j] = c[n];
         }
-        // A scattered lobe whose first-walk part holds nothing in the table (no medulla profile to
-        // spread it: the light is all later) keeps no later part either, so that every mass drawn
-        // has a density behind it.
-        let later_mass = [0, 1].map(|s| if frame.scattered.is_some() { later_mass[s] } else { 0.0 });
-        let later_energy = [0, 1].map(|s| if frame.scattered.is_some() { later_energy[s] } else { Rgb::ZERO });
+        // (Without a medulla the share that scattered again is 0, so the later parts are empty
+        // exactly where a row has no latitudes to draw them from.)
         mass[3] += later_mass[0];
         mass[4] += later_mass[1];
         // The interpolants integrate to these up to the f32 rounding of the stored values (~1e-7);
