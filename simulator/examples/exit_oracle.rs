@@ -1,5 +1,5 @@
 //! What the scattered lobes' shape would be with the exact exit: light that scattered in the
-//! medulla is traced as the model assumes (leaving at its next boundary hit, unrefracted:
+//! medulla is traced as the medulla tables' walks leave (at its next boundary hit, unrefracted:
 //! `Boundary::ModelExit`), then followed through the real boundary by `fiber::follow_exit` with its
 //! own exit point and direction (so its circulation is kept), and compared with the physical fiber.
 //! Light that scatters in the medulla again on the way is either given the first exit's

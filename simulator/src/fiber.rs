@@ -12,7 +12,7 @@
 //! model's layered-cuticle reflectance at the local angle (the cosine outside the fiber, by Snell,
 //! for hits from inside, total internal reflection included), so the boundary is the model's; with
 //! [`Boundary::Dielectric`] it is a single dielectric interface ([`Boundary::ModelExit`] is a
-//! diagnostic that reproduces one of the model's assumptions).
+//! diagnostic that reproduces the medulla tables' own exit, the model's assumption until 2026-12-24).
 //!
 //! Light arrives from ω_i = (sin θ_i, cos θ_i, 0) (pointing toward the light, azimuth 0) at offsets
 //! h uniform in [−1, 1], the far-field flux per unit width. Absorption and the medulla's σ_m,a are
@@ -53,8 +53,9 @@ pub enum Boundary {
     /// One dielectric interface (unpolarised Fresnel; `layers` is ignored).
     Dielectric,
     /// A diagnostic, not physics: the cuticle, except that light which has scattered in the
-    /// medulla leaves at its next boundary hit unreflected and unrefracted, the model's assumption
-    /// for its scattered lobes (they read the medulla tables' exit directions as they are).
+    /// medulla leaves at its next boundary hit unreflected and unrefracted, the medulla tables'
+    /// exit directions as they are (what the model's scattered lobes were until 2026-12-24, when
+    /// they learnt the way out: `docs/single-fiber-model.md`, "The scattered light's way out").
     ModelExit,
 }
 
