@@ -116,6 +116,10 @@ impl ProfileGrid {
     pub fn theta_in(&self, j: usize) -> f64 {
         j as f64 * self.theta_max / (self.n_theta_in - 1) as f64
     }
+    /// The centre of exit sin θ bin k (of the longitudinal tables, over [−1, 1)).
+    pub fn theta_out_centre(&self, k: usize) -> f64 {
+        -1.0 + (k as f64 + 0.5) * 2.0 / self.n_theta_out as f64
+    }
     /// Shape of the azimuthal table: [σ, h, g, φ].
     pub fn cn_shape(&self) -> (usize, usize, usize, usize) {
         (self.n_sigma, self.n_h, self.n_g, self.n_phi)

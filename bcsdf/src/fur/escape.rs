@@ -164,10 +164,10 @@ struct ReentryKernel {
 
 impl ReentryKernel {
     fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
-        let n = profiles.grid().n_theta_out;
-        let rows = (0..n)
+        let grid = profiles.grid();
+        let rows = (0..grid.n_theta_out)
             .map(|bin| {
-                let z = -1.0 + (bin as f64 + 0.5) * 2.0 / n as f64;
+                let z = grid.theta_out_centre(bin);
                 // The projected optical radius at that angle, as the model's own lookups take it.
                 let sigma = p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6);
                 blended_profile(profiles, sigma, p.g, -z.asin())
@@ -180,10 +180,11 @@ impl ReentryKernel {
     /// entered the medulla at θ_t ≥ 0: the first walk's exits that are sent back to scatter, their
     /// new walks, what of those gets out, and so on until less than 10⁻⁹ is left.
     fn later_generations(&self, p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, at: &EscapeAt) -> Vec<f64> {
-        let n = profiles.grid().n_theta_out;
+        let grid = profiles.grid();
+        let n = grid.n_theta_out;
         let n_exit = at.exit_weights.len();
         let exit_bin = |bin: usize| {
-            let z = (-1.0 + (bin as f64 + 0.5) * 2.0 / n as f64).abs();
+            let z = grid.theta_out_centre(bin).abs();
             ((z * n_exit as f64) as usize).min(n_exit - 1)
         };
         let (out_w, again_w): (Vec<f64>, Vec<f64>) = (0..n).map(|b| (at.exit_weights[exit_bin(b)], at.again_weights[exit_bin(b)])).unzip();

@@ -219,6 +219,7 @@ impl Quadrature {
         let eta_p = safe_sqrt(eta * eta - sin_o * sin_o) / cos_o.max(1e-12);
         let sin_t = sin_o / eta;
         let cos_t = safe_sqrt(1.0 - sin_t * sin_t);
+        let theta_t = sin_t.clamp(-1.0, 1.0).asin();
         let sigma_ms = p.sigma_ms / cos_t;
         Projection {
             sin_o,
@@ -228,8 +229,8 @@ impl Quadrature {
             sigma_ma: p.sigma_ma / cos_t,
             sigma_ms,
             slice: self.profiles.slice(self.optical_radius(sin_o), p.g),
-            escape: self.escape.at(sin_t.clamp(-1.0, 1.0).asin()),
-            rescattered: self.escape.rescattered_at(sin_t.clamp(-1.0, 1.0).asin()),
+            escape: self.escape.at(theta_t),
+            rescattered: self.escape.rescattered_at(theta_t),
         }
     }
 

@@ -25,7 +25,7 @@
 
 use super::escape::EscapeFactor;
 use crate::math::PI;
-use crate::medulla::MedullaProfiles;
+use crate::medulla::{MedullaProfiles, ProfileGrid};
 use crate::sampling::{choose, invert_linear_segment, off_the_poles};
 
 /// Which of the interpolants: the first walk's backward or forward light, or the light that
@@ -37,12 +37,12 @@ const LATER: usize = 2;
 /// The scattered lobes' latitudes for one θ_o.
 #[derive(Clone, Debug)]
 pub(super) struct ScatteredLatitudes {
-    /// Bins of the medulla's profiles over z ∈ [−1, 1).
-    n: usize,
     /// Densities in z at the n bin centres (walk frame: mirrored for θ_t < 0), for the backward,
     /// forward and later parts, n each, each part normalised over |z| ≤ limit (an all-zero part
     /// is replaced by a flat one).
     knots: Vec<f64>,
+    /// The tables' grid: where the knots sit (the exit sin θ bins' centres).
+    grid: ProfileGrid,
     /// Per part, the cumulative mass of the interpolant's n + 1 segments (n + 2 entries from 0).
     cdf: Vec<f64>,
     eta: f64,
@@ -61,47 +61,55 @@ impl ScatteredLatitudes {
     /// optical radius `optical_radius` with anisotropy `g`.
     pub(super) fn new(profiles: &MedullaProfiles, escape: &EscapeFactor, optical_radius: f64, g: f64, theta_t: f64, eta: f64) -> Self {
         let corners = profiles.longitudinal_corners(optical_radius, g, theta_t);
-        let n = profiles.grid().n_theta_out;
+        let grid = profiles.grid();
+        let n = grid.n_theta_out;
         let angle = escape.exit_angle(theta_t);
         let half = 0.5 * n as f64;
         let (back, fwd) = profiles.blended_longitudinal(&corners);
         let mut knots = [back, fwd, vec![0.0; n]].concat();
         let later = escape.later_bins(angle);
         for bin in 0..n {
-            let z = -1.0 + (bin as f64 + 0.5) * 2.0 / n as f64;
-            let w = escape.exit_weight(angle, z.abs());
+            let w = escape.exit_weight(angle, grid.theta_out_centre(bin).abs());
             knots[BACK * n + bin] *= w * half;
             knots[FORWARD * n + bin] *= w * half;
             knots[LATER * n + bin] = later.iter().map(|(row, w)| w * row[bin]).sum::<f64>() * half;
         }
-        let mut this = Self { n, knots, cdf: vec![0.0; 3 * (n + 2)], eta, limit: (1.0 / eta).min(1.0), mirrored: corners.mirrored() };
+        let mut this = Self { knots, grid: *grid, cdf: vec![0.0; 3 * (n + 2)], eta, limit: (1.0 / eta).min(1.0), mirrored: corners.mirrored() };
         for part in [BACK, FORWARD, LATER] {
-            let mut total = this.integral(part);
+            let mut total = this.accumulate(part);
             if !(total > 0.0 && total.is_finite()) {
                 // Nothing of this part gets out (an opaque cortex: its energy is 0 then); a flat
                 // density keeps it a density.
                 this.knots[part * n..(part + 1) * n].iter_mut().for_each(|v| *v = 1.0);
-                total = this.integral(part);
+                total = this.accumulate(part);
             }
             this.knots[part * n..(part + 1) * n].iter_mut().for_each(|v| *v /= total);
-            let mut acc = 0.0;
-            for s in 0..=n {
-                acc += this.segment(part, s).map_or(0.0, |(lo, hi, va, vb)| 0.5 * (va + vb) * (hi - lo));
-                this.cdf[part * (n + 2) + s + 1] = acc;
-            }
+            this.cdf[part * (n + 2)..(part + 1) * (n + 2)].iter_mut().for_each(|c| *c /= total);
         }
         this
     }
 
-    fn centre(&self, k: usize) -> f64 {
-        -1.0 + (k as f64 + 0.5) * 2.0 / self.n as f64
+    /// Bins of the medulla's profiles over z ∈ [−1, 1), one knot each.
+    fn n(&self) -> usize {
+        self.grid.n_theta_out
+    }
+
+    /// Fills a part's segment CDF from its knots and returns its total mass.
+    fn accumulate(&mut self, part: usize) -> f64 {
+        let n = self.n();
+        let mut acc = 0.0;
+        for s in 0..=n {
+            acc += self.segment(part, s).map_or(0.0, |(lo, hi, va, vb)| 0.5 * (va + vb) * (hi - lo));
+            self.cdf[part * (n + 2) + s + 1] = acc;
+        }
+        acc
     }
 
     /// Segment s ∈ [0, n] of a part's interpolant: [centre(s − 1), centre(s)] with the ends at ±1
     /// (constant there), cut to |z| ≤ limit: (lower z, upper z, density at each), or None.
     fn segment(&self, part: usize, s: usize) -> Option<(f64, f64, f64, f64)> {
-        let n = self.n;
-        let (a, b) = (if s == 0 { -1.0 } else { self.centre(s - 1) }, if s == n { 1.0 } else { self.centre(s) });
+        let n = self.n();
+        let (a, b) = (if s == 0 { -1.0 } else { self.grid.theta_out_centre(s - 1) }, if s == n { 1.0 } else { self.grid.theta_out_centre(s) });
         let (lo, hi) = (a.max(-self.limit), b.min(self.limit));
         if !(hi > lo) {
             return None;
@@ -112,10 +120,6 @@ impl ScatteredLatitudes {
         Some((lo, hi, at(lo), at(hi)))
     }
 
-    fn integral(&self, part: usize) -> f64 {
-        (0..=self.n).filter_map(|s| self.segment(part, s)).map(|(lo, hi, va, vb)| 0.5 * (va + vb) * (hi - lo)).sum()
-    }
-
     /// Every part's density in sin θ_i (w.r.t. cos θ_i dθ_i) at sin θ_i: one position on the
     /// knots for all three.
     fn densities(&self, sin_i: f64) -> [f64; 3] {
@@ -124,7 +128,7 @@ impl ScatteredLatitudes {
         if !(z.abs() <= self.limit) {
             return [0.0; 3];
         }
-        let n = self.n;
+        let n = self.n();
         // Position in knot units: knot k sits at its bin's centre; constant beyond the outer two.
         let x = ((z + 1.0) * 0.5 * n as f64 - 0.5).clamp(0.0, (n - 1) as f64);
         let k = (x.floor() as usize).min(n - 2);
@@ -171,7 +175,7 @@ impl ScatteredLatitudes {
     }
 
     fn sample_part(&self, part: usize, u: f64) -> f64 {
-        let n = self.n;
+        let n = self.n();
         let cdf = &self.cdf[part * (n + 2)..(part + 1) * (n + 2)];
         let target = u * cdf[n + 1];
         // The segment whose cumulative mass passes the target (it holds mass); u → 1 rounding can

@@ -197,12 +197,7 @@ impl AzimuthalTable {
                 } else if let Some(profile) = &blended {
                     let shift = node.shift[j - 3];
                     // The first walk's part only: the rest is uniform in φ (Row::later_energy).
-                    let first = Rgb(std::array::from_fn(|c| 1.0 - frame.rescattered.share.0[c]));
-                    let first_pick = 1.0 - frame.rescattered.pick;
-                    (0..n).for_each(|k| {
-                        let pdf = profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored);
-                        add(k, (first * pdf, first_pick * pdf))
-                    });
+                    (0..n).for_each(|k| add(k, frame.rescattered.mix(profiles.blended_azimuthal_pdf(profile, grid(k) - shift, node.mirrored), 0.0)));
                 }
             }
         }
