@@ -14,6 +14,7 @@ mod directions;
 mod escape;
 mod facets;
 mod fingerprint;
+mod first_exit;
 mod longitudinal_terms;
 pub mod quadrature;
 mod scattered_latitudes;

@@ -6,10 +6,16 @@
 //! anisotropy g), conditioned on at least one scattering event (`simulator medulla` makes them).
 //! Three quantities are tabulated:
 //!
-//! - **azimuthal profile** `cn[σ][h][g][φ]`: probability of the exit azimuth bin, for light entering
-//!   perpendicular to the axis at offset h ≥ 0 (mirrored for h < 0). φ uses the fiber convention
-//!   (0 = back toward the source, ±π = straight through), measured from the entering ray. Read as
-//!   a density linear between bin centres (periodic), sampled exactly as such.
+//! - **azimuthal profile by exit impact parameter** `cn_impact[σ][h][g][φ, b]`: probability of the
+//!   exit azimuth bin and of the bin of the exiting ray's *signed* projected impact parameter b
+//!   (n_impact bins over [−1, 1], medulla radii; positive for a ray circulating counter-clockwise
+//!   about the axis, the sense in which φ grows), for light entering perpendicular to the axis at
+//!   offset h ≥ 0 (mirrored for h < 0: φ and b change sign). φ uses the fiber convention (0 = back
+//!   toward the source, ±π = straight through), measured from the entering ray. The outer
+//!   boundary turns what leaves by an angle that depends on b and its sign (`fur/first_exit.rs`),
+//!   so the model needs the two together (since version 3).
+//! - **azimuthal profile** `cn[σ][h][g][φ]`: its marginal over b (computed on loading, not
+//!   stored). Read as a density linear between bin centres (periodic), sampled exactly as such.
 //! - **longitudinal profiles** `cm_back[σ][g][θ][s]`, `cm_fwd[…]`: probability of the exit sin θ bin
 //!   for light entering at longitudinal angle θ ≥ 0 (uniform offset), split by whether it leaves
 //!   backward (|φ| < π/2) or forward; each is normalised on its own.
@@ -46,7 +52,7 @@ use thiserror::Error;
 /// Format identifier stored in the file's metadata.
 pub const FORMAT: &str = "furlod-medulla-profiles";
 /// Bumped whenever the layout or the meaning of a table changes.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// The embedded tables (`data/medulla_profiles.safetensors`).
 pub static EMBEDDED_BYTES: &[u8] = include_bytes!("../../data/medulla_profiles.safetensors");
@@ -82,6 +88,8 @@ pub struct ProfileGrid {
     pub n_theta_out: usize,
     /// Bins per axis of the exit-geometry table (impact parameter, |axial cosine|), each over [0, 1].
     pub n_exit: usize,
+    /// Bins of the signed exit impact parameter over [−1, 1] in the azimuthal table (even).
+    pub n_impact: usize,
     /// Absorption exponents s_j = exp(j · ln(1 + s_max) / (n_absorption − 1)) − 1 of the absorption table.
     pub n_absorption: usize,
     pub absorption_max: f64,
@@ -100,6 +108,7 @@ impl ProfileGrid {
         n_phi: 96,
         n_theta_out: 32,
         n_exit: 16,
+        n_impact: 8,
         n_absorption: 12,
         absorption_max: 16.0,
     };
@@ -123,6 +132,10 @@ impl ProfileGrid {
     /// Shape of the azimuthal table: [σ, h, g, φ].
     pub fn cn_shape(&self) -> (usize, usize, usize, usize) {
         (self.n_sigma, self.n_h, self.n_g, self.n_phi)
+    }
+    /// Shape of the azimuthal table by exit impact parameter: [σ, h, g, φ · n_impact + b].
+    pub fn cn_impact_shape(&self) -> (usize, usize, usize, usize) {
+        (self.n_sigma, self.n_h, self.n_g, self.n_phi * self.n_impact)
     }
     /// Shape of each longitudinal table: [σ, g, θ_in, sin θ_out].
     pub fn cm_shape(&self) -> (usize, usize, usize, usize) {
@@ -150,7 +163,7 @@ impl ProfileGrid {
     }
     fn to_json(self) -> String {
         format!(
-            "{{\"n_sigma\":{},\"sigma_max\":{},\"n_h\":{},\"n_g\":{},\"g_max\":{},\"n_theta_in\":{},\"theta_max\":{},\"n_phi\":{},\"n_theta_out\":{},\"n_exit\":{},\"n_absorption\":{},\"absorption_max\":{}}}",
+            "{{\"n_sigma\":{},\"sigma_max\":{},\"n_h\":{},\"n_g\":{},\"g_max\":{},\"n_theta_in\":{},\"theta_max\":{},\"n_phi\":{},\"n_theta_out\":{},\"n_exit\":{},\"n_impact\":{},\"n_absorption\":{},\"absorption_max\":{}}}",
             self.n_sigma,
             self.sigma_max,
             self.n_h,
@@ -161,6 +174,7 @@ impl ProfileGrid {
             self.n_phi,
             self.n_theta_out,
             self.n_exit,
+            self.n_impact,
             self.n_absorption,
             self.absorption_max
         )
@@ -198,6 +212,13 @@ impl ProfileGrid {
             n_phi: count("n_phi")?,
             n_theta_out: count("n_theta_out")?,
             n_exit: count("n_exit")?,
+            n_impact: {
+                let n = count("n_impact")?;
+                if n % 2 != 0 {
+                    return Err(ProfileError::Invalid(format!("grid `n_impact` = {n} is odd: its bins must split at b = 0")));
+                }
+                n
+            },
             n_absorption: count("n_absorption")?,
             absorption_max: range("absorption_max", 1e-3, 1e6, "a range in [1e-3, 1e6]")?,
         })
@@ -263,6 +284,9 @@ impl LongitudinalCorners {
 pub struct MedullaProfiles {
     grid: ProfileGrid,
     cn: Array4<f32>,
+    /// The joint of exit azimuth and signed exit impact parameter [σ, h, g, φ · n_impact + b]:
+    /// each cell sums to 1, and `cn` is its marginal.
+    cn_impact: Array4<f32>,
     cm_back: Array4<f32>,
     cm_fwd: Array4<f32>,
     path: Array3<f32>,
@@ -326,14 +350,32 @@ fn segment_cdf_of<D: Dimension>(hist: &Array<f32, D>) -> Array<f32, D> {
     out
 }
 
-fn invert_cdf(cdf: &[f32], u: f64) -> (usize, f64) {
-    let total = *cdf.last().unwrap_or(&1.0) as f64;
-    let target = (u * total) as f32;
-    let bin = cdf.partition_point(|&c| c <= target).min(cdf.len() - 1);
-    let lo = if bin == 0 { 0.0 } else { cdf[bin - 1] as f64 };
-    let width = cdf[bin] as f64 - lo;
+fn invert_cdf<T: Copy + Into<f64>>(cdf: &[T], u: f64) -> (usize, f64) {
+    let total = cdf.last().map_or(1.0, |&c| c.into());
+    let target = u * total;
+    let bin = cdf.partition_point(|&c| c.into() <= target).min(cdf.len() - 1);
+    let lo = if bin == 0 { 0.0 } else { cdf[bin - 1].into() };
+    let width = cdf[bin].into() - lo;
     let rem = if width > 0.0 { ((u * total - lo) / width).clamp(0.0, ONE_MINUS_EPSILON) } else { 0.5 };
     (bin, rem)
+}
+
+/// Draws φ (unmirrored) from a periodic profile read linearly between its bin centres, given its
+/// segment CDF ([`segment_cdf_of`]'s rows): a segment by its mass, then the exact inverse of the
+/// linear density within it. Shared by the medulla's profiles and the fiber's turned ones.
+pub(crate) fn sample_between_centres<T: Copy + Into<f64>>(row: &[T], segment_cdf: &[T], u: f64) -> f64 {
+    let n = row.len();
+    let (seg, rem) = invert_cdf(segment_cdf, u);
+    let (p0, p1): (f64, f64) = (row[seg].into(), row[(seg + 1) % n].into());
+    let x = invert_linear_segment(p0, p1, rem * 0.5 * (p0 + p1));
+    crate::math::wrap_angle(-PI + (seg as f64 + 0.5 + x) * TAU / n as f64)
+}
+
+/// The segment CDF of one periodic profile (bin probabilities), as [`segment_cdf_of`] makes per row.
+pub(crate) fn periodic_segment_cdf(row: &[f64]) -> Vec<f64> {
+    let n = row.len();
+    let mut acc = 0.0;
+    (0..n).map(|k| { acc += 0.5 * (row[k] + row[(k + 1) % n]); acc }).collect()
 }
 
 /// Reads tensor `name` as an array of the grid's `shape` (the file's row-major order).
@@ -355,11 +397,12 @@ fn tensor_f32<D: Dimension>(st: &SafeTensors, name: &str, shape: impl IntoDimens
 }
 
 impl MedullaProfiles {
-    /// Builds the tables from raw histograms with the grid's shapes ([`ProfileGrid::cn_shape`],
-    /// [`ProfileGrid::cm_shape`], [`ProfileGrid::path_shape`]); each histogram is normalised here.
+    /// Builds the tables from raw histograms with the grid's shapes ([`ProfileGrid::cn_impact_shape`],
+    /// [`ProfileGrid::cm_shape`], [`ProfileGrid::path_shape`]); each histogram is normalised here,
+    /// and the azimuthal profile is the marginal of `cn_impact` over the impact parameter.
     pub fn from_tables(
         grid: ProfileGrid,
-        cn: Array4<f32>,
+        cn_impact: Array4<f32>,
         cm_back: Array4<f32>,
         cm_fwd: Array4<f32>,
         path: Array3<f32>,
@@ -367,7 +410,7 @@ impl MedullaProfiles {
         absorption: Array4<f32>,
         metadata: HashMap<String, String>,
     ) -> Result<Self, ProfileError> {
-        if cn.dim() != grid.cn_shape()
+        if cn_impact.dim() != grid.cn_impact_shape()
             || cm_back.dim() != grid.cm_shape()
             || cm_fwd.dim() != grid.cm_shape()
             || path.dim() != grid.path_shape()
@@ -393,7 +436,13 @@ impl MedullaProfiles {
         if let Some(x) = absorption.iter().find(|x| !(**x >= 0.0 && **x <= 1.0)) {
             return Err(ProfileError::Invalid(format!("tensor `absorption` holds {x}, a transmission must lie in [0, 1]")));
         }
-        let (cn, cm_back, cm_fwd, path, exit) = (normalise(cn), normalise(cm_back), normalise(cm_fwd), standard(path), normalise(exit));
+        let (cn_impact, cm_back, cm_fwd, path, exit) = (normalise(cn_impact), normalise(cm_back), normalise(cm_fwd), standard(path), normalise(exit));
+        let mut cn = Array4::zeros(grid.cn_shape());
+        for (mut row, joint) in cn.lanes_mut(Axis(3)).into_iter().zip(cn_impact.lanes(Axis(3))) {
+            for (k, y) in row.iter_mut().enumerate() {
+                *y = (0..grid.n_impact).map(|b| joint[k * grid.n_impact + b] as f64).sum::<f64>() as f32;
+            }
+        }
         let absorption = standard(absorption);
         Ok(Self {
             cn_cdf: segment_cdf_of(&cn),
@@ -401,6 +450,7 @@ impl MedullaProfiles {
             cm_fwd_cdf: cdf_of(&cm_fwd),
             grid,
             cn,
+            cn_impact,
             cm_back,
             cm_fwd,
             path,
@@ -422,18 +472,18 @@ impl MedullaProfiles {
         let version = md.get("version").ok_or(ProfileError::MissingMetadata("version"))?;
         if version.parse::<u32>().ok() != Some(VERSION) {
             return Err(ProfileError::Invalid(format!(
-                "version is `{version}`, this build reads version {VERSION} (version 2 added the exit-geometry and absorption tables); \
+                "version is `{version}`, this build reads version {VERSION} (version 3 split the azimuthal table by the exit impact parameter, version 2 added the exit-geometry and absorption tables); \
                  regenerate with `cargo run --release -p simulator -- medulla` (data/README.md has the shipped command)"
             )));
         }
         let grid = ProfileGrid::from_json(md.get("grid").ok_or(ProfileError::MissingMetadata("grid"))?)?;
-        let cn = tensor_f32(&st, "cn", grid.cn_shape())?;
+        let cn_impact = tensor_f32(&st, "cn_impact", grid.cn_impact_shape())?;
         let cm_back = tensor_f32(&st, "cm_back", grid.cm_shape())?;
         let cm_fwd = tensor_f32(&st, "cm_fwd", grid.cm_shape())?;
         let path = tensor_f32(&st, "path", grid.path_shape())?;
         let exit = tensor_f32(&st, "exit", grid.exit_shape())?;
         let absorption = tensor_f32(&st, "absorption", grid.absorption_shape())?;
-        Self::from_tables(grid, cn, cm_back, cm_fwd, path, exit, absorption, md)
+        Self::from_tables(grid, cn_impact, cm_back, cm_fwd, path, exit, absorption, md)
     }
 
     /// Serialises to the safetensors layout read by [`Self::from_bytes`]; `metadata` is added to the
@@ -442,7 +492,7 @@ impl MedullaProfiles {
         let g = self.grid;
         let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let tables = [
-            ("cn", bytes(flat(&self.cn)), self.cn.shape().to_vec()),
+            ("cn_impact", bytes(flat(&self.cn_impact)), self.cn_impact.shape().to_vec()),
             ("cm_back", bytes(flat(&self.cm_back)), self.cm_back.shape().to_vec()),
             ("cm_fwd", bytes(flat(&self.cm_fwd)), self.cm_fwd.shape().to_vec()),
             ("path", bytes(flat(&self.path)), self.path.shape().to_vec()),
@@ -476,6 +526,25 @@ impl MedullaProfiles {
     /// Azimuthal profiles, [σ, h, g, φ]: each histogram sums to 1.
     pub fn cn(&self) -> &Array4<f32> {
         &self.cn
+    }
+    /// Azimuthal profiles by signed exit impact parameter, [σ, h, g, φ · n_impact + b]: each cell
+    /// sums to 1.
+    pub fn cn_impact(&self) -> &Array4<f32> {
+        &self.cn_impact
+    }
+    /// The joint of exit azimuth and signed impact parameter at (σ, g) position `sg` and offset
+    /// grid index `h`, blended over its (σ, g) corners: bin probabilities, φ-major.
+    pub fn blended_impact(&self, sg: &SigmaG, h: usize) -> Vec<f64> {
+        let n = self.grid.n_phi * self.grid.n_impact;
+        let table = flat(&self.cn_impact);
+        let mut out = vec![0.0; n];
+        for (s, ws) in sg.s.pairs() {
+            for (g, wg) in sg.g.pairs() {
+                let start = row_offset(&self.cn_impact, &[s, h, g]);
+                out.iter_mut().zip(&table[start..start + n]).for_each(|(o, &v)| *o += ws * wg * v as f64);
+            }
+        }
+        out
     }
     /// Longitudinal profiles of light leaving backward, [σ, g, θ_in, sin θ_out]: each sums to 1.
     pub fn cm_back(&self) -> &Array4<f32> {
@@ -622,20 +691,9 @@ impl MedullaProfiles {
         p * n as f64 / TAU
     }
 
-    /// The azimuthal profile of one lookup with its 8 corners blended (bin probabilities), for
-    /// reading it at many angles with [`Self::blended_azimuthal_pdf`] (the fur BCSDF's tables).
-    pub fn blend_azimuthal(&self, c: &AzimuthalCorners) -> Vec<f64> {
-        let n = self.grid.n_phi;
-        let cn = flat(&self.cn);
-        let mut out = vec![0.0; n];
-        for k in 0..8 {
-            let row = &cn[c.cells[k]..c.cells[k] + n];
-            out.iter_mut().zip(row).for_each(|(o, &v)| *o += c.weights[k] * v as f64);
-        }
-        out
-    }
-
-    /// [`Self::azimuthal_pdf`] of a profile blended by [`Self::blend_azimuthal`] (equal to rounding).
+    /// The density over φ (per radian) of a periodic profile given as bin probabilities at the
+    /// azimuthal table's bin centres (the fur BCSDF's turned profiles, blended over their corners),
+    /// read as [`Self::azimuthal_pdf`] reads the table.
     pub fn blended_azimuthal_pdf(&self, blended: &[f64], phi: f64, mirrored: bool) -> f64 {
         let n = blended.len();
         let (k0, k1, t) = Self::between_centres(n, phi, mirrored);
@@ -643,7 +701,7 @@ impl MedullaProfiles {
     }
 
     /// The two bin centres around φ (periodic) and the weight of the second.
-    fn between_centres(n: usize, phi: f64, mirrored: bool) -> (usize, usize, f64) {
+    pub(crate) fn between_centres(n: usize, phi: f64, mirrored: bool) -> (usize, usize, f64) {
         let phi = if mirrored { -phi } else { phi };
         let x = (crate::math::wrap_angle(phi) + PI) / TAU * n as f64 - 0.5;
         let lo = x.floor();
@@ -657,11 +715,7 @@ impl MedullaProfiles {
         let n = self.grid.n_phi;
         let (k, u, _) = choose(&c.weights, u).unwrap_or((0, u, 1.0));
         let start = c.cells[k];
-        let (seg, rem) = invert_cdf(&flat(&self.cn_cdf)[start..start + n], u);
-        let row = &flat(&self.cn)[start..start + n];
-        let (p0, p1) = (row[seg] as f64, row[(seg + 1) % n] as f64);
-        let x = invert_linear_segment(p0, p1, rem * 0.5 * (p0 + p1));
-        let phi = crate::math::wrap_angle(-PI + (seg as f64 + 0.5 + x) * TAU / n as f64);
+        let phi = sample_between_centres(&flat(&self.cn)[start..start + n], &flat(&self.cn_cdf)[start..start + n], u);
         if mirrored { -phi } else { phi }
     }
 

@@ -88,6 +88,11 @@ fn main() -> anyhow::Result<()> {
         phi: exact.phi.iter().map(|v| (1.0 - b) * v / total + b / PHI_BINS as f64).collect(),
     };
     let (u, x, y) = (unrefracted.against(&physical), exact.against(&physical), uniform.against(&physical));
+    let per = |m: &Marginals| m.phi.iter().sum::<f64>() / photons as f64;
+    println!(
+        "{preset} θ_i {theta}°: per photon (G), scattered light leaving the physical fiber {:.4}; reaching the boundary at the first exit {:.4}, of which leaving at once or after reflections {:.4}, scattering in the medulla again {:.4}",
+        per(&physical), first / photons as f64, per(&exact), again / photons as f64
+    );
     println!(
         "{preset} θ_i {theta}°: shape of the scattered marginals against the physical fiber, sin θ / φ: unrefracted {:.3} / {:.3}; exact first exit, renewal {:.3} / {:.3}; re-scattered uniform in φ (B = {b:.3}) {:.3} / {:.3}",
         u.0, u.1, x.0, x.1, y.0, y.1

@@ -94,14 +94,20 @@ pub fn exit_azimuth(dir: Vec3) -> f64 {
     wrap_angle(dir.y.atan2(dir.x) - PI)
 }
 
+/// The signed projected impact parameter of a ray leaving at `pos` along `dir`: the z component
+/// of pos × dir over the direction's length in the cross-section, positive for a ray circulating
+/// counter-clockwise about the axis (the sense in which [`exit_azimuth`] grows); 0 along the axis.
+pub fn signed_impact(pos: Vec3, dir: Vec3) -> f64 {
+    let planar = (dir.x * dir.x + dir.y * dir.y).sqrt();
+    if planar > 0.0 { ((pos.x * dir.y - pos.y * dir.x) / planar).clamp(-1.0, 1.0) } else { 0.0 }
+}
+
 /// The exit-geometry bin of a ray leaving at `pos` along `dir`: its projected impact parameter
 /// (distance of the line from the axis in the cross-section) and its |axial cosine|, each in
 /// `n` bins over [0, 1] (b-major).
 pub fn exit_bin(pos: Vec3, dir: Vec3, n: usize) -> usize {
-    let planar = (dir.x * dir.x + dir.y * dir.y).sqrt();
-    let b = if planar > 0.0 { ((pos.x * dir.y - pos.y * dir.x) / planar).abs() } else { 0.0 };
     let bin = |x: f64| ((x * n as f64) as usize).min(n - 1);
-    bin(b) * n + bin(dir.z.abs())
+    bin(signed_impact(pos, dir).abs()) * n + bin(dir.z.abs())
 }
 
 /// Settings of one profile computation.
@@ -120,20 +126,37 @@ fn cell_stream(shape: &[usize], cell: &[usize]) -> u64 {
     cell.iter().zip(shape).fold(0, |acc, (&i, &n)| acc * n as u64 + i as u64)
 }
 
-/// The azimuthal histogram, mean path and mean transmission per absorption exponent of one
+/// What the walks of one (σ, h, g) azimuthal cell give.
+#[derive(Clone, Debug)]
+pub struct AzimuthalCell {
+    /// Exit azimuth histogram (probabilities per bin).
+    pub hist: Vec<f64>,
+    /// The same walks by exit azimuth and signed impact parameter, φ-major (n_phi · n_impact).
+    pub by_impact: Vec<f64>,
+    /// Mean path after the first scattering event.
+    pub path: f64,
+    /// Mean transmission per absorption exponent of the grid.
+    pub transmission: Vec<f64>,
+}
+
+/// The azimuthal histograms, mean path and mean transmission per absorption exponent of one
 /// (σ, h, g) cell.
-pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u64, seed: u64) -> (Vec<f64>, f64, Vec<f64>) {
+pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u64, seed: u64) -> AzimuthalCell {
     let cell = cell_stream(&[grid.n_sigma, grid.n_h, grid.n_g], &[s, h, g]);
     let mut rng = Rng::for_stream(seed, cell);
     let (sigma, hv, gv) = (grid.sigma(s), grid.h(h), grid.g(g));
     let mut hist = vec![0.0; grid.n_phi];
+    let mut by_impact = vec![0.0; grid.n_phi * grid.n_impact];
     let (mut path, mut kept) = (0.0, 0u64);
     let exponents: Vec<f64> = (0..grid.n_absorption).map(|j| grid.absorption(j)).collect();
     let mut transmitted = vec![0.0; grid.n_absorption];
     for _ in 0..paths {
         if let Some(e) = walk(sigma, gv, hv, 0.0, &mut rng) {
             let x = (exit_azimuth(e.dir) + PI) / TAU * grid.n_phi as f64;
-            hist[(x as usize).min(grid.n_phi - 1)] += 1.0;
+            let k = (x as usize).min(grid.n_phi - 1);
+            hist[k] += 1.0;
+            let b = (signed_impact(e.pos, e.dir) + 1.0) * 0.5 * grid.n_impact as f64;
+            by_impact[k * grid.n_impact + (b as usize).min(grid.n_impact - 1)] += 1.0;
             path += e.path;
             kept += 1;
             transmitted.iter_mut().zip(&exponents).for_each(|(t, s)| *t += (-s * e.path).exp());
@@ -141,7 +164,8 @@ pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u
     }
     let mean = |x: f64| if kept > 0 { x / kept as f64 } else { 0.0 };
     let transmission = transmitted.iter().map(|&t| if kept > 0 { t / kept as f64 } else { 1.0 }).collect();
-    (hist.iter().map(|c| c / paths as f64).collect(), mean(path), transmission)
+    let per_path = |h: &[f64]| h.iter().map(|c| c / paths as f64).collect();
+    AzimuthalCell { hist: per_path(&hist), by_impact: per_path(&by_impact), path: mean(path), transmission }
 }
 
 /// The backward and forward sin θ histograms and the exit-geometry histogram of one (σ, g, θ_in)
@@ -185,7 +209,7 @@ pub fn compute(settings: &MedullaSettings, metadata: HashMap<String, String>, pr
     bar.set_message("medulla profiles");
     let done = AtomicU64::new(0);
     // Largest σ first: those cells take longest, so the pool balances better.
-    let cn: Vec<(Vec<f64>, f64, Vec<f64>)> = cn_cells
+    let cn: Vec<AzimuthalCell> = cn_cells
         .par_iter()
         .map(|&(s, h, g)| {
             let r = azimuthal_cell(&gr, s, h, g, settings.paths, settings.seed);
@@ -203,13 +227,13 @@ pub fn compute(settings: &MedullaSettings, metadata: HashMap<String, String>, pr
         .collect();
     bar.finish();
     let fill = |row: ndarray::ArrayViewMut1<f32>, hist: &[f64]| row.into_iter().zip(hist).for_each(|(t, &x)| *t = x as f32);
-    let mut cn_table = Array4::zeros(gr.cn_shape());
+    let mut cn_table = Array4::zeros(gr.cn_impact_shape());
     let mut path = Array3::zeros(gr.path_shape());
     let mut absorption = Array4::zeros(gr.absorption_shape());
-    for (&(si, h, g), (hist, p, t)) in cn_cells.iter().zip(&cn) {
-        fill(cn_table.slice_mut(s![si, h, g, ..]), hist);
-        path[[si, h, g]] = *p as f32;
-        fill(absorption.slice_mut(s![si, h, g, ..]), t);
+    for (&(si, h, g), cell) in cn_cells.iter().zip(&cn) {
+        fill(cn_table.slice_mut(s![si, h, g, ..]), &cell.by_impact);
+        path[[si, h, g]] = cell.path as f32;
+        fill(absorption.slice_mut(s![si, h, g, ..]), &cell.transmission);
     }
     let (mut cm_back, mut cm_fwd) = (Array4::zeros(gr.cm_shape()), Array4::zeros(gr.cm_shape()));
     let mut exit = Array4::zeros(gr.exit_shape());

@@ -1,24 +1,26 @@
 //! The fur BCSDF against the brute-force physical fiber (`simulator::fiber`), small: one preset,
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
-//! Tolerances come from measurements at these settings (seeds 1–3, `red-fox`, 2026-12-24, the model
-//! with the scattered light's way out: escape-weighted, refracted latitudes, and the share that
-//! scattered again uniform in φ at its own latitudes): the relative L2 error was 0.095–0.096 at
-//! θ_i = 0° and 0.076–0.079 at 30°, with a Monte Carlo noise of 0.047–0.050 (with the way out's
-//! first version, which let the light that scattered again leave at the first walk's latitudes:
+//! Tolerances come from measurements at these settings (three seed sets, `red-fox`, 2026-12-24, the
+//! model with the first walk turned by the boundary and its generations followed through the
+//! walks they start, `docs/single-fiber-model.md`, "The first walk turned"): the relative L2 error
+//! was 0.081–0.085 at θ_i = 0° and 0.076–0.077 at 30°, with a Monte Carlo noise of 0.046–0.050
+//! (with the scattered light's way out alone, escape-weighted refracted latitudes and the share
+//! that scattered again uniform in φ: 0.095–0.096 and 0.076–0.079; with the way out's first
+//! version, which let the light that scattered again leave at the first walk's latitudes:
 //! 0.086–0.088 and 0.087–0.089; before the way out, with the tilted scales:
 //! 0.132–0.134 and 0.137–0.144; with the untilted Fresnel factors, 2026-12-22: 0.129–0.132 and
 //! 0.164–0.172; before the escape factor, when scattered light left at its first boundary hit:
 //! 0.387–0.391 and 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical
-//! fiber"). The seeds are fixed, so each run is deterministic; the bounds, 0.105 and 0.09, leave
-//! five times the spread over seeds for changes to the simulator's random streams, and fail the
-//! model as it was before the way out.
+//! fiber"). The seeds are fixed, so each run is deterministic; the bounds, 0.092 and 0.085, leave
+//! about twice the spread over seeds for changes to the simulator's random streams, and the one
+//! at 0° fails the model as it was before the first walk was turned.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, the bound on the relative L2 error).
-const CASES: [(f64, f64); 2] = [(0.0, 0.105), (std::f64::consts::FRAC_PI_6, 0.09)];
+const CASES: [(f64, f64); 2] = [(0.0, 0.092), (std::f64::consts::FRAC_PI_6, 0.085)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
@@ -32,12 +34,15 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
         let g = 1; // green channel
         assert!(c.noise.0[g] > 0.02 && c.noise.0[g] < 0.08, "θ {theta}: noise {}", c.noise.0[g]);
         assert!(c.rel_l2.0[g] <= bound, "θ {theta}: rel-L2 {} > {bound}", c.rel_l2.0[g]);
-        // Total energy: the model is 1.2–1.3 % (0°) and 1.4–1.6 % (30°) above the simulation
-        // (31.5 % and 31.8 % before the escape factor); allow 3 %.
+        // Total energy: the model is 2.2–2.4 % (0°) and 3.6–4.0 % (30°) above the simulation
+        // (1.2–1.6 % before the first walk's exits were reweighted to the offsets light enters
+        // the medulla at; 31.5 % and 31.8 % before the escape factor); allow 5 %. Untilted, at
+        // 2²¹ photons, it is 1.6 % at 0° and 1.4 % at ±60°: the rest at +30° is how the model's
+        // scattered lobes answer the scales' tilt ("The first walk turned").
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
-        assert!((0.97..=1.03).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
-        // The scattered lobe itself, where the escape factor acts: 1.6 % (0°) and 1.2 % (30°)
-        // apart at 2²¹ photons; 5 % plus 4 binomial standard errors.
+        assert!((0.97..=1.05).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
+        // The scattered lobe itself, where the escape factor acts: 2.7–2.8 % (0°) and 4.4–4.5 %
+        // (30°) apart at these settings; 5 % plus 4 binomial standard errors.
         let (s_sim, s_model) = (c.lobes_sim[Lobe::TTs as usize].0[g], c.lobes_model[Lobe::TTs as usize].0[g]);
         let se = (s_sim * (1.0 - s_sim) / s.photons as f64).sqrt();
         assert!((s_sim - s_model).abs() <= 0.05 * s_model + 4.0 * se, "θ {theta}: TT^s {s_sim} vs {s_model}");
@@ -57,15 +62,17 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
 /// first walk's latitudes are the medulla's exit latitudes weighted by how much gets out at each
 /// and refracted; the share that scattered again on its way out is spread uniformly in φ, at the
 /// latitudes its own walks (started where the boundary sent it back) leave at. Measured at this
-/// test's settings (2¹⁸ photons, 20 × 36 bins, seeds 1–3, 2026-12-24) at θ_i = 30°, shape errors
-/// of the marginals of TT^s + TRT^s in sin θ and φ: untilted red-fox 0.017–0.021 and 0.073–0.078,
-/// light 0.032–0.036 and 0.033–0.041. Before, when the tables' exit directions were let out as
-/// they are: 0.091 and 0.111 (untilted red-fox), 0.112 and 0.184 (light), at 2²¹ photons on
-/// 40 × 72 (`docs/single-fiber-model.md`, "The scattered light's way out").
+/// test's settings (2¹⁸ photons, 20 × 36 bins, three seed sets, 2026-12-24) at θ_i = 30°, shape
+/// errors of the marginals of TT^s + TRT^s in sin θ and φ, with the first walk's azimuths turned
+/// by the boundary: untilted red-fox 0.031–0.035 and 0.051–0.054, light 0.039–0.042 and
+/// 0.018–0.022. Without the turn (the medulla's exit azimuths let out as they are, the way out
+/// otherwise the same): 0.017–0.021 and 0.073–0.078, 0.032–0.036 and 0.033–0.041. Before the way
+/// out: 0.091 and 0.111 (untilted red-fox), 0.112 and 0.184 (light), at 2²¹ photons on 40 × 72
+/// (`docs/single-fiber-model.md`, "The scattered light's way out", "The first walk turned").
 #[test]
 fn scattered_light_leaves_at_the_physical_fibers_latitudes_and_spreads_in_azimuth() {
     use simulator::fiber::LobeGroup;
-    let cases = [("red-fox", true, 0.035, 0.10), ("light", false, 0.05, 0.06)];
+    let cases = [("red-fox", true, 0.04, 0.065), ("light", false, 0.05, 0.03)];
     for (k, (name, untilted, sin_bound, phi_bound)) in cases.into_iter().enumerate() {
         let preset = FiberParams::preset(name).unwrap();
         let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, ..preset };

@@ -32,9 +32,11 @@ fn azimuthal_cells_resimulate() {
     let g = *p.grid();
     let n_table = table_paths(p);
     for (si, h, gg) in [(2, 3, 1), (6, 0, 4), (9, 7, 7), (13, 11, 0)] {
-        let (hist, path, transmission) = azimuthal_cell(&g, si, h, gg, PATHS, 987_654);
-        let z = max_z(&hist, p.cn().slice(s![si, h, gg, ..]), n_table);
-        assert!(z < 5.0, "cell σ{si} h{h} g{gg}: max |z| = {z:.2}");
+        let cell = azimuthal_cell(&g, si, h, gg, PATHS, 987_654);
+        let (path, transmission) = (cell.path, &cell.transmission);
+        let z = max_z(&cell.hist, p.cn().slice(s![si, h, gg, ..]), n_table);
+        let zi = max_z(&cell.by_impact, p.cn_impact().slice(s![si, h, gg, ..]), n_table);
+        assert!(z < 5.0 && zi < 5.0, "cell σ{si} h{h} g{gg}: max |z| = {z:.2}, by impact parameter {zi:.2}");
         let shipped = p.path()[[si, h, gg]] as f64;
         assert!((path - shipped).abs() < 0.05 * shipped + 1e-3, "mean path {path} vs {shipped}");
         for (j, &t) in transmission.iter().enumerate() {
@@ -63,6 +65,7 @@ fn the_check_detects_a_wrong_cell() {
     // Power check: a neighbouring cell (different g) is rejected by the same criterion.
     let p = MedullaProfiles::embedded();
     let g = *p.grid();
-    let (hist, _, _) = azimuthal_cell(&g, 6, 0, 7, PATHS, 987_654);
-    assert!(max_z(&hist, p.cn().slice(s![6, 0, 4, ..]), table_paths(p)) > 5.0);
+    let cell = azimuthal_cell(&g, 6, 0, 7, PATHS, 987_654);
+    assert!(max_z(&cell.hist, p.cn().slice(s![6, 0, 4, ..]), table_paths(p)) > 5.0);
+    assert!(max_z(&cell.by_impact, p.cn_impact().slice(s![6, 0, 4, ..]), table_paths(p)) > 5.0);
 }

@@ -140,6 +140,18 @@ fn regression_medulla_grid_ranges() {
     assert!(e.starts_with("medulla profile file: grid `sigma_max` = 0.0000") && e.ends_with(" is not a range in [1e-3, 1e6]"), "{e}");
     assert_eq!(with("g_max", "0"), "medulla profile file: grid `g_max` = 0 is not an anisotropy range in [1e-3, 1]");
     assert_eq!(with("theta_max", "3.0"), "medulla profile file: grid `theta_max` = 3 is not an angle range in [1e-3, pi/2]");
+    // The impact-parameter bins of version 3 split at b = 0, where the boundary's turn changes sense.
+    assert_eq!(with("n_impact", "3"), "medulla profile file: grid `n_impact` = 3 is odd: its bins must split at b = 0");
+    // A version-2 file (no `cn_impact`) is refused with the command that regenerates it.
+    let mut st = fuzz::mutate::Safetensors::parse(&base).unwrap();
+    st.header.get_mut("__metadata__").unwrap()["version"] = serde_json::Value::from("2");
+    let e = bcsdf::MedullaProfiles::from_bytes(&st.to_bytes()).err().expect("refused").to_string();
+    assert_eq!(
+        e,
+        "medulla profile file: version is `2`, this build reads version 3 (version 3 split the azimuthal table by the exit impact parameter, \
+         version 2 added the exit-geometry and absorption tables); regenerate with `cargo run --release -p simulator -- medulla` \
+         (data/README.md has the shipped command)"
+    );
 }
 
 fn bin(name: &'static str) -> Option<PathBuf> {

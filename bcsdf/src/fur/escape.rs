@@ -13,11 +13,12 @@
 //! (radius κ) at projected impact parameter κb (b ≤ 1) keeps b and its axial cosine z under every
 //! reflection off the outer boundary, so every reflected ray crosses the cortex inward (in-plane
 //! length √(1 − κ²b²) − κ√(1 − b²)), the medulla (2κ√(1 − b²)) and the cortex outward to a boundary
-//! hit at the same angle. The light leaves the medulla with the (b, z) distribution of the medulla
-//! tables' own walks (`exit` in [`crate::medulla`]); a re-scattered ray is assumed to leave with the
-//! same distribution as the first, which makes the process a renewal: with A the share of one exit
-//! that gets out and B the share that scatters in the medulla again (times the absorption of its
-//! walk, from the tables), E = A / (1 − B). Without absorption A + B = 1 and E = 1.
+//! hit at the same angle. The first walk leaves the medulla with the (b, z) distribution of the
+//! medulla tables' own walks (`exit` in [`crate::medulla`]), its |b| taken from the walks of the
+//! offsets that light can enter the medulla at ([`WalkExits::first_walk`]); a ray that is sent
+//! back scatters at the b and z it left with and starts a walk from that offset and angle, whose
+//! exits are followed in turn ([`Generations`]), absorbed all the while. E is what gets out of all
+//! generations; without absorption it is 1.
 //!
 //! The same sums shape the scattered lobes ([`super::scattered_latitudes`]): B is the share of
 //! what gets out that scattered again (spread uniformly in φ), the per-|z| share that gets out at
@@ -55,8 +56,8 @@ pub(super) struct EscapeFactor {
 /// Where θ_t falls between the entry angles: lower index and the weight of the next one.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct ExitAngle {
-    i: usize,
-    t: f64,
+    pub(super) i: usize,
+    pub(super) t: f64,
 }
 
 impl EscapeFactor {
@@ -72,8 +73,9 @@ impl EscapeFactor {
         let count = ((largest / step).ceil() as usize + 1).clamp(2, grid.n_theta_in);
         let (mut values, mut rescattered, mut exit_weights, mut later) = (vec![], vec![], vec![], vec![]);
         let kernel = ReentryKernel::new(p, profiles);
+        let generations = Generations::new(p, profiles);
         for j in 0..count {
-            let at = escape_at(p, profiles, grid.theta_in(j));
+            let at = escape_at(p, profiles, grid.theta_in(j), &generations);
             later.extend(kernel.later_generations(p, profiles, grid.theta_in(j), &at));
             values.push(at.escape);
             rescattered.push(at.rescattered);
@@ -91,6 +93,11 @@ impl EscapeFactor {
             return [(row(0), 1.0), (row(0), 0.0)];
         }
         [(row(at.i), 1.0 - at.t), (row(at.i + 1), at.t)]
+    }
+
+    /// How many entry angles the factor is tabulated at (from θ_t = 0, the tables' spacing).
+    pub(super) fn angles(&self) -> usize {
+        self.values.len()
     }
 
     /// The interpolation position of θ_t (radians, either sign) for [`Self::exit_weight`].
@@ -219,42 +226,183 @@ impl ReentryKernel {
     }
 }
 
-/// E, the share of the escaping light that scattered again (B), and the per-latitude escape
-/// weights, for light that entered the medulla at angle θ_t inside the fiber.
-fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> EscapeAt {
+/// One exit from the medulla at projected impact parameter b (medulla radii) and |axial cosine|
+/// z, followed to the outer boundary and, if reflected there, back across the fiber to it.
+pub(super) struct RoundTrip {
+    /// The boundary's reflectance from inside (1 under total internal reflection).
+    pub(super) reflectance: f64,
+    /// Transmission of one crossing of the cortex, medulla to boundary, per channel.
+    pub(super) cortex: Rgb,
+    /// Share of a reflected ray that crosses the medulla unscattered.
+    pub(super) through: f64,
+    /// Share of a reflected ray that scatters in the medulla (the rest is absorbed there).
+    pub(super) scatter: f64,
+}
+
+impl RoundTrip {
+    pub(super) fn new(p: &FiberParams, b: f64, z: f64) -> Self {
+        let kappa = p.kappa;
+        let sigma_t = p.sigma_ms + p.sigma_ma;
+        let kb2 = kappa * kappa * b * b;
+        let planar = safe_sqrt(1.0 - z * z);
+        let medulla_chord = 2.0 * kappa * safe_sqrt(1.0 - b * b) / planar;
+        let cortex = (safe_sqrt(1.0 - kb2) - 0.5 * planar * medulla_chord) / planar;
+        // Angle to the outer normal inside, and outside through Snell's law.
+        let cos_in = planar * safe_sqrt(1.0 - kb2);
+        Self {
+            reflectance: cuticle_reflectance(cos_outside(cos_in, p.eta), p.eta, p.layers),
+            cortex: (p.sigma_ca * -cortex).exp(),
+            through: (-sigma_t * medulla_chord).exp(),
+            scatter: p.sigma_ms / sigma_t * -(-sigma_t * medulla_chord).exp_m1(),
+        }
+    }
+}
+
+/// How the medulla's walks leave, by impact parameter, for the escape factor's generations.
+struct WalkExits {
+    /// Per offset of the tables, the |b| distribution of its walks over the `cn_impact` table's
+    /// bins, folded (b and −b together).
+    by_offset: Vec<Vec<f64>>,
+    /// The tables' exit geometry at θ_t (offsets uniform over the medulla), b-major.
+    table: Vec<f64>,
+    n: usize,
+    half: usize,
+}
+
+impl WalkExits {
+    fn new(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Self {
+        // The azimuthal table is read at the projected optical radius, as the model's lookups are.
+        Self::at(p, profiles, theta_t, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6))
+    }
+
+    /// At entry angle `theta_e` with the azimuthal table read at optical radius `sigma`.
+    fn at(p: &FiberParams, profiles: &MedullaProfiles, theta_e: f64, sigma: f64) -> Self {
+        let grid = profiles.grid();
+        let slice = profiles.slice(sigma, p.g);
+        let half = grid.n_impact / 2;
+        let by_offset = (0..grid.n_h)
+            .map(|ih| {
+                let joint = profiles.blended_impact(&slice, ih);
+                let mut out = vec![0.0; half];
+                for bs in 0..grid.n_impact {
+                    let m: f64 = (0..grid.n_phi).map(|q| joint[q * grid.n_impact + bs]).sum();
+                    out[if bs >= half { bs - half } else { half - 1 - bs }] += m;
+                }
+                out
+            })
+            .collect();
+        let table = profiles.exit_distribution(p.sigma_ms * p.kappa, p.g, theta_e);
+        Self { by_offset, table, n: grid.n_exit, half }
+    }
+
+    /// The tables' exit geometry with its |b| distribution replaced by `coarse` (over the
+    /// `cn_impact` table's |b| bins), keeping its split within each coarse bin and over |z|;
+    /// sums to 1 if `coarse` has mass.
+    fn reweighted(&self, coarse: &[f64]) -> Vec<f64> {
+        let b_mass = self.fine(coarse);
+        let mut exits = self.table.clone();
+        for (ib, row) in exits.chunks_exact_mut(self.n).enumerate() {
+            let m: f64 = row.iter().sum();
+            row.iter_mut().for_each(|x| *x = if m > 0.0 { *x / m * b_mass[ib] } else { 0.0 });
+        }
+        exits
+    }
+
+    /// The `cn_impact` table's |b| bin of exit-geometry bin `ib`.
+    fn coarse(&self, ib: usize) -> usize {
+        (((ib as f64 + 0.5) / self.n as f64 * self.half as f64) as usize).min(self.half - 1)
+    }
+
+    /// The |b| distribution (the `cn_impact` table's bins, folded) of the walks entering at offset
+    /// `h` (medulla radii), interpolated between the table's offsets.
+    fn coarse_exits(&self, h: f64) -> Vec<f64> {
+        let n_h = self.by_offset.len();
+        let at = crate::medulla::Lerp::at(h * (n_h - 1) as f64, n_h);
+        self.by_offset[at.i0].iter().zip(&self.by_offset[at.i1]).map(|(a, b)| a + at.t * (b - a)).collect()
+    }
+
+    /// A |b| distribution over the coarse bins spread onto the exit-geometry bins as the tables'
+    /// exits are spread within each coarse bin (per b bin, the tables' mass share in its coarse bin).
+    fn fine(&self, coarse: &[f64]) -> Vec<f64> {
+        let rows: Vec<f64> = self.table.chunks_exact(self.n).map(|r| r.iter().sum()).collect();
+        let mut per_coarse = vec![0.0; self.half];
+        rows.iter().enumerate().for_each(|(ib, &m)| per_coarse[self.coarse(ib)] += m);
+        let total: f64 = coarse.iter().sum();
+        (0..self.n)
+            .map(|ib| {
+                let c = self.coarse(ib);
+                if per_coarse[c] > 0.0 && total > 0.0 { coarse[c] / total * rows[ib] / per_coarse[c] } else { 0.0 }
+            })
+            .collect()
+    }
+
+    /// The first walk's exit geometry: the tables' with its impact parameters reweighted to those
+    /// of the offsets light can enter the medulla at. Refraction at the fiber's boundary keeps the
+    /// projected offset of what reaches the medulla below 1/η′ (η′ the projected index), so for
+    /// κ η′ > 1 the medulla's rim is never entered, and the walks from there, which leave near the
+    /// rim where the boundary traps them most, must not count. Offsets uniform (the quadrature's h
+    /// is, and h′ = h / η′), weighted by the share of the chord that scatters; within each b bin
+    /// the tables' split over |z| is kept.
+    fn first_walk(&self, p: &FiberParams, theta_t: f64) -> Vec<f64> {
+        const OFFSETS: usize = 32;
+        let sin_o = p.eta * theta_t.sin();
+        let eta_p = safe_sqrt(p.eta * p.eta - sin_o * sin_o) / safe_sqrt(1.0 - sin_o * sin_o).max(1e-9);
+        let reach = (1.0 / (eta_p * p.kappa)).min(1.0);
+        let sigma = p.sigma_ms * p.kappa / theta_t.cos().max(1e-6);
+        let mut coarse = vec![0.0; self.half];
+        for k in 0..OFFSETS {
+            let h = (k as f64 + 0.5) / OFFSETS as f64 * reach;
+            let scatters = -(-2.0 * sigma * safe_sqrt(1.0 - h * h)).exp_m1();
+            coarse.iter_mut().zip(self.coarse_exits(h)).for_each(|(c, x)| *c += scatters * x);
+        }
+        self.reweighted(&coarse)
+    }
+}
+
+/// What one exit distribution gives when followed through the round trips: per channel the
+/// share that gets out before scattering again (A) and the share that scatters again (B, times
+/// the absorption of the walk it starts), per |z| bin the mass, its part that gets out at once
+/// and its part that scatters again (channel means), and per cell and channel the shares that
+/// get out and that scatter again per exit there.
+struct ExitSums {
+    escaped: Rgb,
+    rescattered: Rgb,
+    mass_z: Vec<f64>,
+    out_z: Vec<f64>,
+    again_z: Vec<f64>,
+    /// Per cell (b-major) and channel, the share of one exit there that gets out before
+    /// scattering again, and that scatters again (times its walk's absorption).
+    out_cells: Vec<Rgb>,
+    again_cells: Vec<Rgb>,
+}
+
+fn exit_sums(p: &FiberParams, profiles: &MedullaProfiles, exits: &[f64]) -> ExitSums {
     let kappa = p.kappa;
-    let optical_radius = p.sigma_ms * kappa;
-    let exits = profiles.exit_distribution(optical_radius, p.g, theta_t);
-    let slice = profiles.slice(optical_radius, p.g);
+    let slice = profiles.slice(p.sigma_ms * kappa, p.g);
     let n = profiles.grid().n_exit;
-    let sigma_t = p.sigma_ms + p.sigma_ma;
-    let albedo = p.sigma_ms / sigma_t;
-    let mut escaped = Rgb::ZERO;
-    let mut rescattered = Rgb::ZERO;
-    // Per |z| bin: the mass leaving the medulla there, and the part of it that gets out at once.
-    let (mut mass_z, mut out_z, mut again_z) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut sums = ExitSums {
+        escaped: Rgb::ZERO,
+        rescattered: Rgb::ZERO,
+        mass_z: vec![0.0; n],
+        out_z: vec![0.0; n],
+        again_z: vec![0.0; n],
+        out_cells: vec![Rgb::ZERO; n * n],
+        again_cells: vec![Rgb::ZERO; n * n],
+    };
     for (ib, row) in exits.chunks_exact(n).enumerate() {
         // Bin centre b (in medulla radii); a re-scattered walk entering at offset b is absorbed
         // as the tables say.
         let b = (ib as f64 + 0.5) / n as f64;
         let walk = profiles.transmission_in(&slice, b, p.sigma_ma * kappa);
-        let kb2 = kappa * kappa * b * b;
         for (iz, &mass) in row.iter().enumerate() {
             if mass <= 0.0 {
                 continue;
             }
             // Bin centre of the axial cosine z.
             let z = (iz as f64 + 0.5) / n as f64;
-            let planar = safe_sqrt(1.0 - z * z);
-            let medulla_chord = 2.0 * kappa * safe_sqrt(1.0 - b * b) / planar;
-            let cortex = (safe_sqrt(1.0 - kb2) - 0.5 * planar * medulla_chord) / planar;
-            // Angle to the outer normal inside, and outside through Snell's law.
-            let cos_in = planar * safe_sqrt(1.0 - kb2);
-            let r = cuticle_reflectance(cos_outside(cos_in, p.eta), p.eta, p.layers);
-            let through = (-sigma_t * medulla_chord).exp();
-            let scatter = albedo * -(-sigma_t * medulla_chord).exp_m1();
-            let a_c = (p.sigma_ca * -cortex).exp();
-            mass_z[iz] += mass;
+            let RoundTrip { reflectance: r, cortex: a_c, through, scatter } = RoundTrip::new(p, b, z);
+            sums.mass_z[iz] += mass;
+            let cell = ib * n + iz;
             for c in 0..3 {
                 let a = a_c.0[c];
                 // Boundary hit to boundary hit: back through the cortex, the medulla unscattered
@@ -263,29 +411,124 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Escap
                 if !(d > 0.0) {
                     continue; // guided for ever (total internal reflection, nothing to scatter it)
                 }
-                escaped.0[c] += mass * a * (1.0 - r) / d;
-                out_z[iz] += mass * a * (1.0 - r) / d / 3.0;
-                rescattered.0[c] += mass * a * r * a * scatter * walk / d;
-                again_z[iz] += mass * a * r * a * scatter * walk / d / 3.0;
+                let (out, again) = (a * (1.0 - r) / d, a * r * a * scatter * walk / d);
+                sums.escaped.0[c] += mass * out;
+                sums.out_z[iz] += mass * out / 3.0;
+                sums.out_cells[cell].0[c] = out;
+                sums.rescattered.0[c] += mass * again;
+                sums.again_z[iz] += mass * again / 3.0;
+                sums.again_cells[cell].0[c] = again;
             }
         }
     }
-    let e = Rgb(std::array::from_fn(|c| {
-        if p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0 {
-            // Nothing is absorbed, so everything not guided for ever (a set of measure zero) gets
-            // out: exactly 1, which the sum meets only up to rounding.
-            return 1.0;
+    sums
+}
+
+/// The light sent back into the medulla, followed generation by generation. Light reflected
+/// back crosses the medulla at the impact parameter b and the axial cosine z it left with (a
+/// reflection keeps both), so the walk it starts is one entering at offset b and angle
+/// θ_e = −asin z, and leaves with that offset's impact parameters (`cn_impact`) and that angle's
+/// exit geometry: light trapped near the rim, or too steep to get out (|z| > 1/η), starts walks
+/// that leave near the rim, or steep, and are trapped again. (A renewal, every generation
+/// leaving as the first walk does, let the re-scattered light of red-fox out 1.3× too easily
+/// against a physical fiber.) The state is the exit-geometry cell (b, |z|).
+struct Generations {
+    n: usize,
+    half: usize,
+    /// Per entry |z| bin and b bin, the |b| distribution (the `cn_impact` table's coarse bins)
+    /// of the walks it starts.
+    coarse: Vec<Vec<Vec<f64>>>,
+    /// Per entry |z| bin and coarse |b| bin, where in the exit geometry (cells, b-major) the
+    /// walks entering at that angle leave if they leave in that coarse bin: the walk from entry
+    /// (b, z) leaves with Σ_c coarse[z][b][c] · split[z][c].
+    split: Vec<Vec<Vec<f64>>>,
+    /// Per exit cell and channel: the share that gets out before scattering again, and the
+    /// share that scatters again (times the absorption of the walk it starts).
+    out: Vec<Rgb>,
+    again: Vec<Rgb>,
+}
+
+impl Generations {
+    fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
+        let n = profiles.grid().n_exit;
+        let centre = |i: usize| (i as f64 + 0.5) / n as f64;
+        let half = profiles.grid().n_impact / 2;
+        let (mut coarse, mut split) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for i in 0..n {
+            let z = centre(i);
+            let walks = WalkExits::at(p, profiles, -z.asin(), p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6));
+            // The exits of the walks at this entry angle, one coarse |b| bin at a time.
+            split.push((0..half).map(|c| walks.reweighted(&(0..half).map(|k| if k == c { 1.0 } else { 0.0 }).collect::<Vec<_>>())).collect());
+            coarse.push((0..n).map(|ib| walks.coarse_exits(centre(ib))).collect());
         }
-        let e = escaped.0[c] / (1.0 - rescattered.0[c]).max(escaped.0[c]);
-        if e.is_finite() { e.clamp(0.0, 1.0) } else { 0.0 }
-    }));
-    // Generation k gets out in proportion to Bᵏ, so the first is 1 − B of what escapes.
-    let b = Rgb(std::array::from_fn(|c| {
-        let b = rescattered.0[c];
-        if b.is_finite() { b.clamp(0.0, 1.0) } else { 0.0 }
-    }));
-    let share = |v: &[f64]| mass_z.iter().zip(v).map(|(&m, &o)| if m > 0.0 { (o / m).clamp(0.0, 1.0) } else { 0.0 }).collect();
-    EscapeAt { escape: e, rescattered: b, exit_weights: share(&out_z), again_weights: share(&again_z) }
+        let (mut out, mut again) = (vec![Rgb::ZERO; n * n], vec![Rgb::ZERO; n * n]);
+        let unit = vec![1.0; n * n];
+        let sums = exit_sums(p, profiles, &unit);
+        out.copy_from_slice(&sums.out_cells);
+        again.copy_from_slice(&sums.again_cells);
+        Self { n, half, coarse, split, out, again }
+    }
+
+    /// What of `sent` (per exit cell and channel: light sent back to scatter) gets out in the
+    /// end, per channel, following the generations until less than 10⁻⁹ is left.
+    fn escaping(&self, mut sent: Vec<Rgb>) -> Rgb {
+        let n = self.n;
+        let mut escaped = Rgb::ZERO;
+        for _ in 0..1000 {
+            if !(sent.iter().map(|s| s.max_channel()).sum::<f64>() > 1e-9) {
+                break;
+            }
+            // Per entry |z| bin, the sent light by the coarse |b| bin its walks leave in.
+            let mut by_z = vec![Rgb::ZERO; n * self.half];
+            for (cell, &m) in sent.iter().enumerate() {
+                if m.max_channel() > 0.0 {
+                    let (ib, iz) = (cell / n, cell % n);
+                    for (c, &w) in self.coarse[iz][ib].iter().enumerate() {
+                        by_z[iz * self.half + c] += m * w;
+                    }
+                }
+            }
+            let mut exits = vec![Rgb::ZERO; n * n];
+            for (k, &m) in by_z.iter().enumerate() {
+                if m.max_channel() > 0.0 {
+                    for (e, &w) in exits.iter_mut().zip(&self.split[k / self.half][k % self.half]) {
+                        *e += m * w;
+                    }
+                }
+            }
+            escaped += exits.iter().zip(&self.out).fold(Rgb::ZERO, |acc, (&x, &o)| acc + x * o);
+            sent = exits.iter().zip(&self.again).map(|(&x, &a)| x * a).collect();
+        }
+        escaped
+    }
+}
+
+/// E, the share of the escaping light that scattered again (B), and the per-latitude escape
+/// weights, for light that entered the medulla at angle θ_t inside the fiber: the first walk
+/// leaves with [`WalkExits::first_walk`], and what it sends back follows [`Generations`].
+fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, generations: &Generations) -> EscapeAt {
+    let walks = WalkExits::new(p, profiles, theta_t);
+    let first_exits = walks.first_walk(p, theta_t);
+    let first = exit_sums(p, profiles, &first_exits);
+    let later = generations.escaping(first_exits.iter().zip(&first.again_cells).map(|(&m, &a)| a * m).collect());
+    let (e, b): (Vec<f64>, Vec<f64>) = (0..3)
+        .map(|c| {
+            let total = first.escaped.0[c] + later.0[c];
+            // Nothing is absorbed, so everything not guided for ever (a set of measure zero) gets
+            // out: exactly 1, which the sums meet only up to rounding.
+            let e = if p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0 { 1.0 } else { total };
+            let e = if e.is_finite() { e.clamp(0.0, 1.0) } else { 0.0 };
+            let b = if total > 0.0 && total.is_finite() { (later.0[c] / total).clamp(0.0, 1.0) } else { 0.0 };
+            (e, b)
+        })
+        .unzip();
+    let share = |v: &[f64]| first.mass_z.iter().zip(v).map(|(&m, &o)| if m > 0.0 { (o / m).clamp(0.0, 1.0) } else { 0.0 }).collect();
+    EscapeAt {
+        escape: Rgb([e[0], e[1], e[2]]),
+        rescattered: Rgb([b[0], b[1], b[2]]),
+        exit_weights: share(&first.out_z),
+        again_weights: share(&first.again_z),
+    }
 }
 
 #[cfg(test)]
@@ -339,14 +582,17 @@ mod tests {
             assert!(e.rescattered_at(theta).0.iter().all(|&b| b < 1e-6), "θ {theta}: {:?}", e.rescattered_at(theta));
             assert!(e.exit_weight(e.exit_angle(theta), 0.5) > 0.1);
         }
-        // η = 1.55 reflects everything at |z| ≥ 1/η, and red-fox sends a third of what gets out
-        // through the medulla again (the physical fiber's share: 0.35–0.37).
+        // η = 1.55 reflects everything at |z| ≥ 1/η. Of what gets out of untilted red-fox at
+        // θ_i = 0, a fifth scattered in the medulla again (the physical fiber: 0.203 in green,
+        // `simulator/examples/exit_oracle.rs`), and of lossless red-fox 0.42 (physical 0.422).
         let p = FiberParams::preset("red-fox").unwrap();
         let e = EscapeFactor::new(&p, embedded());
         let at = e.exit_angle(0.0);
         assert_eq!(e.exit_weight(at, 0.99), 0.0);
         let b = e.rescattered_at(0.0).0[1];
-        assert!((0.25..0.45).contains(&b), "B {b}");
+        assert!((0.17..0.27).contains(&b), "B {b}");
+        let b = EscapeFactor::new(&p.lossless(), embedded()).rescattered_at(0.0).0[1];
+        assert!((0.38..0.47).contains(&b), "lossless B {b}");
     }
 
     #[test]

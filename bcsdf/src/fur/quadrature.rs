@@ -19,10 +19,11 @@ use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
 use crate::fresnel::cuticle_reflectance;
 use super::longitudinal_terms::{LongitudinalShape, LongitudinalTerms};
 use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
-use crate::medulla::{AzimuthalCorners, MedullaProfiles};
+use crate::medulla::MedullaProfiles;
 use crate::sampling::choose;
 use super::directions::{self, Conditioning, LobeSum};
-use super::escape::EscapeFactor;
+use super::escape::{EscapeFactor, ExitAngle};
+use super::first_exit::{TurnedCorners, TurnedProfiles};
 use super::facets;
 use super::scattered_latitudes::ScatteredLatitudes;
 use super::{LOBE_COUNT, LobeBreakdown};
@@ -41,6 +42,9 @@ pub struct Quadrature {
     shape: LongitudinalShape,
     /// Share of the medulla's scattered light that leaves the fiber ([`super::escape`]).
     escape: EscapeFactor,
+    /// The first walk's exit azimuths turned by the boundary ([`super::first_exit`]; None without
+    /// a medulla).
+    turned: Option<TurnedProfiles>,
 }
 
 /// Per-direction projected quantities (docs/model.md §1.2: σ' = σ / cos θ_t).
@@ -53,6 +57,8 @@ struct Projection {
     sigma_ma: f64,
     sigma_ms: f64,
     slice: crate::medulla::SigmaG,
+    /// θ_t's position among the escape factor's entry angles.
+    exit_at: ExitAngle,
     /// Share of the scattered light that gets out, at this θ_t.
     escape: Rgb,
     /// Share of that light which scattered again on its way out.
@@ -75,8 +81,8 @@ pub(super) struct Node {
     pub(super) centre: [f64; 3],
     /// Shifts from the fiber's relative azimuth to the medulla profile's azimuth for TT^s, TRT^s.
     pub(super) shift: [f64; 2],
-    /// Azimuthal profile lookup (None without a medulla or when the chord misses it).
-    pub(super) cn: Option<AzimuthalCorners>,
+    /// The first walk's azimuthal lookup (None without a medulla or when the chord misses it).
+    pub(super) cn: Option<TurnedCorners>,
     pub(super) mirrored: bool,
 }
 
@@ -88,8 +94,8 @@ struct NodeTerms {
     centre: [f64; 3],
     gamma_i: f64,
     gamma_t: f64,
-    /// The medulla's azimuthal lookup and whether the node is the mirrored one.
-    cn: Option<(AzimuthalCorners, bool)>,
+    /// The first walk's azimuthal lookup and whether the node is the mirrored one.
+    cn: Option<(TurnedCorners, bool)>,
 }
 
 /// The quadrature form prepared for one conditioning direction `wo`: the per-node energies and
@@ -171,7 +177,8 @@ impl Quadrature {
         let total: f64 = raw.iter().map(|r| r.1).sum();
         let nodes = raw.into_iter().map(|(h, w)| (h, w / total)).collect();
         let escape = EscapeFactor::new(&params, profiles);
-        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params), escape }
+        let turned = params.has_medulla().then(|| TurnedProfiles::new(&params, profiles, escape.angles()));
+        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params), escape, turned }
     }
 
     pub fn params(&self) -> &FiberParams {
@@ -180,6 +187,11 @@ impl Quadrature {
 
     pub(super) fn profiles(&self) -> &'static MedullaProfiles {
         self.profiles
+    }
+
+    /// The first walk's turned azimuthal profiles (None without a medulla).
+    pub(super) fn turned(&self) -> Option<&TurnedProfiles> {
+        self.turned.as_ref()
     }
 
     /// The longitudinal lobes at θ_o, shared with the tabulated frame.
@@ -229,6 +241,7 @@ impl Quadrature {
             sigma_ma: p.sigma_ma / cos_t,
             sigma_ms,
             slice: self.profiles.slice(self.optical_radius(sin_o), p.g),
+            exit_at: self.escape.exit_angle(theta_t),
             escape: self.escape.at(theta_t),
             rescattered: self.escape.rescattered_at(theta_t),
         }
@@ -253,7 +266,7 @@ impl Quadrature {
         let d1 = (gamma_t.cos() - d2).max(0.0);
         let sigma_em = pr.sigma_ma + pr.sigma_ms;
         let t_pass = (pr.sigma_ca * (-2.0 * d1) - Rgb::splat(2.0 * d2 * sigma_em)).exp();
-        let (q, cn) = if p.has_medulla() && d2 > 0.0 {
+        let (q, cn) = if let (Some(turned), true) = (&self.turned, d2 > 0.0) {
             let prof = self.profiles;
             let hm = (hp / p.kappa).clamp(-1.0, 1.0);
             let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
@@ -264,7 +277,7 @@ impl Quadrature {
             // boundary with every internal reflection, is the escape factor.
             let medulla = prof.transmission_in(&pr.slice, hm.abs(), p.sigma_ma * p.kappa);
             let att = (pr.sigma_ca * -d1).exp() * medulla;
-            (att * pr.escape * p_scatter, Some((prof.azimuthal_corners_in(&pr.slice, hm.abs()), hm < 0.0)))
+            (att * pr.escape * p_scatter, Some((turned.corners(pr.exit_at, hm.abs()), hm < 0.0)))
         } else {
             (Rgb::ZERO, None)
         };
@@ -380,7 +393,6 @@ impl QuadratureFrame<'_> {
     /// building block of [`Self::sample`], and all a histogram test needs.
     pub fn sample_direction(&self, u: [f64; 4]) -> Option<(Vec3, Lobe)> {
         let p = &self.bcsdf.params;
-        let prof = self.bcsdf.profiles;
         let (k, u0) = self.choose_node(u[0])?;
         let node = &self.nodes[k];
         let (j, _, _) = choose(&node.select, u0)?;
@@ -391,14 +403,14 @@ impl QuadratureFrame<'_> {
                 wrap_angle(node.centre[j] + sample_wrapped_gaussian(u[3], width))
             }
             Lobe::TTs | Lobe::TRTs => {
-                let (cn, lat) = (node.cn.as_ref()?, self.scattered.as_ref()?);
+                let (cn, lat, turned) = (node.cn.as_ref()?, self.scattered.as_ref()?, self.bcsdf.turned.as_ref()?);
                 let w = self.rescattered.pick;
                 let (phi, sin_i) = if u[3] < w {
                     // Scattered again: uniform in φ, at its own latitudes.
                     (wrap_angle(-PI + TAU * (u[3] / w)), lat.sample_later(u[1]))
                 } else {
                     let u3 = ((u[3] - w) / (1.0 - w)).clamp(0.0, crate::sampling::ONE_MINUS_EPSILON);
-                    let phi = wrap_angle(prof.sample_azimuthal(cn, u3, node.mirrored) + node.shift[j - 3]);
+                    let phi = wrap_angle(turned.sample(cn, u3, node.mirrored) + node.shift[j - 3]);
                     (phi, lat.sample_first(u[1], phi))
                 };
                 let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
@@ -455,7 +467,6 @@ impl LobeSum for QuadratureFrame<'_> {
 
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
         let p = &self.bcsdf.params;
-        let prof = self.bcsdf.profiles;
         let m = self.long.eval(sin_i, cos_i, phi);
         let (m_first, m_later) = self.scattered.as_ref().map_or((0.0, 0.0), |l| l.both(sin_i, phi));
         let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
@@ -468,9 +479,9 @@ impl LobeSum for QuadratureFrame<'_> {
             for j in 0..3 {
                 lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
             }
-            if let Some(cn) = &node.cn {
+            if let (Some(cn), Some(turned)) = (&node.cn, &self.bcsdf.turned) {
                 for s in 0..2 {
-                    let first = m_first * prof.azimuthal_pdf(cn, phi - node.shift[s], node.mirrored);
+                    let first = m_first * turned.pdf(cn, phi - node.shift[s], node.mirrored);
                     let (value, density) = self.rescattered.mix(first, m_later / TAU);
                     scattered[s] = value;
                     lobe[3 + s] = density;

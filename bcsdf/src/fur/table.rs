@@ -164,7 +164,7 @@ impl AzimuthalTable {
         for node in &frame.nodes {
             let pick = if total > 0.0 { node.weight / total } else { 0.0 };
             // The node's medulla profile with its 8 corners blended once, read at every φ point.
-            let blended = node.cn.as_ref().map(|cn| profiles.blend_azimuthal(cn));
+            let blended = node.cn.as_ref().zip(q.turned()).map(|(cn, turned)| turned.blend(cn));
             for j in 0..TABULATED {
                 let (e, sel) = (node.energy[j] * node.quad, pick * node.select[j]);
                 if e.0.iter().all(|&x| x == 0.0) && sel == 0.0 {

@@ -363,21 +363,22 @@ impl Reader for ShardReader {
 // ---------------------------------------------------------------------------------------------
 
 /// Medulla tables: a small-grid table file (fast to mutate and parse) and, for one input in 64,
-/// the shipped 2 MB file; an accepted table must give finite, non-negative lookups.
+/// the shipped 5.6 MB file; an accepted table must give finite, non-negative lookups.
 #[derive(Debug)]
 pub struct MedullaReader {
     small: Vec<u8>,
     full: &'static [u8],
 }
 
-/// A valid medulla table file on a 3 × 3 × 2 × 2 grid with 8 φ, 4 sin θ and 2 × 2 exit bins.
+/// A valid medulla table file on a 3 × 3 × 2 × 2 grid with 8 φ × 2 impact-parameter, 4 sin θ and
+/// 2 × 2 exit bins.
 pub fn small_medulla_file() -> Vec<u8> {
     let full = mutate::Safetensors::parse(bcsdf::medulla::EMBEDDED_BYTES).expect("the embedded tables parse");
     let mut meta = full.header.get("__metadata__").cloned().expect("metadata");
-    let grid = r#"{"n_sigma":3,"sigma_max":32,"n_h":3,"n_g":2,"g_max":0.95,"n_theta_in":2,"theta_max":1.4835298641951802,"n_phi":8,"n_theta_out":4,"n_exit":2,"n_absorption":3,"absorption_max":16}"#;
+    let grid = r#"{"n_sigma":3,"sigma_max":32,"n_h":3,"n_g":2,"g_max":0.95,"n_theta_in":2,"theta_max":1.4835298641951802,"n_phi":8,"n_theta_out":4,"n_exit":2,"n_impact":2,"n_absorption":3,"absorption_max":16}"#;
     meta["grid"] = serde_json::Value::from(grid);
     let shapes: [(&str, Vec<usize>); 6] = [
-        ("cn", vec![3, 3, 2, 8]),
+        ("cn_impact", vec![3, 3, 2, 16]),
         ("cm_back", vec![3, 2, 2, 4]),
         ("cm_fwd", vec![3, 2, 2, 4]),
         ("path", vec![3, 3, 2]),
