@@ -429,9 +429,10 @@ fn exit_sums(p: &FiberParams, profiles: &MedullaProfiles, exits: &[f64]) -> Exit
 /// reflection keeps both), so the walk it starts is one entering at offset b and angle
 /// θ_e = −asin z, and leaves with that offset's impact parameters (`cn_impact`) and that angle's
 /// exit geometry: light trapped near the rim, or too steep to get out (|z| > 1/η), starts walks
-/// that leave near the rim, or steep, and are trapped again. (A renewal, every generation
-/// leaving as the first walk does, let the re-scattered light of red-fox out 1.3× too easily
-/// against a physical fiber.) The state is the exit-geometry cell (b, |z|).
+/// that leave near the rim, or steep, and are trapped again. (A renewal, every later
+/// generation leaving as the tables' walks from uniform offsets do, let the re-scattered light of
+/// untilted red-fox at 0° out 1.3× too easily against a physical fiber: 0.105 per photon against
+/// 0.082; this chain gives 0.090.) The state is the exit-geometry cell (b, |z|).
 struct Generations {
     n: usize,
     half: usize,
