@@ -443,10 +443,9 @@ struct Generations {
     /// walks entering at that angle leave if they leave in that coarse bin: the walk from entry
     /// (b, z) leaves with Σ_c coarse[z][b][c] · split[z][c].
     split: Vec<Vec<Vec<f64>>>,
-    /// Per exit cell and channel: the share that gets out before scattering again, and the
-    /// share that scatters again (times the absorption of the walk it starts).
-    out: Vec<Rgb>,
-    again: Vec<Rgb>,
+    /// Per entry cell and channel: the share of the light that scatters there (entering the walk
+    /// it starts) that gets out of the fiber in the end, over every later generation.
+    eventual: Vec<Rgb>,
 }
 
 impl Generations {
@@ -462,45 +461,42 @@ impl Generations {
             split.push((0..half).map(|c| walks.reweighted(&(0..half).map(|k| if k == c { 1.0 } else { 0.0 }).collect::<Vec<_>>())).collect());
             coarse.push((0..n).map(|ib| walks.coarse_exits(centre(ib))).collect());
         }
-        let (mut out, mut again) = (vec![Rgb::ZERO; n * n], vec![Rgb::ZERO; n * n]);
-        let unit = vec![1.0; n * n];
-        let sums = exit_sums(p, profiles, &unit);
-        out.copy_from_slice(&sums.out_cells);
-        again.copy_from_slice(&sums.again_cells);
-        Self { n, half, coarse, split, out, again }
+        // Per exit cell, what one exit there lets out and sends back (a unit mass in every cell).
+        let sums = exit_sums(p, profiles, &vec![1.0; n * n]);
+        let mut generations = Self { n, half, coarse, split, eventual: Vec::new() };
+        generations.eventual = generations.solve(&sums.out_cells, &sums.again_cells);
+        generations
     }
 
-    /// What of `sent` (per exit cell and channel: light sent back to scatter) gets out in the
-    /// end, per channel, following the generations until less than 10⁻⁹ is left.
-    fn escaping(&self, mut sent: Vec<Rgb>) -> Rgb {
-        let n = self.n;
-        let mut escaped = Rgb::ZERO;
-        for _ in 0..1000 {
-            if !(sent.iter().map(|s| s.max_channel()).sum::<f64>() > 1e-9) {
+    /// G[e] = Σ_x M[e][x] (out[x] + again[x] G[x]) with M[(b, z)] = Σ_c coarse[z][b][c] split[z][c],
+    /// iterated from G = 0 (each sweep adds a generation; the iterates rise to the solution) until
+    /// no entry moves by more than 10⁻¹⁰. Solved once per material, for every entry angle.
+    fn solve(&self, out: &[Rgb], again: &[Rgb]) -> Vec<Rgb> {
+        let (n, half) = (self.n, self.half);
+        let mut g = vec![Rgb::ZERO; n * n];
+        for _ in 0..5000 {
+            // What gets out in the end of a walk entering at |z| bin iz that leaves in coarse bin c.
+            let h: Vec<Rgb> = (0..n * half)
+                .map(|k| self.split[k / half][k % half].iter().enumerate().fold(Rgb::ZERO, |acc, (x, &w)| if w > 0.0 { acc + (out[x] + again[x] * g[x]) * w } else { acc }))
+                .collect();
+            let mut change = 0.0f64;
+            for (cell, value) in g.iter_mut().enumerate() {
+                let (ib, iz) = (cell / n, cell % n);
+                let next = self.coarse[iz][ib].iter().enumerate().fold(Rgb::ZERO, |acc, (c, &w)| acc + h[iz * half + c] * w);
+                change = (0..3).fold(change, |m, ch| m.max((next.0[ch] - value.0[ch]).abs()));
+                *value = next;
+            }
+            if !(change > 1e-10) {
                 break;
             }
-            // Per entry |z| bin, the sent light by the coarse |b| bin its walks leave in.
-            let mut by_z = vec![Rgb::ZERO; n * self.half];
-            for (cell, &m) in sent.iter().enumerate() {
-                if m.max_channel() > 0.0 {
-                    let (ib, iz) = (cell / n, cell % n);
-                    for (c, &w) in self.coarse[iz][ib].iter().enumerate() {
-                        by_z[iz * self.half + c] += m * w;
-                    }
-                }
-            }
-            let mut exits = vec![Rgb::ZERO; n * n];
-            for (k, &m) in by_z.iter().enumerate() {
-                if m.max_channel() > 0.0 {
-                    for (e, &w) in exits.iter_mut().zip(&self.split[k / self.half][k % self.half]) {
-                        *e += m * w;
-                    }
-                }
-            }
-            escaped += exits.iter().zip(&self.out).fold(Rgb::ZERO, |acc, (&x, &o)| acc + x * o);
-            sent = exits.iter().zip(&self.again).map(|(&x, &a)| x * a).collect();
         }
-        escaped
+        g
+    }
+
+    /// What of `sent` (per exit cell and channel: light sent back to scatter there) gets out in
+    /// the end, per channel.
+    fn escaping(&self, sent: &[Rgb]) -> Rgb {
+        sent.iter().zip(&self.eventual).fold(Rgb::ZERO, |acc, (&s, &g)| acc + s * g)
     }
 }
 
@@ -511,7 +507,8 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, generati
     let walks = WalkExits::new(p, profiles, theta_t);
     let first_exits = walks.first_walk(p, theta_t);
     let first = exit_sums(p, profiles, &first_exits);
-    let later = generations.escaping(first_exits.iter().zip(&first.again_cells).map(|(&m, &a)| a * m).collect());
+    let sent: Vec<Rgb> = first_exits.iter().zip(&first.again_cells).map(|(&m, &a)| a * m).collect();
+    let later = generations.escaping(&sent);
     let (e, b): (Vec<f64>, Vec<f64>) = (0..3)
         .map(|c| {
             let total = first.escaped.0[c] + later.0[c];
