@@ -432,7 +432,7 @@ fn exit_sums(p: &FiberParams, profiles: &MedullaProfiles, exits: &[f64]) -> Exit
 /// that leave near the rim, or steep, and are trapped again. (A renewal, every later
 /// generation leaving as the tables' walks from uniform offsets do, let the re-scattered light of
 /// untilted red-fox at 0° out 1.3× too easily against a physical fiber: 0.105 per photon against
-/// 0.082; this chain gives 0.090.) The state is the exit-geometry cell (b, |z|).
+/// 0.082; this chain gives 0.096.) The state is the exit-geometry cell (b, |z|).
 struct Generations {
     n: usize,
     half: usize,
@@ -581,7 +581,7 @@ mod tests {
             assert!(e.exit_weight(e.exit_angle(theta), 0.5) > 0.1);
         }
         // η = 1.55 reflects everything at |z| ≥ 1/η. Of what gets out of untilted red-fox at
-        // θ_i = 0, a fifth scattered in the medulla again (the physical fiber: 0.203 in green,
+        // θ_i = 0, 0.23 scattered in the medulla again (the physical fiber: 0.203 in green,
         // `simulator/examples/exit_oracle.rs`), and of lossless red-fox 0.42 (physical 0.422).
         let p = FiberParams::preset("red-fox").unwrap();
         let e = EscapeFactor::new(&p, embedded());
