@@ -20,6 +20,14 @@ pub fn cos_outside(cos_in: f64, eta: f64) -> f64 {
     if sin2_out >= 1.0 { 0.0 } else { safe_sqrt(1.0 - sin2_out) }
 }
 
+/// The projected (Bravais) index of a cylinder of index `eta` for light at sin θ = `sin_o`, cos θ =
+/// `cos_o` to its normal plane outside: η′ = √(η² − sin²θ) / cos θ, the index Snell's law takes in
+/// the normal plane. cos θ is bounded away from zero only to keep the division finite (θ = ±π/2
+/// gives η′ → ∞, so h′ = h / η′ → 0, the right limit).
+pub fn projected_index(eta: f64, sin_o: f64, cos_o: f64) -> f64 {
+    safe_sqrt(eta * eta - sin_o * sin_o) / cos_o.max(1e-12)
+}
+
 /// Unpolarised dielectric Fresnel reflectance split into its (s, p) parts for light arriving at
 /// `cos_i` ∈ [0, 1] from outside a medium of relative index `eta` > 1.
 pub fn fresnel_sp(cos_i: f64, eta: f64) -> (f64, f64) {

@@ -137,6 +137,12 @@ impl ProfileGrid {
     pub fn cn_impact_shape(&self) -> (usize, usize, usize, usize) {
         (self.n_sigma, self.n_h, self.n_g, self.n_phi * self.n_impact)
     }
+    /// The |b| bin (of n_impact / 2, from b = 0 outward) of the azimuthal table's signed impact bin
+    /// `signed`, and whether b < 0 there (the ray circulates clockwise).
+    pub fn folded_impact(&self, signed: usize) -> (usize, bool) {
+        let half = self.n_impact / 2;
+        if signed >= half { (signed - half, false) } else { (half - 1 - signed, true) }
+    }
     /// Shape of each longitudinal table: [σ, g, θ_in, sin θ_out].
     pub fn cm_shape(&self) -> (usize, usize, usize, usize) {
         (self.n_sigma, self.n_g, self.n_theta_in, self.n_theta_out)

@@ -26,7 +26,7 @@
 //! light that is sent back through the walks it starts gives the later generations' latitudes
 //! ([`EscapeFactor::later_bins`]).
 
-use crate::fresnel::{cos_outside, cuticle_reflectance};
+use crate::fresnel::{cos_outside, cuticle_reflectance, projected_index};
 use crate::math::safe_sqrt;
 use crate::medulla::MedullaProfiles;
 use crate::{FiberParams, Rgb};
@@ -73,9 +73,10 @@ impl EscapeFactor {
         let count = ((largest / step).ceil() as usize + 1).clamp(2, grid.n_theta_in);
         let (mut values, mut rescattered, mut exit_weights, mut later) = (vec![], vec![], vec![], vec![]);
         let kernel = ReentryKernel::new(p, profiles);
-        let generations = Generations::new(p, profiles);
+        let rates = CellRates::new(p, profiles);
+        let generations = Generations::new(p, profiles, &rates);
         for j in 0..count {
-            let at = escape_at(p, profiles, grid.theta_in(j), &generations);
+            let at = escape_at(p, profiles, grid.theta_in(j), &rates, &generations);
             later.extend(kernel.later_generations(p, profiles, grid.theta_in(j), &at));
             values.push(at.escape);
             rescattered.push(at.rescattered);
@@ -265,16 +266,14 @@ struct WalkExits {
     by_offset: Vec<Vec<f64>>,
     /// The tables' exit geometry at θ_t (offsets uniform over the medulla), b-major.
     table: Vec<f64>,
+    /// Its mass per b bin, and per coarse (`cn_impact`) |b| bin.
+    rows: Vec<f64>,
+    per_coarse: Vec<f64>,
     n: usize,
     half: usize,
 }
 
 impl WalkExits {
-    fn new(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64) -> Self {
-        // The azimuthal table is read at the projected optical radius, as the model's lookups are.
-        Self::at(p, profiles, theta_t, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6))
-    }
-
     /// At entry angle `theta_e` with the azimuthal table read at optical radius `sigma`.
     fn at(p: &FiberParams, profiles: &MedullaProfiles, theta_e: f64, sigma: f64) -> Self {
         let grid = profiles.grid();
@@ -286,13 +285,20 @@ impl WalkExits {
                 let mut out = vec![0.0; half];
                 for bs in 0..grid.n_impact {
                     let m: f64 = (0..grid.n_phi).map(|q| joint[q * grid.n_impact + bs]).sum();
-                    out[if bs >= half { bs - half } else { half - 1 - bs }] += m;
+                    out[grid.folded_impact(bs).0] += m;
                 }
                 out
             })
             .collect();
         let table = profiles.exit_distribution(p.sigma_ms * p.kappa, p.g, theta_e);
-        Self { by_offset, table, n: grid.n_exit, half }
+        let n = grid.n_exit;
+        let rows: Vec<f64> = table.chunks_exact(n).map(|r| r.iter().sum()).collect();
+        let mut walks = Self { by_offset, table, rows, per_coarse: vec![0.0; half], n, half };
+        for ib in 0..n {
+            let c = walks.coarse(ib);
+            walks.per_coarse[c] += walks.rows[ib];
+        }
+        walks
     }
 
     /// The tables' exit geometry with its |b| distribution replaced by `coarse` (over the
@@ -324,14 +330,11 @@ impl WalkExits {
     /// A |b| distribution over the coarse bins spread onto the exit-geometry bins as the tables'
     /// exits are spread within each coarse bin (per b bin, the tables' mass share in its coarse bin).
     fn fine(&self, coarse: &[f64]) -> Vec<f64> {
-        let rows: Vec<f64> = self.table.chunks_exact(self.n).map(|r| r.iter().sum()).collect();
-        let mut per_coarse = vec![0.0; self.half];
-        rows.iter().enumerate().for_each(|(ib, &m)| per_coarse[self.coarse(ib)] += m);
         let total: f64 = coarse.iter().sum();
         (0..self.n)
             .map(|ib| {
                 let c = self.coarse(ib);
-                if per_coarse[c] > 0.0 && total > 0.0 { coarse[c] / total * rows[ib] / per_coarse[c] } else { 0.0 }
+                if self.per_coarse[c] > 0.0 && total > 0.0 { coarse[c] / total * self.rows[ib] / self.per_coarse[c] } else { 0.0 }
             })
             .collect()
     }
@@ -346,7 +349,7 @@ impl WalkExits {
     fn first_walk(&self, p: &FiberParams, theta_t: f64) -> Vec<f64> {
         const OFFSETS: usize = 32;
         let sin_o = p.eta * theta_t.sin();
-        let eta_p = safe_sqrt(p.eta * p.eta - sin_o * sin_o) / safe_sqrt(1.0 - sin_o * sin_o).max(1e-9);
+        let eta_p = projected_index(p.eta, sin_o, safe_sqrt(1.0 - sin_o * sin_o));
         let reach = (1.0 / (eta_p * p.kappa)).min(1.0);
         let sigma = p.sigma_ms * p.kappa / theta_t.cos().max(1e-6);
         let mut coarse = vec![0.0; self.half];
@@ -359,66 +362,75 @@ impl WalkExits {
     }
 }
 
+/// Per exit cell (b-major: b the projected impact parameter, z the |axial cosine|, at the bin
+/// centres) and channel, what one exit there lets out of the fiber before it scatters again, and
+/// what it sends back to scatter in the medulla (times the absorption of the walk it starts):
+/// the round trips of every cell, once per material.
+struct CellRates {
+    n: usize,
+    out: Vec<Rgb>,
+    again: Vec<Rgb>,
+}
+
+impl CellRates {
+    fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
+        let kappa = p.kappa;
+        let slice = profiles.slice(p.sigma_ms * kappa, p.g);
+        let n = profiles.grid().n_exit;
+        let mut rates = Self { n, out: vec![Rgb::ZERO; n * n], again: vec![Rgb::ZERO; n * n] };
+        for ib in 0..n {
+            // Bin centre b (in medulla radii); a re-scattered walk entering at offset b is
+            // absorbed as the tables say.
+            let b = (ib as f64 + 0.5) / n as f64;
+            let walk = profiles.transmission_in(&slice, b, p.sigma_ma * kappa);
+            for iz in 0..n {
+                let z = (iz as f64 + 0.5) / n as f64;
+                let RoundTrip { reflectance: r, cortex: a_c, through, scatter } = RoundTrip::new(p, b, z);
+                let cell = ib * n + iz;
+                for c in 0..3 {
+                    let a = a_c.0[c];
+                    // Boundary hit to boundary hit: back through the cortex, the medulla
+                    // unscattered and the cortex again; or scattered in the medulla on the way.
+                    let d = 1.0 - r * a * a * through;
+                    if !(d > 0.0) {
+                        continue; // guided for ever (total internal reflection, nothing to scatter it)
+                    }
+                    rates.out[cell].0[c] = a * (1.0 - r) / d;
+                    rates.again[cell].0[c] = a * r * a * scatter * walk / d;
+                }
+            }
+        }
+        rates
+    }
+}
+
 /// What one exit distribution gives when followed through the round trips: per channel the
 /// share that gets out before scattering again (A) and the share that scatters again (B, times
-/// the absorption of the walk it starts), per |z| bin the mass, its part that gets out at once
-/// and its part that scatters again (channel means), and per cell and channel the shares that
-/// get out and that scatter again per exit there.
+/// the absorption of the walk it starts), and per |z| bin the mass, its part that gets out at once
+/// and its part that scatters again (channel means).
 struct ExitSums {
     escaped: Rgb,
     rescattered: Rgb,
     mass_z: Vec<f64>,
     out_z: Vec<f64>,
     again_z: Vec<f64>,
-    /// Per cell (b-major) and channel, the share of one exit there that gets out before
-    /// scattering again, and that scatters again (times its walk's absorption).
-    out_cells: Vec<Rgb>,
-    again_cells: Vec<Rgb>,
 }
 
-fn exit_sums(p: &FiberParams, profiles: &MedullaProfiles, exits: &[f64]) -> ExitSums {
-    let kappa = p.kappa;
-    let slice = profiles.slice(p.sigma_ms * kappa, p.g);
-    let n = profiles.grid().n_exit;
-    let mut sums = ExitSums {
-        escaped: Rgb::ZERO,
-        rescattered: Rgb::ZERO,
-        mass_z: vec![0.0; n],
-        out_z: vec![0.0; n],
-        again_z: vec![0.0; n],
-        out_cells: vec![Rgb::ZERO; n * n],
-        again_cells: vec![Rgb::ZERO; n * n],
-    };
-    for (ib, row) in exits.chunks_exact(n).enumerate() {
-        // Bin centre b (in medulla radii); a re-scattered walk entering at offset b is absorbed
-        // as the tables say.
-        let b = (ib as f64 + 0.5) / n as f64;
-        let walk = profiles.transmission_in(&slice, b, p.sigma_ma * kappa);
-        for (iz, &mass) in row.iter().enumerate() {
-            if mass <= 0.0 {
-                continue;
-            }
-            // Bin centre of the axial cosine z.
-            let z = (iz as f64 + 0.5) / n as f64;
-            let RoundTrip { reflectance: r, cortex: a_c, through, scatter } = RoundTrip::new(p, b, z);
-            sums.mass_z[iz] += mass;
-            let cell = ib * n + iz;
-            for c in 0..3 {
-                let a = a_c.0[c];
-                // Boundary hit to boundary hit: back through the cortex, the medulla unscattered
-                // and the cortex again; or scattered in the medulla on the way.
-                let d = 1.0 - r * a * a * through;
-                if !(d > 0.0) {
-                    continue; // guided for ever (total internal reflection, nothing to scatter it)
-                }
-                let (out, again) = (a * (1.0 - r) / d, a * r * a * scatter * walk / d);
-                sums.escaped.0[c] += mass * out;
-                sums.out_z[iz] += mass * out / 3.0;
-                sums.out_cells[cell].0[c] = out;
-                sums.rescattered.0[c] += mass * again;
-                sums.again_z[iz] += mass * again / 3.0;
-                sums.again_cells[cell].0[c] = again;
-            }
+fn exit_sums(rates: &CellRates, exits: &[f64]) -> ExitSums {
+    let n = rates.n;
+    let mut sums = ExitSums { escaped: Rgb::ZERO, rescattered: Rgb::ZERO, mass_z: vec![0.0; n], out_z: vec![0.0; n], again_z: vec![0.0; n] };
+    for (cell, &mass) in exits.iter().enumerate() {
+        if mass <= 0.0 {
+            continue;
+        }
+        let iz = cell % n;
+        sums.mass_z[iz] += mass;
+        for c in 0..3 {
+            let (out, again) = (rates.out[cell].0[c], rates.again[cell].0[c]);
+            sums.escaped.0[c] += mass * out;
+            sums.out_z[iz] += mass * out / 3.0;
+            sums.rescattered.0[c] += mass * again;
+            sums.again_z[iz] += mass * again / 3.0;
         }
     }
     sums
@@ -449,7 +461,7 @@ struct Generations {
 }
 
 impl Generations {
-    fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
+    fn new(p: &FiberParams, profiles: &MedullaProfiles, rates: &CellRates) -> Self {
         let n = profiles.grid().n_exit;
         let centre = |i: usize| (i as f64 + 0.5) / n as f64;
         let half = profiles.grid().n_impact / 2;
@@ -461,10 +473,8 @@ impl Generations {
             split.push((0..half).map(|c| walks.reweighted(&(0..half).map(|k| if k == c { 1.0 } else { 0.0 }).collect::<Vec<_>>())).collect());
             coarse.push((0..n).map(|ib| walks.coarse_exits(centre(ib))).collect());
         }
-        // Per exit cell, what one exit there lets out and sends back (a unit mass in every cell).
-        let sums = exit_sums(p, profiles, &vec![1.0; n * n]);
         let mut generations = Self { n, half, coarse, split, eventual: Vec::new() };
-        generations.eventual = generations.solve(&sums.out_cells, &sums.again_cells);
+        generations.eventual = generations.solve(&rates.out, &rates.again);
         generations
     }
 
@@ -503,11 +513,12 @@ impl Generations {
 /// E, the share of the escaping light that scattered again (B), and the per-latitude escape
 /// weights, for light that entered the medulla at angle θ_t inside the fiber: the first walk
 /// leaves with [`WalkExits::first_walk`], and what it sends back follows [`Generations`].
-fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, generations: &Generations) -> EscapeAt {
-    let walks = WalkExits::new(p, profiles, theta_t);
+fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, rates: &CellRates, generations: &Generations) -> EscapeAt {
+    // The azimuthal table is read at the projected optical radius, as the model's lookups are.
+    let walks = WalkExits::at(p, profiles, theta_t, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6));
     let first_exits = walks.first_walk(p, theta_t);
-    let first = exit_sums(p, profiles, &first_exits);
-    let sent: Vec<Rgb> = first_exits.iter().zip(&first.again_cells).map(|(&m, &a)| a * m).collect();
+    let first = exit_sums(rates, &first_exits);
+    let sent: Vec<Rgb> = first_exits.iter().zip(&rates.again).map(|(&m, &a)| a * m).collect();
     let later = generations.escaping(&sent);
     let (e, b): (Vec<f64>, Vec<f64>) = (0..3)
         .map(|c| {

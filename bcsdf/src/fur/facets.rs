@@ -142,7 +142,7 @@ mod tests {
             let p = FiberParams { alpha: 0.0, ..FiberParams::preset(name).unwrap() };
             for theta in [-1.55f64, -1.0, -0.3, 0.0, 0.4, 1.2, 1.5] {
                 let (s, c) = theta.sin_cos();
-                let eta_p = safe_sqrt(p.eta * p.eta - s * s) / c;
+                let eta_p = crate::fresnel::projected_index(p.eta, s, c);
                 for h in [-0.999, -0.7, -0.2, 0.0, 0.35, 0.8, 0.995] {
                     let path = follow(&p, s, c, h);
                     let (gi, gt) = (safe_asin(h), safe_asin(h / eta_p));

@@ -22,7 +22,7 @@
 
 use super::escape::{ExitAngle, RoundTrip};
 use crate::math::{PI, TAU, safe_sqrt};
-use crate::medulla::{Lerp, MedullaProfiles, periodic_segment_cdf, sample_between_centres};
+use crate::medulla::{Lerp, MedullaProfiles, ProfileGrid, periodic_segment_cdf, sample_between_centres};
 use crate::sampling::choose;
 use crate::FiberParams;
 
@@ -123,13 +123,14 @@ fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half
 
 /// The joint (φ, signed b) of one cell turned by the kernel: bin probabilities over φ, or the
 /// joint's marginal where nothing gets out (then the part is never weighted).
-fn turned(joint: &[f64], kernel: &[Vec<f64>], n_phi: usize, n_impact: usize) -> Vec<f64> {
-    let half = n_impact / 2;
+fn turned(grid: &ProfileGrid, joint: &[f64], kernel: &[Vec<f64>]) -> Vec<f64> {
+    let (n_phi, n_impact) = (grid.n_phi, grid.n_impact);
     let mut out = vec![0.0; n_phi];
     let mut column = vec![0.0; n_phi];
     for bs in 0..n_impact {
-        // Bins below the middle have b < 0: clockwise, the turn subtracts.
-        let (row, clockwise) = if bs >= half { (&kernel[bs - half], false) } else { (&kernel[half - 1 - bs], true) };
+        // Bins with b < 0 circulate clockwise: the turn subtracts.
+        let (bin, clockwise) = grid.folded_impact(bs);
+        let row = &kernel[bin];
         column.iter_mut().enumerate().for_each(|(k, c)| *c = joint[k * n_impact + bs]);
         if column.iter().all(|&m| m == 0.0) {
             continue;
@@ -169,7 +170,7 @@ impl TurnedProfiles {
             let kernel = turn_kernel(p, &exits, n_exit, n_phi, n_impact / 2);
             let slice = profiles.slice(p.sigma_ms * p.kappa / theta_t.cos().max(1e-6), p.g);
             for h in 0..n_h {
-                let profile = turned(&profiles.blended_impact(&slice, h), &kernel, n_phi, n_impact);
+                let profile = turned(grid, &profiles.blended_impact(&slice, h), &kernel);
                 cdf.extend(periodic_segment_cdf(&profile));
                 values.extend(profile);
             }
@@ -322,10 +323,10 @@ mod tests {
         // A joint with all its light at φ bin 40 and b > 0, against the same at b < 0: mirror images.
         let mut joint = vec![0.0; n_phi * n_impact];
         joint[40 * n_impact + n_impact - 2] = 1.0;
-        let plus = turned(&joint, &kernel, n_phi, n_impact);
+        let plus = turned(grid, &joint, &kernel);
         let mut joint = vec![0.0; n_phi * n_impact];
         joint[40 * n_impact + 1] = 1.0;
-        let minus = turned(&joint, &kernel, n_phi, n_impact);
+        let minus = turned(grid, &joint, &kernel);
         for d in 0..n_phi {
             let (a, b) = (plus[(40 + d) % n_phi], minus[(40 + n_phi - d) % n_phi]);
             assert!((a - b).abs() < 1e-12, "offset {d}: {a} against {b}");

@@ -16,7 +16,7 @@
 //! every sample weight `eval/pdf` is exactly 1.
 
 use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
-use crate::fresnel::cuticle_reflectance;
+use crate::fresnel::{cuticle_reflectance, projected_index};
 use super::longitudinal_terms::{LongitudinalShape, LongitudinalTerms};
 use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
 use crate::medulla::MedullaProfiles;
@@ -226,9 +226,7 @@ impl Quadrature {
     fn projection(&self, sin_o: f64, cos_o: f64) -> Projection {
         let p = &self.params;
         let eta = p.eta;
-        // Virtual index for the projection into the normal plane; cos θ is bounded away from zero
-        // only to keep the division finite (θ = ±π/2 gives h' → 0, the right limit).
-        let eta_p = safe_sqrt(eta * eta - sin_o * sin_o) / cos_o.max(1e-12);
+        let eta_p = projected_index(eta, sin_o, cos_o);
         let sin_t = sin_o / eta;
         let cos_t = safe_sqrt(1.0 - sin_t * sin_t);
         let theta_t = sin_t.clamp(-1.0, 1.0).asin();
