@@ -22,11 +22,17 @@
 //! - **mean path** `path[σ][h][g]`: mean path length after the first scattering event (radii);
 //!   since version 2 the model absorbs with the `absorption` table instead, and this one stays as
 //!   a summary of the walks (the re-simulation test checks it).
-//! - **absorption** `absorption[σ][h][g][s]`: the mean of e^{−s L} over the walks of the
-//!   azimuthal cells, L their path after the first scattering (medulla radii), at n_absorption
-//!   values of s = σ_m,a κ uniform in ln(1 + s) over [0, absorption_max]: the share of the scattered
-//!   light an absorbing medulla lets out, exactly, where e^{−s·mean path} underestimates it
-//!   (Jensen; 2.2× at σ_m,a = 2 against a physical fiber). Read log-linearly in s.
+//! - **absorption** `absorption[σ][h][g][s]`: the share of the scattered light an absorbing
+//!   medulla lets out, given the first flight's absorption: Σ e^{−s (x + L)} / Σ e^{−s x} over the
+//!   walks of the azimuthal cells, x the first flight (entry to the first scattering) and L the
+//!   path after it (medulla radii), at n_absorption values of s = σ_m,a κ uniform in ln(1 + s) over
+//!   [0, absorption_max]. The model's chance of scattering, σ_s/σ_t (1 − e^{−σ_t ℓ}), already
+//!   absorbs the first flight; what it leaves out is that a walk scattering early (which goes on
+//!   forward through the whole medulla) is longer, so the two are not independent (the mean of
+//!   e^{−s L} alone was 1.4 % too bright at dark's medulla; since version 4). The mean over the
+//!   walks, not e^{−s·mean path}, which underestimates it (Jensen; 2.2× at σ_m,a = 2 against a
+//!   physical fiber). Read log-linearly in s; 32 nodes keep that reading's own error (ln T is
+//!   convex in s) below 0.2 % where 12 gave 1.3 %.
 //! - **exit geometry** `exit[σ][g][θ][b, |z|]`: probability of the bin of the exiting ray's
 //!   projected impact parameter b (its distance from the axis in the cross-section, in medulla
 //!   radii) and of its axial direction cosine |z|, n_exit × n_exit bins uniform over [0, 1]², from
@@ -52,7 +58,7 @@ use thiserror::Error;
 /// Format identifier stored in the file's metadata.
 pub const FORMAT: &str = "furlod-medulla-profiles";
 /// Bumped whenever the layout or the meaning of a table changes.
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 
 /// The embedded tables (`data/medulla_profiles.safetensors`).
 pub static EMBEDDED_BYTES: &[u8] = include_bytes!("../../data/medulla_profiles.safetensors");
@@ -109,7 +115,7 @@ impl ProfileGrid {
         n_theta_out: 32,
         n_exit: 16,
         n_impact: 8,
-        n_absorption: 12,
+        n_absorption: 32,
         absorption_max: 16.0,
     };
 
@@ -478,7 +484,7 @@ impl MedullaProfiles {
         let version = md.get("version").ok_or(ProfileError::MissingMetadata("version"))?;
         if version.parse::<u32>().ok() != Some(VERSION) {
             return Err(ProfileError::Invalid(format!(
-                "version is `{version}`, this build reads version {VERSION} (version 3 split the azimuthal table by the exit impact parameter, version 2 added the exit-geometry and absorption tables); \
+                "version is `{version}`, this build reads version {VERSION} (version 4 weighted the absorption table by the first flight's absorption, version 3 split the azimuthal table by the exit impact parameter, version 2 added the exit-geometry and absorption tables); \
                  regenerate with `cargo run --release -p simulator -- medulla` (data/README.md has the shipped command)"
             )));
         }

@@ -9,7 +9,11 @@
 //!     cargo run --release -p simulator --example exit_oracle -- PRESET THETA_DEG [FIBER_OVERRIDES]
 //!
 //! The fiber must be untilted (`alpha=0` among the overrides). Green channel, 2²¹ photons per
-//! side, marginals on 32 sin θ and 36 φ bins.
+//! side, marginals on 32 sin θ and 36 φ bins. With `ORACLE_DETAIL=1` it also prints, per |h| bin
+//! of the entry offset, TT^s and TRT^s of the physical fiber against the model's, and, per |b|
+//! and |z| bin of where the scattered light first meets the boundary, the physical fiber's
+//! arrival marginals and the share of it that gets out ("The escape by entry offset, the walks'
+//! absorption and the tilted boundary").
 
 use bcsdf::math::{PI, TAU, wrap_angle};
 use bcsdf::sampling::Rng;
@@ -58,17 +62,42 @@ fn main() -> anyhow::Result<()> {
     let scattered = |l: Lobe| matches!(l, Lobe::TTs | Lobe::TRTs);
 
     let mut physical = Marginals::new();
+    const NH: usize = 16;
+    let (mut by_h, mut count_h) = (vec![[0.0f64; 2]; NH], vec![0.0f64; NH]);
     let mut rng = Rng::for_stream(5, 0);
     for _ in 0..photons {
         let h = 2.0 * rng.uniform() - 1.0;
+        let k = ((h.abs() * NH as f64) as usize).min(NH - 1);
+        count_h[k] += 1.0;
         if let Outcome::Exit(e) = trace(&p, Boundary::Cuticle, theta_i, h, &mut rng, &mut fixups) {
             if scattered(e.lobe) {
                 physical.add(e.dir, e.weight.0[GREEN]);
+                by_h[k][if e.lobe == Lobe::TTs { 0 } else { 1 }] += e.weight.0[GREEN];
             }
         }
     }
+    if std::env::var_os("ORACLE_DETAIL").is_some() {
+        let model = bcsdf::FurBcsdf::new(p);
+        let wo = Vec3::new(-theta_i.sin(), 0.0, theta_i.cos());
+        let (mut pm, mut mm) = ([0.0; 2], [0.0; 2]);
+        for k in 0..NH {
+            let m: [f64; 2] = (0..8).fold([0.0; 2], |acc, j| {
+                let e = model.energies_at(wo, (k as f64 + (j as f64 + 0.5) / 8.0) / NH as f64);
+                [acc[0] + e[3].0[GREEN] / 8.0, acc[1] + e[4].0[GREEN] / 8.0]
+            });
+            let ph = [by_h[k][0] / count_h[k], by_h[k][1] / count_h[k]];
+            (0..2).for_each(|i| { pm[i] += ph[i] / NH as f64; mm[i] += m[i] / NH as f64; });
+            println!("|h| bin {k:2}: TT^s physical {:.4} model {:.4} ({:+.1} %), TRT^s physical {:.4} model {:.4}", ph[0], m[0], (m[0] / ph[0] - 1.0) * 100.0, ph[1], m[1]);
+        }
+        println!("mean: TT^s physical {:.4} model {:.4}, TRT^s physical {:.4} model {:.4}", pm[0], mm[0], pm[1], mm[1]);
+    }
     let (mut unrefracted, mut exact) = (Marginals::new(), Marginals::new());
     let (mut first, mut again) = (0.0, 0.0);
+    // Diagnostic: per (|b|, |z|) cell of the first exit (b the projected impact parameter in medulla
+    // radii), the arrival weight at the boundary and what of it leaves.
+    const NB: usize = 16;
+    let mut arrival = vec![0.0; NB * NB];
+    let mut leaving = vec![0.0; NB * NB];
     let mut rng = Rng::for_stream(6, 0);
     for _ in 0..photons {
         let h = 2.0 * rng.uniform() - 1.0;
@@ -78,7 +107,23 @@ fn main() -> anyhow::Result<()> {
         }
         unrefracted.add(e.dir, e.weight.0[GREEN]);
         first += e.weight.0[GREEN];
-        again += follow_exit(&p, &e, |d, w| exact.add(d, w.0[GREEN])).0[GREEN];
+        let planar = (e.dir.y * e.dir.y + e.dir.z * e.dir.z).sqrt().max(1e-12);
+        let b = ((e.pos.y * e.dir.z - e.pos.z * e.dir.y).abs() / planar / p.kappa).min(0.999999);
+        let cell = ((b * NB as f64) as usize).min(NB - 1) * NB + ((e.dir.x.abs() * NB as f64) as usize).min(NB - 1);
+        arrival[cell] += e.weight.0[GREEN];
+        let mut out = 0.0;
+        again += follow_exit(&p, &e, |d, w| { out += w.0[GREEN]; exact.add(d, w.0[GREEN]) }).0[GREEN];
+        leaving[cell] += out;
+    }
+    if std::env::var_os("ORACLE_DETAIL").is_some() {
+        let tot: f64 = arrival.iter().sum();
+        let bm: Vec<String> = (0..NB).map(|ib| format!("{:.4}", arrival[ib * NB..(ib + 1) * NB].iter().sum::<f64>() / tot)).collect();
+        let zm: Vec<String> = (0..NB).map(|iz| format!("{:.4}", (0..NB).map(|ib| arrival[ib * NB + iz]).sum::<f64>() / tot)).collect();
+        let rb: Vec<String> = (0..NB).map(|ib| { let a: f64 = arrival[ib * NB..(ib + 1) * NB].iter().sum(); let l: f64 = leaving[ib * NB..(ib + 1) * NB].iter().sum(); format!("{:.3}", if a > 0.0 { l / a } else { 0.0 }) }).collect();
+        println!("arrival b marginal: {}", bm.join(" "));
+        println!("arrival z marginal: {}", zm.join(" "));
+        println!("leaving/arrival by b: {}", rb.join(" "));
+        println!("leaving/arrival total: {:.4}", leaving.iter().sum::<f64>() / tot);
     }
     // Re-scattered light spread uniformly in φ instead: the share B of what leaves.
     let b = again / first;

@@ -28,6 +28,8 @@ pub struct Exit {
     pub pos: Vec3,
     /// Path length after the first scattering event.
     pub path: f64,
+    /// Length of the first flight, from entry to the first scattering event.
+    pub first: f64,
     pub events: u32,
 }
 
@@ -69,7 +71,8 @@ pub fn walk(sigma: f64, g: f64, h: f64, theta_e: f64, rng: &mut Rng) -> Option<E
     let chord = distance_to_wall(p, d);
     let u = rng.uniform();
     let t = if sigma * chord < 1e-8 { u * chord } else { -(-u * -(-sigma * chord).exp_m1()).ln_1p() / sigma };
-    p += d * t.min(chord);
+    let first = t.min(chord);
+    p += d * first;
     let mut path = 0.0;
     let mut events = 0;
     loop {
@@ -82,7 +85,7 @@ pub fn walk(sigma: f64, g: f64, h: f64, theta_e: f64, rng: &mut Rng) -> Option<E
         let free = if sigma > 0.0 { -(1.0 - rng.uniform()).ln() / sigma } else { f64::INFINITY };
         if free >= wall {
             path += wall;
-            return Some(Exit { dir: d, pos: p + d * wall, path, events });
+            return Some(Exit { dir: d, pos: p + d * wall, path, first, events });
         }
         p += d * free;
         path += free;
@@ -150,6 +153,7 @@ pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u
     let (mut path, mut kept) = (0.0, 0u64);
     let exponents: Vec<f64> = (0..grid.n_absorption).map(|j| grid.absorption(j)).collect();
     let mut transmitted = vec![0.0; grid.n_absorption];
+    let mut first_flight = vec![0.0; grid.n_absorption];
     for _ in 0..paths {
         if let Some(e) = walk(sigma, gv, hv, 0.0, &mut rng) {
             let x = (exit_azimuth(e.dir) + PI) / TAU * grid.n_phi as f64;
@@ -159,11 +163,17 @@ pub fn azimuthal_cell(grid: &ProfileGrid, s: usize, h: usize, g: usize, paths: u
             by_impact[k * grid.n_impact + (b as usize).min(grid.n_impact - 1)] += 1.0;
             path += e.path;
             kept += 1;
-            transmitted.iter_mut().zip(&exponents).for_each(|(t, s)| *t += (-s * e.path).exp());
+            // The first flight's own absorption weights the walk (numerator) and is divided out
+            // (denominator): walks whose first scattering comes early, which scatter forward
+            // through the whole medulla, then count as much as an absorbing medulla lets them.
+            transmitted.iter_mut().zip(first_flight.iter_mut()).zip(&exponents).for_each(|((t, f), s)| {
+                *t += (-s * (e.first + e.path)).exp();
+                *f += (-s * e.first).exp();
+            });
         }
     }
     let mean = |x: f64| if kept > 0 { x / kept as f64 } else { 0.0 };
-    let transmission = transmitted.iter().map(|&t| if kept > 0 { t / kept as f64 } else { 1.0 }).collect();
+    let transmission = transmitted.iter().zip(&first_flight).map(|(&t, &f)| if f > 0.0 { t / f } else { 1.0 }).collect();
     let per_path = |h: &[f64]| h.iter().map(|c| c / paths as f64).collect();
     AzimuthalCell { hist: per_path(&hist), by_impact: per_path(&by_impact), path: mean(path), transmission }
 }

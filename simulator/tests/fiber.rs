@@ -2,25 +2,29 @@
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
 //! Tolerances come from measurements at these settings (three seed sets, `red-fox`, 2026-12-24, the
-//! model with the first walk turned by the boundary and its generations followed through the
-//! walks they start, `docs/single-fiber-model.md`, "The first walk turned"): the relative L2 error
-//! was 0.081–0.085 at θ_i = 0° and 0.076–0.077 at 30°, with a Monte Carlo noise of 0.046–0.050
-//! (with the scattered light's way out alone, escape-weighted refracted latitudes and the share
-//! that scattered again uniform in φ: 0.095–0.096 and 0.076–0.079; with the way out's first
-//! version, which let the light that scattered again leave at the first walk's latitudes:
-//! 0.086–0.088 and 0.087–0.089; before the way out, with the tilted scales:
-//! 0.132–0.134 and 0.137–0.144; with the untilted Fresnel factors, 2026-12-22: 0.129–0.132 and
-//! 0.164–0.172; before the escape factor, when scattered light left at its first boundary hit:
-//! 0.387–0.391 and 0.442–0.446; `docs/single-fiber-model.md`, "Checked against a physical
-//! fiber"). The seeds are fixed, so each run is deterministic; the bounds, 0.092 and 0.085, leave
-//! about twice the spread over seeds for changes to the simulator's random streams, and the one
-//! at 0° fails the model as it was before the first walk was turned.
+//! model whose escape follows the tilted boundary reflection by reflection, depends on the entry
+//! offset, and reads the medulla tables of version 4, with the exit weights per sign of z and the
+//! exit facet's latitude shift, `docs/single-fiber-model.md`, "The escape by entry offset, the
+//! walks' absorption and the tilted boundary"): the relative L2 error was 0.078–0.082 at θ_i = 0°
+//! and 0.065–0.068 at 30°, with a Monte Carlo noise of 0.046–0.050 (with
+//! the first walk turned by the boundary and its generations followed through the walks they
+//! start, before those three: 0.081–0.085 and 0.076–0.077; with the scattered light's way out
+//! alone, escape-weighted refracted latitudes and the share that scattered again uniform in φ:
+//! 0.095–0.096 and 0.076–0.079; with the way out's first version, which let the light that
+//! scattered again leave at the first walk's latitudes: 0.086–0.088 and 0.087–0.089; before the
+//! way out, with the tilted scales: 0.132–0.134 and 0.137–0.144; with the untilted Fresnel
+//! factors, 2026-12-22: 0.129–0.132 and 0.164–0.172; before the escape factor, when scattered
+//! light left at its first boundary hit: 0.387–0.391 and 0.442–0.446; `docs/single-fiber-model.md`,
+//! "Checked against a physical fiber"). The seeds are fixed, so each run is deterministic; the
+//! bounds, 0.088 and 0.075, leave about twice the spread over seeds for changes to the
+//! simulator's random streams, and the one at 30° fails the model as it was before the escape
+//! followed the tilt.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, the bound on the relative L2 error).
-const CASES: [(f64, f64); 2] = [(0.0, 0.092), (std::f64::consts::FRAC_PI_6, 0.085)];
+const CASES: [(f64, f64); 2] = [(0.0, 0.088), (std::f64::consts::FRAC_PI_6, 0.075)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
@@ -34,18 +38,18 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
         let g = 1; // green channel
         assert!(c.noise.0[g] > 0.02 && c.noise.0[g] < 0.08, "θ {theta}: noise {}", c.noise.0[g]);
         assert!(c.rel_l2.0[g] <= bound, "θ {theta}: rel-L2 {} > {bound}", c.rel_l2.0[g]);
-        // Total energy: the model is 2.2–2.4 % (0°) and 3.6–4.0 % (30°) above the simulation
-        // (1.2–1.6 % before the first walk's exits were reweighted to the offsets light enters
-        // the medulla at; 31.5 % and 31.8 % before the escape factor); allow 5 %. Untilted, at
-        // 2²¹ photons, it is 1.6 % at 0° and 1.4 % at ±60°: the rest at +30° is how the model's
-        // scattered lobes answer the scales' tilt ("The first walk turned").
+        // Total energy: the model is 0.0–0.3 % (0°) and 0.5–0.8 % (30°) above the simulation
+        // (2.2–2.4 % and 3.6–4.0 % before the escape followed the tilted boundary, depended on
+        // the entry offset and read the walks' absorption given their first flight; 31.5 % and
+        // 31.8 % before the escape factor); the issue's 2 %.
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
-        assert!((0.97..=1.05).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
-        // The scattered lobe itself, where the escape factor acts: 2.7–2.8 % (0°) and 4.4–4.5 %
-        // (30°) apart at these settings; 5 % plus 4 binomial standard errors.
+        assert!((0.98..=1.02).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
+        // The scattered lobe itself, where the escape factor acts: 0.2–0.3 % (0°) and 0.7–0.9 %
+        // (30°) apart at these settings (2.7–2.8 % and 4.4–4.5 % before); 2 % plus 4 binomial
+        // standard errors.
         let (s_sim, s_model) = (c.lobes_sim[Lobe::TTs as usize].0[g], c.lobes_model[Lobe::TTs as usize].0[g]);
         let se = (s_sim * (1.0 - s_sim) / s.photons as f64).sqrt();
-        assert!((s_sim - s_model).abs() <= 0.05 * s_model + 4.0 * se, "θ {theta}: TT^s {s_sim} vs {s_model}");
+        assert!((s_sim - s_model).abs() <= 0.02 * s_model + 4.0 * se, "θ {theta}: TT^s {s_sim} vs {s_model}");
         // R is the part both describe the same way: 0.4 % and 0.3 % apart at 0° and 30° at 2²¹
         // photons since its Fresnel factor is taken at the tilted facet (6.6 % at 30° before, with
         // the untilted angle); 2 % plus 4 binomial standard errors.
@@ -63,16 +67,17 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
 /// and refracted; the share that scattered again on its way out is spread uniformly in φ, at the
 /// latitudes its own walks (started where the boundary sent it back) leave at. Measured at this
 /// test's settings (2¹⁸ photons, 20 × 36 bins, three seed sets, 2026-12-24) at θ_i = 30°, shape
-/// errors of the marginals of TT^s + TRT^s in sin θ and φ, with the first walk's azimuths turned
-/// by the boundary: untilted red-fox 0.031–0.035 and 0.051–0.054, light 0.039–0.042 and
-/// 0.018–0.022. Without the turn (the medulla's exit azimuths let out as they are, the way out
-/// otherwise the same): 0.017–0.021 and 0.073–0.078, 0.032–0.036 and 0.033–0.041. Before the way
-/// out: 0.091 and 0.111 (untilted red-fox), 0.112 and 0.184 (light), at 2²¹ photons on 40 × 72
-/// (`docs/single-fiber-model.md`, "The scattered light's way out", "The first walk turned").
+/// errors of the marginals of TT^s + TRT^s in sin θ and φ: untilted red-fox 0.032–0.036 and
+/// 0.046–0.049, light 0.033–0.035 and 0.012–0.017 (with the escape as it was before it depended
+/// on the entry offset and followed the tilt: 0.031–0.035 and 0.051–0.054, 0.039–0.042 and
+/// 0.018–0.022; without the turn of the first walk's azimuths by the boundary: 0.017–0.021 and
+/// 0.073–0.078, 0.032–0.036 and 0.033–0.041; before the way out: 0.091 and 0.111 (untilted
+/// red-fox), 0.112 and 0.184 (light), at 2²¹ photons on 40 × 72 (`docs/single-fiber-model.md`,
+/// "The scattered light's way out", "The first walk turned").
 #[test]
 fn scattered_light_leaves_at_the_physical_fibers_latitudes_and_spreads_in_azimuth() {
     use simulator::fiber::LobeGroup;
-    let cases = [("red-fox", true, 0.04, 0.065), ("light", false, 0.05, 0.03)];
+    let cases = [("red-fox", true, 0.04, 0.055), ("light", false, 0.04, 0.022)];
     for (k, (name, untilted, sin_bound, phi_bound)) in cases.into_iter().enumerate() {
         let preset = FiberParams::preset(name).unwrap();
         let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, ..preset };

@@ -5,7 +5,11 @@ use bcsdf::MedullaProfiles;
 use ndarray::{ArrayView1, s};
 use simulator::medulla::{azimuthal_cell, longitudinal_cell};
 
-const PATHS: u64 = 20_000;
+/// Walks per re-simulated cell. Since version 4 the transmission is a ratio weighted by each walk's
+/// first flight (e^{−s x}), whose spread at large s is wider than the plain mean's: at 2·10⁴ walks
+/// one cell missed the 3 % tolerance below (0.1828 against 0.1752 at s = 2.94), at 10⁵ the largest
+/// departure is 1.1 % where the tolerance's relative part decides.
+const PATHS: u64 = 100_000;
 
 fn table_paths(p: &MedullaProfiles) -> f64 {
     p.metadata["paths_per_cell"].parse().expect("paths_per_cell metadata")

@@ -148,7 +148,7 @@ fn regression_medulla_grid_ranges() {
     let e = bcsdf::MedullaProfiles::from_bytes(&st.to_bytes()).err().expect("refused").to_string();
     assert_eq!(
         e,
-        "medulla profile file: version is `2`, this build reads version 3 (version 3 split the azimuthal table by the exit impact parameter, \
+        "medulla profile file: version is `2`, this build reads version 4 (version 4 weighted the absorption table by the first flight's absorption, version 3 split the azimuthal table by the exit impact parameter, \
          version 2 added the exit-geometry and absorption tables); regenerate with `cargo run --release -p simulator -- medulla` \
          (data/README.md has the shipped command)"
     );

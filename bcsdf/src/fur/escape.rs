@@ -9,27 +9,32 @@
 //! round trip; it replaces the model's one-way cortex attenuation and unit exit transmission for
 //! TT^s, TRT^s and the scattered part of the residual.
 //!
-//! Geometry of one round trip, exact for a smooth untilted cylinder: a ray leaving the medulla
-//! (radius κ) at projected impact parameter κb (b ≤ 1) keeps b and its axial cosine z under every
-//! reflection off the outer boundary, so every reflected ray crosses the cortex inward (in-plane
-//! length √(1 − κ²b²) − κ√(1 − b²)), the medulla (2κ√(1 − b²)) and the cortex outward to a boundary
-//! hit at the same angle. The first walk leaves the medulla with the (b, z) distribution of the
-//! medulla tables' own walks (`exit` in [`crate::medulla`]), its |b| taken from the walks of the
-//! offsets that light can enter the medulla at ([`WalkExits::first_walk`]); a ray that is sent
-//! back scatters at the b and z it left with and starts a walk from that offset and angle, whose
-//! exits are followed in turn ([`Generations`]), absorbed all the while. E is what gets out of all
-//! generations; without absorption it is 1.
+//! Geometry, exact for a smooth cylinder: a ray leaving the medulla (radius κ) at projected impact
+//! parameter κb (b ≤ 1) and axial cosine z crosses the cortex (in-plane length √(1 − κ²b²) −
+//! κ√(1 − b²)) to the boundary. Untilted, every reflection keeps b and z, so every reflected ray
+//! crosses the cortex, the medulla (2κ√(1 − b²)) and the cortex again to a boundary hit at the same
+//! angle. The boundary's normal leans by the scales' angle α along the axis, as the physical
+//! fiber's does, so each reflection moves z toward −x and b with it: [`CellRates`] follows every
+//! exit reflection by reflection, with the sign of z, and what ends up missing the medulla under
+//! total internal reflection is guided along the fiber and lost. The first walk leaves the medulla
+//! with the (b, |z|) distribution of the medulla tables' own walks (`exit` in [`crate::medulla`]),
+//! its |b| taken from the walks of the offset it entered at (so E is tabulated per entry offset,
+//! [`EscapeFactor::at_offset`]) and its z split by sign as the longitudinal tables' exits are; a ray
+//! that is sent back scatters at the b and z it has there and starts a walk from that offset and
+//! angle, whose exits are followed in turn ([`Generations`]), absorbed all the while. E is what
+//! gets out of all generations; without absorption it is set to 1.
 //!
 //! The same sums shape the scattered lobes ([`super::scattered_latitudes`]): B is the share of
-//! what gets out that scattered again (spread uniformly in φ), the per-|z| share that gets out at
+//! what gets out that scattered again (spread uniformly in φ), the per-z share that gets out at
 //! once weights the first walk's latitudes ([`EscapeFactor::exit_weight`]), and following the
 //! light that is sent back through the walks it starts gives the later generations' latitudes
 //! ([`EscapeFactor::later_bins`]).
 
+use super::facets;
 use crate::fresnel::{cos_outside, cuticle_reflectance, projected_index};
 use crate::math::safe_sqrt;
 use crate::medulla::MedullaProfiles;
-use crate::{FiberParams, Rgb};
+use crate::{FiberParams, Rgb, Vec3};
 
 /// The escape factor of one material at the medulla tables' entry angles θ_t (inside the fiber),
 /// read linearly between them.
@@ -37,15 +42,19 @@ use crate::{FiberParams, Rgb};
 pub(super) struct EscapeFactor {
     /// Spacing of the tables' entry angles.
     step: f64,
-    /// E at θ_t = j · step, up to the first node past the largest refracted angle asin(1/η).
-    values: Vec<Rgb>,
-    /// At the same angles, the share of the escaping light that scattered in the medulla again
-    /// before it got out (B of the renewal: generation k escapes in proportion to Bᵏ).
-    rescattered: Vec<Rgb>,
-    /// At the same angles, n_exit values each: the share of the light leaving the medulla with
-    /// |axial cosine| in bin k of the `exit` table that gets out before it scatters again (the
-    /// channel mean), the weight of that latitude in what leaves the fiber.
-    exit_weights: Vec<f64>,
+    /// How many: θ_t = j · step up to the first node past the largest refracted angle asin(1/η).
+    angles: usize,
+    /// At those angles and the tables' n_h entry offsets each: E, and the part of it that
+    /// scattered again before it got out, for light whose first walk enters the medulla at that
+    /// offset; for θ_t ≥ 0 and, the same angles negated, θ_t ≤ 0 (a tilted boundary lets out
+    /// light that moves along +x and −x differently).
+    by_offset: [Vec<[Rgb; 2]>; 2],
+    n_h: usize,
+    /// At the same angles, for θ_t ≥ 0 and θ_t ≤ 0, 2 n_exit values each: the share of the
+    /// light leaving the medulla with axial cosine z in bin k over [−1, 1] (the `exit` table's
+    /// |z| bins on either side) that gets out before it scatters again (the channel mean), the
+    /// weight of that latitude in what leaves the fiber.
+    exit_weights: [Vec<f64>; 2],
     n_exit: usize,
     /// At the same angles, n_theta_out values each: where the light that scattered again gets
     /// out, as bin probabilities over the medulla's exit z (for θ_t ≥ 0; mirrored for θ_t < 0).
@@ -67,22 +76,26 @@ impl EscapeFactor {
         let (n_exit, n_out) = (grid.n_exit, grid.n_theta_out);
         if !p.has_medulla() {
             let later = vec![1.0 / n_out as f64; n_out];
-            return Self { step, values: vec![Rgb::splat(1.0)], rescattered: vec![Rgb::ZERO], exit_weights: vec![1.0; n_exit], n_exit, later, n_out };
+            let one = vec![[Rgb::splat(1.0), Rgb::ZERO]];
+            return Self { step, angles: 1, by_offset: [one.clone(), one], n_h: 1, exit_weights: [vec![1.0; 2 * n_exit], vec![1.0; 2 * n_exit]], n_exit, later, n_out };
         }
         let largest = (1.0 / p.eta).clamp(-1.0, 1.0).asin();
         let count = ((largest / step).ceil() as usize + 1).clamp(2, grid.n_theta_in);
-        let (mut values, mut rescattered, mut exit_weights, mut later) = (vec![], vec![], vec![], vec![]);
+        let (mut exit_weights, mut later, mut positive, mut negative) = ([vec![], vec![]], vec![], vec![], vec![]);
         let kernel = ReentryKernel::new(p, profiles);
         let rates = CellRates::new(p, profiles);
         let generations = Generations::new(p, profiles, &rates);
         for j in 0..count {
             let at = escape_at(p, profiles, grid.theta_in(j), &rates, &generations);
             later.extend(kernel.later_generations(p, profiles, grid.theta_in(j), &at));
-            values.push(at.escape);
-            rescattered.push(at.rescattered);
-            exit_weights.extend(at.exit_weights);
+            let mirror = if j == 0 { None } else { Some(escape_at(p, profiles, -grid.theta_in(j), &rates, &generations)) };
+            let mirror = mirror.as_ref().unwrap_or(&at);
+            exit_weights[1].extend_from_slice(&mirror.exit_weights);
+            negative.extend_from_slice(&mirror.by_offset);
+            exit_weights[0].extend(at.exit_weights);
+            positive.extend(at.by_offset);
         }
-        Self { step, values, rescattered, exit_weights, n_exit, later, n_out }
+        Self { step, angles: count, by_offset: [positive, negative], n_h: grid.n_h, exit_weights, n_exit, later, n_out }
     }
 
     /// The bin probabilities over exit z of the light that scattered again, at entry `at` (its
@@ -90,7 +103,7 @@ impl EscapeFactor {
     pub(super) fn later_bins(&self, at: ExitAngle) -> [(&[f64], f64); 2] {
         let n = self.n_out;
         let row = |i: usize| &self.later[i * n..(i + 1) * n];
-        if self.values.len() == 1 {
+        if self.angles == 1 {
             return [(row(0), 1.0), (row(0), 0.0)];
         }
         [(row(at.i), 1.0 - at.t), (row(at.i + 1), at.t)]
@@ -98,12 +111,12 @@ impl EscapeFactor {
 
     /// How many entry angles the factor is tabulated at (from θ_t = 0, the tables' spacing).
     pub(super) fn angles(&self) -> usize {
-        self.values.len()
+        self.angles
     }
 
     /// The interpolation position of θ_t (radians, either sign) for [`Self::exit_weight`].
     pub(super) fn exit_angle(&self, theta_t: f64) -> ExitAngle {
-        let last = self.values.len() - 1;
+        let last = self.angles - 1;
         if last == 0 {
             return ExitAngle { i: 0, t: 0.0 };
         }
@@ -112,44 +125,58 @@ impl EscapeFactor {
         ExitAngle { i, t: x - i as f64 }
     }
 
-    /// The share of the light leaving the medulla at |axial cosine| `z_abs` (at the entry angle
-    /// `at`) that gets out of the fiber before it scatters again: 0 where the boundary reflects
-    /// it all (η z ≥ 1).
-    pub(super) fn exit_weight(&self, at: ExitAngle, z_abs: f64) -> f64 {
-        let n = self.n_exit;
-        let k = ((z_abs * n as f64) as usize).min(n - 1);
-        let w0 = self.exit_weights[at.i * n + k];
+    /// The share of the light leaving the medulla at axial cosine `z` (the fiber's frame: + along
+    /// the axis the scales' normals lean toward), at the entry angle `at` (`negative` if θ_t < 0),
+    /// that gets out of the fiber before it scatters again: 0 where the boundary reflects it all
+    /// (η |z| ≥ 1).
+    pub(super) fn exit_weight(&self, at: ExitAngle, z: f64, negative: bool) -> f64 {
+        let n = 2 * self.n_exit;
+        let k = (((z + 1.0) * self.n_exit as f64) as usize).min(n - 1);
+        let weights = &self.exit_weights[negative as usize];
+        let w0 = weights[at.i * n + k];
         if at.t == 0.0 {
             return w0;
         }
-        w0 + at.t * (self.exit_weights[(at.i + 1) * n + k] - w0)
+        w0 + at.t * (weights[(at.i + 1) * n + k] - w0)
     }
 
-    /// E at the refracted angle θ_t (radians, either sign).
-    pub(super) fn at(&self, theta_t: f64) -> Rgb {
-        self.read(&self.values, theta_t)
+    /// E and the part of it that scattered again, at entry `at` (of θ_t, `negative` if θ_t < 0)
+    /// for light whose first walk enters the medulla at offset |h| `h_abs` (medulla radii).
+    pub(super) fn at_offset(&self, at: ExitAngle, h_abs: f64, negative: bool) -> [Rgb; 2] {
+        let table = &self.by_offset[negative as usize];
+        if self.n_h == 1 {
+            return table[0];
+        }
+        let lh = crate::medulla::Lerp::at(h_abs * (self.n_h - 1) as f64, self.n_h);
+        let last = self.angles - 1;
+        let (i0, i1) = (at.i, (at.i + 1).min(last));
+        let mut out = [Rgb::ZERO; 2];
+        for (i, wi) in [(i0, 1.0 - at.t), (i1, at.t)] {
+            for (h, wh) in [(lh.i0, 1.0 - lh.t), (lh.i1, lh.t)] {
+                let w = wi * wh;
+                if w != 0.0 {
+                    let v = table[i * self.n_h + h];
+                    out[0] = out[0] + v[0] * w;
+                    out[1] = out[1] + v[1] * w;
+                }
+            }
+        }
+        out
     }
 
-    /// The share of the escaping light that scattered again, at θ_t: the part whose exit azimuth
-    /// the medulla's profile no longer describes.
-    pub(super) fn rescattered_at(&self, theta_t: f64) -> Rgb {
-        self.read(&self.rescattered, theta_t)
-    }
-
-    fn read(&self, values: &[Rgb], theta_t: f64) -> Rgb {
-        let ExitAngle { i, t } = self.exit_angle(theta_t);
-        if t == 0.0 { values[i] } else { values[i] * (1.0 - t) + values[i + 1] * t }
-    }
 }
 
 /// What [`escape_at`] finds at one entry angle.
 struct EscapeAt {
-    escape: Rgb,
-    rescattered: Rgb,
+    /// Per entry offset of the tables: E and its part that scattered again.
+    by_offset: Vec<[Rgb; 2]>,
+    /// Per signed z bin (2 n_exit over [−1, 1]): the share of an exit there that gets out before
+    /// it scatters again (channel mean).
     exit_weights: Vec<f64>,
-    /// Per |z| bin of the exit table: the share of an exit there that scatters in the medulla
-    /// again (channel mean).
-    again_weights: Vec<f64>,
+    /// Per |z| bin of the exit table, both signs together: that share, and the share of an exit
+    /// there that scatters in the medulla again (channel means).
+    folded_out: Vec<f64>,
+    folded_again: Vec<f64>,
 }
 
 /// The medulla's longitudinal profile at (optical radius, g, entry angle), blended over its
@@ -190,12 +217,12 @@ impl ReentryKernel {
     fn later_generations(&self, p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, at: &EscapeAt) -> Vec<f64> {
         let grid = profiles.grid();
         let n = grid.n_theta_out;
-        let n_exit = at.exit_weights.len();
+        let n_exit = at.folded_out.len();
         let exit_bin = |bin: usize| {
             let z = grid.theta_out_centre(bin).abs();
             ((z * n_exit as f64) as usize).min(n_exit - 1)
         };
-        let (out_w, again_w): (Vec<f64>, Vec<f64>) = (0..n).map(|b| (at.exit_weights[exit_bin(b)], at.again_weights[exit_bin(b)])).unzip();
+        let (out_w, again_w): (Vec<f64>, Vec<f64>) = (0..n).map(|b| (at.folded_out[exit_bin(b)], at.folded_again[exit_bin(b)])).unzip();
         let first = blended_profile(profiles, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6), p.g, theta_t);
         let mut sent: Vec<f64> = first.iter().zip(&again_w).map(|(x, r)| x * r).collect();
         let mut later = vec![0.0; n];
@@ -227,8 +254,34 @@ impl ReentryKernel {
     }
 }
 
+/// The straight path inside the fiber of a ray at projected impact parameter κb (b in medulla
+/// radii) and axial cosine z, as 3D lengths: from the boundary to the medulla (or, where it misses
+/// the medulla, b ≥ 1, half the way across), and across the medulla. A crossing from boundary to
+/// boundary is cortex + medulla + cortex.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Chord {
+    pub(super) cortex: f64,
+    pub(super) medulla: f64,
+}
+
+impl Chord {
+    pub(super) fn new(kappa: f64, b: f64, z: f64) -> Self {
+        let planar = safe_sqrt(1.0 - z * z).max(1e-12);
+        let across = safe_sqrt(1.0 - (kappa * b).min(1.0).powi(2));
+        let medulla = if b < 1.0 { kappa * safe_sqrt(1.0 - b * b) } else { 0.0 };
+        Self { cortex: (across - medulla).max(0.0) / planar, medulla: 2.0 * medulla / planar }
+    }
+}
+
+/// The boundary's reflectance for light meeting it from inside at `cos_in` to its normal (1
+/// under total internal reflection).
+fn inside_reflectance(p: &FiberParams, cos_in: f64) -> f64 {
+    cuticle_reflectance(cos_outside(cos_in, p.eta), p.eta, p.layers)
+}
+
 /// One exit from the medulla at projected impact parameter b (medulla radii) and |axial cosine|
-/// z, followed to the outer boundary and, if reflected there, back across the fiber to it.
+/// z in an untilted fiber, followed to the outer boundary and, if reflected there, back across the
+/// fiber to it (the boundary hits repeat).
 pub(super) struct RoundTrip {
     /// The boundary's reflectance from inside (1 under total internal reflection).
     pub(super) reflectance: f64,
@@ -236,25 +289,17 @@ pub(super) struct RoundTrip {
     pub(super) cortex: Rgb,
     /// Share of a reflected ray that crosses the medulla unscattered.
     pub(super) through: f64,
-    /// Share of a reflected ray that scatters in the medulla (the rest is absorbed there).
-    pub(super) scatter: f64,
 }
 
 impl RoundTrip {
     pub(super) fn new(p: &FiberParams, b: f64, z: f64) -> Self {
-        let kappa = p.kappa;
-        let sigma_t = p.sigma_ms + p.sigma_ma;
-        let kb2 = kappa * kappa * b * b;
-        let planar = safe_sqrt(1.0 - z * z);
-        let medulla_chord = 2.0 * kappa * safe_sqrt(1.0 - b * b) / planar;
-        let cortex = (safe_sqrt(1.0 - kb2) - 0.5 * planar * medulla_chord) / planar;
-        // Angle to the outer normal inside, and outside through Snell's law.
-        let cos_in = planar * safe_sqrt(1.0 - kb2);
+        let chord = Chord::new(p.kappa, b, z);
+        // Angle to the outer normal inside.
+        let cos_in = safe_sqrt(1.0 - z * z) * safe_sqrt(1.0 - (p.kappa * b).powi(2));
         Self {
-            reflectance: cuticle_reflectance(cos_outside(cos_in, p.eta), p.eta, p.layers),
-            cortex: (p.sigma_ca * -cortex).exp(),
-            through: (-sigma_t * medulla_chord).exp(),
-            scatter: p.sigma_ms / sigma_t * -(-sigma_t * medulla_chord).exp_m1(),
+            reflectance: inside_reflectance(p, cos_in),
+            cortex: (p.sigma_ca * -chord.cortex).exp(),
+            through: (-(p.sigma_ms + p.sigma_ma) * chord.medulla).exp(),
         }
     }
 }
@@ -362,139 +407,267 @@ impl WalkExits {
     }
 }
 
-/// Per exit cell (b-major: b the projected impact parameter, z the |axial cosine|, at the bin
-/// centres) and channel, what one exit there lets out of the fiber before it scatters again, and
-/// what it sends back to scatter in the medulla (times the absorption of the walk it starts):
-/// the round trips of every cell, once per material.
-struct CellRates {
+/// The signed exit cells: b bins (projected impact parameter, medulla radii, over [0, 1]) ×
+/// 2 n_exit bins of the axial cosine z over [−1, 1], b-major. The sign of z matters once the
+/// boundary is tilted: its normal leans toward +x, so light moving along +x meets it more nearly
+/// head-on than light moving along −x, and every reflection moves z toward −x.
+#[derive(Clone, Copy, Debug)]
+struct SignedCells {
     n: usize,
+}
+
+impl SignedCells {
+    fn count(self) -> usize {
+        2 * self.n * self.n
+    }
+    fn centre_b(self, ib: usize) -> f64 {
+        (ib as f64 + 0.5) / self.n as f64
+    }
+    fn centre_z(self, jz: usize) -> f64 {
+        -1.0 + (jz as f64 + 0.5) / self.n as f64
+    }
+    /// The cell of (b, z); b ≥ 1 is clamped to the last bin (callers only bin b < 1).
+    fn of(self, b: f64, z: f64) -> usize {
+        let n = self.n;
+        let ib = ((b * n as f64) as usize).min(n - 1);
+        let jz = (((z + 1.0) * n as f64) as usize).min(2 * n - 1);
+        ib * 2 * n + jz
+    }
+    /// The |z| bin (of the exit table's n) of signed z bin `jz`, and whether z > 0 there.
+    fn folded(self, jz: usize) -> (usize, bool) {
+        if jz >= self.n { (jz - self.n, true) } else { (self.n - 1 - jz, false) }
+    }
+    /// Unsigned exits (the exit table's cells, b-major over (b, |z|)) split by sign: `plus[k]` is
+    /// the share of |z| bin k with z > 0.
+    fn split(self, exits: &[f64], plus: &[f64]) -> Vec<f64> {
+        let n = self.n;
+        let mut out = vec![0.0; self.count()];
+        for (cell, &m) in exits.iter().enumerate() {
+            let (ib, iz) = (cell / n, cell % n);
+            out[ib * 2 * n + n + iz] = m * plus[iz];
+            out[ib * 2 * n + n - 1 - iz] = m * (1.0 - plus[iz]);
+        }
+        out
+    }
+}
+
+/// Per |z| bin (of `n`), the share of a walk's exits with z > 0, from the medulla's longitudinal
+/// profile at entry angle θ_e (either sign; a walk entering at θ_e > 0 moves toward −z and
+/// forward-scattering walks keep that sense).
+fn plus_share(profiles: &MedullaProfiles, sigma: f64, g: f64, theta_e: f64, n: usize) -> Vec<f64> {
+    let grid = profiles.grid();
+    let profile = blended_profile(profiles, sigma, g, theta_e);
+    let (mut plus, mut minus) = (vec![0.0; n], vec![0.0; n]);
+    for (bin, &m) in profile.iter().enumerate() {
+        let z = grid.theta_out_centre(bin);
+        let k = ((z.abs() * n as f64) as usize).min(n - 1);
+        if z > 0.0 { plus[k] += m } else { minus[k] += m }
+    }
+    plus.iter().zip(&minus).map(|(&a, &b)| if a + b > 0.0 { a / (a + b) } else { 0.5 }).collect()
+}
+
+/// Reflections followed one by one per exit; what is still inside after them is guided along the
+/// fiber for good (as the physical fiber's paths dropped at its event cap) and counts as lost.
+const MAX_REFLECTIONS: usize = 512;
+
+/// Per signed exit cell and channel, what one exit from the medulla there lets out of the fiber
+/// before it scatters again, and where and how much of it scatters in the medulla again (times
+/// the absorption of the walk it starts): each exit followed reflection by reflection off the
+/// boundary, whose normal is tilted by α along the axis as the physical fiber's is, once per
+/// material.
+///
+/// Untilted, a ray keeps its projected impact parameter κb and its axial cosine z under every
+/// reflection, so its boundary hits repeat (the geometric series of one round trip). The tilt
+/// turns each reflection: z moves by −2 (d·n) sin α and b with it, so light is driven steep along
+/// −x, where the boundary reflects it totally, and some of it leaves the medulla's cross-section
+/// (κb > κ) and is guided along the fiber by total internal reflection, never scattered out again:
+/// absorbed along the way, or lost to the far field. (Not followed, the
+/// tilted presets' TT^s was 1–3.5 % too bright at θ_i = 0° to 60° against the physical fiber and
+/// 1 % too dark at −60°; untilted the total energy was within 0.8 %.)
+struct CellRates {
+    cells: SignedCells,
     out: Vec<Rgb>,
-    again: Vec<Rgb>,
+    again: Vec<Vec<(usize, Rgb)>>,
 }
 
 impl CellRates {
     fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
         let kappa = p.kappa;
-        let slice = profiles.slice(p.sigma_ms * kappa, p.g);
         let n = profiles.grid().n_exit;
-        let mut rates = Self { n, out: vec![Rgb::ZERO; n * n], again: vec![Rgb::ZERO; n * n] };
+        let cells = SignedCells { n };
+        // The walk a re-scattered ray starts at offset b and axial cosine z is absorbed as the
+        // tables say, read at the projected optical radius as the first walk's are (per (b, |z|)
+        // bin centre).
+        let walk: Vec<f64> = (0..n * n)
+            .map(|c| {
+                let (b, z) = ((c / n) as f64 + 0.5, (c % n) as f64 + 0.5);
+                let (b, z) = (b / n as f64, z / n as f64);
+                let slice = profiles.slice(p.sigma_ms * kappa / safe_sqrt(1.0 - z * z).max(1e-6), p.g);
+                profiles.transmission_in(&slice, b, p.sigma_ma * kappa)
+            })
+            .collect();
+        let sigma_t = p.sigma_ms + p.sigma_ma;
+        let (sa, ca) = p.alpha.sin_cos();
+        // The hit point is put at +y: its outward radial is ŷ, the tilted normal leans toward +x.
+        let normal = Vec3::new(sa, ca, 0.0);
+        let mut rates = Self { cells, out: vec![Rgb::ZERO; cells.count()], again: vec![Vec::new(); cells.count()] };
         for ib in 0..n {
-            // Bin centre b (in medulla radii); a re-scattered walk entering at offset b is
-            // absorbed as the tables say.
-            let b = (ib as f64 + 0.5) / n as f64;
-            let walk = profiles.transmission_in(&slice, b, p.sigma_ma * kappa);
-            for iz in 0..n {
-                let z = (iz as f64 + 0.5) / n as f64;
-                let RoundTrip { reflectance: r, cortex: a_c, through, scatter } = RoundTrip::new(p, b, z);
-                let cell = ib * n + iz;
-                for c in 0..3 {
-                    let a = a_c.0[c];
-                    // Boundary hit to boundary hit: back through the cortex, the medulla
-                    // unscattered and the cortex again; or scattered in the medulla on the way.
-                    let d = 1.0 - r * a * a * through;
-                    if !(d > 0.0) {
-                        continue; // guided for ever (total internal reflection, nothing to scatter it)
+            for jz in 0..2 * n {
+                let cell = ib * 2 * n + jz;
+                let (mut b, mut z) = (cells.centre_b(ib), cells.centre_z(jz));
+                // From the medulla to the boundary.
+                let mut w = (p.sigma_ca * -Chord::new(kappa, b, z).cortex).exp();
+                let mut out = Rgb::ZERO;
+                let mut again: Vec<(usize, Rgb)> = Vec::new();
+                for _ in 0..MAX_REFLECTIONS {
+                    let planar = safe_sqrt(1.0 - z * z);
+                    let d = Vec3::new(z, planar * safe_sqrt(1.0 - kappa * kappa * b * b), planar * kappa * b);
+                    let cos_in = d.dot(normal).clamp(0.0, 1.0);
+                    let f = inside_reflectance(p, cos_in);
+                    out = out + w * (1.0 - f);
+                    w = w * f;
+                    if !(w.max_channel() > 1e-10) {
+                        break;
                     }
-                    rates.out[cell].0[c] = a * (1.0 - r) / d;
-                    rates.again[cell].0[c] = a * r * a * scatter * walk / d;
+                    let (back, _) = facets::reflect_off_facet(d, -normal, cos_in, -Vec3::Y);
+                    let back = back.normalized();
+                    let planar = (back.y * back.y + back.z * back.z).sqrt();
+                    if !(planar > 1e-9) {
+                        break; // along the axis: it never meets the boundary again
+                    }
+                    z = back.x;
+                    b = back.z.abs() / planar / kappa.max(1e-12);
+                    // Across the fiber: the cortex, the medulla (unless the ray now misses it:
+                    // guided light), the cortex.
+                    let chord = Chord::new(kappa, b, z);
+                    let cortex = (p.sigma_ca * -chord.cortex).exp();
+                    w = w * cortex;
+                    if chord.medulla > 0.0 && sigma_t > 0.0 {
+                        let scatter = p.sigma_ms / sigma_t * -(-sigma_t * chord.medulla).exp_m1();
+                        let to = cells.of(b, z);
+                        let (tb, tz) = (to / (2 * n), cells.folded(to % (2 * n)).0);
+                        let sent = w * (scatter * walk[tb * n + tz]);
+                        match again.iter_mut().find(|(c, _)| *c == to) {
+                            Some((_, a)) => *a = *a + sent,
+                            None => again.push((to, sent)),
+                        }
+                        w = w * (-sigma_t * chord.medulla).exp();
+                    }
+                    w = w * cortex;
                 }
+                rates.out[cell] = out;
+                rates.again[cell] = again;
             }
         }
         rates
     }
 }
 
-/// What one exit distribution gives when followed through the round trips: per channel the
-/// share that gets out before scattering again (A) and the share that scatters again (B, times
-/// the absorption of the walk it starts), and per |z| bin the mass, its part that gets out at once
-/// and its part that scatters again (channel means).
+/// What one signed exit distribution gives when followed through the boundary: per channel the
+/// share that gets out before scattering again (A), per signed cell what it sends back to scatter
+/// there (times the absorption of the walk it starts), and per signed z bin of the start the mass,
+/// its part that gets out at once and its part that scatters again (channel means).
 struct ExitSums {
     escaped: Rgb,
-    rescattered: Rgb,
+    sent: Vec<Rgb>,
     mass_z: Vec<f64>,
     out_z: Vec<f64>,
     again_z: Vec<f64>,
 }
 
 fn exit_sums(rates: &CellRates, exits: &[f64]) -> ExitSums {
-    let n = rates.n;
-    let mut sums = ExitSums { escaped: Rgb::ZERO, rescattered: Rgb::ZERO, mass_z: vec![0.0; n], out_z: vec![0.0; n], again_z: vec![0.0; n] };
+    let cells = rates.cells;
+    let n = cells.n;
+    let mut sums = ExitSums { escaped: Rgb::ZERO, sent: vec![Rgb::ZERO; cells.count()], mass_z: vec![0.0; 2 * n], out_z: vec![0.0; 2 * n], again_z: vec![0.0; 2 * n] };
     for (cell, &mass) in exits.iter().enumerate() {
         if mass <= 0.0 {
             continue;
         }
-        let iz = cell % n;
+        let iz = cell % (2 * n);
         sums.mass_z[iz] += mass;
-        for c in 0..3 {
-            let (out, again) = (rates.out[cell].0[c], rates.again[cell].0[c]);
-            sums.escaped.0[c] += mass * out;
-            sums.out_z[iz] += mass * out / 3.0;
-            sums.rescattered.0[c] += mass * again;
-            sums.again_z[iz] += mass * again / 3.0;
+        let out = rates.out[cell];
+        sums.escaped = sums.escaped + out * mass;
+        sums.out_z[iz] += mass * out.mean();
+        for &(to, a) in &rates.again[cell] {
+            sums.sent[to] = sums.sent[to] + a * mass;
+            sums.again_z[iz] += mass * a.mean();
         }
     }
     sums
 }
 
 /// The light sent back into the medulla, followed generation by generation. Light reflected
-/// back crosses the medulla at the impact parameter b and the axial cosine z it left with (a
-/// reflection keeps both), so the walk it starts is one entering at offset b and angle
-/// θ_e = −asin z, and leaves with that offset's impact parameters (`cn_impact`) and that angle's
-/// exit geometry: light trapped near the rim, or too steep to get out (|z| > 1/η), starts walks
-/// that leave near the rim, or steep, and are trapped again. (A renewal, every later
-/// generation leaving as the tables' walks from uniform offsets do, let the re-scattered light of
-/// untilted red-fox at 0° out 1.3× too easily against a physical fiber: 0.105 per photon against
-/// 0.082; this chain gives 0.096.) The state is the exit-geometry cell (b, |z|).
+/// back crosses the medulla at its impact parameter b and axial cosine z (the tilt moves both a
+/// little at every reflection, [`CellRates`]), so the walk it starts is one entering at offset b
+/// and angle θ_e = −asin z, and leaves with that offset's impact parameters (`cn_impact`), that
+/// angle's exit geometry and that angle's split of z by sign: light trapped near the rim, or too
+/// steep to get out (|z| > 1/η), starts walks that leave near the rim, or steep, and are trapped
+/// again. (A renewal, every later generation leaving as the tables' walks from uniform offsets
+/// do, let the re-scattered light of untilted red-fox at 0° out 1.3× too easily against a
+/// physical fiber: 0.105 per photon against 0.082; this chain gives 0.096.) The state is the
+/// signed exit cell (b, z).
 struct Generations {
-    n: usize,
+    cells: SignedCells,
     half: usize,
     /// Per entry |z| bin and b bin, the |b| distribution (the `cn_impact` table's coarse bins)
     /// of the walks it starts.
     coarse: Vec<Vec<Vec<f64>>>,
-    /// Per entry |z| bin and coarse |b| bin, where in the exit geometry (cells, b-major) the
-    /// walks entering at that angle leave if they leave in that coarse bin: the walk from entry
-    /// (b, z) leaves with Σ_c coarse[z][b][c] · split[z][c].
+    /// Per signed entry z bin and coarse |b| bin, where (signed cells) the walks entering at that
+    /// angle leave if they leave in that coarse bin: the walk from entry (b, z) leaves with
+    /// Σ_c coarse[|z|][b][c] · split[z][c].
     split: Vec<Vec<Vec<f64>>>,
-    /// Per entry cell and channel: the share of the light that scatters there (entering the walk
-    /// it starts) that gets out of the fiber in the end, over every later generation.
+    /// Per signed entry cell and channel: the share of the light that scatters there (entering
+    /// the walk it starts) that gets out of the fiber in the end, over every later generation.
     eventual: Vec<Rgb>,
 }
 
 impl Generations {
     fn new(p: &FiberParams, profiles: &MedullaProfiles, rates: &CellRates) -> Self {
-        let n = profiles.grid().n_exit;
-        let centre = |i: usize| (i as f64 + 0.5) / n as f64;
+        let cells = rates.cells;
+        let n = cells.n;
         let half = profiles.grid().n_impact / 2;
-        let (mut coarse, mut split) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for i in 0..n {
-            let z = centre(i);
-            let walks = WalkExits::at(p, profiles, -z.asin(), p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6));
-            // The exits of the walks at this entry angle, one coarse |b| bin at a time.
-            split.push((0..half).map(|c| walks.reweighted(&(0..half).map(|k| if k == c { 1.0 } else { 0.0 }).collect::<Vec<_>>())).collect());
-            coarse.push((0..n).map(|ib| walks.coarse_exits(centre(ib))).collect());
+        let (mut coarse, mut split) = (Vec::with_capacity(n), vec![Vec::new(); 2 * n]);
+        for iz in 0..n {
+            let z = cells.centre_z(n + iz);
+            let sigma = p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6);
+            // The walks' impact parameters and exit geometry depend on |θ_e| only; the split of
+            // their exits by the sign of z does not.
+            let walks = WalkExits::at(p, profiles, z.asin(), sigma);
+            let unsigned: Vec<Vec<f64>> = (0..half).map(|c| walks.reweighted(&(0..half).map(|k| if k == c { 1.0 } else { 0.0 }).collect::<Vec<_>>())).collect();
+            for jz in [n + iz, n - 1 - iz] {
+                let theta_e = -cells.centre_z(jz).asin();
+                let plus = plus_share(profiles, sigma, p.g, theta_e, n);
+                // The exits of the walks at this entry angle, one coarse |b| bin at a time.
+                split[jz] = unsigned.iter().map(|exits| cells.split(exits, &plus)).collect();
+            }
+            coarse.push((0..n).map(|ib| walks.coarse_exits(cells.centre_b(ib))).collect());
         }
-        let mut generations = Self { n, half, coarse, split, eventual: Vec::new() };
-        generations.eventual = generations.solve(&rates.out, &rates.again);
+        let mut generations = Self { cells, half, coarse, split, eventual: Vec::new() };
+        generations.eventual = generations.solve(rates);
         generations
     }
 
-    /// G[e] = Σ_x M[e][x] (out[x] + again[x] G[x]) with M[(b, z)] = Σ_c coarse[z][b][c] split[z][c],
-    /// iterated from G = 0 (each sweep adds a generation; the iterates rise to the solution) until
-    /// no entry moves by more than 10⁻¹⁰. Solved once per material, for every entry angle.
-    fn solve(&self, out: &[Rgb], again: &[Rgb]) -> Vec<Rgb> {
-        let (n, half) = (self.n, self.half);
-        let mut g = vec![Rgb::ZERO; n * n];
+    /// G[e] = Σ_x M[e][x] (out[x] + Σ_y again[x → y] G[y]) with
+    /// M[(b, z)] = Σ_c coarse[|z|][b][c] split[z][c], iterated from G = 0 (each sweep adds a
+    /// generation; the iterates rise to the solution) until no entry moves by more than 10⁻¹⁰.
+    /// Solved once per material, for every entry angle.
+    fn solve(&self, rates: &CellRates) -> Vec<Rgb> {
+        let (cells, half) = (self.cells, self.half);
+        let n = cells.n;
+        let mut g = vec![Rgb::ZERO; cells.count()];
         for _ in 0..5000 {
-            // What gets out in the end of a walk entering at |z| bin iz that leaves in coarse bin c.
-            let h: Vec<Rgb> = (0..n * half)
-                .map(|k| self.split[k / half][k % half].iter().enumerate().fold(Rgb::ZERO, |acc, (x, &w)| if w > 0.0 { acc + (out[x] + again[x] * g[x]) * w } else { acc }))
+            let value: Vec<Rgb> = (0..cells.count()).map(|x| rates.again[x].iter().fold(rates.out[x], |acc, &(y, a)| acc + a * g[y])).collect();
+            // What gets out in the end of a walk entering at signed z bin jz that leaves in coarse bin c.
+            let h: Vec<Rgb> = (0..2 * n * half)
+                .map(|k| self.split[k / half][k % half].iter().zip(&value).fold(Rgb::ZERO, |acc, (&w, &v)| if w > 0.0 { acc + v * w } else { acc }))
                 .collect();
             let mut change = 0.0f64;
-            for (cell, value) in g.iter_mut().enumerate() {
-                let (ib, iz) = (cell / n, cell % n);
-                let next = self.coarse[iz][ib].iter().enumerate().fold(Rgb::ZERO, |acc, (c, &w)| acc + h[iz * half + c] * w);
-                change = (0..3).fold(change, |m, ch| m.max((next.0[ch] - value.0[ch]).abs()));
-                *value = next;
+            for (cell, slot) in g.iter_mut().enumerate() {
+                let (ib, jz) = (cell / (2 * n), cell % (2 * n));
+                let iz = cells.folded(jz).0;
+                let next = self.coarse[iz][ib].iter().enumerate().fold(Rgb::ZERO, |acc, (c, &w)| acc + h[jz * half + c] * w);
+                change = (0..3).fold(change, |m, ch| m.max((next.0[ch] - slot.0[ch]).abs()));
+                *slot = next;
             }
             if !(change > 1e-10) {
                 break;
@@ -503,40 +676,71 @@ impl Generations {
         g
     }
 
-    /// What of `sent` (per exit cell and channel: light sent back to scatter there) gets out in
+    /// What of `sent` (per signed cell and channel: light sent back to scatter there) gets out in
     /// the end, per channel.
     fn escaping(&self, sent: &[Rgb]) -> Rgb {
         sent.iter().zip(&self.eventual).fold(Rgb::ZERO, |acc, (&s, &g)| acc + s * g)
     }
 }
 
-/// E, the share of the escaping light that scattered again (B), and the per-latitude escape
-/// weights, for light that entered the medulla at angle θ_t inside the fiber: the first walk
-/// leaves with [`WalkExits::first_walk`], and what it sends back follows [`Generations`].
+/// E and B from what the first walk lets out and what later generations do, per channel.
+fn outcome(p: &FiberParams, first: Rgb, later: Rgb) -> (Rgb, Rgb) {
+    let (mut e, mut b) = (Rgb::ZERO, Rgb::ZERO);
+    for c in 0..3 {
+        let total = first.0[c] + later.0[c];
+        // Nothing is absorbed: set to exactly 1, so that a lossless fiber's energies sum to 1.
+        // The physical fiber's tilted boundary guides 2.5–4 % of it along the fiber for good
+        // (dropped at its event cap); the model lets it out, as a fiber of finite length would.
+        let v = if p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0 { 1.0 } else { total };
+        e.0[c] = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
+        b.0[c] = if total > 0.0 && total.is_finite() { (later.0[c] / total).clamp(0.0, 1.0) } else { 0.0 };
+    }
+    (e, b)
+}
+
+/// For light that entered the medulla at angle θ_t inside the fiber (either sign: the tilt tells
+/// them apart): per entry offset of the tables, E and its part that scattered again (the first
+/// walk leaves with that offset's impact parameters and that angle's split of z by sign, and what
+/// it sends back follows [`Generations`]); and the per-latitude escape weights of the first walk
+/// from every offset light reaches ([`WalkExits::first_walk`]).
 fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, rates: &CellRates, generations: &Generations) -> EscapeAt {
-    // The azimuthal table is read at the projected optical radius, as the model's lookups are.
-    let walks = WalkExits::at(p, profiles, theta_t, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6));
-    let first_exits = walks.first_walk(p, theta_t);
-    let first = exit_sums(rates, &first_exits);
-    let sent: Vec<Rgb> = first_exits.iter().zip(&rates.again).map(|(&m, &a)| a * m).collect();
-    let later = generations.escaping(&sent);
-    let (e, b): (Vec<f64>, Vec<f64>) = (0..3)
+    // The azimuthal and longitudinal tables are read at the projected optical radius, as the
+    // model's lookups are.
+    let sigma = p.sigma_ms * p.kappa / theta_t.cos().max(1e-6);
+    let walks = WalkExits::at(p, profiles, theta_t, sigma);
+    let cells = rates.cells;
+    let plus = plus_share(profiles, sigma, p.g, theta_t, cells.n);
+    let first = exit_sums(rates, &cells.split(&walks.first_walk(p, theta_t), &plus));
+    // Per coarse |b| bin of the walks' exits, what its exits let out at once and in the end: the
+    // exits of an offset are a mixture of those bins.
+    let per_bin: Vec<[Rgb; 2]> = (0..walks.half)
         .map(|c| {
-            let total = first.escaped.0[c] + later.0[c];
-            // Nothing is absorbed, so everything not guided for ever (a set of measure zero) gets
-            // out: exactly 1, which the sums meet only up to rounding.
-            let e = if p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0 { 1.0 } else { total };
-            let e = if e.is_finite() { e.clamp(0.0, 1.0) } else { 0.0 };
-            let b = if total > 0.0 && total.is_finite() { (later.0[c] / total).clamp(0.0, 1.0) } else { 0.0 };
-            (e, b)
+            let one: Vec<f64> = (0..walks.half).map(|k| if k == c { 1.0 } else { 0.0 }).collect();
+            let sums = exit_sums(rates, &cells.split(&walks.reweighted(&one), &plus));
+            [sums.escaped, generations.escaping(&sums.sent)]
         })
-        .unzip();
-    let share = |v: &[f64]| first.mass_z.iter().zip(v).map(|(&m, &o)| if m > 0.0 { (o / m).clamp(0.0, 1.0) } else { 0.0 }).collect();
+        .collect();
+    let by_offset = walks
+        .by_offset
+        .iter()
+        .map(|coarse| {
+            let total: f64 = coarse.iter().sum();
+            let [first, later] = coarse.iter().zip(&per_bin).fold([Rgb::ZERO; 2], |acc, (&w, v)| {
+                let w = if total > 0.0 { w / total } else { 0.0 };
+                [acc[0] + v[0] * w, acc[1] + v[1] * w]
+            });
+            let (e, b) = outcome(p, first, later);
+            [e, e * b]
+        })
+        .collect();
+    let n = cells.n;
+    let share = |m: f64, o: f64| if m > 0.0 { (o / m).clamp(0.0, 1.0) } else { 0.0 };
+    let fold = |v: &[f64], k: usize| v[n + k] + v[n - 1 - k];
     EscapeAt {
-        escape: Rgb([e[0], e[1], e[2]]),
-        rescattered: Rgb([b[0], b[1], b[2]]),
-        exit_weights: share(&first.out_z),
-        again_weights: share(&first.again_z),
+        by_offset,
+        exit_weights: first.mass_z.iter().zip(&first.out_z).map(|(&m, &o)| share(m, o)).collect(),
+        folded_out: (0..n).map(|k| share(fold(&first.mass_z, k), fold(&first.out_z, k))).collect(),
+        folded_again: (0..n).map(|k| share(fold(&first.mass_z, k), fold(&first.again_z, k))).collect(),
     }
 }
 
@@ -548,13 +752,28 @@ mod tests {
         MedullaProfiles::embedded()
     }
 
+    /// E and its part that scattered again at θ_t and entry offset h.
+    fn at(e: &EscapeFactor, theta_t: f64, h: f64) -> [Rgb; 2] {
+        e.at_offset(e.exit_angle(theta_t), h, theta_t < 0.0)
+    }
+
+    /// The share of the scattered lobes' energy that scattered again, for light arriving at
+    /// θ_i = 0: what the physical fiber's exit oracle measures.
+    fn frame_rescattered(p: FiberParams) -> Rgb {
+        super::super::quadrature::Quadrature::with_profiles(p, embedded()).prepare(crate::Vec3::new(0.0, 0.0, 1.0)).rescattered.share
+    }
+
     #[test]
     fn without_absorption_everything_gets_out() {
         for name in crate::params::PRESET_NAMES {
             let p = FiberParams::preset(name).unwrap().lossless();
             let e = EscapeFactor::new(&p, embedded());
             for theta in [0.0, 0.3, 0.7, 1.5] {
-                assert_eq!(e.at(theta), Rgb::splat(1.0), "{name} at θ_t {theta}");
+                for h in [0.0, 0.37, 0.8, 1.0] {
+                    let [escape, later] = at(&e, theta, h);
+                    assert_eq!(escape, Rgb::splat(1.0), "{name} at θ_t {theta}, h {h}");
+                    assert!(later.0.iter().all(|&l| (0.0..=1.0).contains(&l)), "{name} at θ_t {theta}, h {h}: {later:?}");
+                }
             }
         }
     }
@@ -567,10 +786,12 @@ mod tests {
             let p = FiberParams { sigma_ca: Rgb::splat(s), ..base };
             let e = EscapeFactor::new(&p, embedded());
             for theta in [0.0, 0.4, 0.7] {
-                let v = e.at(theta);
-                assert!(v.0.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)), "σ_c,a {s}: {v:?}");
+                for h in [0.0, 0.5, 1.0] {
+                    let v = at(&e, theta, h)[0];
+                    assert!(v.0.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)), "σ_c,a {s}: {v:?}");
+                }
             }
-            let v = e.at(0.0);
+            let v = at(&e, 0.0, 0.3)[0];
             assert!(v.0[0] <= last.0[0] + 1e-12, "σ_c,a {s}: {} after {}", v.0[0], last.0[0]);
             last = v;
         }
@@ -578,7 +799,7 @@ mod tests {
         assert!(last.0[0] < 1e-6, "{last:?}");
         // Medulla absorption alone also keeps light in.
         let p = FiberParams { sigma_ca: Rgb::ZERO, sigma_ma: 2.0, ..base };
-        assert!(EscapeFactor::new(&p, embedded()).at(0.0).0[1] < 0.95);
+        assert!(at(&EscapeFactor::new(&p, embedded()), 0.0, 0.3)[0].0[1] < 0.95);
     }
 
     #[test]
@@ -588,20 +809,23 @@ mod tests {
         let p = FiberParams { eta: 1.0 + 1e-9, ..FiberParams::preset("red-fox").unwrap() };
         let e = EscapeFactor::new(&p, embedded());
         for theta in [0.0, 0.6, 1.4] {
-            assert!(e.rescattered_at(theta).0.iter().all(|&b| b < 1e-6), "θ {theta}: {:?}", e.rescattered_at(theta));
-            assert!(e.exit_weight(e.exit_angle(theta), 0.5) > 0.1);
+            for h in [0.0, 0.5, 1.0] {
+                let later = at(&e, theta, h)[1];
+                assert!(later.0.iter().all(|&b| b < 1e-6), "θ {theta}, h {h}: {later:?}");
+            }
+            assert!(e.exit_weight(e.exit_angle(theta), 0.5, false) > 0.1 && e.exit_weight(e.exit_angle(theta), -0.5, true) > 0.1);
         }
         // η = 1.55 reflects everything at |z| ≥ 1/η. Of what gets out of untilted red-fox at
-        // θ_i = 0, 0.23 scattered in the medulla again (the physical fiber: 0.203 in green,
-        // `simulator/examples/exit_oracle.rs`), and of lossless red-fox 0.42 (physical 0.422).
-        let p = FiberParams::preset("red-fox").unwrap();
+        // θ_i = 0, 0.212 scattered in the medulla again (the physical fiber: 0.203 in green,
+        // `simulator/examples/exit_oracle.rs`), and of lossless red-fox 0.427 (physical 0.422).
+        let p = FiberParams { alpha: 0.0, ..FiberParams::preset("red-fox").unwrap() };
         let e = EscapeFactor::new(&p, embedded());
-        let at = e.exit_angle(0.0);
-        assert_eq!(e.exit_weight(at, 0.99), 0.0);
-        let b = e.rescattered_at(0.0).0[1];
-        assert!((0.17..0.27).contains(&b), "B {b}");
-        let b = EscapeFactor::new(&p.lossless(), embedded()).rescattered_at(0.0).0[1];
-        assert!((0.38..0.47).contains(&b), "lossless B {b}");
+        assert_eq!(e.exit_weight(e.exit_angle(0.0), 0.99, false), 0.0);
+        assert_eq!(e.exit_weight(e.exit_angle(0.0), -0.99, false), 0.0);
+        let b = frame_rescattered(p).0[1];
+        assert!((0.18..0.24).contains(&b), "B {b}");
+        let b = frame_rescattered(p.lossless()).0[1];
+        assert!((0.40..0.45).contains(&b), "lossless B {b}");
     }
 
     #[test]
@@ -611,13 +835,16 @@ mod tests {
             let p = FiberParams { kappa, sigma_ms, g, eta, ..base };
             let e = EscapeFactor::new(&p, embedded());
             for theta in [0.0, 0.5, -0.5, std::f64::consts::FRAC_PI_2] {
-                let v = e.at(theta);
-                assert!(v.0.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)), "κ {kappa} σ {sigma_ms} g {g} η {eta} θ {theta}: {v:?}");
-                let b = e.rescattered_at(theta);
-                assert!(b.0.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)), "κ {kappa} σ {sigma_ms} g {g} η {eta} θ {theta}: B {b:?}");
+                for h in [0.0, 0.5, 1.0] {
+                    let [v, later] = at(&e, theta, h);
+                    assert!(v.0.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)), "κ {kappa} σ {sigma_ms} g {g} η {eta} θ {theta} h {h}: {v:?}");
+                    assert!(later.0.iter().zip(&v.0).all(|(l, v)| l.is_finite() && (0.0..=*v + 1e-12).contains(l)), "κ {kappa} σ {sigma_ms} g {g} η {eta} θ {theta} h {h}: {later:?} of {v:?}");
+                }
+                let b = frame_rescattered(p);
+                assert!(b.0.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)), "κ {kappa} σ {sigma_ms} g {g} η {eta}: B {b:?}");
                 let at = e.exit_angle(theta);
-                for z in [0.0, 0.3, 1.0 / eta, 0.999, 1.0] {
-                    let w = e.exit_weight(at, z);
+                for z in [-1.0, -0.999, -1.0 / eta, 0.0, 0.3, 1.0 / eta, 0.999, 1.0] {
+                    let w = e.exit_weight(at, z, theta < 0.0);
                     assert!(w.is_finite() && (0.0..=1.0).contains(&w), "κ {kappa} σ {sigma_ms} g {g} η {eta} θ {theta} z {z}: weight {w}");
                 }
             }

@@ -59,10 +59,6 @@ struct Projection {
     slice: crate::medulla::SigmaG,
     /// θ_t's position among the escape factor's entry angles.
     exit_at: ExitAngle,
-    /// Share of the scattered light that gets out, at this θ_t.
-    escape: Rgb,
-    /// Share of that light which scattered again on its way out.
-    rescattered: Rgb,
 }
 
 /// Per-node data for one conditioning direction.
@@ -96,6 +92,9 @@ struct NodeTerms {
     gamma_t: f64,
     /// The first walk's azimuthal lookup and whether the node is the mirrored one.
     cn: Option<(TurnedCorners, bool)>,
+    /// Per channel, the share of the node's scattered light that scattered again before it got
+    /// out.
+    rescattered: Rgb,
 }
 
 /// The quadrature form prepared for one conditioning direction `wo`: the per-node energies and
@@ -206,7 +205,7 @@ impl Quadrature {
         let p = &self.params;
         p.has_medulla().then(|| {
             let theta_t = (sin_o / p.eta).clamp(-1.0, 1.0).asin();
-            ScatteredLatitudes::new(self.profiles, &self.escape, self.optical_radius(sin_o), p.g, theta_t, p.eta)
+            ScatteredLatitudes::new(self.profiles, &self.escape, self.optical_radius(sin_o), p.g, theta_t, p.eta, p.alpha)
         })
     }
 
@@ -240,8 +239,6 @@ impl Quadrature {
             sigma_ms,
             slice: self.profiles.slice(self.optical_radius(sin_o), p.g),
             exit_at: self.escape.exit_angle(theta_t),
-            escape: self.escape.at(theta_t),
-            rescattered: self.escape.rescattered_at(theta_t),
         }
     }
 
@@ -264,7 +261,7 @@ impl Quadrature {
         let d1 = (gamma_t.cos() - d2).max(0.0);
         let sigma_em = pr.sigma_ma + pr.sigma_ms;
         let t_pass = (pr.sigma_ca * (-2.0 * d1) - Rgb::splat(2.0 * d2 * sigma_em)).exp();
-        let (q, cn) = if let (Some(turned), true) = (&self.turned, d2 > 0.0) {
+        let (q, cn, rescattered) = if let (Some(turned), true) = (&self.turned, d2 > 0.0) {
             let prof = self.profiles;
             let hm = (hp / p.kappa).clamp(-1.0, 1.0);
             let p_scatter = pr.sigma_ms / sigma_em * -(-2.0 * d2 * sigma_em).exp_m1();
@@ -275,9 +272,14 @@ impl Quadrature {
             // boundary with every internal reflection, is the escape factor.
             let medulla = prof.transmission_in(&pr.slice, hm.abs(), p.sigma_ma * p.kappa);
             let att = (pr.sigma_ca * -d1).exp() * medulla;
-            (att * pr.escape * p_scatter, Some((turned.corners(pr.exit_at, hm.abs()), hm < 0.0)))
+            // What gets out depends on where the first walk starts: walks entering near the
+            // medulla's rim leave near it, where the boundary traps the most (docs/single-fiber-model.md,
+            // "The escape by entry offset").
+            let [escape, later] = self.escape.at_offset(pr.exit_at, hm.abs(), pr.sin_o < 0.0);
+            let rescattered = Rgb(std::array::from_fn(|c| if escape.0[c] > 0.0 { (later.0[c] / escape.0[c]).clamp(0.0, 1.0) } else { 0.0 }));
+            (att * escape * p_scatter, Some((turned.corners(pr.exit_at, hm.abs()), hm < 0.0)), rescattered)
         } else {
-            (Rgb::ZERO, None)
+            (Rgb::ZERO, None, Rgb::ZERO)
         };
         // The first three interfaces at their tilted facets ([`facets`]); the higher orders meet
         // facets of both tilts and keep the untilted f. Any f₁, f₂, f₃, f leave a lossless node's
@@ -309,7 +311,7 @@ impl Quadrature {
         // tend to the Bravais ones.
         let bravais = [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU];
         let centre = std::array::from_fn(|j| path.exit_azimuth[j].map_or(bravais[j], |a| bravais[j] + wrap_angle(a - bravais[j])));
-        NodeTerms { energy, centre, gamma_i, gamma_t, cn }
+        NodeTerms { energy, centre, gamma_i, gamma_t, cn, rescattered }
     }
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
@@ -320,13 +322,15 @@ impl Quadrature {
         let mut nodes = Vec::with_capacity(self.nodes.len());
         let mut energy = [Rgb::ZERO; LOBE_COUNT];
         let mut node_total = 0.0;
+        // The scattered lobes' energy that scattered again, summed over the nodes.
+        let mut later = Rgb::ZERO;
         let n = self.nodes.len();
         let mut cache: Vec<NodeTerms> = Vec::with_capacity(n / 2 + 1);
         for (k, &(h, w)) in self.nodes.iter().enumerate() {
             // Nodes come in ±h pairs with equal energies and mirrored geometry (the tilt is along
             // the axis, which the mirror z → −z keeps): compute the first half, mirror the second
             // (which also makes the model exactly symmetric in φ).
-            let NodeTerms { energy: e, centre, gamma_i, gamma_t, cn } = if k < n.div_ceil(2) {
+            let NodeTerms { energy: e, centre, gamma_i, gamma_t, cn, rescattered } = if k < n.div_ceil(2) {
                 let v = self.node(&pr, h);
                 cache.push(v);
                 v
@@ -341,6 +345,7 @@ impl Quadrature {
             for (acc, ei) in energy.iter_mut().zip(e.iter()) {
                 *acc += *ei * w;
             }
+            later += (e[3] + e[4]) * rescattered * w;
             node_total += weight;
             let dg = gamma_t - gamma_i;
             nodes.push(Node {
@@ -361,7 +366,10 @@ impl Quadrature {
             long: self.longitudinal_terms(sin_o, cos_o),
             energy,
             node_total,
-            rescattered: Rescattered::new(pr.rescattered),
+            rescattered: Rescattered::new(Rgb(std::array::from_fn(|c| {
+                let total = energy[3].0[c] + energy[4].0[c];
+                if total > 0.0 && total.is_finite() { (later.0[c] / total).clamp(0.0, 1.0) } else { 0.0 }
+            }))),
             scattered: self.scattered_latitudes(sin_o),
         }
     }

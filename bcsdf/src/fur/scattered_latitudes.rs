@@ -6,17 +6,19 @@
 //! boundary keeps z, and what gets out leaves at sin θ_i = η z. Two parts:
 //!
 //! - **The first walk's light**: each profile value is weighted by the share that gets out at its
-//!   z before scattering again ([`EscapeFactor::exit_weight`]: 0 where η z ≥ 1, which the boundary
-//!   reflects entirely), then stretched by η onto sin θ_i. Backward and forward are kept apart and
-//!   blended by the relative azimuth, as the tables are.
+//!   z before scattering again ([`EscapeFactor::exit_weight`], per sign of z: 0 where η |z| ≥ 1,
+//!   which the boundary reflects entirely, and larger for light moving toward the scales' lean),
+//!   then stretched by η onto sin θ_i and moved by the exit facet's tilt, sin θ_i = η z − (η − 1)
+//!   sin α. Backward and forward are kept apart and blended by the relative azimuth, as the tables
+//!   are.
 //! - **The light that scattered again** ([`EscapeFactor::later_bins`]): a reflected ray re-enters
 //!   the medulla with its z, so its new walk starts at that latitude; what gets out of those walks
 //!   (and of the walks after them) has latitudes of its own, the same at every azimuth.
 //!
 //! Both are piecewise linear in z between the profile's bin centres (constant beyond the outer
-//! two), cut at |z| = min(1, 1/η) and normalised there: a piecewise-constant profile stretched by η
-//! put steps of 0.1 in sin θ_i into the lobes, which the physical fiber's smooth latitudes do not
-//! have. Sampling draws a segment by its mass and inverts the linear density within it, so it is
+//! two), cut at |z| = min(1, 1/η) and where η z − (η − 1) sin α leaves [−1, 1], and normalised
+//! there: a piecewise-constant profile stretched by η put steps of 0.1 in sin θ_i into the lobes,
+//! which the physical fiber's smooth latitudes do not have. Sampling draws a segment by its mass and inverts the linear density within it, so it is
 //! exact. Measured against the physical fiber in `docs/single-fiber-model.md`, "The scattered
 //! light's way out".
 //!
@@ -38,16 +40,21 @@ const LATER: usize = 2;
 #[derive(Clone, Debug)]
 pub(super) struct ScatteredLatitudes {
     /// Densities in z at the n bin centres (walk frame: mirrored for θ_t < 0), for the backward,
-    /// forward and later parts, n each, each part normalised over |z| ≤ limit (an all-zero part
-    /// is replaced by a flat one).
+    /// forward and later parts, n each, each part normalised over [lo, hi] (an all-zero part is
+    /// replaced by a flat one).
     knots: Vec<f64>,
     /// The tables' grid: where the knots sit (the exit sin θ bins' centres).
     grid: ProfileGrid,
     /// Per part, the cumulative mass of the interpolant's n + 1 segments (n + 2 entries from 0).
     cdf: Vec<f64>,
     eta: f64,
-    /// min(1, 1/η): the |z| that lands on the sphere.
-    limit: f64,
+    /// What the scales' tilt takes off sin θ_i at the exit: sin θ_i = η z − shift (z in the
+    /// fiber's frame).
+    shift: f64,
+    /// The walk-frame z that lands on the sphere: within min(1, 1/η) of 0, and with
+    /// −1 ≤ η z − shift ≤ 1.
+    lo: f64,
+    hi: f64,
     mirrored: bool,
 }
 
@@ -59,7 +66,7 @@ pub(super) fn w_back(phi: f64) -> f64 {
 impl ScatteredLatitudes {
     /// The latitudes for light that entered the medulla at θ_t (inside the fiber), looked up at
     /// optical radius `optical_radius` with anisotropy `g`.
-    pub(super) fn new(profiles: &MedullaProfiles, escape: &EscapeFactor, optical_radius: f64, g: f64, theta_t: f64, eta: f64) -> Self {
+    pub(super) fn new(profiles: &MedullaProfiles, escape: &EscapeFactor, optical_radius: f64, g: f64, theta_t: f64, eta: f64, alpha: f64) -> Self {
         let corners = profiles.longitudinal_corners(optical_radius, g, theta_t);
         let grid = profiles.grid();
         let n = grid.n_theta_out;
@@ -68,13 +75,27 @@ impl ScatteredLatitudes {
         let (back, fwd) = profiles.blended_longitudinal(&corners);
         let mut knots = [back, fwd, vec![0.0; n]].concat();
         let later = escape.later_bins(angle);
+        let mirrored = corners.mirrored();
         for bin in 0..n {
-            let w = escape.exit_weight(angle, grid.theta_out_centre(bin).abs());
+            // The knots are in the walk's frame, mirrored for θ_t < 0; the weights in the fiber's.
+            let z = grid.theta_out_centre(bin);
+            let w = escape.exit_weight(angle, if mirrored { -z } else { z }, theta_t < 0.0);
             knots[BACK * n + bin] *= w * half;
             knots[FORWARD * n + bin] *= w * half;
             knots[LATER * n + bin] = later.iter().map(|(row, w)| w * row[bin]).sum::<f64>() * half;
         }
-        let mut this = Self { knots, grid: *grid, cdf: vec![0.0; 3 * (n + 2)], eta, limit: (1.0 / eta).min(1.0), mirrored: corners.mirrored() };
+        // Refracted out through a facet tilted by α, a ray leaves with sin θ_i =
+        // η z − sin α (η cos χ − cos χ_o) to first order in α (χ, χ_o its angles to the facet's
+        // normal inside and out), taken at the normal exit (χ = 0), the most common one:
+        // (η − 1) sin α. Only with the exit weights' own tilt (light moving toward the normal's
+        // lean gets out more easily) does it help: alone it made every case worse, and so did
+        // 1.6 times it (docs/single-fiber-model.md, "The escape by entry offset, the walks'
+        // absorption and the tilted boundary").
+        let shift = (eta - 1.0) * alpha.sin();
+        let limit = (1.0 / eta).min(1.0);
+        let (lo_f, hi_f) = ((-limit).max((shift - 1.0) / eta), limit.min((shift + 1.0) / eta));
+        let (lo, hi) = if mirrored { (-hi_f, -lo_f) } else { (lo_f, hi_f) };
+        let mut this = Self { knots, grid: *grid, cdf: vec![0.0; 3 * (n + 2)], eta, shift, lo, hi, mirrored };
         for part in [BACK, FORWARD, LATER] {
             let mut total = this.accumulate(part);
             if !(total > 0.0 && total.is_finite()) {
@@ -106,11 +127,11 @@ impl ScatteredLatitudes {
     }
 
     /// Segment s ∈ [0, n] of a part's interpolant: [centre(s − 1), centre(s)] with the ends at ±1
-    /// (constant there), cut to |z| ≤ limit: (lower z, upper z, density at each), or None.
+    /// (constant there), cut to [lo, hi]: (lower z, upper z, density at each), or None.
     fn segment(&self, part: usize, s: usize) -> Option<(f64, f64, f64, f64)> {
         let n = self.n();
         let (a, b) = (if s == 0 { -1.0 } else { self.grid.theta_out_centre(s - 1) }, if s == n { 1.0 } else { self.grid.theta_out_centre(s) });
-        let (lo, hi) = (a.max(-self.limit), b.min(self.limit));
+        let (lo, hi) = (a.max(self.lo), b.min(self.hi));
         if !(hi > lo) {
             return None;
         }
@@ -123,9 +144,9 @@ impl ScatteredLatitudes {
     /// Every part's density in sin θ_i (w.r.t. cos θ_i dθ_i) at sin θ_i: one position on the
     /// knots for all three.
     fn densities(&self, sin_i: f64) -> [f64; 3] {
-        let z = sin_i / self.eta;
+        let z = (sin_i + self.shift) / self.eta;
         let z = if self.mirrored { -z } else { z };
-        if !(z.abs() <= self.limit) {
+        if !(z >= self.lo && z <= self.hi) {
             return [0.0; 3];
         }
         let n = self.n();
@@ -189,7 +210,7 @@ impl ScatteredLatitudes {
         let x = invert_linear_segment(va, vb, rem.clamp(0.0, 0.5 * (va + vb)));
         let z = (lo + x * (hi - lo)).clamp(lo, hi);
         let z = if self.mirrored { -z } else { z };
-        off_the_poles(self.eta * z)
+        off_the_poles(self.eta * z - self.shift)
     }
 }
 #[cfg(test)]
