@@ -68,7 +68,7 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
 /// latitudes its own walks (started where the boundary sent it back) leave at. Measured at this
 /// test's settings (2¹⁸ photons, 20 × 36 bins, three seed sets, 2026-12-24) at θ_i = 30°, shape
 /// errors of the marginals of TT^s + TRT^s in sin θ and φ: untilted red-fox 0.032–0.036 and
-/// 0.046–0.049, light 0.033–0.035 and 0.012–0.017 (with the escape as it was before it depended
+/// 0.046–0.049, light 0.031–0.034 and 0.012–0.017 (with the escape as it was before it depended
 /// on the entry offset and followed the tilt: 0.031–0.035 and 0.051–0.054, 0.039–0.042 and
 /// 0.018–0.022; without the turn of the first walk's azimuths by the boundary: 0.017–0.021 and
 /// 0.073–0.078, 0.032–0.036 and 0.033–0.041; before the way out: 0.091 and 0.111 (untilted

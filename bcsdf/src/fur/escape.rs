@@ -614,8 +614,9 @@ struct Generations {
     coarse: Vec<Vec<Vec<f64>>>,
     /// Per signed entry z bin and coarse |b| bin, where (signed cells) the walks entering at that
     /// angle leave if they leave in that coarse bin: the walk from entry (b, z) leaves with
-    /// Σ_c coarse[|z|][b][c] · split[z][c].
-    split: Vec<Vec<Vec<f64>>>,
+    /// Σ_c coarse[|z|][b][c] · split[z][c]. Each as the first cell with mass and the run from
+    /// there to the last (a coarse bin's exits lie in its own b bins).
+    split: Vec<Vec<(usize, Vec<f64>)>>,
     /// Per signed entry cell and channel: the share of the light that scatters there (entering
     /// the walk it starts) that gets out of the fiber in the end, over every later generation.
     eventual: Vec<Rgb>,
@@ -638,7 +639,15 @@ impl Generations {
                 let theta_e = -cells.centre_z(jz).asin();
                 let plus = plus_share(profiles, sigma, p.g, theta_e, n);
                 // The exits of the walks at this entry angle, one coarse |b| bin at a time.
-                split[jz] = unsigned.iter().map(|exits| cells.split(exits, &plus)).collect();
+                split[jz] = unsigned
+                    .iter()
+                    .map(|exits| {
+                        let signed = cells.split(exits, &plus);
+                        let first = signed.iter().position(|&w| w > 0.0).unwrap_or(0);
+                        let last = signed.iter().rposition(|&w| w > 0.0).map_or(first, |l| l + 1);
+                        (first, signed[first..last].to_vec())
+                    })
+                    .collect();
             }
             coarse.push((0..n).map(|ib| walks.coarse_exits(cells.centre_b(ib))).collect());
         }
@@ -659,7 +668,10 @@ impl Generations {
             let value: Vec<Rgb> = (0..cells.count()).map(|x| rates.again[x].iter().fold(rates.out[x], |acc, &(y, a)| acc + a * g[y])).collect();
             // What gets out in the end of a walk entering at signed z bin jz that leaves in coarse bin c.
             let h: Vec<Rgb> = (0..2 * n * half)
-                .map(|k| self.split[k / half][k % half].iter().zip(&value).fold(Rgb::ZERO, |acc, (&w, &v)| if w > 0.0 { acc + v * w } else { acc }))
+                .map(|k| {
+                    let (first, run) = &self.split[k / half][k % half];
+                    run.iter().zip(&value[*first..]).fold(Rgb::ZERO, |acc, (&w, &v)| if w > 0.0 { acc + v * w } else { acc })
+                })
                 .collect();
             let mut change = 0.0f64;
             for (cell, slot) in g.iter_mut().enumerate() {

@@ -16,9 +16,10 @@
 //!   (and of the walks after them) has latitudes of its own, the same at every azimuth.
 //!
 //! Both are piecewise linear in z between the profile's bin centres (constant beyond the outer
-//! two), cut at |z| = min(1, 1/η) and where η z − (η − 1) sin α leaves [−1, 1], and normalised
-//! there: a piecewise-constant profile stretched by η put steps of 0.1 in sin θ_i into the lobes,
-//! which the physical fiber's smooth latitudes do not have. Sampling draws a segment by its mass and inverts the linear density within it, so it is
+//! two), cut where η z − (η − 1) sin α leaves [−1, 1] (beyond |z| = 1/η the exit weights are 0
+//! but where the tilt lets light out) and normalised there: a piecewise-constant profile
+//! stretched by η put steps of 0.1 in sin θ_i into the lobes, which the physical fiber's smooth
+//! latitudes do not have. Sampling draws a segment by its mass and inverts the linear density within it, so it is
 //! exact. Measured against the physical fiber in `docs/single-fiber-model.md`, "The scattered
 //! light's way out".
 //!
@@ -51,8 +52,7 @@ pub(super) struct ScatteredLatitudes {
     /// What the scales' tilt takes off sin θ_i at the exit: sin θ_i = η z − shift (z in the
     /// fiber's frame).
     shift: f64,
-    /// The walk-frame z that lands on the sphere: within min(1, 1/η) of 0, and with
-    /// −1 ≤ η z − shift ≤ 1.
+    /// The walk-frame z that lands on the sphere: −1 ≤ η z − shift ≤ 1.
     lo: f64,
     hi: f64,
     mirrored: bool,
@@ -92,8 +92,11 @@ impl ScatteredLatitudes {
         // 1.6 times it (docs/single-fiber-model.md, "The escape by entry offset, the walks'
         // absorption and the tilted boundary").
         let shift = (eta - 1.0) * alpha.sin();
-        let limit = (1.0 / eta).min(1.0);
-        let (lo_f, hi_f) = ((-limit).max((shift - 1.0) / eta), limit.min((shift + 1.0) / eta));
+        // Where η z − shift stays on the sphere. Total internal reflection needs no cut of its
+        // own: the exit weights are 0 there, and with the tilt it sets in beyond |z| = 1/η for
+        // light moving toward the scales' lean (cutting at 1/η instead put example-b's sin θ
+        // marginals at 0.053–0.068 against 0.024–0.032).
+        let (lo_f, hi_f) = ((-1.0f64).max((shift - 1.0) / eta), 1.0f64.min((shift + 1.0) / eta));
         let (lo, hi) = if mirrored { (-hi_f, -lo_f) } else { (lo_f, hi_f) };
         let mut this = Self { knots, grid: *grid, cdf: vec![0.0; 3 * (n + 2)], eta, shift, lo, hi, mirrored };
         for part in [BACK, FORWARD, LATER] {
