@@ -12,8 +12,9 @@
 //! side, marginals on 32 sin θ and 36 φ bins. With `ORACLE_DETAIL=1` it also prints, per |h| bin
 //! of the entry offset, TT^s and TRT^s of the physical fiber against the model's, and, per |b|
 //! and |z| bin of where the scattered light first meets the boundary, the physical fiber's
-//! arrival marginals and the share of it that gets out ("The escape by entry offset, the walks'
-//! absorption and the tilted boundary").
+//! arrival marginals and the share of it that gets out, and in 12 bins of φ what leaves the
+//! physical fiber after scattering again, what leaves from the first walk, and the model's TT^s +
+//! TRT^s ("The escape by entry offset, the walks' absorption and the tilted boundary").
 
 use bcsdf::math::{PI, TAU, wrap_angle};
 use bcsdf::sampling::Rng;
@@ -124,6 +125,30 @@ fn main() -> anyhow::Result<()> {
         println!("arrival z marginal: {}", zm.join(" "));
         println!("leaving/arrival by b: {}", rb.join(" "));
         println!("leaving/arrival total: {:.4}", leaving.iter().sum::<f64>() / tot);
+    }
+    if std::env::var_os("ORACLE_DETAIL").is_some() {
+        // What leaves after scattering again, in φ: the physical fiber's scattered light less
+        // the first walk's (followed exactly), per photon, 12 bins of 30° from φ = −180°.
+        let per = |v: &[f64]| (0..12).map(|k| v[k * 3..k * 3 + 3].iter().sum::<f64>() / photons as f64).collect::<Vec<_>>();
+        let (total, first_walk) = (per(&physical.phi), per(&exact.phi));
+        let later: Vec<String> = total.iter().zip(&first_walk).map(|(t, f)| format!("{:.4}", t - f)).collect();
+        println!("later generations by φ (30° bins from −180°): {}", later.join(" "));
+        println!("first walk by φ: {}", first_walk.iter().map(|f| format!("{f:.4}")).collect::<Vec<_>>().join(" "));
+        // The model's TT^s + TRT^s in the same bins, per incident photon (∫ S cos θ dω).
+        let fiber_model = bcsdf::FurBcsdf::new(p);
+        let frame = fiber_model.prepare(Vec3::new(theta_i.sin(), theta_i.cos(), 0.0));
+        let (n_sin, n_phi) = (200, 360);
+        let mut model = [0.0; 12];
+        for i in 0..n_sin {
+            let s = -1.0 + (i as f64 + 0.5) * 2.0 / n_sin as f64;
+            let c = (1.0 - s * s).sqrt();
+            for j in 0..n_phi {
+                let phi = -PI + (j as f64 + 0.5) * TAU / n_phi as f64;
+                let l = frame.lobes(Vec3::new(s, c * phi.cos(), c * phi.sin()));
+                model[j * 12 / n_phi] += (l.value[Lobe::TTs as usize].0[GREEN] + l.value[Lobe::TRTs as usize].0[GREEN]) * (2.0 / n_sin as f64) * (TAU / n_phi as f64);
+            }
+        }
+        println!("model, both parts, by φ: {}", model.iter().map(|f| format!("{f:.4}")).collect::<Vec<_>>().join(" "));
     }
     // Re-scattered light spread uniformly in φ instead: the share B of what leaves.
     let b = again / first;
