@@ -862,4 +862,84 @@ mod tests {
             }
         }
     }
+
+    /// What one exit cell lets out, sends back to scatter (in total) and loses to guiding, per
+    /// channel, for a fiber without absorption outside the medulla's scattering: the three add up
+    /// to 1.
+    fn fates(rates: &CellRates, cell: usize) -> (Rgb, Rgb) {
+        let again = rates.again[cell].iter().fold(Rgb::ZERO, |acc, &(_, a)| acc + a);
+        (rates.out[cell], again)
+    }
+
+    #[test]
+    fn untilted_the_chain_is_the_round_trips_series() {
+        // α = 0: every reflection keeps b and z, so an exit's fate is the geometric series of one
+        // round trip, the same for z and −z, and everything it sends back scatters in its own cell.
+        let p = FiberParams { alpha: 0.0, ..FiberParams::preset("red-fox").unwrap() };
+        let rates = CellRates::new(&p, embedded());
+        let cells = rates.cells;
+        let n = cells.n;
+        for (ib, jz) in [(0, n), (3, n + 5), (9, n + 2), (12, n + 9), (15, 2 * n - 1), (5, n - 4)] {
+            let (b, z) = (cells.centre_b(ib), cells.centre_z(jz));
+            let rt = RoundTrip::new(&p, b, z.abs());
+            let cell = ib * 2 * n + jz;
+            let mirror = ib * 2 * n + (2 * n - 1 - jz);
+            for c in 0..3 {
+                let a = rt.cortex.0[c];
+                let want = a * (1.0 - rt.reflectance) / (1.0 - rt.reflectance * a * a * rt.through);
+                let got = rates.out[cell].0[c];
+                assert!((got - want).abs() <= 1e-9 * want.max(1e-300), "b {b} z {z} channel {c}: {got} against {want}");
+                assert!((rates.out[mirror].0[c] - got).abs() <= 1e-12, "b {b} z {z}: not even in z");
+            }
+            assert!(rates.again[cell].iter().all(|&(to, _)| to == cell), "b {b} z {z}: sent elsewhere {:?}", rates.again[cell]);
+        }
+    }
+
+    #[test]
+    fn the_tilt_lets_light_toward_its_lean_out_and_guides_some_for_good() {
+        let base = FiberParams::preset("example-b").unwrap();
+        // Without absorption outside the medulla's scattering, an exit gets out, scatters again
+        // or is guided along the fiber (lost); untilted nothing is lost.
+        let clear = |alpha: f64| FiberParams { alpha, sigma_ca: Rgb::ZERO, sigma_ma: 0.0, ..base };
+        let (untilted, tilted) = (CellRates::new(&clear(0.0), embedded()), CellRates::new(&clear(base.alpha), embedded()));
+        let cells = untilted.cells;
+        let (mut lost_max, mut lost_min) = (0.0f64, 1.0f64);
+        for cell in 0..cells.count() {
+            let (out, again) = fates(&untilted, cell);
+            assert!((out.0[1] + again.0[1] - 1.0).abs() < 1e-8, "untilted cell {cell}: {} + {}", out.0[1], again.0[1]);
+            let (out, again) = fates(&tilted, cell);
+            let lost = 1.0 - out.0[1] - again.0[1];
+            assert!(lost > -1e-9, "tilted cell {cell}: more than came in ({lost})");
+            lost_max = lost_max.max(lost);
+            lost_min = lost_min.min(lost);
+        }
+        assert!(lost_max > 0.01, "the tilt guides nothing: {lost_max}");
+        assert!(lost_min < 1e-6, "every cell loses light: {lost_min}");
+        // Near the critical angle, light moving toward the lean (+x) gets out at once more easily
+        // than its mirror image.
+        let p = FiberParams { alpha: base.alpha, ..base };
+        let rates = CellRates::new(&p, embedded());
+        let n = cells.n;
+        let z_bin = ((1.0 / p.eta) * n as f64) as usize; // the |z| bin holding 1/η
+        let (plus, minus) = (n + z_bin, n - 1 - z_bin);
+        for ib in [0, 4, 8] {
+            let (o_plus, o_minus) = (rates.out[ib * 2 * n + plus].0[1], rates.out[ib * 2 * n + minus].0[1]);
+            assert!(o_plus > o_minus, "b bin {ib}: +z {o_plus} against −z {o_minus}");
+        }
+    }
+
+    #[test]
+    fn the_escape_depends_on_the_sign_of_the_entry_angle_only_with_the_tilt() {
+        for (alpha, differs) in [(0.0, false), (FiberParams::preset("example-b").unwrap().alpha, true)] {
+            let p = FiberParams { alpha, ..FiberParams::preset("example-b").unwrap() };
+            let e = EscapeFactor::new(&p, embedded());
+            let (pos, neg) = (at(&e, 0.4, 0.5)[0], at(&e, -0.4, 0.5)[0]);
+            let gap = (pos.0[1] - neg.0[1]).abs();
+            if differs {
+                assert!(gap > 1e-4, "α {alpha}: {pos:?} against {neg:?}");
+            } else {
+                assert!(gap < 1e-12, "α {alpha}: {pos:?} against {neg:?}");
+            }
+        }
+    }
 }

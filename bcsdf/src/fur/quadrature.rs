@@ -268,13 +268,15 @@ impl Quadrature {
             // The walks' paths are 3D lengths (their walk is 3D), so they take the unprojected
             // σ_m,a; σ′ here counted the obliquity twice (docs/single-fiber-model.md, "Checked
             // against a physical fiber": TT^s −7.6 % / −12 % at 60° / 80° before, +0.2 % / −0.5 % after).
-            // The mean of e^{−σ L} over the walks, not e^{−σ · mean L}; the way out, cortex and
-            // boundary with every internal reflection, is the escape factor.
+            // The walks' mean of e^{−σ L} given their first flight's absorption (which p_scatter
+            // already holds: the table since version 4), not e^{−σ · mean L}; the way out, cortex
+            // and boundary with every internal reflection, is the escape factor.
             let medulla = prof.transmission_in(&pr.slice, hm.abs(), p.sigma_ma * p.kappa);
             let att = (pr.sigma_ca * -d1).exp() * medulla;
             // What gets out depends on where the first walk starts: walks entering near the
-            // medulla's rim leave near it, where the boundary traps the most (docs/single-fiber-model.md,
-            // "The escape by entry offset").
+            // medulla's rim leave near it, where the boundary traps the most
+            // (docs/single-fiber-model.md, "The escape by entry offset, the walks' absorption and
+            // the tilted boundary"); and, the boundary being tilted, on the sign of θ_t.
             let [escape, later] = self.escape.at_offset(pr.exit_at, hm.abs(), pr.sin_o < 0.0);
             let rescattered = Rgb(std::array::from_fn(|c| if escape.0[c] > 0.0 { (later.0[c] / escape.0[c]).clamp(0.0, 1.0) } else { 0.0 }));
             (att * escape * p_scatter, Some((turned.corners(pr.exit_at, hm.abs()), hm < 0.0)), rescattered)

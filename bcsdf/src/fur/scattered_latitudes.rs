@@ -6,8 +6,9 @@
 //! boundary keeps z, and what gets out leaves at sin θ_i = η z. Two parts:
 //!
 //! - **The first walk's light**: each profile value is weighted by the share that gets out at its
-//!   z before scattering again ([`EscapeFactor::exit_weight`], per sign of z: 0 where η |z| ≥ 1,
-//!   which the boundary reflects entirely, and larger for light moving toward the scales' lean),
+//!   z before scattering again ([`EscapeFactor::exit_weight`], per sign of z: 0 where the
+//!   boundary reflects it entirely, η |z| ≥ 1 untilted, and larger for light moving toward the
+//!   scales' lean, which gets out a little beyond |z| = 1/η),
 //!   then stretched by η onto sin θ_i and moved by the exit facet's tilt, sin θ_i = η z − (η − 1)
 //!   sin α. Backward and forward are kept apart and blended by the relative azimuth, as the tables
 //!   are.
