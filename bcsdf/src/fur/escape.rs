@@ -863,9 +863,9 @@ mod tests {
         }
     }
 
-    /// What one exit cell lets out, sends back to scatter (in total) and loses to guiding, per
-    /// channel, for a fiber without absorption outside the medulla's scattering: the three add up
-    /// to 1.
+    /// What one exit cell lets out and what it sends back to scatter (in total), per channel.
+    /// Without absorption the rest, 1 minus the two, is what the tilted boundary guides along the
+    /// fiber for good.
     fn fates(rates: &CellRates, cell: usize) -> (Rgb, Rgb) {
         let again = rates.again[cell].iter().fold(Rgb::ZERO, |acc, &(_, a)| acc + a);
         (rates.out[cell], again)
