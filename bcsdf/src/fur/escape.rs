@@ -166,6 +166,13 @@ impl EscapeFactor {
 
 }
 
+/// The medulla's optical radius σ_m,s κ projected onto the cross-section for light whose axial
+/// direction makes `planar` = cos θ (inside the fiber) with it, as the model's table lookups take
+/// it: the tables' walks enter perpendicular to the axis.
+pub(super) fn projected_optical_radius(p: &FiberParams, planar: f64) -> f64 {
+    p.sigma_ms * p.kappa / planar.max(1e-6)
+}
+
 /// What [`escape_at`] finds at one entry angle.
 struct EscapeAt {
     /// Per entry offset of the tables: E and its part that scattered again.
@@ -204,7 +211,7 @@ impl ReentryKernel {
             .map(|bin| {
                 let z = grid.theta_out_centre(bin);
                 // The projected optical radius at that angle, as the model's own lookups take it.
-                let sigma = p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6);
+                let sigma = projected_optical_radius(p, safe_sqrt(1.0 - z * z));
                 blended_profile(profiles, sigma, p.g, -z.asin())
             })
             .collect();
@@ -223,7 +230,7 @@ impl ReentryKernel {
             ((z * n_exit as f64) as usize).min(n_exit - 1)
         };
         let (out_w, again_w): (Vec<f64>, Vec<f64>) = (0..n).map(|b| (at.folded_out[exit_bin(b)], at.folded_again[exit_bin(b)])).unzip();
-        let first = blended_profile(profiles, p.sigma_ms * p.kappa / theta_t.cos().max(1e-6), p.g, theta_t);
+        let first = blended_profile(profiles, projected_optical_radius(p, theta_t.cos()), p.g, theta_t);
         let mut sent: Vec<f64> = first.iter().zip(&again_w).map(|(x, r)| x * r).collect();
         let mut later = vec![0.0; n];
         for _ in 0..200 {
@@ -391,12 +398,12 @@ impl WalkExits {
     /// rim where the boundary traps them most, must not count. Offsets uniform (the quadrature's h
     /// is, and h′ = h / η′), weighted by the share of the chord that scatters; within each b bin
     /// the tables' split over |z| is kept.
-    fn first_walk(&self, p: &FiberParams, theta_t: f64) -> Vec<f64> {
+    /// `sigma` is the projected optical radius at θ_t.
+    fn first_walk(&self, p: &FiberParams, theta_t: f64, sigma: f64) -> Vec<f64> {
         const OFFSETS: usize = 32;
         let sin_o = p.eta * theta_t.sin();
         let eta_p = projected_index(p.eta, sin_o, safe_sqrt(1.0 - sin_o * sin_o));
         let reach = (1.0 / (eta_p * p.kappa)).min(1.0);
-        let sigma = p.sigma_ms * p.kappa / theta_t.cos().max(1e-6);
         let mut coarse = vec![0.0; self.half];
         for k in 0..OFFSETS {
             let h = (k as f64 + 0.5) / OFFSETS as f64 * reach;
@@ -502,7 +509,7 @@ impl CellRates {
             .map(|c| {
                 let (b, z) = ((c / n) as f64 + 0.5, (c % n) as f64 + 0.5);
                 let (b, z) = (b / n as f64, z / n as f64);
-                let slice = profiles.slice(p.sigma_ms * kappa / safe_sqrt(1.0 - z * z).max(1e-6), p.g);
+                let slice = profiles.slice(projected_optical_radius(p, safe_sqrt(1.0 - z * z)), p.g);
                 profiles.transmission_in(&slice, b, p.sigma_ma * kappa)
             })
             .collect();
@@ -630,7 +637,7 @@ impl Generations {
         let (mut coarse, mut split) = (Vec::with_capacity(n), vec![Vec::new(); 2 * n]);
         for iz in 0..n {
             let z = cells.centre_z(n + iz);
-            let sigma = p.sigma_ms * p.kappa / safe_sqrt(1.0 - z * z).max(1e-6);
+            let sigma = projected_optical_radius(p, safe_sqrt(1.0 - z * z));
             // The walks' impact parameters and exit geometry depend on |θ_e| only; the split of
             // their exits by the sign of z does not.
             let walks = WalkExits::at(p, profiles, z.asin(), sigma);
@@ -718,11 +725,11 @@ fn outcome(p: &FiberParams, first: Rgb, later: Rgb) -> (Rgb, Rgb) {
 fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, rates: &CellRates, generations: &Generations) -> EscapeAt {
     // The azimuthal and longitudinal tables are read at the projected optical radius, as the
     // model's lookups are.
-    let sigma = p.sigma_ms * p.kappa / theta_t.cos().max(1e-6);
+    let sigma = projected_optical_radius(p, theta_t.cos());
     let walks = WalkExits::at(p, profiles, theta_t, sigma);
     let cells = rates.cells;
     let plus = plus_share(profiles, sigma, p.g, theta_t, cells.n);
-    let first = exit_sums(rates, &cells.split(&walks.first_walk(p, theta_t), &plus));
+    let first = exit_sums(rates, &cells.split(&walks.first_walk(p, theta_t, sigma), &plus));
     // Per coarse |b| bin of the walks' exits, what its exits let out at once and in the end: the
     // exits of an offset are a mixture of those bins.
     let per_bin: Vec<[Rgb; 2]> = (0..walks.half)

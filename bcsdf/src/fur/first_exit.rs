@@ -20,7 +20,7 @@
 //! medulla's exit geometry at that θ_t. Lookups interpolate linearly in θ_t and h, and sampling
 //! picks a corner by its weight, so it stays exact.
 
-use super::escape::{ExitAngle, RoundTrip};
+use super::escape::{ExitAngle, RoundTrip, projected_optical_radius};
 use crate::math::{PI, TAU, safe_sqrt};
 use crate::medulla::{Lerp, MedullaProfiles, ProfileGrid, periodic_segment_cdf, sample_between_centres};
 use crate::sampling::choose;
@@ -168,7 +168,7 @@ impl TurnedProfiles {
             // azimuthal lookups do (projected optical radius).
             let exits = profiles.exit_distribution(p.sigma_ms * p.kappa, p.g, theta_t);
             let kernel = turn_kernel(p, &exits, n_exit, n_phi, n_impact / 2);
-            let slice = profiles.slice(p.sigma_ms * p.kappa / theta_t.cos().max(1e-6), p.g);
+            let slice = profiles.slice(projected_optical_radius(p, theta_t.cos()), p.g);
             for h in 0..n_h {
                 let profile = turned(grid, &profiles.blended_impact(&slice, h), &kernel);
                 cdf.extend(periodic_segment_cdf(&profile));
