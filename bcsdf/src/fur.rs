@@ -143,7 +143,8 @@ impl FurBcsdf {
         let picked = pick[0] + pick[1];
         let pdf_weight = [0, 1].map(|r| if pick[r] > 0.0 { pick[r] / picked / rows[r].total } else { 0.0 });
         let energy = std::array::from_fn(|j| rows[0].energy[j] * weight[0] + rows[1].energy[j] * weight[1]);
-        let long = q.longitudinal_terms(sin_o, cos_o);
+        let offsets = std::array::from_fn(|j| rows[0].latitude_offsets[j] * weight[0] + rows[1].latitude_offsets[j] * weight[1]);
+        let long = q.longitudinal_terms(sin_o, cos_o, offsets);
         FurFrame { bcsdf: self, wo, rows, weight, pdf_weight, pick, long, energy }
     }
 }
@@ -222,7 +223,8 @@ impl FurFrame<'_> {
             }
             _ => {
                 let phi = if j < TABULATED { row.sample_phi(j, u[3]) } else { -std::f64::consts::PI + TAU * u[3] };
-                (self.long.sample(lobe, phi, u[1], u[2])?, phi)
+                let r_offset = if lobe == Lobe::R { self.r_offset(self.bcsdf.table.phi_cell(phi)) } else { [0.0; 2] };
+                (self.long.sample(lobe, phi, u[1], u[2], r_offset)?, phi)
             }
         };
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
@@ -245,6 +247,12 @@ impl FurFrame<'_> {
         Some(BcsdfSample { wi, value, pdf, lobe })
     }
 
+    /// R's cone offset and its spread at a φ cell, between the two rows as the lobes' values are.
+    fn r_offset(&self, cell: table::PhiCell) -> [f64; 2] {
+        let (a, b) = (self.rows[0].r_offset_at(cell), self.rows[1].r_offset_at(cell));
+        std::array::from_fn(|i| self.weight[0] * a[i] + self.weight[1] * b[i])
+    }
+
     /// The conditioning direction's longitudinal angle as (sin, cos).
     pub fn theta_o(&self) -> (f64, f64) {
         (self.wo.sin_o, self.wo.cos_o)
@@ -261,8 +269,8 @@ impl LobeSum for FurFrame<'_> {
     }
 
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
-        let m = self.long.eval(sin_i, cos_i, phi);
         let cell = self.bcsdf.table.phi_cell(phi);
+        let m = self.long.eval(sin_i, cos_i, phi, self.r_offset(cell));
         let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
         let [w0, w1] = self.weight;
         let [q0, q1] = self.pdf_weight;

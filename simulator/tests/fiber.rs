@@ -123,11 +123,12 @@ fn a_clear_fiber_agrees_with_the_physical_one_within_noise() {
 }
 
 /// The scales' tilt at steep incidence, where it matters most: clear dark fur with its tilt at
-/// ±60°. The reflectances at the tilted facets and the exact exit azimuths put the model at
-/// rel-L2 0.058–0.061 (−60°) and 0.031–0.033 (+60°) with noise 0.013 and 0.021, energy within
-/// 0.1 % (`simulator fiber --presets dark --fiber kappa=0`, 2²⁰ photons, 20 × 36 bins, seeds 1–3,
-/// 2026-12-24). With the untilted Fresnel factors it was 0.232 and 0.310, its energy −15 % and
-/// +18 %.
+/// ±60°. The reflectances at the tilted facets, the exact exit azimuths and the exit latitudes of
+/// R, TT and TRT put the model at rel-L2 0.019–0.022 (−60°) and 0.020–0.023 (+60°), with noise
+/// 0.013–0.015 and 0.021, energy within 0.3 % (`simulator fiber --presets dark --fiber kappa=0`,
+/// 2²⁰ photons, 20 × 36 bins, seeds 1–3, 2026-12-24). With Marschner's latitude shifts (R's cone
+/// at the node's azimuth) it was 0.058–0.061 and 0.031–0.033; with the untilted Fresnel factors
+/// 0.232 and 0.310, its energy −15 % and +18 %.
 #[test]
 fn the_tilted_scales_reflect_and_turn_light_as_the_physical_ones() {
     let p = FiberParams { kappa: 0.0, ..FiberParams::preset("dark").unwrap() };
@@ -136,7 +137,7 @@ fn the_tilted_scales_reflect_and_turn_light_as_the_physical_ones() {
         let s = FiberSettings { theta_i: theta, photons: 1 << 20, seed: 21 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
         let c = compare::compare(&simulate(&p, &s).unwrap(), &compare::model_map(&model, theta, s.n_sin, s.n_phi, 3));
         let g = 1;
-        assert!(c.rel_l2.0[g] <= 0.08, "θ {theta}: rel-L2 {} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
+        assert!(c.rel_l2.0[g] <= 0.03, "θ {theta}: rel-L2 {} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
         assert!((ratio - 1.0).abs() < 0.015, "θ {theta}: model/simulated energy {ratio}");
     }

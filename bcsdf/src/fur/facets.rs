@@ -47,6 +47,8 @@ pub(super) struct FacetPath {
     /// Relative azimuths at which R, TT and TRT leave, in (−π, π]; None for a direction along the
     /// axis, which has none (light arriving exactly along the axis, θ = ±π/2).
     pub(super) exit_azimuth: [Option<f64>; 3],
+    /// Sines of the latitudes at which R, TT and TRT leave.
+    pub(super) exit_sin: [f64; 3],
 }
 
 /// A direction's relative azimuth in the model's convention (the R centre of an untilted fiber at
@@ -122,6 +124,7 @@ pub(super) fn follow(p: &FiberParams, sin_o: f64, cos_o: f64, h: f64) -> FacetPa
     FacetPath {
         reflectance: [cuticle_reflectance(c1, p.eta, p.layers), f2, f3],
         exit_azimuth: [azimuth(out_r), azimuth(out_tt), azimuth(out_trt)],
+        exit_sin: [out_r.x, out_tt.x, out_trt.x],
     }
 }
 
@@ -149,6 +152,10 @@ mod tests {
                     let f = cuticle_reflectance(c * gi.cos(), p.eta, p.layers);
                     for (k, fk) in path.reflectance.iter().enumerate() {
                         assert!((fk - f).abs() < 1e-9, "{name} θ {theta} h {h}: f{} {fk} against {f}", k + 1);
+                    }
+                    // Every lobe leaves on the specular cone.
+                    for (k, x) in path.exit_sin.iter().enumerate() {
+                        assert!((x + s).abs() < 1e-9, "{name} θ {theta} h {h}: lobe {k} leaves at sin θ = {x}, not {}", -s);
                     }
                     let centres = [-2.0 * gi, 2.0 * gt - 2.0 * gi + PI, 4.0 * gt - 2.0 * gi + TAU];
                     for (k, (&a, &b)) in path.exit_azimuth.iter().zip(&centres).enumerate() {
@@ -195,6 +202,7 @@ mod tests {
                         let path = follow(&p, s, c, h);
                         assert!(path.reflectance.iter().all(|f| (0.0..=1.0).contains(f)), "{name} α {alpha} θ {theta} h {h}: {path:?}");
                         assert!(path.exit_azimuth.iter().flatten().all(|a| a.is_finite() && a.abs() <= PI), "{name} α {alpha} θ {theta} h {h}: {path:?}");
+                        assert!(path.exit_sin.iter().all(|x| (-1.0..=1.0).contains(x)), "{name} α {alpha} θ {theta} h {h}: {path:?}");
                     }
                 }
             }

@@ -17,7 +17,8 @@
 
 use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
 use crate::fresnel::{cuticle_reflectance, projected_index};
-use super::longitudinal_terms::{LongitudinalShape, LongitudinalTerms};
+use crate::longitudinal::r_cone_sin;
+use super::longitudinal_terms::{LongitudinalShape, LongitudinalTerms, marschner_centres};
 use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
 use crate::medulla::MedullaProfiles;
 use crate::sampling::choose;
@@ -75,6 +76,9 @@ pub(super) struct Node {
     pub(super) select: [f64; LOBE_COUNT],
     /// Azimuthal centres of R, TT, TRT.
     pub(super) centre: [f64; 3],
+    /// How far (in sine) the latitude R leaves at lies from the model's R cone at the azimuth it
+    /// leaves at ([`LongitudinalTerms::m_r`]).
+    pub(super) r_offset: f64,
     /// Shifts from the fiber's relative azimuth to the medulla profile's azimuth for TT^s, TRT^s.
     pub(super) shift: [f64; 2],
     /// The first walk's azimuthal lookup (None without a medulla or when the chord misses it).
@@ -95,6 +99,8 @@ struct NodeTerms {
     /// Per channel, the share of the node's scattered light that scattered again before it got
     /// out.
     rescattered: Rgb,
+    /// Sines of the latitudes at which R, TT and TRT leave.
+    exit_sin: [f64; 3],
 }
 
 /// The quadrature form prepared for one conditioning direction `wo`: the per-node energies and
@@ -111,6 +117,9 @@ pub struct QuadratureFrame<'a> {
     pub(super) rescattered: Rescattered,
     /// The scattered lobes' latitudes (None without a medulla).
     pub(super) scattered: Option<ScatteredLatitudes>,
+    /// How far (in sine) the TT and TRT cone centres lie from Marschner's shifts
+    /// ([`LongitudinalTerms::new`]).
+    pub(super) latitude_offsets: [f64; 2],
 }
 
 /// The two parts of the scattered lobes (TT^s, TRT^s). The light that gets out at the end of its
@@ -193,9 +202,10 @@ impl Quadrature {
         self.turned.as_ref()
     }
 
-    /// The longitudinal lobes at θ_o, shared with the tabulated frame.
-    pub(super) fn longitudinal_terms(&self, sin_o: f64, cos_o: f64) -> LongitudinalTerms {
-        LongitudinalTerms::new(&self.shape, sin_o, cos_o)
+    /// The longitudinal lobes at θ_o with the TT and TRT centres moved by `offsets`, shared with
+    /// the tabulated frame.
+    pub(super) fn longitudinal_terms(&self, sin_o: f64, cos_o: f64, offsets: [f64; 2]) -> LongitudinalTerms {
+        LongitudinalTerms::new(&self.shape, sin_o, cos_o, offsets)
     }
 
     /// The scattered lobes' latitudes at θ_o (None without a medulla). The medulla tables were
@@ -313,7 +323,7 @@ impl Quadrature {
         // tend to the Bravais ones.
         let bravais = [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU];
         let centre = std::array::from_fn(|j| path.exit_azimuth[j].map_or(bravais[j], |a| bravais[j] + wrap_angle(a - bravais[j])));
-        NodeTerms { energy, centre, gamma_i, gamma_t, cn, rescattered }
+        NodeTerms { energy, centre, gamma_i, gamma_t, cn, rescattered, exit_sin: path.exit_sin }
     }
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).
@@ -326,13 +336,16 @@ impl Quadrature {
         let mut node_total = 0.0;
         // The scattered lobes' energy that scattered again, summed over the nodes.
         let mut later = Rgb::ZERO;
+        let alpha = self.params.alpha.sin_cos();
+        // TT's and TRT's energies and their energy-weighted exit sines, summed over the nodes.
+        let mut exits = [[0.0f64; 2]; 2];
         let n = self.nodes.len();
         let mut cache: Vec<NodeTerms> = Vec::with_capacity(n / 2 + 1);
         for (k, &(h, w)) in self.nodes.iter().enumerate() {
             // Nodes come in ±h pairs with equal energies and mirrored geometry (the tilt is along
             // the axis, which the mirror z → −z keeps): compute the first half, mirror the second
             // (which also makes the model exactly symmetric in φ).
-            let NodeTerms { energy: e, centre, gamma_i, gamma_t, cn, rescattered } = if k < n.div_ceil(2) {
+            let NodeTerms { energy: e, centre, gamma_i, gamma_t, cn, rescattered, exit_sin } = if k < n.div_ceil(2) {
                 let v = self.node(&pr, h);
                 cache.push(v);
                 v
@@ -348,6 +361,9 @@ impl Quadrature {
                 *acc += *ei * w;
             }
             later += (e[3] + e[4]) * rescattered * w;
+            for (acc, (m, s)) in exits.iter_mut().zip(means[1..3].iter().zip(&exit_sin[1..])) {
+                *acc = [acc[0] + w * m, acc[1] + w * m * s];
+            }
             node_total += weight;
             let dg = gamma_t - gamma_i;
             nodes.push(Node {
@@ -356,16 +372,24 @@ impl Quadrature {
                 energy: e,
                 select,
                 centre,
+                r_offset: exit_sin[0] - r_cone_sin(sin_o, cos_o, alpha, (0.5 * centre[0]).cos()),
                 shift: [dg, dg + PI + 2.0 * gamma_t],
                 cn: cn.map(|c| c.0),
                 mirrored: cn.is_some_and(|c| c.1),
             });
         }
+        // Where no TT (TRT) light gets out, its lobe carries no energy and keeps Marschner's centre.
+        let marschner = marschner_centres(&self.shape, sin_o, cos_o);
+        let latitude_offsets = std::array::from_fn(|j| {
+            let [e, es] = exits[j];
+            if e > 0.0 && es.is_finite() { es / e - marschner[j] } else { 0.0 }
+        });
         QuadratureFrame {
             bcsdf: self,
             wo,
             nodes,
-            long: self.longitudinal_terms(sin_o, cos_o),
+            long: self.longitudinal_terms(sin_o, cos_o, latitude_offsets),
+            latitude_offsets,
             energy,
             node_total,
             rescattered: Rescattered::new(Rgb(std::array::from_fn(|c| {
@@ -426,7 +450,10 @@ impl QuadratureFrame<'_> {
             }
             Lobe::Residual => wrap_angle(-PI + TAU * u[3]),
         };
-        let sin_i = self.long.sample(lobe, phi, u[1], u[2])?;
+        let sin_i = match lobe {
+            Lobe::R => self.long.m_r(phi, [node.r_offset, 0.0]).sample(u[1], u[2]),
+            _ => self.long.sample(lobe, phi, u[1], u[2], [0.0; 2])?,
+        };
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         Some((self.wo.direction(sin_i, cos_i, phi), lobe))
     }
@@ -475,7 +502,7 @@ impl LobeSum for QuadratureFrame<'_> {
 
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
         let p = &self.bcsdf.params;
-        let m = self.long.eval(sin_i, cos_i, phi);
+        let m = self.long.eval(sin_i, cos_i, phi, [0.0; 2]);
         let (m_first, m_later) = self.scattered.as_ref().map_or((0.0, 0.0), |l| l.both(sin_i, phi));
         let widths = [p.beta_n, p.beta_n * std::f64::consts::SQRT_2, p.beta_n * 3f64.sqrt()];
         let mut value = [Rgb::ZERO; LOBE_COUNT];
@@ -484,7 +511,10 @@ impl LobeSum for QuadratureFrame<'_> {
             let mut lobe = [0.0; LOBE_COUNT];
             // The scattered lobes' azimuthal terms differ per channel (their uniform share does).
             let mut scattered = [Rgb::ZERO; 2];
-            for j in 0..3 {
+            // R at the latitude this node's reflection leaves at: its cone's centre follows the
+            // node's offset, which the tilt moves away from the one its azimuth would give.
+            lobe[0] = self.long.m_r(phi, [node.r_offset, 0.0]).eval(sin_i, cos_i) * wrapped_gaussian(phi - node.centre[0], widths[0]);
+            for j in 1..3 {
                 lobe[j] = m[j] * wrapped_gaussian(phi - node.centre[j], widths[j]);
             }
             if let (Some(cn), Some(turned)) = (&node.cn, &self.bcsdf.turned) {
@@ -509,3 +539,45 @@ impl LobeSum for QuadratureFrame<'_> {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::PRESET_NAMES;
+
+    #[test]
+    fn untilted_every_lobe_leaves_on_its_cone_and_the_tilt_bends_tt_by_its_prism() {
+        let profiles = MedullaProfiles::embedded();
+        for name in PRESET_NAMES {
+            let p = FiberParams { alpha: 0.0, ..FiberParams::preset(name).unwrap() };
+            let q = Quadrature::with_profiles(p, profiles);
+            for theta in [-PI / 2.0, -1.0f64, 0.0, 0.5, 1.2, PI / 2.0] {
+                let f = q.prepare(Vec3::new(theta.sin(), theta.cos().max(0.0), 0.0));
+                assert!(f.latitude_offsets.iter().all(|x| x.abs() < 1e-12), "{name} θ {theta}: {:?}", f.latitude_offsets);
+                assert!(f.nodes.iter().all(|n| n.r_offset.abs() < 1e-12), "{name} θ {theta}: R leaves off its cone");
+            }
+        }
+        // Tilted, light from −60°: example-b's TT leaves at 45.7° (its facets' prism), not at
+        // Marschner's −θ_o − α = 54.5°, and the tables put the lobe's peak there too.
+        let p = FiberParams::preset("example-b").unwrap();
+        let fur = crate::FurBcsdf::new(p);
+        let (s, c) = (-PI / 3.0).sin_cos();
+        let wo = Vec3::new(s, c, 0.0);
+        let f = fur.quadrature().prepare(wo);
+        let tt = (marschner_centres(&LongitudinalShape::new(&p), s, c)[0] + f.latitude_offsets[0]).asin().to_degrees();
+        assert!((tt - 45.7).abs() < 0.1, "TT's centre {tt}°");
+        // The tables' TT lobe at φ = π has the vMF's mean latitude for that centre: E[sin θ] =
+        // sin θ_c (coth(1/v) − v), v = β_m².
+        let frame = fur.prepare(wo);
+        let (mut m0, mut m1) = (0.0, 0.0);
+        for k in 0..1800 {
+            let t = ((k as f64 + 0.5) * 0.05).to_radians();
+            let w = frame.lobes(frame.direction(t.sin(), t.cos(), PI)).value[1].mean() * t.cos();
+            (m0, m1) = (m0 + w, m1 + w * t.sin());
+        }
+        let v = p.beta_m * p.beta_m;
+        let centre = (m1 / m0 / (1.0 / (1.0 / v).tanh() - v)).asin().to_degrees();
+        assert!((centre - 45.7).abs() < 0.3, "the tables' TT lobe is centred at {centre}°");
+        // R's offsets stay small where the reflection follows the tilted facet.
+        assert!(f.nodes.iter().all(|n| n.r_offset.abs() < 0.05), "R's offsets");
+    }
+}

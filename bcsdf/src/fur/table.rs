@@ -30,8 +30,18 @@ use std::sync::OnceLock;
 
 /// Lobes with a tabulated azimuthal term: R, TT, TRT, TT^s, TRT^s (the residual is uniform in φ).
 pub(super) const TABULATED: usize = 5;
-/// Floats per grid point: `a_j` (3 channels) for each tabulated lobe, then `p_j`.
-const STRIDE: usize = 4 * TABULATED;
+/// Floats per grid point: `a_j` (3 channels) for each tabulated lobe, then `p_j`, then R's cone
+/// offset and its spread.
+const STRIDE: usize = 4 * TABULATED + 2;
+/// Where R's cone offset is: the R-weighted mean over the nodes of how far (in sine) the latitude
+/// each node's reflection leaves at lies from the model's R cone at its exit azimuth
+/// ([`super::longitudinal_terms::LongitudinalTerms::m_r`]; the quadrature form keeps each node's).
+/// Then its standard deviation over the nodes, which widens the lobe: where the tilted reflection
+/// turns tangent to the wall and is taken at the untilted normal, nodes a few degrees apart in φ
+/// leave on either side of the cone (`example-b` at −60°: offsets +0.015 and −0.014 at h = 0.9 and
+/// 0.95), and one centre alone left R's table 3.1 % from the quadrature.
+const R_OFFSET: usize = 4 * TABULATED;
+const R_SPREAD: usize = R_OFFSET + 1;
 
 /// Resolution of a material's tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -63,7 +73,8 @@ impl TableSize {
 /// One θ_o row: the interpolation nodes in φ and what sampling needs.
 #[derive(Clone, Debug)]
 pub(super) struct Row {
-    /// Per grid point: `a_j` (R, TT, TRT, TT^s, TRT^s, 3 channels each), then `p_j`.
+    /// Per grid point: `a_j` (R, TT, TRT, TT^s, TRT^s, 3 channels each), then `p_j`, then R's
+    /// cone offset.
     values: Vec<[f32; STRIDE]>,
     /// Per tabulated lobe: the CDF of `p_j`'s interpolant at the grid points (n_phi + 1 entries).
     cdf: Vec<f64>,
@@ -84,6 +95,10 @@ pub(super) struct Row {
     pub(super) later_mass: [f64; 2],
     /// The scattered lobes' latitudes at this row's θ_o (None without a medulla).
     pub(super) scattered: Option<ScatteredLatitudes>,
+    /// The quadrature's TT and TRT cone centres at this row's θ_o, as offsets (in sine) from
+    /// Marschner's shifts: interpolated between rows and added to the shifts at the frame's own
+    /// θ_o, which follow θ_o exactly.
+    pub(super) latitude_offsets: [f64; 2],
 }
 
 /// The tables of one material; rows are built from the quadrature on first use.
@@ -159,6 +174,8 @@ impl AzimuthalTable {
         let profiles = q.profiles();
         let mut a = vec![[0.0f64; 3 * TABULATED]; n];
         let mut p = vec![[0.0f64; TABULATED]; n];
+        // R's cone offset and its square, weighted by R's term, per grid point.
+        let mut r_moved = vec![[0.0f64; 2]; n];
         let grid = |k: usize| -PI + k as f64 * dphi;
         let total = frame.node_total;
         for node in &frame.nodes {
@@ -170,6 +187,8 @@ impl AzimuthalTable {
                 if e.0.iter().all(|&x| x == 0.0) && sel == 0.0 {
                     continue;
                 }
+                // R's offset and its square, weighted by R's term (0 for the other lobes).
+                let moved = if j == 0 { [e.mean() * node.r_offset, e.mean() * node.r_offset * node.r_offset] } else { [0.0; 2] };
                 // A lobe's azimuthal term per channel (the scattered lobes' differ) and its density.
                 let mut add = |k: usize, (value, density): (Rgb, f64)| {
                     for ch in 0..3 {
@@ -184,14 +203,20 @@ impl AzimuthalTable {
                 if j < 3 {
                     // Only grid points within the Gaussian's reach (7 widths) can be non-zero.
                     let (centre, reach) = (node.centre[j], 7.0 * widths[j]);
+                    let mut put = |k: usize| {
+                        let g = gaussian(grid(k) - centre, widths[j]);
+                        add(k, g);
+                        if j == 0 {
+                            r_moved[k] = [r_moved[k][0] + moved[0] * g.1, r_moved[k][1] + moved[1] * g.1];
+                        }
+                    };
                     if reach >= PI {
-                        (0..n).for_each(|k| add(k, gaussian(grid(k) - centre, widths[j])));
+                        (0..n).for_each(put);
                     } else {
                         let lo = ((centre - reach + PI) / dphi).ceil() as i64;
                         let hi = ((centre + reach + PI) / dphi).floor() as i64;
                         for i in lo..=hi {
-                            let k = i.rem_euclid(n as i64) as usize;
-                            add(k, gaussian(grid(k) - centre, widths[j]));
+                            put(i.rem_euclid(n as i64) as usize);
                         }
                     }
                 } else if let Some(profile) = &blended {
@@ -201,6 +226,17 @@ impl AzimuthalTable {
                 }
             }
         }
+        let r_offset: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let weight = (a[k][0] + a[k][1] + a[k][2]) / 3.0;
+                if weight > 0.0 {
+                    let mean = r_moved[k][0] / weight;
+                    [mean, (r_moved[k][1] / weight - mean * mean).max(0.0).sqrt()]
+                } else {
+                    [0.0; 2]
+                }
+            })
+            .collect();
         // Rescale each lobe's interpolant to the quadrature's energy and mass (the periodic
         // trapezoid rule is the interpolant's exact integral).
         let mut mass_q = [0.0; LOBE_COUNT];
@@ -225,7 +261,14 @@ impl AzimuthalTable {
             p.iter_mut().for_each(|v| v[j] *= scale);
         }
         let values: Vec<[f32; STRIDE]> = (0..n)
-            .map(|k| std::array::from_fn(|i| if i < 3 * TABULATED { a[k][i] as f32 } else { p[k][i - 3 * TABULATED] as f32 }))
+            .map(|k| {
+                std::array::from_fn(|i| match i {
+                    R_OFFSET => r_offset[k][0] as f32,
+                    R_SPREAD => r_offset[k][1] as f32,
+                    i if i < 3 * TABULATED => a[k][i] as f32,
+                    i => p[k][i - 3 * TABULATED] as f32,
+                })
+            })
             .collect();
         // Everything sampling and eval use is recomputed from the stored values, so the two agree.
         let mut cdf = vec![0.0; TABULATED * (n + 1)];
@@ -259,7 +302,7 @@ impl AzimuthalTable {
                 guide[j * n + g] = k as u32;
             }
         }
-        Row { values, cdf, guide, energy, mass, total, later_energy, later_mass, scattered: frame.scattered.clone() }
+        Row { values, cdf, guide, energy, mass, total, later_energy, later_mass, scattered: frame.scattered.clone(), latitude_offsets: frame.latitude_offsets }
     }
 }
 
@@ -268,6 +311,12 @@ impl Row {
     pub(super) fn at(&self, cell: PhiCell) -> [f64; STRIDE] {
         let (v0, v1) = (&self.values[cell.k0], &self.values[cell.k1]);
         std::array::from_fn(|i| v0[i] as f64 + cell.t * (v1[i] as f64 - v0[i] as f64))
+    }
+
+    /// R's cone offset and its spread at a φ cell.
+    pub(super) fn r_offset_at(&self, cell: PhiCell) -> [f64; 2] {
+        let (v0, v1) = (&self.values[cell.k0], &self.values[cell.k1]);
+        [R_OFFSET, R_SPREAD].map(|i| v0[i] as f64 + cell.t * (v1[i] as f64 - v0[i] as f64))
     }
 
     /// Draws φ from lobe `j`'s interpolant (`j` < [`TABULATED`], positive mass) with one uniform:
