@@ -12,9 +12,11 @@
 //! side, marginals on 32 sin θ and 36 φ bins. With `ORACLE_DETAIL=1` it also prints, per |h| bin
 //! of the entry offset, TT^s and TRT^s of the physical fiber against the model's, and, per |b|
 //! and |z| bin of where the scattered light first meets the boundary, the physical fiber's
-//! arrival marginals and the share of it that gets out, and in 12 bins of φ what leaves the
-//! physical fiber after scattering again, what leaves from the first walk, and the model's TT^s +
-//! TRT^s ("The escape by entry offset, the walks' absorption and the tilted boundary").
+//! arrival marginals and the share of it that gets out, the same share per 30° bin of the
+//! direction it leaves the medulla in and per quarter of |b| ("The first walk's escape by
+//! azimuth"), and in 12 bins of φ what leaves the physical fiber after scattering again, what
+//! leaves from the first walk, and the model's TT^s + TRT^s ("The escape by entry offset, the
+//! walks' absorption and the tilted boundary").
 
 use bcsdf::math::{PI, TAU, wrap_angle};
 use bcsdf::sampling::Rng;
@@ -99,6 +101,8 @@ fn main() -> anyhow::Result<()> {
     const NB: usize = 16;
     let mut arrival = vec![0.0; NB * NB];
     let mut leaving = vec![0.0; NB * NB];
+    // The same per (φ of the exit from the medulla, 12 bins of 30°; |b|, 4 bins).
+    let (mut arrival_phi, mut leaving_phi) = (vec![0.0; 48], vec![0.0; 48]);
     let mut rng = Rng::for_stream(6, 0);
     for _ in 0..photons {
         let h = 2.0 * rng.uniform() - 1.0;
@@ -115,6 +119,10 @@ fn main() -> anyhow::Result<()> {
         let mut out = 0.0;
         again += follow_exit(&p, &e, |d, w| { out += w.0[GREEN]; exact.add(d, w.0[GREEN]) }).0[GREEN];
         leaving[cell] += out;
+        let phi = e.dir.z.atan2(e.dir.y);
+        let pc = (((phi + std::f64::consts::PI) / (std::f64::consts::PI / 6.0)) as usize).min(11) * 4 + ((b * 4.0) as usize).min(3);
+        arrival_phi[pc] += e.weight.0[GREEN];
+        leaving_phi[pc] += out;
     }
     if std::env::var_os("ORACLE_DETAIL").is_some() {
         let tot: f64 = arrival.iter().sum();
@@ -125,6 +133,11 @@ fn main() -> anyhow::Result<()> {
         println!("arrival z marginal: {}", zm.join(" "));
         println!("leaving/arrival by b: {}", rb.join(" "));
         println!("leaving/arrival total: {:.4}", leaving.iter().sum::<f64>() / tot);
+        for ib in 0..4 {
+            let r: Vec<String> = (0..12).map(|k| { let (a, l) = (arrival_phi[k * 4 + ib], leaving_phi[k * 4 + ib]); format!("{:.3}", if a > 0.0 { l / a } else { 0.0 }) }).collect();
+            let a: Vec<String> = (0..12).map(|k| format!("{:.4}", arrival_phi[k * 4 + ib] / tot)).collect();
+            println!("|b| quarter {ib}: arrival by φ {}; leaving/arrival by φ {}", a.join(" "), r.join(" "));
+        }
     }
     if std::env::var_os("ORACLE_DETAIL").is_some() {
         // What leaves after scattering again, in φ: the physical fiber's scattered light less

@@ -2,11 +2,14 @@
 //! two angles, 2¹⁸ photons on a 20 × 36 map (about 3 s in the test profile).
 //!
 //! Tolerances come from measurements at these settings (three seed sets, `red-fox`, 2026-12-24, the
-//! model whose escape follows the tilted boundary reflection by reflection, depends on the entry
-//! offset, and reads the medulla tables of version 4, with the exit weights per sign of z and the
-//! exit facet's latitude shift, `docs/single-fiber-model.md`, "The escape by entry offset, the
-//! walks' absorption and the tilted boundary"): the relative L2 error was 0.078–0.082 at θ_i = 0°
-//! and 0.065–0.068 at 30°, with a Monte Carlo noise of 0.046–0.050 (with
+//! model whose first walk gets out more toward the forward direction than backward,
+//! `docs/single-fiber-model.md`, "The first walk's escape by azimuth", and whose unscattered lobes
+//! leave at their paths' latitudes): the relative L2 error was 0.066–0.069 at θ_i = 0° and
+//! 0.055–0.058 at 30°, with a Monte Carlo noise of 0.045–0.052 (with one escape for every azimuth,
+//! the escape following the tilted boundary reflection by reflection, depending on the entry
+//! offset, and reading the medulla tables of version 4, with the exit weights per sign of z and
+//! the exit facet's latitude shift, "The escape by entry offset, the walks' absorption and the
+//! tilted boundary": 0.078–0.082 and 0.065–0.068; with
 //! the first walk turned by the boundary and its generations followed through the walks they
 //! start, before those three: 0.081–0.085 and 0.076–0.077; with the scattered light's way out
 //! alone, escape-weighted refracted latitudes and the share that scattered again uniform in φ:
@@ -16,15 +19,15 @@
 //! factors, 2026-12-22: 0.129–0.132 and 0.164–0.172; before the escape factor, when scattered
 //! light left at its first boundary hit: 0.387–0.391 and 0.442–0.446; `docs/single-fiber-model.md`,
 //! "Checked against a physical fiber"). The seeds are fixed, so each run is deterministic; the
-//! bounds, 0.088 and 0.075, leave about twice the spread over seeds for changes to the
-//! simulator's random streams, and the one at 30° fails the model as it was before the escape
-//! followed the tilt.
+//! bounds, 0.075 and 0.063, leave about twice the spread over seeds for changes to the
+//! simulator's random streams, and both fail the model as it was with one escape for every
+//! azimuth.
 
 use bcsdf::{FiberParams, FurBcsdf, Lobe};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, the bound on the relative L2 error).
-const CASES: [(f64, f64); 2] = [(0.0, 0.088), (std::f64::consts::FRAC_PI_6, 0.075)];
+const CASES: [(f64, f64); 2] = [(0.0, 0.075), (std::f64::consts::FRAC_PI_6, 0.063)];
 
 #[test]
 fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
@@ -67,8 +70,9 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
 /// and refracted; the share that scattered again on its way out is spread uniformly in φ, at the
 /// latitudes its own walks (started where the boundary sent it back) leave at. Measured at this
 /// test's settings (2¹⁸ photons, 20 × 36 bins, three seed sets, 2026-12-24) at θ_i = 30°, shape
-/// errors of the marginals of TT^s + TRT^s in sin θ and φ: untilted red-fox 0.032–0.036 and
-/// 0.046–0.049, light 0.031–0.034 and 0.012–0.017 (with the escape as it was before it depended
+/// errors of the marginals of TT^s + TRT^s in sin θ and φ: untilted red-fox 0.031–0.032 and
+/// 0.021–0.027, light 0.028–0.033 and 0.014–0.016 (with one escape for every azimuth of the first
+/// walk: 0.032–0.036 and 0.046–0.049, 0.031–0.034 and 0.012–0.017; with the escape as it was before it depended
 /// on the entry offset and followed the tilt: 0.031–0.035 and 0.051–0.054, 0.039–0.042 and
 /// 0.018–0.022; without the turn of the first walk's azimuths by the boundary: 0.017–0.021 and
 /// 0.073–0.078, 0.032–0.036 and 0.033–0.041; before the way out: 0.091 and 0.111 (untilted
@@ -77,7 +81,7 @@ fn fur_bcsdf_stays_within_its_measured_error_of_the_physical_fiber() {
 #[test]
 fn scattered_light_leaves_at_the_physical_fibers_latitudes_and_spreads_in_azimuth() {
     use simulator::fiber::LobeGroup;
-    let cases = [("red-fox", true, 0.04, 0.055), ("light", false, 0.04, 0.022)];
+    let cases = [("red-fox", true, 0.04, 0.035), ("light", false, 0.04, 0.022)];
     for (k, (name, untilted, sin_bound, phi_bound)) in cases.into_iter().enumerate() {
         let preset = FiberParams::preset(name).unwrap();
         let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, ..preset };

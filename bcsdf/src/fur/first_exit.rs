@@ -17,8 +17,10 @@
 //! θ_t and the tables' entry offsets: the medulla's joint of exit azimuth and signed impact
 //! parameter (`cn_impact`, blended in σ and g at the θ_t node's projected optical radius) turned
 //! by a kernel per |b| bin. The kernel weights each exit-table cell (b, z) by its mass in the
-//! medulla's exit geometry at that θ_t. Lookups interpolate linearly in θ_t and h, and sampling
-//! picks a corner by its weight, so it stays exact.
+//! medulla's exit geometry at that θ_t. Before the turn, the joint is weighted per φ by how much
+//! of what leaves the medulla toward that azimuth gets out: forward more than backward, since
+//! forward exits keep a small |z| ([`escape_by_azimuth`]). Lookups interpolate linearly in θ_t and
+//! h, and sampling picks a corner by its weight, so it stays exact.
 
 use super::escape::{ExitAngle, RoundTrip, projected_optical_radius};
 use crate::math::{PI, TAU, safe_sqrt};
@@ -54,10 +56,12 @@ pub(super) struct TurnedCorners {
 /// Per |b| bin of the `cn_impact` table, the distribution of the turn of what gets out, as masses
 /// on the azimuthal grid's offsets (offset k: a turn of k · 2π/n_phi, split linearly between the
 /// two nearest offsets). Not normalised: the sum is the share that gets out of the fiber before
-/// scattering again, so the turn also weights each |b| by its escape.
-fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half: usize) -> Vec<Vec<f64>> {
+/// scattering again, so the turn also weights each |b| by its escape. Also, per |z| bin of the
+/// exit geometry, the share that gets out (over b, as the exits fall).
+fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
     let mut kernel = vec![vec![0.0; n_phi]; half];
     let mut mass = vec![0.0; half];
+    let (mut out_z, mut mass_z) = (vec![0.0; n_exit], vec![0.0; n_exit]);
     let step = TAU / n_phi as f64;
     let splat = |row: &mut Vec<f64>, turn: f64, w: f64| {
         let x = turn.rem_euclid(TAU) / step;
@@ -78,6 +82,7 @@ fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half
                     continue;
                 }
                 mass[bin] += m;
+                mass_z[iz] += m;
                 let z = (iz as f64 + 0.5) / n_exit as f64;
                 // The projected index of a ray with axial cosine z inside; beyond η z = 1 the
                 // boundary reflects everything (and RoundTrip's reflectance is 1).
@@ -99,6 +104,7 @@ fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half
                 let mut power = [1.0; 3];
                 for k in 0..MAX_REFLECTIONS {
                     let w = (0..3).map(|c| first[c] * power[c]).sum::<f64>() / 3.0;
+                    out_z[iz] += m * w;
                     splat(&mut kernel[bin], exit_turn + k as f64 * reflection_turn, m * w);
                     power.iter_mut().zip(&ratio).for_each(|(q, r)| *q *= r);
                     if power.iter().all(|&q| q < 1e-9) {
@@ -108,6 +114,7 @@ fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half
                 // The series not followed: its geometric tail, uniformly.
                 let tail = (0..3).map(|c| if ratio[c] < 1.0 { first[c] * power[c] / (1.0 - ratio[c]) } else { 0.0 }).sum::<f64>() / 3.0;
                 if tail > 0.0 {
+                    out_z[iz] += m * tail;
                     kernel[bin].iter_mut().for_each(|x| *x += m * tail / n_phi as f64);
                 }
             }
@@ -118,7 +125,44 @@ fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half
             row.iter_mut().for_each(|x| *x /= m);
         }
     }
-    kernel
+    let by_z = out_z.iter().zip(&mass_z).map(|(&o, &m)| if m > 0.0 { o / m } else { 0.0 }).collect();
+    (kernel, by_z)
+}
+
+/// How much more of the first walk gets out toward each exit azimuth than on average: a factor per
+/// bin of the medulla's azimuthal table, from the share that gets out per |z| (`by_z`) and the
+/// walks' latitudes per hemisphere (`back`, `fwd`: bin probabilities over sin θ ∈ [−1, 1), as the
+/// medulla tables hold them). Walks that leave forward keep the axial direction they came in with
+/// and meet the boundary more steeply, where less is reflected; those that leave backward have
+/// scattered more and spread in z. In the physical fiber (`exit_oracle`'s per-φ escape, lossless
+/// fur at 0°) the share of the first walk that gets out falls from 0.81 forward to 0.69 backward
+/// at |b| < 0.25, where the model had one share per |b| (docs/single-fiber-model.md, "The first
+/// walk's escape by azimuth"). The two hemispheres' shares are blended by w_back = (π − |φ|)/π,
+/// as their latitudes are ([`super::scattered_latitudes`]), and the factor is normalised under
+/// `marginal` (the medulla's azimuthal profile, bin probabilities over φ ∈ [−π, π), 0 back toward
+/// the source), so it moves light between azimuths and keeps the first walk's energy.
+fn escape_by_azimuth(by_z: &[f64], back: &[f64], fwd: &[f64], marginal: &[f64]) -> Vec<f64> {
+    let (n_z, n) = (by_z.len(), back.len());
+    // Signed bin i covers sin θ ∈ [−1 + 2i/n, −1 + 2(i + 1)/n): its |z| bin of n_z over [0, 1].
+    let share = |hist: &[f64]| {
+        let (mut out, mut mass) = (0.0, 0.0);
+        for (i, &w) in hist.iter().enumerate() {
+            let z = (-1.0 + (2.0 * i as f64 + 1.0) / n as f64).abs();
+            out += w * by_z[((z * n_z as f64) as usize).min(n_z - 1)];
+            mass += w;
+        }
+        if mass > 0.0 { out / mass } else { 0.0 }
+    };
+    let (c_back, c_fwd) = (share(back), share(fwd));
+    let n_phi = marginal.len();
+    let factor: Vec<f64> = (0..n_phi)
+        .map(|k| {
+            let w_back = 1.0 - (-PI + (k as f64 + 0.5) * TAU / n_phi as f64).abs() / PI;
+            w_back * c_back + (1.0 - w_back) * c_fwd
+        })
+        .collect();
+    let mean: f64 = factor.iter().zip(marginal).map(|(f, p)| f * p).sum::<f64>() / marginal.iter().sum::<f64>();
+    if mean > 0.0 && mean.is_finite() { factor.iter().map(|f| f / mean).collect() } else { vec![1.0; n_phi] }
 }
 
 /// The joint (φ, signed b) of one cell turned by the kernel: bin probabilities over φ, or the
@@ -167,10 +211,16 @@ impl TurnedProfiles {
             // The exit geometry as the escape factor reads it, the profile as the model's
             // azimuthal lookups do (projected optical radius).
             let exits = profiles.exit_distribution(p.sigma_ms * p.kappa, p.g, theta_t);
-            let kernel = turn_kernel(p, &exits, n_exit, n_phi, n_impact / 2);
+            let (kernel, by_z) = turn_kernel(p, &exits, n_exit, n_phi, n_impact / 2);
+            // The walks' latitudes per hemisphere come from the same walks as the exit geometry.
+            let (back, fwd) = profiles.blended_longitudinal(&profiles.longitudinal_corners(p.sigma_ms * p.kappa, p.g, theta_t));
             let slice = profiles.slice(projected_optical_radius(p, theta_t.cos()), p.g);
             for h in 0..n_h {
-                let profile = turned(grid, &profiles.blended_impact(&slice, h), &kernel);
+                let mut joint = profiles.blended_impact(&slice, h);
+                let marginal: Vec<f64> = joint.chunks_exact(n_impact).map(|c| c.iter().sum()).collect();
+                let factor = escape_by_azimuth(&by_z, &back, &fwd, &marginal);
+                joint.chunks_exact_mut(n_impact).zip(&factor).for_each(|(c, f)| c.iter_mut().for_each(|x| *x *= f));
+                let profile = turned(grid, &joint, &kernel);
                 cdf.extend(periodic_segment_cdf(&profile));
                 values.extend(profile);
             }
@@ -280,6 +330,41 @@ mod tests {
     }
 
     #[test]
+    fn the_first_walk_gets_out_more_toward_the_forward_direction() {
+        // At 0° and 30° in every medullated preset, the walks that leave forward meet the boundary
+        // more steeply and get out more than those that leave backward; the factor only moves
+        // light between azimuths (its mean under the profile is 1), and it is finite and positive
+        // at the edges of the material space.
+        let prof = embedded();
+        let grid = prof.grid();
+        let base = FiberParams::preset("red-fox").unwrap();
+        let mut materials: Vec<(String, FiberParams)> = crate::params::PRESET_NAMES.iter().map(|n| (n.to_string(), FiberParams::preset(n).unwrap())).collect();
+        materials.push(("κ → 1".into(), FiberParams { kappa: 0.999, ..base }));
+        materials.push(("η 3".into(), FiberParams { eta: 3.0, ..base }));
+        materials.push(("opaque cortex".into(), FiberParams { sigma_ca: Rgb::splat(1e4), ..base }));
+        materials.push(("g = 0".into(), FiberParams { g: 0.0, ..base }));
+        for (name, p) in materials {
+            for theta_t in [0.0, 0.3, 1.4] {
+                let exits = prof.exit_distribution(p.sigma_ms * p.kappa, p.g, theta_t);
+                let (_, by_z) = turn_kernel(&p, &exits, grid.n_exit, grid.n_phi, grid.n_impact / 2);
+                let (back, fwd) = prof.blended_longitudinal(&prof.longitudinal_corners(p.sigma_ms * p.kappa, p.g, theta_t));
+                let slice = prof.slice(p.sigma_ms * p.kappa, p.g);
+                let joint = prof.blended_impact(&slice, 3);
+                let marginal: Vec<f64> = joint.chunks_exact(grid.n_impact).map(|c| c.iter().sum()).collect();
+                let f = escape_by_azimuth(&by_z, &back, &fwd, &marginal);
+                let what = format!("{name} θ_t {theta_t}");
+                assert!(f.iter().all(|x| x.is_finite() && *x >= 0.0), "{what}: {f:?}");
+                let mean: f64 = f.iter().zip(&marginal).map(|(a, b)| a * b).sum::<f64>() / marginal.iter().sum::<f64>();
+                assert!((mean - 1.0).abs() < 1e-12 || f.iter().all(|&x| x == 1.0), "{what}: mean {mean}");
+                let (forward, backward) = (f[0], f[grid.n_phi / 2]);
+                if theta_t < 1.0 && !name.starts_with("opaque") {
+                    assert!(forward > 1.02 * backward, "{what}: forward {forward}, backward {backward}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn an_index_matched_clear_cortex_turns_nothing() {
         // η → 1 and no cortex absorption: the boundary neither bends nor reflects, and nothing is
         // absorbed on the way out, so the turned profile is the medulla's own azimuthal profile.
@@ -310,7 +395,7 @@ mod tests {
         // Every exit-geometry mass in one cell: b in its 12th of 16 bins, z in its first.
         let mut exits = vec![0.0; n_exit * n_exit];
         exits[11 * n_exit] = 1.0;
-        let kernel = turn_kernel(&p, &exits, n_exit, n_phi, n_impact / 2);
+        let (kernel, _) = turn_kernel(&p, &exits, n_exit, n_phi, n_impact / 2);
         let b = 11.5 / n_exit as f64;
         let row = &kernel[((b * (n_impact / 2) as f64) as usize).min(n_impact / 2 - 1)];
         let z = 0.5 / n_exit as f64;
