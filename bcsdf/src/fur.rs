@@ -30,7 +30,7 @@ use quadrature::Quadrature;
 use std::sync::Arc;
 use table::{AzimuthalTable, Row, TABULATED};
 
-pub use accuracy::tabulation_error;
+pub use accuracy::{SAME_CODE_TOLERANCE, resample_tolerance, tabulation_error};
 pub use facets::{radial, reflect_off_facet, refract_through_facet};
 pub use fingerprint::model_fingerprint;
 pub use table::TableSize;

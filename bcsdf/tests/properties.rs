@@ -137,13 +137,16 @@ proptest! {
         for u in us {
             if let Some(s) = frame.sample(u) {
                 prop_assert!(s.pdf > 0.0 && s.pdf.is_finite());
-                prop_assert!(rel(s.pdf, frame.pdf(s.wi)) <= 1e-12, "sampled pdf {} vs pdf {}", s.pdf, frame.pdf(s.wi));
+                // A fresh evaluation re-derives the angles from wi, a few ulps off the drawn ones,
+                // which the narrowest lobes amplify (`resample_tolerance`).
+                let tol = bcsdf::fur::resample_tolerance(p.beta_m);
+                prop_assert!(rel(s.pdf, frame.pdf(s.wi)) <= tol, "sampled pdf {} vs pdf {}", s.pdf, frame.pdf(s.wi));
                 let f = frame.eval(s.wi);
                 let w = s.weight();
                 for c in 0..3 {
-                    prop_assert!(rel(s.value.0[c], f.0[c]) <= 1e-12, "sampled value {:?} vs eval {:?}", s.value, f);
+                    prop_assert!(rel(s.value.0[c], f.0[c]) <= tol, "sampled value {:?} vs eval {:?}", s.value, f);
                     prop_assert!(w.0[c].is_finite() && w.0[c] >= 0.0);
-                    prop_assert!(rel(w.0[c], f.0[c] / s.pdf) <= 1e-12, "weight {:?} vs f·cos/pdf", w);
+                    prop_assert!(rel(w.0[c], f.0[c] / s.pdf) <= tol, "weight {:?} vs f·cos/pdf", w);
                 }
             }
         }
@@ -195,11 +198,14 @@ proptest! {
         for _ in 0..16 {
             let u = [rng.uniform(), rng.uniform(), rng.uniform(), rng.uniform()];
             if let Some(s) = frame.sample(u) {
-                prop_assert!(rel(s.pdf, frame.pdf(s.wi)) <= 1e-12);
+                // The inherited lobes are the fiber's and the extended ones may be as narrow:
+                // the conditioning of the smallest roughness (`resample_tolerance`).
+                let tol = bcsdf::fur::resample_tolerance(bcsdf::params::MIN_ROUGHNESS);
+                prop_assert!(rel(s.pdf, frame.pdf(s.wi)) <= tol);
                 let f = frame.eval(s.wi);
                 for c in 0..3 {
-                    prop_assert!(rel(s.value.0[c], f.0[c]) <= 1e-12);
-                    prop_assert!(rel(s.weight().0[c], f.0[c] / s.pdf) <= 1e-12);
+                    prop_assert!(rel(s.value.0[c], f.0[c]) <= tol);
+                    prop_assert!(rel(s.weight().0[c], f.0[c] / s.pdf) <= tol);
                 }
             }
         }

@@ -129,15 +129,14 @@ fn regression_fur_sample_pdf_at_the_smallest_roughness() {
     // the model changed which lobe its uniforms draw. Since the tilted facets (2026-12-24) its
     // prism (α = −0.5, η = 2.96) traps TT at the old case's θ_o, and no uniform on a 16³ grid
     // drew a narrow lobe there; this case is the worst of `stress --only FurBcsdf --count 200000
-    // --cases-per-material 10000 --seed 1`, re-found after the first walk was turned (2026-12-24:
-    // the old case's uniforms now draw a scattered lobe, 1.1e-16; this one 9.087e-13).
-    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3fb3ae2af17800b0,3ff0ad5e59e93e83,bfe584f99d12afd4,3fd3e6971f2c0a30,3fcf5c13de96cf98,3fc91abc7337ed60,3fe0ec2dbab767f2,3fe9d9a60af1c996,3fe154427673666e";
+    // --cases-per-material 10000 --seed 1`, re-found after R's cone was moved per node
+    // (2026-12-24: R's offset is read between φ points, so the fresh evaluation's φ, a few ulps
+    // off, moves the lobe too: 1.705e-12).
+    let case = "FurBcsdf:3fe01173269a7a7b,4007a7c306732bec,bfe0000000000000,3f947ae147ae147b,3fb55aa7c2a5c8a2,408555b9f2c551c1,3feae761831271c4,401c8bb7ee8555f8,3ff5b4613e09739d,40212b3d7d64600c,3fe29a03753ef1d3,3ff2b9577942f650,3fd8107ab025d6f4,3fd88c10e8d122f9,3fe665a4eb5fe4c0,400f6ec4e5d08cd6,0000000000000000,0000000000000000,3fe4adc73be77860,3fd9b7007b48e694,0000000000000000";
     let (t, table) = replay(case);
     assert_eq!((t.evaluations, t.failures()), (1, 0), "{table}");
-    // The discrepancy is real, and below the lobe's bound. Until 2026-12-24 the search's worst case
-    // was above the same-code tolerance (1.819e-12 against 1e-12); since the first walk was turned
-    // none of its 2·10⁵ cases is (9.087e-13), so the bound is what this replay checks.
-    assert!(t.worst > 0.0 && t.worst < stress::fur::resample_tol(0.02), "{:e}", t.worst);
+    // The discrepancy is real, above the same-code tolerance, and below the lobe's bound.
+    assert!(t.worst > stress::fur::SAME_CODE_TOL && t.worst < stress::fur::resample_tol(0.02), "{:e}", t.worst);
 }
 
 #[test]

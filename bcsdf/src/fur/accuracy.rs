@@ -7,6 +7,24 @@ use crate::Vec3;
 use crate::math::{PI, TAU, safe_sqrt};
 use crate::sampling::Rng;
 
+/// The relative difference allowed between two evaluations by the same code of the same inputs
+/// (rounding noise only).
+pub const SAME_CODE_TOLERANCE: f64 = 1e-12;
+
+/// The relative difference allowed between a sample's own pdf (or value, or weight) and a fresh
+/// evaluation at its direction, for a fiber of longitudinal roughness `beta_m`. The fresh one
+/// re-derives θ_i and φ from the unit vector `wi`, a few ulps (8 ε) off the drawn angles, and a
+/// longitudinal lobe of width β has a relative sensitivity |∂ ln M / ∂θ| of up to π / β² (a
+/// Gaussian's log-derivative over the whole range of θ); the narrowest lobe is R's toward φ = ±π,
+/// β_m / 4. At the smallest roughness this is 2.3·10⁻¹⁰, above [`SAME_CODE_TOLERANCE`]: the stress
+/// search found 1.8·10⁻¹² there (`stress --only FurBcsdf --count 200000 --cases-per-material
+/// 10000`, β_m = 0.02), and so did `bcsdf/tests/properties.rs` once R's cone offsets were read
+/// between φ points (2026-12-24).
+pub fn resample_tolerance(beta_m: f64) -> f64 {
+    let width = 0.25 * beta_m.max(crate::params::MIN_ROUGHNESS);
+    SAME_CODE_TOLERANCE + 8.0 * f64::EPSILON * PI / (width * width)
+}
+
 /// Per-lobe relative L2 error of the tabulated eval against the quadrature's, over the sphere of
 /// incident directions and `n_wo` conditioning directions stratified in sin θ_o over
 /// |θ_o| ≤ `theta_o_max` (solid-angle weighted on both: every sample has the same measure).

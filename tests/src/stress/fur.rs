@@ -12,20 +12,11 @@ use bcsdf::{Bcsdf, FiberParams, FurBcsdf};
 /// ≤ 1: 1e-12 is ~5000 ulps of 1.
 pub const ENERGY_EPS: f64 = 1e-12;
 /// Sample value and pdf are recomputed by the same deterministic code from a fresh `prepare`:
-/// any difference beyond rounding noise (there should be none) is a bug.
-pub const SAME_CODE_TOL: f64 = 1e-12;
-
-/// The tolerance between a sample's own pdf (or weight) and a fresh evaluation at its
-/// direction. The fresh one re-derives θ_i from the unit vector `wi`, a few ulps (8 ε) off the
-/// sampled θ, and a longitudinal lobe of width β has a relative sensitivity |∂ ln M / ∂θ| of up
-/// to π / β² (a Gaussian's log-derivative over the whole range of θ); the narrowest lobe (TT) has
-/// width β_m / 2. At the smallest roughness this is 5.6e-11, above [`SAME_CODE_TOL`]: found by
-/// `stress --only FurBcsdf --count 200000 --cases-per-material 10000` (β_m = 0.02, a relative
-/// difference of 1.8e-12; `regression_fur_sample_pdf_at_the_smallest_roughness` replays it).
-pub fn resample_tol(beta_m: f64) -> f64 {
-    let width = 0.5 * beta_m.max(MIN_ROUGHNESS);
-    SAME_CODE_TOL + 8.0 * f64::EPSILON * std::f64::consts::PI / (width * width)
-}
+/// any difference beyond rounding noise (there should be none) is a bug. A sample's own pdf and a
+/// fresh evaluation at its direction agree to the lobes' conditioning instead
+/// (`bcsdf::fur::resample_tolerance`, which `regression_fur_sample_pdf_at_the_smallest_roughness`
+/// replays a case of).
+pub use bcsdf::fur::{SAME_CODE_TOLERANCE as SAME_CODE_TOL, resample_tolerance as resample_tol};
 
 /// Case: κ, η, α, β_m, β_n, σ_c,a (r, g, b), σ_m,a, σ_m,s, g, l, sin θ_o, φ_o, sin θ_i, φ_i, u₀..u₃, h.
 #[derive(Debug)]
