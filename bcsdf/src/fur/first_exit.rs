@@ -290,17 +290,23 @@ mod tests {
         super::super::escape::EscapeFactor::new(p, embedded()).angles()
     }
 
-    #[test]
-    fn profiles_are_densities_and_sampled_exactly() {
+    /// The presets and red-fox at the edges of the material space.
+    fn edge_materials() -> Vec<(String, FiberParams)> {
         let base = FiberParams::preset("red-fox").unwrap();
         let mut materials: Vec<(String, FiberParams)> = crate::params::PRESET_NAMES.iter().map(|n| (n.to_string(), FiberParams::preset(n).unwrap())).collect();
         materials.push(("η 1.0001".into(), FiberParams { eta: 1.0001, ..base }));
         materials.push(("η 3".into(), FiberParams { eta: 3.0, ..base }));
         materials.push(("opaque cortex".into(), FiberParams { sigma_ca: Rgb::splat(1e4), ..base }));
         materials.push(("κ → 1".into(), FiberParams { kappa: 0.999, ..base }));
+        materials.push(("g = 0".into(), FiberParams { g: 0.0, ..base }));
         materials.push(("lossless".into(), base.lossless()));
+        materials
+    }
+
+    #[test]
+    fn profiles_are_densities_and_sampled_exactly() {
         let mut rng = Rng::new(11);
-        for (name, p) in materials {
+        for (name, p) in edge_materials() {
             let turned = TurnedProfiles::new(&p, embedded(), nodes(&p));
             assert!(turned.values.iter().all(|v| v.is_finite() && *v >= 0.0), "{name}");
             for (theta_t, h) in [(0.0, 0.0), (0.3, 0.45), (0.7, 1.0)] {
@@ -331,18 +337,16 @@ mod tests {
 
     #[test]
     fn the_first_walk_gets_out_more_toward_the_forward_direction() {
-        // At 0° and 30° in every medullated preset, the walks that leave forward meet the boundary
-        // more steeply and get out more than those that leave backward; the factor only moves
-        // light between azimuths (its mean under the profile is 1), and it is finite and positive
-        // at the edges of the material space.
+        // At θ_t = 0 and 0.3, the walks that leave forward meet the boundary more steeply and get
+        // out more than those that leave backward; the factor only moves light between azimuths
+        // (its mean under the profile is 1), it is finite and positive at the edges of the
+        // material space, and where the boundary reflects nothing (η → 1) or nothing gets out (an
+        // opaque cortex) it is flat.
         let prof = embedded();
         let grid = prof.grid();
-        let base = FiberParams::preset("red-fox").unwrap();
-        let mut materials: Vec<(String, FiberParams)> = crate::params::PRESET_NAMES.iter().map(|n| (n.to_string(), FiberParams::preset(n).unwrap())).collect();
-        materials.push(("κ → 1".into(), FiberParams { kappa: 0.999, ..base }));
-        materials.push(("η 3".into(), FiberParams { eta: 3.0, ..base }));
-        materials.push(("opaque cortex".into(), FiberParams { sigma_ca: Rgb::splat(1e4), ..base }));
-        materials.push(("g = 0".into(), FiberParams { g: 0.0, ..base }));
+        let clear = FiberParams { eta: 1.0 + 1e-9, sigma_ca: Rgb::ZERO, ..FiberParams::preset("red-fox").unwrap() };
+        let mut materials = edge_materials();
+        materials.push(("η → 1, clear cortex".into(), clear));
         for (name, p) in materials {
             for theta_t in [0.0, 0.3, 1.4] {
                 let exits = prof.exit_distribution(p.sigma_ms * p.kappa, p.g, theta_t);
@@ -357,8 +361,13 @@ mod tests {
                 let mean: f64 = f.iter().zip(&marginal).map(|(a, b)| a * b).sum::<f64>() / marginal.iter().sum::<f64>();
                 assert!((mean - 1.0).abs() < 1e-12 || f.iter().all(|&x| x == 1.0), "{what}: mean {mean}");
                 let (forward, backward) = (f[0], f[grid.n_phi / 2]);
-                if theta_t < 1.0 && !name.starts_with("opaque") {
-                    assert!(forward > 1.02 * backward, "{what}: forward {forward}, backward {backward}");
+                if name.starts_with("opaque") || name.starts_with("η → 1") {
+                    assert!((forward - backward).abs() < 1e-3 * backward, "{what}: forward {forward}, backward {backward}");
+                } else if theta_t < 1.0 {
+                    // The presets by a clear margin; at η 1.0001 only the cortex's absorption,
+                    // longer for steeper z, favours forward.
+                    let margin = if crate::params::PRESET_NAMES.contains(&name.as_str()) { 1.02 } else { 1.0 };
+                    assert!(forward > margin * backward, "{what}: forward {forward}, backward {backward}");
                 }
             }
         }
