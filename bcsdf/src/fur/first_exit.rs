@@ -129,19 +129,16 @@ fn turn_kernel(p: &FiberParams, exits: &[f64], n_exit: usize, n_phi: usize, half
     (kernel, by_z)
 }
 
-/// How much more of the first walk gets out toward each exit azimuth than on average: a factor per
-/// bin of the medulla's azimuthal table, from the share that gets out per |z| (`by_z`) and the
-/// walks' latitudes per hemisphere (`back`, `fwd`: bin probabilities over sin θ ∈ [−1, 1), as the
-/// medulla tables hold them). Walks that leave forward keep the axial direction they came in with
-/// and meet the boundary more steeply, where less is reflected; those that leave backward have
-/// scattered more and spread in z. In the physical fiber (`exit_oracle`'s per-φ escape, lossless
-/// fur at 0°) the share of the first walk that gets out falls from 0.81 forward to 0.69 backward
-/// at |b| < 0.25, where the model had one share per |b| (docs/single-fiber-model.md, "The first
-/// walk's escape by azimuth"). The two hemispheres' shares are blended by w_back = (π − |φ|)/π,
-/// as their latitudes are ([`super::scattered_latitudes`]), and the factor is normalised under
-/// `marginal` (the medulla's azimuthal profile, bin probabilities over φ ∈ [−π, π), 0 back toward
-/// the source), so it moves light between azimuths and keeps the first walk's energy.
-fn escape_by_azimuth(by_z: &[f64], back: &[f64], fwd: &[f64], marginal: &[f64]) -> Vec<f64> {
+/// The share of the first walk that gets out, for the walks that leave the medulla backward and
+/// forward: the share per |z| (`by_z`, from the turn kernel) averaged over each hemisphere's
+/// latitudes (`back`, `fwd`: bin probabilities over sin θ ∈ [−1, 1), as the medulla tables hold
+/// them). Walks that leave forward keep the axial direction they came in with and meet the
+/// boundary more steeply, where less is reflected; those that leave backward have scattered more
+/// and spread in z. In the physical fiber (`exit_oracle`'s per-φ escape, lossless fur at 0°) the
+/// share of the first walk that gets out falls from 0.81 forward to 0.69 backward at |b| < 0.25,
+/// where the model had one share per |b| (docs/single-fiber-model.md, "The first walk's escape by
+/// azimuth").
+fn hemisphere_shares(by_z: &[f64], back: &[f64], fwd: &[f64]) -> [f64; 2] {
     let (n_z, n) = (by_z.len(), back.len());
     // Signed bin i covers sin θ ∈ [−1 + 2i/n, −1 + 2(i + 1)/n): its |z| bin of n_z over [0, 1].
     let share = |hist: &[f64]| {
@@ -153,7 +150,15 @@ fn escape_by_azimuth(by_z: &[f64], back: &[f64], fwd: &[f64], marginal: &[f64]) 
         }
         if mass > 0.0 { out / mass } else { 0.0 }
     };
-    let (c_back, c_fwd) = (share(back), share(fwd));
+    [share(back), share(fwd)]
+}
+
+/// How much more of the first walk gets out toward each exit azimuth than on average, per bin of
+/// the medulla's azimuthal table: the two hemispheres' shares ([`hemisphere_shares`]) blended by
+/// w_back = (π − |φ|)/π, as their latitudes are ([`super::scattered_latitudes`]), and normalised
+/// under `marginal` (the medulla's azimuthal profile, bin probabilities over φ ∈ [−π, π), 0 back
+/// toward the source), so it moves light between azimuths and keeps the first walk's energy.
+fn escape_by_azimuth([c_back, c_fwd]: [f64; 2], marginal: &[f64]) -> Vec<f64> {
     let n_phi = marginal.len();
     let factor: Vec<f64> = (0..n_phi)
         .map(|k| {
@@ -214,11 +219,12 @@ impl TurnedProfiles {
             let (kernel, by_z) = turn_kernel(p, &exits, n_exit, n_phi, n_impact / 2);
             // The walks' latitudes per hemisphere come from the same walks as the exit geometry.
             let (back, fwd) = profiles.blended_longitudinal(&profiles.longitudinal_corners(p.sigma_ms * p.kappa, p.g, theta_t));
+            let shares = hemisphere_shares(&by_z, &back, &fwd);
             let slice = profiles.slice(projected_optical_radius(p, theta_t.cos()), p.g);
             for h in 0..n_h {
                 let mut joint = profiles.blended_impact(&slice, h);
                 let marginal: Vec<f64> = joint.chunks_exact(n_impact).map(|c| c.iter().sum()).collect();
-                let factor = escape_by_azimuth(&by_z, &back, &fwd, &marginal);
+                let factor = escape_by_azimuth(shares, &marginal);
                 joint.chunks_exact_mut(n_impact).zip(&factor).for_each(|(c, f)| c.iter_mut().for_each(|x| *x *= f));
                 let profile = turned(grid, &joint, &kernel);
                 cdf.extend(periodic_segment_cdf(&profile));
@@ -355,7 +361,7 @@ mod tests {
                 let slice = prof.slice(p.sigma_ms * p.kappa, p.g);
                 let joint = prof.blended_impact(&slice, 3);
                 let marginal: Vec<f64> = joint.chunks_exact(grid.n_impact).map(|c| c.iter().sum()).collect();
-                let f = escape_by_azimuth(&by_z, &back, &fwd, &marginal);
+                let f = escape_by_azimuth(hemisphere_shares(&by_z, &back, &fwd), &marginal);
                 let what = format!("{name} θ_t {theta_t}");
                 assert!(f.iter().all(|x| x.is_finite() && *x >= 0.0), "{what}: {f:?}");
                 let mean: f64 = f.iter().zip(&marginal).map(|(a, b)| a * b).sum::<f64>() / marginal.iter().sum::<f64>();

@@ -2,9 +2,10 @@
 //! direction: M_R (a cone whose width follows φ), M_TT, M_TRT and the residual's. (The scattered
 //! lobes' is [`super::scattered_latitudes`].)
 //!
-//! Only R's depends on the offset h (each node's reflection leaves a little off the cone, [`LongitudinalTerms::m_r`]),
-//! so the quadrature frame and the tabulated frame share this one implementation: the tables
-//! replace the h-integrated azimuthal terms and hold R's offset per φ point.
+//! Only R's depends on the offset h (each node's reflection leaves a little off the cone,
+//! [`LongitudinalTerms::m_r`]), so the quadrature frame and the tabulated frame share this one
+//! implementation: the tables replace the h-integrated azimuthal terms and hold R's offset per φ
+//! point.
 
 use super::LOBE_COUNT;
 use crate::longitudinal::{LobeWidth, Longitudinal, fur_lobe_width, r_cone_sin, r_lobe_width};
@@ -80,11 +81,11 @@ impl LongitudinalTerms {
     }
 
     /// The R lobe's longitudinal shape at relative azimuth φ: a cone centred at θ_cone(φ), moved
-    /// by `offset` = [mean, spread] (in sine; the spread widens it), narrowing toward φ = ±π. Each quadrature node's reflection leaves
-    /// at a latitude `offset` off the cone at its own exit azimuth (the tilted facets turn its
-    /// azimuth away from −2γ, which the cone assumes; `example-b` at −60°: 0.89 against 0.88 at
-    /// h = 0.9), and its lobe keeps that offset along the cone, as the physical-fiber
-    /// comparison's blur does (`simulator::fiber::blur`).
+    /// by `offset` = [mean, spread] (in sine; the spread widens it), narrowing toward φ = ±π.
+    /// Each quadrature node's reflection leaves at a latitude `offset` off the cone at its own
+    /// exit azimuth (the tilted facets turn its azimuth away from −2γ, which the cone assumes;
+    /// `example-b` at −60°: 0.89 against 0.88 at h = 0.9), and its lobe keeps that offset along
+    /// the cone, as the physical-fiber comparison's blur does (`simulator::fiber::blur`).
     pub(super) fn m_r(&self, phi: f64, [offset, spread]: [f64; 2]) -> Longitudinal {
         let c = (0.5 * phi).cos();
         let centre = (r_cone_sin(self.sin_o, self.cos_o, self.alpha, c) + offset).clamp(-1.0, 1.0);
