@@ -74,7 +74,7 @@ impl TableSize {
 #[derive(Clone, Debug)]
 pub(super) struct Row {
     /// Per grid point: `a_j` (R, TT, TRT, TT^s, TRT^s, 3 channels each), then `p_j`, then R's
-    /// cone offset.
+    /// cone offset and its spread.
     values: Vec<[f32; STRIDE]>,
     /// Per tabulated lobe: the CDF of `p_j`'s interpolant at the grid points (n_phi + 1 entries).
     cdf: Vec<f64>,
