@@ -28,7 +28,7 @@ use directions::{Conditioning, LobeSum};
 use longitudinal_terms::LongitudinalTerms;
 use quadrature::Quadrature;
 use std::sync::Arc;
-use table::{AzimuthalTable, Row, TABULATED};
+use table::{AzimuthalTable, R_OFFSET, R_SPREAD, Row, TABULATED};
 
 pub use accuracy::{SAME_CODE_TOLERANCE, resample_tolerance, tabulation_error};
 pub use facets::{radial, reflect_off_facet, refract_through_facet};
@@ -270,9 +270,10 @@ impl LobeSum for FurFrame<'_> {
 
     fn evaluate(&self, sin_i: f64, cos_i: f64, phi: f64) -> ([Rgb; LOBE_COUNT], f64) {
         let cell = self.bcsdf.table.phi_cell(phi);
-        let m = self.long.eval(sin_i, cos_i, phi, self.r_offset(cell));
         let (v0, v1) = (self.rows[0].at(cell), self.rows[1].at(cell));
         let [w0, w1] = self.weight;
+        // R's cone offset and spread come with the interpolated point, as `r_offset` reads them.
+        let m = self.long.eval(sin_i, cos_i, phi, [R_OFFSET, R_SPREAD].map(|i| w0 * v0[i] + w1 * v1[i]));
         let [q0, q1] = self.pdf_weight;
         let mut value = [Rgb::ZERO; LOBE_COUNT];
         let mut pdf = 0.0;

@@ -40,8 +40,8 @@ const STRIDE: usize = 4 * TABULATED + 2;
 /// turns tangent to the wall and is taken at the untilted normal, nodes a few degrees apart in φ
 /// leave on either side of the cone (`example-b` at −60°: offsets +0.015 and −0.014 at h = 0.9 and
 /// 0.95), and one centre alone left R's table 3.1 % from the quadrature.
-const R_OFFSET: usize = 4 * TABULATED;
-const R_SPREAD: usize = R_OFFSET + 1;
+pub(super) const R_OFFSET: usize = 4 * TABULATED;
+pub(super) const R_SPREAD: usize = R_OFFSET + 1;
 
 /// Resolution of a material's tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
