@@ -31,6 +31,7 @@ use std::sync::Arc;
 use table::{AzimuthalTable, R_OFFSET, R_SPREAD, Row, TABULATED};
 
 pub use accuracy::{SAME_CODE_TOLERANCE, resample_tolerance, tabulation_error};
+pub use escape::GuidedLight;
 pub use facets::{radial, reflect_off_facet, refract_through_facet};
 pub use fingerprint::model_fingerprint;
 pub use table::TableSize;
@@ -88,6 +89,16 @@ impl FurBcsdf {
         Self::with_profiles(params, MedullaProfiles::embedded())
     }
 
+    /// The model with a choice of where an absorption-free fiber's guided light goes:
+    /// [`GuidedLight::Lost`] is the far field of an infinitely long fiber (what `simulator fiber`
+    /// compares with); [`Self::new`] builds [`GuidedLight::Returned`]. With any absorption the two
+    /// are the same model.
+    pub fn with_guided_light(params: FiberParams, guided: GuidedLight) -> Self {
+        let profiles = MedullaProfiles::embedded();
+        let size = TableSize::for_beta_n(params.beta_n);
+        Self { quadrature: Quadrature::with_guided_light(params, profiles, guided), table: Arc::new(AzimuthalTable::new(size)) }
+    }
+
     /// The model with explicit profile tables (tests, regenerated tables).
     pub fn with_profiles(params: FiberParams, profiles: &'static MedullaProfiles) -> Self {
         Self::with_table_size(params, profiles, TableSize::for_beta_n(params.beta_n))
@@ -103,6 +114,11 @@ impl FurBcsdf {
 
     pub fn params(&self) -> &FiberParams {
         self.quadrature.params()
+    }
+
+    /// Where an absorption-free fiber's guided light goes in this model.
+    pub fn guided_light(&self) -> GuidedLight {
+        self.quadrature.guided_light()
     }
 
     /// Number of offset quadrature nodes the tables integrate.

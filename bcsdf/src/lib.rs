@@ -35,7 +35,7 @@ pub mod fur;
 pub mod longitudinal;
 pub mod medulla;
 
-pub use fur::{FurBcsdf, FurFrame, LobeBreakdown};
+pub use fur::{FurBcsdf, FurFrame, GuidedLight, LobeBreakdown};
 pub use medulla::MedullaProfiles;
 
 pub use math::{Rgb, Vec3};

@@ -357,3 +357,44 @@ fn every_preset_is_symmetric_in_the_relative_azimuth() {
         }
     }
 }
+
+/// Where an absorption-free fiber's guided light goes. Returned (every render, the white furnace)
+/// its albedo is 1. Lost (the infinitely long fiber `simulator fiber` simulates) it is the model at
+/// vanishing absorption: below 1 by what the tilted boundary guides along the fiber for good
+/// (`lossless`: 2.5–4.1 % at |θ_i| ≤ 60°, the physical fiber's own 2.4–4.0 %,
+/// `docs/single-fiber-model.md`, "The guided light"), nothing untilted. Absorbing fibers are the
+/// same model either way, to the bit.
+#[test]
+fn guided_light_is_returned_for_renders_or_lost_as_at_vanishing_absorption() {
+    use bcsdf::GuidedLight;
+    use std::f64::consts::FRAC_PI_2;
+    let mut rng = Rng::new(41);
+    for name in bcsdf::params::PRESET_NAMES {
+        let preset = FiberParams::preset(name).unwrap();
+        let (lossless, untilted) = (preset.lossless(), FiberParams { alpha: 0.0, ..preset.lossless() });
+        let lost = FurBcsdf::with_guided_light(lossless, GuidedLight::Lost);
+        let returned = FurBcsdf::with_guided_light(lossless, GuidedLight::Returned);
+        let vanishing = FurBcsdf::new(FiberParams { sigma_ma: 1e-12, ..lossless });
+        let untilted_lost = FurBcsdf::with_guided_light(untilted, GuidedLight::Lost);
+        let (preset_lost, preset_returned) = (FurBcsdf::with_guided_light(preset, GuidedLight::Lost), FurBcsdf::new(preset));
+        assert_eq!((lost.guided_light(), preset_returned.guided_light()), (GuidedLight::Lost, GuidedLight::Returned));
+        for theta in [-FRAC_PI_2, -1.0, -0.5, 0.0, 0.5, 1.0, FRAC_PI_2] {
+            let wo = Vec3::new(theta.sin(), theta.cos(), 0.0);
+            let (l, r, v) = (lost.albedo(wo).0[1], returned.albedo(wo).0[1], vanishing.albedo(wo).0[1]);
+            assert!((r - 1.0).abs() < 1e-12, "{name} θ {theta}: returned albedo {r}");
+            assert!((l - v).abs() < 1e-6, "{name} θ {theta}: lost {l} against vanishing absorption {v}");
+            assert!(l > 0.9 && l <= 1.0 + 1e-12, "{name} θ {theta}: lost albedo {l}");
+            if name == "lossless" && theta.abs() <= 1.0 {
+                assert!((0.955..0.985).contains(&l), "{name} θ {theta}: guided share {}", 1.0 - l);
+            }
+            let u = untilted_lost.albedo(wo).0[1];
+            assert!((u - 1.0).abs() < 1e-6, "{name} θ {theta}: untilted lost albedo {u}");
+            // Every channel absorbs (in the medulla or the cortex) in the four absorbing presets.
+            let absorbing = preset.sigma_ma > 0.0 || preset.sigma_ca.min_channel() > 0.0;
+            for _ in 0..if absorbing { 8 } else { 0 } {
+                let wi = random_dir(&mut rng);
+                assert_eq!(preset_lost.prepare(wo).eval(wi), preset_returned.prepare(wo).eval(wi), "{name} θ {theta}: absorbing fiber");
+            }
+        }
+    }
+}

@@ -125,6 +125,25 @@ enum Roughness {
     Min,
 }
 
+/// Where the model of an absorption-free fiber sends the light its tilted boundary guides along
+/// it (`simulator fiber --guided`, [`bcsdf::GuidedLight`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Guided {
+    /// Lost, as in the ground truth's infinitely long fiber (the model at vanishing absorption).
+    Lost,
+    /// Let out with the scattered light, as renders do (a lossless fiber's albedo is 1).
+    Returned,
+}
+
+impl Guided {
+    fn model(self) -> bcsdf::GuidedLight {
+        match self {
+            Guided::Lost => bcsdf::GuidedLight::Lost,
+            Guided::Returned => bcsdf::GuidedLight::Returned,
+        }
+    }
+}
+
 /// A comma-separated list of numbers.
 fn number_list(flag: &str, s: &str) -> anyhow::Result<Vec<f64>> {
     s.split(',')
@@ -289,6 +308,11 @@ enum Command {
         /// from, without the tabulation error).
         #[arg(long, value_enum, default_value_t = simulator::fiber::compare::ModelForm::Tables)]
         model: simulator::fiber::compare::ModelForm,
+        /// Where the model of a fiber without absorption sends the light the tilted boundary
+        /// guides along it for good: `lost`, as in the simulated infinite fiber, or `returned`,
+        /// as renders do. Absorbing fibers are the same model either way.
+        #[arg(long, value_enum, default_value_t = Guided::Lost)]
+        guided: Guided,
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Worker threads (0 = all cores).
@@ -535,7 +559,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 errs.last().copied().unwrap_or(0.0)
             );
         }
-        Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, model: form, seed, threads, out } => {
+        Command::Fiber { presets, fiber, kappa, theta_i, photons, n_sin, n_phi, sub, roughness, boundary, no_blur, model: form, guided, seed, threads, out } => {
             use simulator::fiber::{FiberSettings, compare};
             if threads > 1024 {
                 bail!("--threads must be in [0, 1024] (0 = all cores), got {threads}");
@@ -564,13 +588,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
             let command = format!(
-                "simulator fiber --presets {presets}{} {}--theta-i={theta_i} --photons {photons} --n-sin {n_sin} --n-phi {n_phi} --sub {sub} --roughness {} --boundary {}{}{} --seed {seed}",
+                "simulator fiber --presets {presets}{} {}--theta-i={theta_i} --photons {photons} --n-sin {n_sin} --n-phi {n_phi} --sub {sub} --roughness {} --boundary {}{}{} --guided {} --seed {seed}",
                 fiber.as_ref().map(|f| format!(" --fiber {f}")).unwrap_or_default(),
                 kappa.as_ref().map(|k| format!("--kappa {k} ")).unwrap_or_default(),
                 format!("{roughness:?}").to_lowercase(),
                 format!("{boundary:?}").to_lowercase(),
                 if no_blur { " --no-blur" } else { "" },
                 if form == compare::ModelForm::Quadrature { " --model quadrature" } else { "" },
+                format!("{guided:?}").to_lowercase(),
             );
             println!("{command}");
             let bar = indicatif::ProgressBar::new(cases.len() as u64);
@@ -597,7 +622,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     blur: !no_blur,
                 };
                 let sim = simulator::fiber::simulate(p, &settings)?;
-                let model = compare::model_map_of(&bcsdf::FurBcsdf::new(*p), form, *t, n_sin, n_phi, sub);
+                let model = compare::model_map_of(&bcsdf::FurBcsdf::with_guided_light(*p, guided.model()), form, *t, n_sin, n_phi, sub);
                 let c = compare::compare(&sim, &model);
                 let secs = case_start.elapsed().as_secs_f64();
                 let deg = t.to_degrees();
@@ -632,6 +657,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 json["seed"] = serde_json::json!(settings.seed);
                 json["photons"] = serde_json::json!(photons);
                 json["dropped"] = compare::rgb_json(sim.dropped);
+                json["guided"] = serde_json::json!(format!("{guided:?}").to_lowercase());
                 json["fixups"] = serde_json::json!(sim.fixups);
                 if out.is_some() {
                     // Green-channel bin energies, row-major [sin θ][φ], for plots and checks.

@@ -23,7 +23,7 @@
 //! simulator's random streams, and both fail the model as it was with one escape for every
 //! azimuth.
 
-use bcsdf::{FiberParams, FurBcsdf, Lobe};
+use bcsdf::{FiberParams, FurBcsdf, Lobe, Vec3};
 use simulator::fiber::{FiberSettings, compare, simulate};
 
 /// (θ_i, the bound on the relative L2 error).
@@ -144,5 +144,37 @@ fn the_tilted_scales_reflect_and_turn_light_as_the_physical_ones() {
         assert!(c.rel_l2.0[g] <= 0.03, "θ {theta}: rel-L2 {} (noise {})", c.rel_l2.0[g], c.noise.0[g]);
         let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
         assert!((ratio - 1.0).abs() < 0.015, "θ {theta}: model/simulated energy {ratio}");
+    }
+}
+
+/// A fiber without absorption: the physical fiber's tilted boundary guides some of the light along
+/// it for good (the paths dropped at the simulation's event cap), and the model built for an
+/// infinitely long fiber ([`GuidedLight::Lost`]) loses the same share. At 2²¹ photons on 40 × 72
+/// bins (`simulator fiber --presets lossless`, seed 1, 2026-12-24) the model's energy was 0.1 % and
+/// 0.05 % from the simulated one at 0° and 30° (the guided share 3.4 % and 3.9 %), rel-L2 beyond
+/// noise 0.041 and 0.036; returned, as renders use it, its energy is 1 and the map's error grows
+/// to 0.047 and 0.056 beyond noise. At this test's 2¹⁷ photons on 20 × 36 bins: energy ratio
+/// 1.0017 and 0.9999, guided share 3.36 % against 3.52 % simulated and 3.89 % against 3.88 %,
+/// rel-L2 0.071 against 0.077 returned and 0.076 against 0.088 (noise 0.062, 0.067). The bounds:
+/// the 2 % for the energy; 0.5 % for the guided share (about ten binomial standard errors).
+#[test]
+fn a_lossless_fiber_loses_what_its_tilted_boundary_guides_along_it() {
+    use bcsdf::GuidedLight;
+    let p = FiberParams::preset("lossless").unwrap();
+    let (lost, returned) = (FurBcsdf::with_guided_light(p, GuidedLight::Lost), FurBcsdf::new(p));
+    for (k, theta) in [0.0, std::f64::consts::FRAC_PI_6].into_iter().enumerate() {
+        let s = FiberSettings { theta_i: theta, photons: 1 << 17, seed: 31 + k as u64, n_sin: 20, n_phi: 36, ..Default::default() };
+        let sim = simulate(&p, &s).unwrap();
+        let g = 1;
+        let dropped = sim.dropped.0[g];
+        let c = compare::compare(&sim, &compare::model_map(&lost, theta, s.n_sin, s.n_phi, 3));
+        let ratio = c.energy_model.0[g] / c.energy_sim.0[g];
+        assert!((0.98..=1.02).contains(&ratio), "θ {theta}: model/simulated energy {ratio}");
+        let guided = 1.0 - lost.prepare(Vec3::new(theta.sin(), theta.cos(), 0.0)).albedo().0[g];
+        assert!((0.02..0.05).contains(&dropped), "θ {theta}: simulated guided share {dropped}");
+        assert!((guided - dropped).abs() < 0.005, "θ {theta}: guided share: model {guided}, simulated {dropped}");
+        let r = compare::compare(&sim, &compare::model_map(&returned, theta, s.n_sin, s.n_phi, 3));
+        assert!((r.energy_model.0[g] - 1.0).abs() < 0.01, "θ {theta}: returned energy {}", r.energy_model.0[g]);
+        assert!(c.rel_l2.0[g] < r.rel_l2.0[g], "θ {theta}: lost {} against returned {}", c.rel_l2.0[g], r.rel_l2.0[g]);
     }
 }

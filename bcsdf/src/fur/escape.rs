@@ -22,7 +22,8 @@
 //! [`EscapeFactor::at_offset`]) and its z split by sign as the longitudinal tables' exits are; a ray
 //! that is sent back scatters at the b and z it has there and starts a walk from that offset and
 //! angle, whose exits are followed in turn ([`Generations`]), absorbed all the while. E is what
-//! gets out of all generations; without absorption it is set to 1.
+//! gets out of all generations; without absorption, what the tilted boundary guides along the
+//! fiber is let out too unless the model is built for an infinitely long fiber ([`GuidedLight`]).
 //!
 //! The same sums shape the scattered lobes ([`super::scattered_latitudes`]): B is the share of
 //! what gets out that scattered again (spread uniformly in φ), the per-z share that gets out at
@@ -35,6 +36,22 @@ use crate::fresnel::{cos_outside, cuticle_reflectance, projected_index};
 use crate::math::safe_sqrt;
 use crate::medulla::MedullaProfiles;
 use crate::{FiberParams, Rgb, Vec3};
+
+/// Where a fiber without absorption sends the light its tilted boundary guides along it for good
+/// (missing the medulla under total internal reflection: 2.5–4.1 % of the incident light for the
+/// `lossless` preset at |θ_i| ≤ 60°). With any absorption that light is absorbed on its way, and
+/// both choices are the same model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum GuidedLight {
+    /// Let out with the scattered light, as a fiber of finite length lets it out at its end: a
+    /// lossless fiber's albedo is exactly 1 and its sample weights are 1, so a white furnace
+    /// renders white. What [`super::FurBcsdf::new`] builds and every render uses.
+    #[default]
+    Returned,
+    /// Lost to the far field, as in an infinitely long fiber: the model at vanishing absorption,
+    /// and what `simulator fiber`'s ground truth (a smooth infinite double cylinder) simulates.
+    Lost,
+}
 
 /// The escape factor of one material at the medulla tables' entry angles θ_t (inside the fiber),
 /// read linearly between them.
@@ -70,7 +87,7 @@ pub(super) struct ExitAngle {
 }
 
 impl EscapeFactor {
-    pub(super) fn new(p: &FiberParams, profiles: &MedullaProfiles) -> Self {
+    pub(super) fn new(p: &FiberParams, profiles: &MedullaProfiles, guided: GuidedLight) -> Self {
         let grid = profiles.grid();
         let step = grid.theta_in(1);
         let (n_exit, n_out) = (grid.n_exit, grid.n_theta_out);
@@ -86,9 +103,9 @@ impl EscapeFactor {
         let rates = CellRates::new(p, profiles);
         let generations = Generations::new(p, profiles, &rates);
         for j in 0..count {
-            let at = escape_at(p, profiles, grid.theta_in(j), &rates, &generations);
+            let at = escape_at(p, profiles, grid.theta_in(j), &rates, &generations, guided);
             later.extend(kernel.later_generations(p, profiles, grid.theta_in(j), &at));
-            let mirror = if j == 0 { None } else { Some(escape_at(p, profiles, -grid.theta_in(j), &rates, &generations)) };
+            let mirror = if j == 0 { None } else { Some(escape_at(p, profiles, -grid.theta_in(j), &rates, &generations, guided)) };
             let mirror = mirror.as_ref().unwrap_or(&at);
             exit_weights[1].extend_from_slice(&mirror.exit_weights);
             negative.extend_from_slice(&mirror.by_offset);
@@ -703,14 +720,15 @@ impl Generations {
 }
 
 /// E and B from what the first walk lets out and what later generations do, per channel.
-fn outcome(p: &FiberParams, first: Rgb, later: Rgb) -> (Rgb, Rgb) {
+fn outcome(p: &FiberParams, first: Rgb, later: Rgb, guided: GuidedLight) -> (Rgb, Rgb) {
     let (mut e, mut b) = (Rgb::ZERO, Rgb::ZERO);
     for c in 0..3 {
         let total = first.0[c] + later.0[c];
-        // Nothing is absorbed: set to exactly 1, so that a lossless fiber's energies sum to 1.
-        // The physical fiber's tilted boundary guides 2.5–4 % of it along the fiber for good
-        // (dropped at its event cap); the model lets it out, as a fiber of finite length would.
-        let v = if p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0 { 1.0 } else { total };
+        // Nothing is absorbed: what is missing from `total` is the guided light (and the last
+        // 10⁻¹⁰ of each exit's reflections). Returned, E is exactly 1, so that a lossless fiber's
+        // energies sum to 1.
+        let returned = guided == GuidedLight::Returned && p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0;
+        let v = if returned { 1.0 } else { total };
         e.0[c] = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
         b.0[c] = if total > 0.0 && total.is_finite() { (later.0[c] / total).clamp(0.0, 1.0) } else { 0.0 };
     }
@@ -722,7 +740,7 @@ fn outcome(p: &FiberParams, first: Rgb, later: Rgb) -> (Rgb, Rgb) {
 /// walk leaves with that offset's impact parameters and that angle's split of z by sign, and what
 /// it sends back follows [`Generations`]); and the per-latitude escape weights of the first walk
 /// from every offset light reaches ([`WalkExits::first_walk`]).
-fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, rates: &CellRates, generations: &Generations) -> EscapeAt {
+fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, rates: &CellRates, generations: &Generations, guided: GuidedLight) -> EscapeAt {
     // The azimuthal and longitudinal tables are read at the projected optical radius, as the
     // model's lookups are.
     let sigma = projected_optical_radius(p, theta_t.cos());
@@ -748,7 +766,7 @@ fn escape_at(p: &FiberParams, profiles: &MedullaProfiles, theta_t: f64, rates: &
                 let w = if total > 0.0 { w / total } else { 0.0 };
                 [acc[0] + v[0] * w, acc[1] + v[1] * w]
             });
-            let (e, b) = outcome(p, first, later);
+            let (e, b) = outcome(p, first, later, guided);
             [e, e * b]
         })
         .collect();
@@ -786,7 +804,7 @@ mod tests {
     fn without_absorption_everything_gets_out() {
         for name in crate::params::PRESET_NAMES {
             let p = FiberParams::preset(name).unwrap().lossless();
-            let e = EscapeFactor::new(&p, embedded());
+            let e = EscapeFactor::new(&p, embedded(), GuidedLight::Returned);
             for theta in [0.0, 0.3, 0.7, 1.5] {
                 for h in [0.0, 0.37, 0.8, 1.0] {
                     let [escape, later] = at(&e, theta, h);
@@ -803,7 +821,7 @@ mod tests {
         let mut last = Rgb::splat(1.0);
         for s in [0.0, 1e-6, 0.1, 1.0, 10.0, 1e3, 1e4] {
             let p = FiberParams { sigma_ca: Rgb::splat(s), ..base };
-            let e = EscapeFactor::new(&p, embedded());
+            let e = EscapeFactor::new(&p, embedded(), GuidedLight::Returned);
             for theta in [0.0, 0.4, 0.7] {
                 for h in [0.0, 0.5, 1.0] {
                     let v = at(&e, theta, h)[0];
@@ -818,7 +836,7 @@ mod tests {
         assert!(last.0[0] < 1e-6, "{last:?}");
         // Medulla absorption alone also keeps light in.
         let p = FiberParams { sigma_ca: Rgb::ZERO, sigma_ma: 2.0, ..base };
-        assert!(at(&EscapeFactor::new(&p, embedded()), 0.0, 0.3)[0].0[1] < 0.95);
+        assert!(at(&EscapeFactor::new(&p, embedded(), GuidedLight::Returned), 0.0, 0.3)[0].0[1] < 0.95);
     }
 
     #[test]
@@ -826,7 +844,7 @@ mod tests {
         // η → 1: the boundary lets every exit out at once, so no light scatters twice and every
         // latitude gets out as far as the cortex lets it.
         let p = FiberParams { eta: 1.0 + 1e-9, ..FiberParams::preset("red-fox").unwrap() };
-        let e = EscapeFactor::new(&p, embedded());
+        let e = EscapeFactor::new(&p, embedded(), GuidedLight::Returned);
         for theta in [0.0, 0.6, 1.4] {
             for h in [0.0, 0.5, 1.0] {
                 let later = at(&e, theta, h)[1];
@@ -838,7 +856,7 @@ mod tests {
         // θ_i = 0, 0.212 scattered in the medulla again (the physical fiber: 0.203 in green,
         // `simulator/examples/exit_oracle.rs`), and of lossless red-fox 0.427 (physical 0.422).
         let p = FiberParams { alpha: 0.0, ..FiberParams::preset("red-fox").unwrap() };
-        let e = EscapeFactor::new(&p, embedded());
+        let e = EscapeFactor::new(&p, embedded(), GuidedLight::Returned);
         assert_eq!(e.exit_weight(e.exit_angle(0.0), 0.99, false), 0.0);
         assert_eq!(e.exit_weight(e.exit_angle(0.0), -0.99, false), 0.0);
         let b = frame_rescattered(p).0[1];
@@ -852,7 +870,7 @@ mod tests {
         let base = FiberParams::preset("red-fox").unwrap();
         for (kappa, sigma_ms, g, eta) in [(0.999, 3.0, 0.79, 1.55), (1e-3, 3.0, 0.0, 1.55), (0.5, 1e4, 0.95, 1.55), (0.5, 1e-9, 0.5, 1.55), (0.86, 3.15, 0.79, 1.0001), (0.86, 3.15, 0.79, 3.0)] {
             let p = FiberParams { kappa, sigma_ms, g, eta, ..base };
-            let e = EscapeFactor::new(&p, embedded());
+            let e = EscapeFactor::new(&p, embedded(), GuidedLight::Returned);
             for theta in [0.0, 0.5, -0.5, std::f64::consts::FRAC_PI_2] {
                 for h in [0.0, 0.5, 1.0] {
                     let [v, later] = at(&e, theta, h);
@@ -939,7 +957,7 @@ mod tests {
     fn the_escape_depends_on_the_sign_of_the_entry_angle_only_with_the_tilt() {
         for (alpha, differs) in [(0.0, false), (FiberParams::preset("example-b").unwrap().alpha, true)] {
             let p = FiberParams { alpha, ..FiberParams::preset("example-b").unwrap() };
-            let e = EscapeFactor::new(&p, embedded());
+            let e = EscapeFactor::new(&p, embedded(), GuidedLight::Returned);
             let (pos, neg) = (at(&e, 0.4, 0.5)[0], at(&e, -0.4, 0.5)[0]);
             let gap = (pos.0[1] - neg.0[1]).abs();
             if differs {

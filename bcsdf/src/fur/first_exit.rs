@@ -293,7 +293,7 @@ mod tests {
 
     /// Every θ_t node of the escape factor's range at the presets' index.
     fn nodes(p: &FiberParams) -> usize {
-        super::super::escape::EscapeFactor::new(p, embedded()).angles()
+        super::super::escape::EscapeFactor::new(p, embedded(), super::super::GuidedLight::Returned).angles()
     }
 
     /// The presets and red-fox at the edges of the material space.
@@ -316,7 +316,7 @@ mod tests {
             let turned = TurnedProfiles::new(&p, embedded(), nodes(&p));
             assert!(turned.values.iter().all(|v| v.is_finite() && *v >= 0.0), "{name}");
             for (theta_t, h) in [(0.0, 0.0), (0.3, 0.45), (0.7, 1.0)] {
-                let at = super::super::escape::EscapeFactor::new(&p, embedded()).exit_angle(theta_t);
+                let at = super::super::escape::EscapeFactor::new(&p, embedded(), super::super::GuidedLight::Returned).exit_angle(theta_t);
                 let c = turned.corners(at, h);
                 for mirrored in [false, true] {
                     let what = format!("{name} θ_t {theta_t} h {h} mirrored {mirrored}");

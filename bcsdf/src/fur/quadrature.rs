@@ -23,7 +23,7 @@ use crate::math::{PI, TAU, safe_asin, safe_sqrt, wrap_angle};
 use crate::medulla::MedullaProfiles;
 use crate::sampling::choose;
 use super::directions::{self, Conditioning, LobeSum};
-use super::escape::{EscapeFactor, ExitAngle};
+use super::escape::{EscapeFactor, ExitAngle, GuidedLight};
 use super::first_exit::{TurnedCorners, TurnedProfiles};
 use super::facets;
 use super::scattered_latitudes::ScatteredLatitudes;
@@ -46,6 +46,7 @@ pub struct Quadrature {
     /// The first walk's exit azimuths turned by the boundary ([`super::first_exit`]; None without
     /// a medulla).
     turned: Option<TurnedProfiles>,
+    guided: GuidedLight,
 }
 
 /// Per-direction projected quantities (docs/model.md §1.2: σ' = σ / cos θ_t).
@@ -169,6 +170,11 @@ fn node_count(beta_n: f64) -> usize {
 impl Quadrature {
     /// The model for `params` with profile tables `profiles` (built by [`super::FurBcsdf`]).
     pub(super) fn with_profiles(params: FiberParams, profiles: &'static MedullaProfiles) -> Self {
+        Self::with_guided_light(params, profiles, GuidedLight::Returned)
+    }
+
+    /// The same, with a choice of where an absorption-free fiber's guided light goes.
+    pub(super) fn with_guided_light(params: FiberParams, profiles: &'static MedullaProfiles, guided: GuidedLight) -> Self {
         let n = node_count(params.beta_n);
         let raw: Vec<(f64, f64)> = crate::math::gauss_legendre(n)
             .into_iter()
@@ -184,13 +190,18 @@ impl Quadrature {
             .collect();
         let total: f64 = raw.iter().map(|r| r.1).sum();
         let nodes = raw.into_iter().map(|(h, w)| (h, w / total)).collect();
-        let escape = EscapeFactor::new(&params, profiles);
+        let escape = EscapeFactor::new(&params, profiles, guided);
         let turned = params.has_medulla().then(|| TurnedProfiles::new(&params, profiles, escape.angles()));
-        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params), escape, turned }
+        Self { params, profiles, nodes, shape: LongitudinalShape::new(&params), escape, turned, guided }
     }
 
     pub fn params(&self) -> &FiberParams {
         &self.params
+    }
+
+    /// Where an absorption-free fiber's guided light goes in this model.
+    pub fn guided_light(&self) -> GuidedLight {
+        self.guided
     }
 
     pub(super) fn profiles(&self) -> &'static MedullaProfiles {
