@@ -361,7 +361,7 @@ fn every_preset_is_symmetric_in_the_relative_azimuth() {
 /// Where an absorption-free fiber's guided light goes. Returned (every render, the white furnace)
 /// its albedo is 1. Lost (the infinitely long fiber `simulator fiber` simulates) it is the model at
 /// vanishing absorption: below 1 by what the tilted boundary guides along the fiber for good
-/// (`lossless`: 2.5–4.1 % at |θ_i| ≤ 60°, the physical fiber's own 2.4–4.0 %,
+/// (`lossless`: 2.5–4.1 % at |θ_i| ≤ 60°, the physical fiber's own 2.5–3.9 %,
 /// `docs/single-fiber-model.md`, "The guided light"), nothing untilted. Absorbing fibers are the
 /// same model either way, to the bit.
 #[test]
@@ -383,7 +383,9 @@ fn guided_light_is_returned_for_renders_or_lost_as_at_vanishing_absorption() {
             let (l, r, v) = (lost.albedo(wo).0[1], returned.albedo(wo).0[1], vanishing.albedo(wo).0[1]);
             assert!((r - 1.0).abs() < 1e-12, "{name} θ {theta}: returned albedo {r}");
             assert!((l - v).abs() < 1e-6, "{name} θ {theta}: lost {l} against vanishing absorption {v}");
-            assert!(l > 0.9 && l <= 1.0 + 1e-12, "{name} θ {theta}: lost albedo {l}");
+            // Up to 12 % is guided in the physical fiber: lossless `dark` (κ = 0.5, so much of the
+            // light misses the medulla) at 29° drops 12.1 % at its event cap, the model loses 10.9 %.
+            assert!(l > 0.8 && l <= 1.0 + 1e-12, "{name} θ {theta}: lost albedo {l}");
             if name == "lossless" && theta.abs() <= 1.0 {
                 assert!((0.955..0.985).contains(&l), "{name} θ {theta}: guided share {}", 1.0 - l);
             }

@@ -105,14 +105,24 @@ fn scattered_light_leaves_at_the_physical_fibers_latitudes_and_spreads_in_azimut
 /// leaves nothing between the model and the blurred physical fiber but Monte Carlo noise, untilted
 /// at 0° and 60° and, for dark fur, with its scales' tilt at 0°. Measured with the CLI at 2²¹
 /// photons (2026-12-22): beyond noise 0.002 (dark, untilted) and 0.000 (red-fox) at 0°, 0.020 for
-/// tilted dark. With the blur's old R lobe (its width taken before the azimuthal blur, its centre
+/// tilted dark. Tilted red-fox at 60° (2²¹ photons, seed 2, `--presets red-fox --kappa 0`): 0.020
+/// beyond noise, energy +0.8 %, since the orders after TRT follow the tilted walls (with the
+/// untilted walls' series 0.064 and +9.3 %: it let out 2.6 % of the light where the physical fiber
+/// lets out none; docs/single-fiber-model.md, "The higher orders' path"). With the blur's old R lobe (its width taken before the azimuthal blur, its centre
 /// not moved along the cone) untilted dark at 0° was 0.063 beyond noise (2²³ photons), which at
 /// this test's 2²⁰ photons (noise ≈ 0.027) puts its rel-L2 near 0.069, above the bound below
 /// (≈ 0.055).
 #[test]
 fn a_clear_fiber_agrees_with_the_physical_one_within_noise() {
     let sixty_degrees = std::f64::consts::FRAC_PI_3;
-    let cases = [("dark", true, 0.0), ("dark", true, sixty_degrees), ("red-fox", true, 0.0), ("red-fox", true, sixty_degrees), ("dark", false, 0.0)];
+    let cases = [
+        ("dark", true, 0.0),
+        ("dark", true, sixty_degrees),
+        ("red-fox", true, 0.0),
+        ("red-fox", true, sixty_degrees),
+        ("dark", false, 0.0),
+        ("red-fox", false, sixty_degrees),
+    ];
     for (k, (name, untilted, theta)) in cases.into_iter().enumerate() {
         let preset = FiberParams::preset(name).unwrap();
         let p = FiberParams { alpha: if untilted { 0.0 } else { preset.alpha }, kappa: 0.0, ..preset };

@@ -12,7 +12,8 @@
 //! So each node follows its path exactly: the entry at offset h, refraction at the tilted normal,
 //! the chord to the next wall, and the reflection or refraction there at that wall's tilted
 //! normal, twice. The path gives the three reflectances its lobes' energies are made of, and the
-//! azimuths at which R, TT and TRT leave (the centres of their azimuthal lobes). The absorption
+//! azimuths at which R, TT and TRT leave (the centres of their azimuthal lobes); it goes on wall
+//! by wall for the higher orders ([`later_walls`]), whose light the tilt can trap. The absorption
 //! along the chords stays the untilted one (the tilt turns the refracted ray by less than α).
 //!
 //! Two rules for grazing light, shared with the ground truth (`simulator::fiber::trace` reflects
@@ -49,6 +50,62 @@ pub(super) struct FacetPath {
     pub(super) exit_azimuth: [Option<f64>; 3],
     /// Sines of the latitudes at which R, TT and TRT leave.
     pub(super) exit_sin: [f64; 3],
+    /// Where the light TRT leaves behind is, and where it goes: the third wall's hit point and
+    /// the direction reflected there, for [`later_walls`].
+    pub(super) after_trt: (Vec3, Vec3),
+}
+
+/// The scales' normal where the untilted one is the radial `r`: leaning by α toward +x.
+fn tilted_normal(p: &FiberParams, r: Vec3) -> Vec3 {
+    let (sa, ca) = p.alpha.sin_cos();
+    r * ca + Vec3::X * sa
+}
+
+/// One event at the next wall, from inside, of light at `q` (on the boundary) going `t`.
+struct Wall {
+    /// The wall's reflectance (1 beyond the critical angle).
+    f: f64,
+    /// Its hit point.
+    q: Vec3,
+    /// The direction reflected there.
+    back: Vec3,
+    /// The tilted facet's normal there and the untilted one (outward).
+    normal: Vec3,
+    radial: Vec3,
+}
+
+impl Wall {
+    fn next(p: &FiberParams, q: Vec3, t: Vec3) -> Self {
+        let a = t.y * t.y + t.z * t.z;
+        // A direction along the axis never meets a wall again: all of it stays inside.
+        if !(a > 1e-300) {
+            return Self { f: 1.0, q, back: t, normal: radial(q), radial: radial(q) };
+        }
+        let q2 = q + t * (-2.0 * (q.y * t.y + q.z * t.z) / a);
+        let r = radial(q2);
+        let n = tilted_normal(p, r);
+        let c = t.dot(n).clamp(0.0, 1.0);
+        let back = reflect_off_facet(t, -n, c, -r).0.normalized();
+        Self { f: reflectance_inside(p, c), q: q2, back, normal: n, radial: r }
+    }
+
+    /// The direction in which light arriving along `t` leaves through this wall.
+    fn leaving(&self, p: &FiberParams, t: Vec3) -> Vec3 {
+        refract_through_facet(t, -self.normal, -self.radial, p.eta).0
+    }
+}
+
+/// The reflectances of the walls after TRT's (the fourth, fifth, …), each at its own tilted
+/// facet: the higher orders' path. Untilted every one is f(cos θ cos γ), as every wall before;
+/// tilted, each reflection moves the ray's axial cosine by −2 (d·n) sin α, so light the third
+/// wall reflected totally is driven steeper and stays inside (guided along the fiber).
+pub(super) fn later_walls(p: &FiberParams, after_trt: (Vec3, Vec3)) -> impl Iterator<Item = f64> + '_ {
+    let mut at = after_trt;
+    std::iter::from_fn(move || {
+        let wall = Wall::next(p, at.0, at.1);
+        at = (wall.q, wall.back);
+        Some(wall.f)
+    })
 }
 
 /// A direction's relative azimuth in the model's convention (the R centre of an untilted fiber at
@@ -92,39 +149,23 @@ fn reflectance_inside(p: &FiberParams, cos_in: f64) -> f64 {
 /// The path of light arriving from direction (sin θ_o, cos θ_o) in the normal plane's frame at
 /// offset `h` ∈ [−1, 1]. Finite for every finite input, θ = ±π/2 and h = ±1 included.
 pub(super) fn follow(p: &FiberParams, sin_o: f64, cos_o: f64, h: f64) -> FacetPath {
-    let (sa, ca) = p.alpha.sin_cos();
-    let tilted = |r: Vec3| r * ca + Vec3::X * sa;
     let h = h.clamp(-1.0, 1.0);
     let d = Vec3::new(-sin_o, -cos_o, 0.0);
     let q1 = Vec3::new(0.0, safe_sqrt(1.0 - h * h), h);
     let r1 = radial(q1);
-    let n1 = tilted(r1);
+    let n1 = tilted_normal(p, r1);
     let c1 = (-d.dot(n1)).clamp(0.0, 1.0);
     let (out_r, _) = reflect_off_facet(d, n1, c1, r1);
     let (t1, _) = refract_through_facet(d, n1, r1, 1.0 / p.eta);
 
-    // One event at the next wall from inside: its reflectance, where it happens, the reflected
-    // direction and the direction that leaves.
-    let event = |q: Vec3, t: Vec3| {
-        let a = t.y * t.y + t.z * t.z;
-        // A direction along the axis never meets a wall again: all of it stays inside.
-        if !(a > 1e-300) {
-            return (1.0, q, t, t);
-        }
-        let q2 = q + t * (-2.0 * (q.y * t.y + q.z * t.z) / a);
-        let r = radial(q2);
-        let n = tilted(r);
-        let c = t.dot(n).clamp(0.0, 1.0);
-        let back = reflect_off_facet(t, -n, c, -r).0.normalized();
-        let (out, _) = refract_through_facet(t, -n, -r, p.eta);
-        (reflectance_inside(p, c), q2, back, out)
-    };
-    let (f2, q2, back, out_tt) = event(q1, t1);
-    let (f3, _, _, out_trt) = event(q2, back);
+    let second = Wall::next(p, q1, t1);
+    let third = Wall::next(p, second.q, second.back);
+    let (out_tt, out_trt) = (second.leaving(p, t1), third.leaving(p, second.back));
     FacetPath {
-        reflectance: [cuticle_reflectance(c1, p.eta, p.layers), f2, f3],
+        reflectance: [cuticle_reflectance(c1, p.eta, p.layers), second.f, third.f],
         exit_azimuth: [azimuth(out_r), azimuth(out_tt), azimuth(out_trt)],
         exit_sin: [out_r.x, out_tt.x, out_trt.x],
+        after_trt: (third.q, third.back),
     }
 }
 
@@ -152,6 +193,9 @@ mod tests {
                     let f = cuticle_reflectance(c * gi.cos(), p.eta, p.layers);
                     for (k, fk) in path.reflectance.iter().enumerate() {
                         assert!((fk - f).abs() < 1e-9, "{name} θ {theta} h {h}: f{} {fk} against {f}", k + 1);
+                    }
+                    for (k, fk) in later_walls(&p, path.after_trt).take(40).enumerate() {
+                        assert!((fk - f).abs() < 1e-9, "{name} θ {theta} h {h}: f{} {fk} against {f}", k + 4);
                     }
                     // Every lobe leaves on the specular cone.
                     for (k, x) in path.exit_sin.iter().enumerate() {
@@ -203,9 +247,32 @@ mod tests {
                         assert!(path.reflectance.iter().all(|f| (0.0..=1.0).contains(f)), "{name} α {alpha} θ {theta} h {h}: {path:?}");
                         assert!(path.exit_azimuth.iter().flatten().all(|a| a.is_finite() && a.abs() <= PI), "{name} α {alpha} θ {theta} h {h}: {path:?}");
                         assert!(path.exit_sin.iter().all(|x| (-1.0..=1.0).contains(x)), "{name} α {alpha} θ {theta} h {h}: {path:?}");
+                        assert!(later_walls(&p, path.after_trt).take(64).all(|f| (0.0..=1.0).contains(&f)), "{name} α {alpha} θ {theta} h {h}: later walls");
                     }
                 }
             }
         }
+    }
+
+    #[test]
+    fn tilted_walls_keep_what_the_third_one_reflects_totally() {
+        // Clear red-fox fur at 60°: the physical fiber lets out none of the light its third wall
+        // reflects totally (docs/single-fiber-model.md, "The higher orders' path"): each later
+        // wall reflects it totally too, where the untilted walls' series let out 1 − f at each.
+        let p = FiberParams { kappa: 0.0, ..FiberParams::preset("red-fox").unwrap() };
+        let (s, c) = std::f64::consts::FRAC_PI_3.sin_cos();
+        let (mut trapped, mut nodes) = (0, 0);
+        for k in 0..200 {
+            let h = -0.995 + 1.99 * k as f64 / 199.0;
+            let path = follow(&p, s, c, h);
+            let walls: Vec<f64> = later_walls(&p, path.after_trt).take(24).collect();
+            assert!(walls.iter().all(|f| f.is_finite() && (0.0..=1.0).contains(f)), "h {h}: {walls:?}");
+            if path.reflectance[2] == 1.0 {
+                trapped += 1;
+                assert!(walls.iter().all(|&f| f == 1.0), "h {h}: the third wall reflected all of it, later ones {walls:?}");
+            }
+            nodes += 1;
+        }
+        assert!(trapped > nodes / 2, "{trapped} of {nodes} offsets trapped at the third wall");
     }
 }

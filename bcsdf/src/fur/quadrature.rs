@@ -12,8 +12,9 @@
 //!
 //! Invariant: eval, pdf and sample use the same nodes, so sampling is exact (`sample` picks a node
 //! by its weight, a lobe by the node's channel-mean energy, then θ and φ from that lobe, and `pdf`
-//! is the same mixture written out), and for a lossless fiber every node's energies sum to 1, so
-//! every sample weight `eval/pdf` is exactly 1.
+//! is the same mixture written out), and for a lossless fiber every node's energies sum to 1
+//! (with the guided light returned, [`super::GuidedLight`]), so every sample weight `eval/pdf` is
+//! exactly 1.
 
 use crate::azimuthal::{sample_wrapped_gaussian, wrapped_gaussian};
 use crate::fresnel::{cuticle_reflectance, projected_index};
@@ -32,6 +33,9 @@ use crate::{BcsdfSample, FiberParams, Lobe, Rgb, Vec3};
 
 const MIN_NODES: usize = 48;
 const MAX_NODES: usize = 480;
+/// Walls followed one by one after TRT's before the rest is summed as a series (tilted paths are
+/// trapped or not within a few reflections; untilted the series is exact from the first).
+const LATER_WALLS: usize = 24;
 
 /// The quadrature form of the fur BCSDF for one parameter set.
 #[derive(Clone, Debug)]
@@ -304,22 +308,14 @@ impl Quadrature {
         } else {
             (Rgb::ZERO, None, Rgb::ZERO)
         };
-        // The first three interfaces at their tilted facets ([`facets`]); the higher orders meet
-        // facets of both tilts and keep the untilted f. Any f₁, f₂, f₃, f leave a lossless node's
-        // energies summing to 1 (with q = 1 − T: the residual's series is (1 − f₁) f₂ f₃ T²).
+        // The first three interfaces at their tilted facets ([`facets`]); the higher orders go on
+        // wall by wall through theirs. Any reflectances leave a lossless node's energies summing to
+        // 1 (with q = 1 − T, each wall lets out what it does not send round again) but for what
+        // stays inside for good, which the guided-light choice returns or loses.
         let path = facets::follow(p, pr.sin_o, pr.cos_o, h);
         let [f1, f2, f3] = path.reflectance;
-        let g1 = 1.0 - f;
         let a3 = t_pass * t_pass * ((1.0 - f1) * f2 * f3);
-        // The orders after TRT as a geometric series: at each further wall (1 − f) leaves after a
-        // pass, or the medulla's q, and f·T goes round again. Its sum is at most 1 because
-        // q ≤ 1 − T, and it is 1 in the limit f·T → 1 (light trapped without loss, which the
-        // tilted entry can now send in at θ = ±π/2 or h = ±1, must come out).
-        let residual = Rgb(std::array::from_fn(|c| {
-            let (t, den) = (t_pass.0[c], 1.0 - f * t_pass.0[c]);
-            let series = if den > 0.0 { ((g1 * t + q.0[c]) / den).min(1.0) } else { 1.0 };
-            if a3.0[c] > 0.0 { a3.0[c] * series } else { 0.0 }
-        }));
+        let residual = self.residual(a3, t_pass, q, f, facets::later_walls(p, path.after_trt));
         let energy = [
             Rgb::splat(f1),
             t_pass * ((1.0 - f1) * (1.0 - f2)),
@@ -335,6 +331,44 @@ impl Quadrature {
         let bravais = [-2.0 * gamma_i, 2.0 * gamma_t - 2.0 * gamma_i + PI, 4.0 * gamma_t - 2.0 * gamma_i + TAU];
         let centre = std::array::from_fn(|j| path.exit_azimuth[j].map_or(bravais[j], |a| bravais[j] + wrap_angle(a - bravais[j])));
         NodeTerms { energy, centre, gamma_i, gamma_t, cn, rescattered, exit_sin: path.exit_sin }
+    }
+
+    /// The orders after TRT: `inside` is what the third wall sent back in, per channel. At each
+    /// further wall (1 − f_k) leaves after a pass (T), or the medulla's q on the way, and f_k·T
+    /// goes round again; the walls' f_k come from the tilted path ([`facets::later_walls`]).
+    /// Untilted every f_k is the node's f and this is the geometric series a₃ (q + (1 − f) T) /
+    /// (1 − f T) of the untilted model. Tilted, light the third wall reflects totally is driven
+    /// steeper and meets only walls that reflect it totally too: in a clear `red-fox` fiber at
+    /// 60° the physical fiber lets none of it out (it is absorbed along the fiber) where the series
+    /// let out 2.6 % of the incident light (docs/single-fiber-model.md, "The higher orders'
+    /// path"). After [`LATER_WALLS`] walls the rest is summed as the series at the last wall's f.
+    /// What stays inside for good (f·T = 1: nothing absorbs it, nothing scatters it out) is light
+    /// guided along the fiber: let out or lost as [`GuidedLight`] says.
+    fn residual(&self, mut inside: Rgb, t_pass: Rgb, q: Rgb, f: f64, mut walls: impl Iterator<Item = f64>) -> Rgb {
+        let p = &self.params;
+        let mut out = Rgb::ZERO;
+        let mut last = f;
+        for _ in 0..LATER_WALLS {
+            if !(inside.max_channel() > 1e-12) {
+                break;
+            }
+            last = walls.next().unwrap_or(last);
+            out = out + inside * (t_pass * (1.0 - last) + q);
+            inside = inside * t_pass * last;
+        }
+        Rgb(std::array::from_fn(|c| {
+            let (t, rest) = (t_pass.0[c], inside.0[c]);
+            let den = 1.0 - last * t;
+            let lossless = p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0;
+            let tail = if den > 0.0 {
+                (rest * ((1.0 - last) * t + q.0[c]) / den).min(rest)
+            } else if lossless && self.guided == GuidedLight::Returned {
+                rest
+            } else {
+                0.0
+            };
+            out.0[c] + tail
+        }))
     }
 
     /// Prepares the model for conditioning direction `wo` (unit, local frame).

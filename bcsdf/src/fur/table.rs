@@ -14,7 +14,7 @@
 //! then the exact inverse of the linear density within it), so `pdf` equals `sample.pdf` up to
 //! rounding. Each row is rescaled so that its integrals are the quadrature's lobe energies and lobe
 //! masses (the residual lobe, constant in φ, is not tabulated), which keeps every lossless row's
-//! energy at exactly 1.
+//! energy at exactly the quadrature's (1 with the guided light returned).
 //!
 //! Rows are built on first use (a stress test that draws 10⁴ materials touches two rows each) or
 //! all at once with [`super::FurBcsdf::tabulate`].
