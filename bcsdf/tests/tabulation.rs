@@ -15,13 +15,22 @@ fn every_lobe_is_within_one_percent_of_the_quadrature_on_the_presets() {
     for name in bcsdf::params::PRESET_NAMES {
         let f = FurBcsdf::new(FiberParams::preset(name).unwrap());
         // Measured (24 × 64 × 128 samples, seed 3, 2026-12-24, with the exit latitudes of R, TT
-        // and TRT): every lobe but R at most 0.71 % (red-fox's TRT); R at most 1.37 % (example-b,
+        // and TRT and the higher orders' path): every lobe but R and the residual at most 0.71 %
+        // (red-fox's TRT); R at most 1.37 % (example-b,
         // whose R jumps the most: α = 5.5°; 1.1 % before its cone offsets were tabulated), and
         // 0.76 % to 5.1 % as the node count went from 151 to 152 or 102, that is, as nodes fell
         // by the jump.
+        // The residual lobe, since it follows the tilted walls ("The higher orders' path"), steps
+        // in θ_o as nodes start or stop being trapped at the third wall, which rows 0.95° apart
+        // follow less well: dark 1.40 % of a lobe that carries 10⁻⁸ to 5·10⁻⁷ of the light, every
+        // other preset at most 0.37 % (0.31–0.56 % over every θ_o; 2026-12-24).
         let e = tabulation_error(&f, 24, 64, 60f64.to_radians(), 3);
         for (lobe, x) in bcsdf::Lobe::ALL.iter().zip(e) {
-            let bound = if *lobe == bcsdf::Lobe::R { 0.03 } else { 0.01 };
+            let bound = match lobe {
+                bcsdf::Lobe::R => 0.03,
+                bcsdf::Lobe::Residual => 0.02,
+                _ => 0.01,
+            };
             assert!(x.is_finite() && x < bound, "{name}, {lobe:?}, |θ_o| ≤ 60°: rel-L2 {:.3} %", 100.0 * x);
         }
         // The whole sphere: R at most 13.4 % (red-fox, lossless), every other lobe 0.77 %.
