@@ -53,6 +53,14 @@ pub enum GuidedLight {
     Lost,
 }
 
+impl GuidedLight {
+    /// Whether the guided light of channel `c` comes out: returned, and nothing in the fiber
+    /// absorbs that channel.
+    pub(super) fn lets_out(self, p: &FiberParams, c: usize) -> bool {
+        self == GuidedLight::Returned && p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0
+    }
+}
+
 /// The escape factor of one material at the medulla tables' entry angles θ_t (inside the fiber),
 /// read linearly between them.
 #[derive(Clone, Debug)]
@@ -727,8 +735,7 @@ fn outcome(p: &FiberParams, first: Rgb, later: Rgb, guided: GuidedLight) -> (Rgb
         // Nothing is absorbed: what is missing from `total` is the guided light (and the last
         // 10⁻¹⁰ of each exit's reflections). Returned, E is exactly 1, so that a lossless fiber's
         // energies sum to 1.
-        let returned = guided == GuidedLight::Returned && p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0;
-        let v = if returned { 1.0 } else { total };
+        let v = if guided.lets_out(p, c) { 1.0 } else { total };
         e.0[c] = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
         b.0[c] = if total > 0.0 && total.is_finite() { (later.0[c] / total).clamp(0.0, 1.0) } else { 0.0 };
     }

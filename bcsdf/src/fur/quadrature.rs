@@ -359,10 +359,9 @@ impl Quadrature {
         Rgb(std::array::from_fn(|c| {
             let (t, rest) = (t_pass.0[c], inside.0[c]);
             let den = 1.0 - last * t;
-            let lossless = p.sigma_ca.0[c] == 0.0 && p.sigma_ma == 0.0;
             let tail = if den > 0.0 {
                 (rest * ((1.0 - last) * t + q.0[c]) / den).min(rest)
-            } else if lossless && self.guided == GuidedLight::Returned {
+            } else if self.guided.lets_out(p, c) {
                 rest
             } else {
                 0.0
