@@ -94,9 +94,8 @@ impl FurBcsdf {
     /// compares with); [`Self::new`] builds [`GuidedLight::Returned`]. With any absorption the two
     /// are the same model.
     pub fn with_guided_light(params: FiberParams, guided: GuidedLight) -> Self {
-        let profiles = MedullaProfiles::embedded();
-        let size = TableSize::for_beta_n(params.beta_n);
-        Self { quadrature: Quadrature::with_guided_light(params, profiles, guided), table: Arc::new(AzimuthalTable::new(size)) }
+        let quadrature = Quadrature::with_guided_light(params, MedullaProfiles::embedded(), guided);
+        Self::tabulating(quadrature, TableSize::for_beta_n(params.beta_n))
     }
 
     /// The model with explicit profile tables (tests, regenerated tables).
@@ -109,7 +108,12 @@ impl FurBcsdf {
     /// # Panics
     /// If the size has fewer than 2 rows or fewer than 8 (or an odd number of) φ points.
     pub fn with_table_size(params: FiberParams, profiles: &'static MedullaProfiles, size: TableSize) -> Self {
-        Self { quadrature: Quadrature::with_profiles(params, profiles), table: Arc::new(AzimuthalTable::new(size)) }
+        Self::tabulating(Quadrature::with_profiles(params, profiles), size)
+    }
+
+    /// The model whose tables, of `size`, `quadrature` fills on first use.
+    fn tabulating(quadrature: Quadrature, size: TableSize) -> Self {
+        Self { quadrature, table: Arc::new(AzimuthalTable::new(size)) }
     }
 
     pub fn params(&self) -> &FiberParams {
